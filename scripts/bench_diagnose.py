@@ -41,6 +41,7 @@ GRID = {
     "input_deadzone": ({"u_dz": 0.05}, {"u_dz": 0.3}, None, None),
     "input_delay": ({"tau_delay": 0.005}, {"tau_delay": 0.02}, None, None),
     "input_gain": ({"u_gain": 0.95}, {"u_gain": 0.8}, ("Jarm", "Jp", "lp", "Br", "Bp"), None),
+    "input_offset": ({"u_offset": 0.02}, {"u_offset": 0.2}, None, None),
     "input_sign": ({"u_sign": -1.0}, {"u_sign": -1.0}, ("Jarm", "Jp", "lp", "Br", "Bp"), None),
     "output_offset:alpha": ({"y_offset_alpha": 0.005}, {"y_offset_alpha": 0.05}, None, None),
     "output_sign:theta": ({"y_sign_theta": -1.0}, {"y_sign_theta": -1.0}, None, None),

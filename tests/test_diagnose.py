@@ -146,6 +146,7 @@ FURUTA_CASES = {
     "input_deadzone": ({"u_dz": 0.3}, None, None),
     "input_delay": ({"tau_delay": 0.0175}, None, None),  # 3.5 samples (see assert_found)
     "input_gain": ({"u_gain": 0.8}, ("Jarm", "Jp", "lp", "Br", "Bp"), None),
+    "input_offset": ({"u_offset": 0.2}, None, None),  # an amplifier zero error of 2 % of the 10 V range
     "input_sign": ({"u_sign": -1.0}, ("Jarm", "Jp", "lp", "Br", "Bp"), None),
     "output_offset:alpha": ({"y_offset_alpha": 0.05}, None, None),
     "output_sign:theta": ({"y_sign_theta": -1.0}, None, None),

@@ -103,6 +103,7 @@ def test_effect_names_are_the_documented_ones():
         "input_deadzone[:<input>]",
         "input_delay",
         "input_gain[:<input>]",
+        "input_offset[:<input>]",
         "input_sign[:<input>]",
         "output_offset:<output>",
         "output_sign:<output>",
@@ -119,6 +120,7 @@ def test_candidate_effects_of_one_and_two_input_models():
         "input_deadzone",
         "input_delay",
         "input_gain",
+        "input_offset",
         "input_sign",
         "output_offset:q",
         "output_sign:q",
@@ -406,6 +408,7 @@ def test_input_deadzone_removes_small_inputs():
     [
         ("input_gain", {"u_gain": 2.5}, lambda u: 2.5 * u),
         ("input_sign", {"u_sign": -1.0}, lambda u: -u),
+        ("input_offset", {"u_offset": -0.3}, lambda u: u - 0.3),
         ("input_saturation", {"u_sat_inv": 2.0}, lambda u: u / (1 + (2.0 * u) ** 4) ** 0.25),
     ],
 )

@@ -173,6 +173,7 @@ def signature_signal_name(effect: str, model, output: str) -> str:
         "input_deadzone": f"sign of input {inp}",
         "input_delay": f"change of input {inp}",
         "input_gain": f"simulated {output}",
+        "input_offset": f"simulated {output}",
         "input_sign": f"simulated {output}",
         "output_offset": f"simulated {target}",
         "output_sign": f"simulated {target}",

@@ -14,6 +14,7 @@ an input effect takes ``:<input>`` only on a model with several inputs)::
     input_deadzone             u_dz                       neutral 0
     input_delay                tau_delay (s)              neutral 0
     input_gain                 u_gain                     neutral 1
+    input_offset               u_offset                   neutral 0
     input_sign                 u_sign in [-1, 1]          neutral 1
     output_offset:<output>     y_offset_<output>          neutral 0
     output_sign:<output>       y_sign_<output> in [-1, 1] neutral 1
@@ -35,6 +36,7 @@ from pendid.effects.coulomb_friction import CoulombFriction
 from pendid.effects.input_deadzone import InputDeadzone
 from pendid.effects.input_delay import InputDelay
 from pendid.effects.input_gain import InputGain
+from pendid.effects.input_offset import InputOffset
 from pendid.effects.input_saturation import InputSaturation
 from pendid.effects.input_sign import InputSign
 from pendid.effects.output_offset import OutputOffset
@@ -67,6 +69,7 @@ _EFFECTS: dict[str, Effect] = {
         InputDeadzone(),
         InputDelay(),
         InputGain(),
+        InputOffset(),
         InputSign(),
         OutputOffset(),
         OutputSign(),
