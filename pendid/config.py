@@ -68,6 +68,11 @@ class RunConfig(_Strict):
     time_scale: float = Field(1.0, description="multiplier turning the time column into seconds")
     dt: float | None = Field(None, gt=0, description="resample to this fixed step (s); default: the median step")
     window: tuple[float, float] | None = Field(None, description="[start, end] time window in s")
+    split: float | None = Field(
+        None, gt=0,
+        description="cut the (windowed) run into consecutive pieces of this length in s, each simulated from its "
+        "own initial state (open-loop fits of an unstable plant); fits are reported over the whole run",
+    )
     inputs: dict[str, ColumnSpec] = Field(description="model input name -> column")
     outputs: dict[str, ColumnSpec] = Field(description="model output name -> column")
     initial_state: dict[str, float] = Field(

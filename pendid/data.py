@@ -64,6 +64,9 @@ class Run:
     feedforward : ndarray, shape (N, nu) or None
     resampled : bool
         Whether the file's time stamps were resampled onto the grid.
+    series : str
+        Name of the recorded run this one is a piece of (the config's
+        ``split``); its own name otherwise.  Fits are reported per series.
     """
 
     name: str
@@ -81,6 +84,11 @@ class Run:
     reference_names: tuple[str, ...] = ()
     resampled: bool = False
     notes: tuple[str, ...] = field(default_factory=tuple)
+    series: str = ""
+
+    def __post_init__(self):
+        if not self.series:
+            object.__setattr__(self, "series", self.name)
 
     @property
     def n_samples(self) -> int:
@@ -280,12 +288,46 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     )
 
 
+def split_run(run: Run, run_cfg: "RunConfig", model: PlantModel, length: float, where: str) -> list[Run]:
+    """``run`` cut into consecutive pieces of ``length`` s (the last, if shorter than half, joins the one before).
+
+    Each piece is a :class:`Run` named ``<name>@<start time>`` with ``series``
+    the run's name and its own initial state from its first samples (the
+    config's ``initial_state`` holds for the first piece only).
+    """
+    n = int(round(length / run.dt))
+    if n < 5:
+        raise ConfigError(f"{where}: expected pieces of at least 5 samples ({5 * run.dt:.6g} s), found {length} s")
+    starts = list(range(0, run.n_samples, n))
+    if len(starts) > 1 and run.n_samples - starts[-1] < n / 2:
+        starts.pop()
+    ends = starts[1:] + [run.n_samples]
+    pieces = []
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        y = run.y[a:b]
+        cfg_k = run_cfg if k == 0 else run_cfg.model_copy(update={"initial_state": {}})
+        pieces.append(Run(
+            name=f"{run.name}@{run.t[a]:.6g}", role=run.role, file=run.file, sha256=run.sha256, dt=run.dt,
+            t=run.t[a:b], u=run.u[a:b], y=y, measured=run.measured, x0=_initial_state(model, cfg_k, y, run.dt),
+            reference=None if run.reference is None else run.reference[a:b],
+            feedforward=None if run.feedforward is None else run.feedforward[a:b],
+            reference_names=run.reference_names, resampled=run.resampled,
+            notes=run.notes + (f"piece {k + 1} of {len(starts)} of run {run.name}",), series=run.name,
+        ))
+    return pieces
+
+
 def load_runs(cfg: "ExperimentConfig", model: PlantModel) -> list[Run]:
-    """All runs of a config, in config order; names must be unique."""
-    runs = [load_run(rc, model, cfg.path, i) for i, rc in enumerate(cfg.runs)]
+    """All runs of a config, in config order (split runs as their pieces); names must be unique."""
+    runs: list[Run] = []
     seen: set[str] = set()
-    for i, run in enumerate(runs):
+    for i, rc in enumerate(cfg.runs):
+        run = load_run(rc, model, cfg.path, i)
         if run.name in seen:
             raise ConfigError(f"{cfg.path}: runs[{i}].name: duplicate run name {run.name!r}")
         seen.add(run.name)
+        if rc.split is None:
+            runs.append(run)
+        else:
+            runs.extend(split_run(run, rc, model, rc.split, f"{cfg.path}: runs[{i}].split"))
     return runs

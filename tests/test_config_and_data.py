@@ -117,6 +117,31 @@ def test_window(tmp_path):
     assert run.t[0] == pytest.approx(0.5) and run.t[-1] == pytest.approx(1.0)
 
 
+def test_split_cuts_a_run_into_pieces_with_their_own_initial_states(tmp_path):
+    good_run(tmp_path)  # 200 samples at 10 ms: q = 0.2 cos(3 t)
+    body = BASE.replace("    inputs", "    split: 0.5\n    initial_state: {q_dot: 7.0}\n    inputs")
+    runs = _load(tmp_path, body)
+    model = get_model("simple_pendulum")
+    # 200 samples in pieces of 50: four, named by their start time, one series
+    assert [r.name for r in runs] == ["run@0", "run@0.5", "run@1", "run@1.5"]
+    assert {r.series for r in runs} == {"run"} and all(r.n_samples == 50 for r in runs)
+    np.testing.assert_array_equal(np.concatenate([r.t for r in runs]), np.arange(200) * 0.01)
+    iq, iv = model.state_index("q"), model.state_index("q_dot")
+    # each piece starts from its own first sample; the config's initial state holds for the first piece only
+    assert runs[2].x0[iq] == pytest.approx(0.2 * np.cos(3.0))
+    assert runs[0].x0[iv] == 7.0
+    assert runs[2].x0[iv] == pytest.approx(-0.6 * np.sin(3.0), abs=0.01)
+    # a last piece shorter than half the length joins the one before: 200 = 3 x 60 + 20 -> 60, 60, 80
+    runs = _load(tmp_path, BASE.replace("    inputs", "    split: 0.6\n    inputs"))
+    assert [r.n_samples for r in runs] == [60, 60, 80]
+
+
+def test_unsplit_run_is_its_own_series(tmp_path):
+    good_run(tmp_path)
+    (run,) = _load(tmp_path)
+    assert run.series == run.name == "run"
+
+
 # ---------------------------------------------------------------- refusals
 @pytest.mark.parametrize(
     "body, match",
@@ -132,6 +157,7 @@ def test_window(tmp_path):
         (BASE + "parameters: {Jx: {free: true}}\n", r"parameters\.Jx: .*no such parameter"),
         (BASE.replace("    inputs", "    window: [2.0, 1.0]\n    inputs"), r"runs\[0\]\.window: expected start < end"),
         ("model: simple_pendulum\nruns: []\n", r"runs: .*at least 1"),
+        (BASE.replace("    inputs", "    split: -1\n    inputs"), r"runs\[0\]\.split: .*greater than 0"),
         ("- just\n- a list\n", r"expected a mapping"),
         ("model: [unclosed\n", r"not valid YAML at line"),
         (BASE + "model: furuta\n", r"not valid YAML at line 7: key 'model' given twice \(first at line 1\)"),
@@ -176,6 +202,12 @@ def test_unsorted_time_is_refused(tmp_path):
     write_csv(tmp_path / "run.csv", [0, 0.02, 0.01, 0.03], [0, 0, 0, 0], [0, 0, 0, 0])
     with pytest.raises(DataError, match=r"not increasing at data row 3 \(0\.02 s then 0\.01 s\)"):
         _load(tmp_path)
+
+
+def test_split_into_too_short_pieces(tmp_path):
+    good_run(tmp_path)
+    with pytest.raises(ConfigError, match=r"runs\[0\]\.split: expected pieces of at least 5 samples \(0\.05 s\), found 0\.02 s"):
+        _load(tmp_path, BASE.replace("    inputs", "    split: 0.02\n    inputs"))
 
 
 def test_window_outside_data(tmp_path):

@@ -459,3 +459,69 @@ def test_qube_planted_pendulum_sign_reversal(tmp_path):
     assert dg.cause == ["output_sign:alpha"], dg.verdict
     # the relaxed sign ends near -1 (a slight gain on alpha remains: -0.976 on these runs)
     assert dg.parameter_estimate("output_sign:alpha")["y_sign_alpha"]["value"] == pytest.approx(-1.0, abs=0.05)
+
+
+def qube_open_loop(tmp_path, plant, edit=None):
+    """Two real QUBE runs, 2-8 s, open loop in 0.25 s pieces (configs/diagnose_qube_servo2_open_loop.yaml), edited by ``plant``."""
+    import copy
+
+    base = yaml.safe_load((REPO / "configs/diagnose_qube_servo2_open_loop.yaml").read_text())
+    if edit is not None:
+        edit(base)
+    template = base["runs"][0]
+    runs = []
+    for role, fname in QUBE_RUNS:
+        frame = pd.read_csv(SHARED / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
+        frame.columns = [c.strip() for c in frame.columns]
+        plant(frame)
+        frame.to_csv(tmp_path / fname, index=False)
+        r = copy.deepcopy(template)
+        r.update({"name": role, "role": role, "file": fname, "window": [2.0, 8.0]})
+        runs.append(r)
+    base["runs"] = runs
+    path = tmp_path / "qube_open_loop.yaml"
+    path.write_text(yaml.safe_dump(base, sort_keys=False))
+    cfg = load_config(path)
+    model = config_model(cfg)
+    return cfg, model, load_runs(cfg, model)
+
+
+@pytest.mark.shared
+@needs_shared
+def test_qube_planted_input_delay_open_loop(tmp_path):
+    """Delay the recorded voltage by 5 samples (10 ms): the recording says V(t + 10 ms) at time t.
+
+    A rig whose amplifier acts 10 ms late responds at t + 10 ms to what its
+    log shows at t; shifting the input column 5 samples earlier makes that
+    log.  The recorded controller's voltage drives the model open loop, in
+    0.25 s pieces (the upright pendulum is unstable), so the edit is seen;
+    in closed loop the controller's own output would drive the model and the
+    column would not matter.  The rig has a delay of its own: identified
+    with an input delay on the unedited runs it is 1.18 ± 0.06 ms (measured),
+    so the diagnosis must find the planted 10 ms on top of it.
+    """
+    from pendid.identify import identify
+
+    planted = 5 * 0.002
+
+    def delayed(f):
+        f["plant_input"] = f["plant_input"].shift(-5).ffill()
+
+    (tmp_path / "planted").mkdir()
+    cfg, model, runs = qube_open_loop(tmp_path / "planted", delayed)
+    dg = diagnose(cfg, model, runs, DiagnoseConfig(jit=False, max_effects=1))
+    assert dg.cause == ["input_delay"], dg.verdict
+    est = dg.parameter_estimate("input_delay")["tau_delay"]
+
+    (tmp_path / "as_is").mkdir()
+    def with_delay(c):
+        c["extensions"] = ["input_delay"]
+        c["parameters"]["tau_delay"] = {"free": True}
+
+    cfg0, model0, runs0 = qube_open_loop(tmp_path / "as_is", lambda f: None, with_delay)
+    own = identify(cfg0, model0, runs0).parameter("tau_delay")
+    assert 0.0005 < own["value"] < 0.002  # the rig's own delay: about one sample's computation
+    # the planted 10 ms, within twice the two estimates' combined standard deviation (about 0.16 ms)
+    assert est["value"] - own["value"] == pytest.approx(planted, abs=2 * math.hypot(est["std"], own["std"]))
+    b, a = dg.ladder[0].mean_fit("validation"), dg.ladder[-1].mean_fit("validation")
+    assert a["theta"] > b["theta"] and a["alpha"] > b["alpha"], (b, a)

@@ -196,15 +196,25 @@ def residual_groups(model: PlantModel, runs: Sequence[Run], y_sim: Mapping[str, 
     return out
 
 
-def _fit_table(model: PlantModel, runs: Sequence[Run], y_sim: Mapping[str, np.ndarray]) -> dict:
-    table: dict = {"train": {}, "validation": {}}
+def series_groups(runs: Sequence[Run]) -> dict[str, list[Run]]:
+    """Series name -> its runs, in order: a run split into pieces (config ``split``) is one series."""
+    out: dict[str, list[Run]] = {}
     for run in runs:
-        ys = y_sim[run.name]
+        out.setdefault(run.series, []).append(run)
+    return out
+
+
+def _fit_table(model: PlantModel, runs: Sequence[Run], y_sim: Mapping[str, np.ndarray]) -> dict:
+    """Role -> series -> output -> fit %: a split run's fit is over all its pieces together."""
+    table: dict = {"train": {}, "validation": {}}
+    for series, pieces in series_groups(runs).items():
         per = {}
         for i, name in enumerate(model.output_names):
-            if name in run.measured:
-                per[name] = float(fit_percent(run.y[:, i], ys[:, i])) if np.all(np.isfinite(ys[:, i])) else float("nan")
-        table["train" if run.role == "train" else "validation"][run.name] = per
+            if name in pieces[0].measured:
+                y = np.concatenate([r.y[:, i] for r in pieces])
+                ys = np.concatenate([y_sim[r.name][:, i] for r in pieces])
+                per[name] = float(fit_percent(y, ys)) if np.all(np.isfinite(ys)) else float("nan")
+        table["train" if pieces[0].role == "train" else "validation"][series] = per
     return table
 
 

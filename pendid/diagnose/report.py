@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from pendid.diagnose.refit import series_groups
 from pendid.effects import effect_info
 
 __all__ = ["render_markdown", "write_reports", "write_figures", "signature_signal_name"]
@@ -181,6 +182,18 @@ def signature_signal_name(effect: str, model, output: str) -> str:
     return table.get(kind, f"simulated {output}")
 
 
+def _stack(parts: list) -> np.ndarray:
+    """Arrays of consecutive pieces joined with one NaN row between them (a gap in a line plot)."""
+    if len(parts) == 1:
+        return parts[0]
+    out = []
+    for k, a in enumerate(parts):
+        if k:
+            out.append(np.full((1,) + a.shape[1:], np.nan))
+        out.append(a)
+    return np.concatenate(out)
+
+
 def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
@@ -243,40 +256,44 @@ def write_figures(diagnosis, directory: Path) -> list[str]:
         )
         files.append(plotting.save(fig, directory / f"signature_{_safe(name)}.png").name)
     # validation runs simulated by the base and the final model
+    # (a run split into pieces is drawn as one series, the pieces separated by gaps)
     base, final = diagnosis.ladder[0], diagnosis.final
-    for run in ctx.validation:
-        sims = {"base": base.y_sim[run.name]}
+    for series, pieces in series_groups(ctx.validation).items():
+        t, y, u = (_stack([getattr(r, a) for r in pieces]) for a in ("t", "y", "u"))
+        sims = {"base": _stack([base.y_sim[r.name] for r in pieces])}
         if final is not base:
-            sims[f"extended ({', '.join(final.effects)})"] = final.y_sim[run.name]
+            sims[f"extended ({', '.join(final.effects)})"] = _stack([final.y_sim[r.name] for r in pieces])
         fig = plotting.plot_measured_vs_simulated(
-            run.t, run.y, sims, model.output_names, [s.unit for s in model.outputs],
-            title=f"{model.name}: {run.name}", u=run.u, input_names=model.input_names,
+            t, y, sims, model.output_names, [s.unit for s in model.outputs],
+            title=f"{model.name}: {series}", u=u, input_names=model.input_names,
             input_units=[s.unit for s in model.inputs], role="validation",
         )
-        files.append(plotting.save(fig, directory / f"validation_{_safe(run.name)}.png").name)
+        files.append(plotting.save(fig, directory / f"validation_{_safe(series)}.png").name)
     # residuals over time of the base and the final model, training runs
     names = model.output_names
-    for run in ctx.train:
-        meas = [i for i, n in enumerate(names) if n in run.measured]
+    for series, pieces in series_groups(ctx.train).items():
+        meas = [i for i, n in enumerate(names) if n in pieces[0].measured]
+        t, y = _stack([r.t for r in pieces]), _stack([r.y for r in pieces])
         for label, fit in (("base", base), ("final", final)):
             if label == "final" and fit is base:
                 continue
-            resid = run.y[:, meas] - fit.y_sim[run.name][:, meas]
-            if not np.all(np.isfinite(resid[np.isfinite(run.y[:, meas])])):
+            resid = y[:, meas] - _stack([fit.y_sim[r.name] for r in pieces])[:, meas]
+            if not np.all(np.isfinite(resid[np.isfinite(y[:, meas])])):
                 continue
-            fig = plotting.plot_residuals(run.t, resid, [names[i] for i in meas], [model.outputs[i].unit for i in meas],
-                                          title=f"residuals of the {label} model ({fit.label}): {run.name}")
-            files.append(plotting.save(fig, directory / f"residuals_{label}_{_safe(run.name)}.png").name)
+            fig = plotting.plot_residuals(t, resid, [names[i] for i in meas], [model.outputs[i].unit for i in meas],
+                                          title=f"residuals of the {label} model ({fit.label}): {series}")
+            files.append(plotting.save(fig, directory / f"residuals_{label}_{_safe(series)}.png").name)
     # residual spectra and autocorrelation of the base and the final model
     first = diagnosis.steps[0].analysis
     last = diagnosis.steps[-1].analysis
+    first_pieces = {pieces[0].name for pieces in series_groups(ctx.runs).values()}  # one curve per series
     spectra, floors, auto = {}, {}, {}
     band = 0.0
     for label, analysis, fit in (("base", first, base), ("final", last, final)):
         if label == "final" and fit is base:
             continue
         for o in analysis.outputs:
-            if o.role != "train" or o.frequency is None:
+            if o.role != "train" or o.frequency is None or o.run not in first_pieces:
                 continue
             spectra[f"{o.output} ({o.run}), {label}"] = (o.frequency, o.psd)
             floors[f"{o.output} ({o.run})"] = o.noise_psd
