@@ -6,7 +6,9 @@ For every effect of the library on the SRV02 Furuta pendulum
 noise levels and over several noise draws, the virtual lab records the runs
 with that one hidden effect and ``diagnose`` runs with its default options.
 A draw is a *detection* when the cause is exactly that effect, and *covered*
-when every planted parameter lies in the reported 95 % interval.  Clean runs
+when every planted parameter lies in the reported 95 % interval; *other cause
+named* counts the draws whose cause holds an effect that was not planted (a
+misattribution, worse than naming nothing).  Clean runs
 (no effect) over many draws give the false-alarm rate (any cause at all),
 with the whiteness stop on (the default) and off (every score test runs).
 
@@ -64,7 +66,8 @@ def one(task: dict) -> dict:
         t0 = time.perf_counter()
         dg = diagnose(ex.cfg, ex.model, ex.runs, options)
         seconds = time.perf_counter() - t0
-    out = {**task, "cause": dg.cause, "seconds": seconds, "verdict": dg.verdict}
+    out = {**task, "cause": dg.cause, "seconds": seconds, "verdict": dg.verdict,
+           "delta_criterion": [s.chosen.delta_criterion for s in dg.steps if s.chosen is not None]}
     if effect is not None:
         out["detected"] = dg.cause == [effect]
         out["first"] = bool(dg.cause) and dg.cause[0] == effect
@@ -99,8 +102,9 @@ def tasks(seeds: int, quick: bool, clean_draws: int) -> list[dict]:
 
 
 def table(results: list[dict]) -> str:
-    lines = ["| effect | size | noise (rad) | draws | detected (exact) | found first | 95 % interval covers | s per diagnosis |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| effect | size | noise (rad) | draws | detected (exact) | found first | 95 % interval covers "
+             "| other cause named | s per diagnosis |",
+             "|---|---|---|---|---|---|---|---|---|"]
     keys = []
     for r in results:
         if r["effect"] is None:
@@ -113,10 +117,13 @@ def table(results: list[dict]) -> str:
         det = sum(r["detected"] for r in rs)
         first = sum(r["first"] for r in rs)
         cov = [r["covered"] for r in rs if r["covered"] is not None]
+        other = sorted({c for r in rs for c in r["cause"] if c != k[0]})
+        n_other = sum(1 for r in rs if any(c != k[0] for c in r["cause"]))
         values = ", ".join(f"{a} = {b:.4g}" for a, b in rs[0]["values"].items())
         lines.append(
             f"| `{k[0]}` | {k[1]} ({values}) | {k[2]:g} | {len(rs)} | {det}/{len(rs)} | {first}/{len(rs)} "
-            f"| {sum(cov)}/{len(cov)} | {statistics.median(r['seconds'] for r in rs):.1f} |"
+            f"| {sum(cov)}/{len(cov)} | {n_other}/{len(rs)}{' (' + ', '.join(other) + ')' if other else ''} "
+            f"| {statistics.median(r['seconds'] for r in rs):.1f} |"
         )
     lines += ["", "| clean runs | noise (rad) | draws | false alarms | causes named | s per diagnosis |", "|---|---|---|---|---|---|"]
     for noise in sorted({r["noise"] for r in results if r["effect"] is None}):
