@@ -387,6 +387,27 @@ def test_multiple_shooting_fits_an_unstable_plant_where_single_shooting_fails(up
     assert np.max(np.abs(single.values[free] - p[free]) / multi.std[free]) > 100
 
 
+def test_pieces_of_a_split_run_fit_an_unstable_plant_and_report_one_fit(upright_run):
+    """The config's ``split``: short pieces, each simulated from its own (estimated) state, one fit per run."""
+    from pendid.config import RunConfig
+    from pendid.data import split_run
+    from pendid.metrics import fit_percent
+
+    p, run = upright_run
+    pieces = split_run(run, RunConfig(file="r.csv", inputs={"tau": "tau"}, outputs={"q": "q"}), UPRIGHT, 0.5, "test")
+    assert len(pieces) == 40 and {r.series for r in pieces} == {"r"}
+    opts = IdentifyConfig(estimate_initial_state=["q", "w"])
+    res = Identifier(UPRIGHT, parameters=UPRIGHT_START, options=opts, jit=False).fit(pieces).result_
+    assert res.status == "converged"
+    assert inside(res, UPRIGHT, p, ["J", "c", "mgl"]) == {"J": True, "c": True, "mgl": True}
+    # one fit for the recorded run, over its 40 pieces together
+    assert list(res.fit["train"]) == ["r"]
+    y = np.concatenate([res.run(r.name).y[:, 0] for r in pieces])
+    ys = np.concatenate([res.run(r.name).y_sim[:, 0] for r in pieces])
+    assert res.fit["train"]["r"]["q"] == pytest.approx(float(fit_percent(y, ys)), rel=1e-12)
+    assert res.fit["train"]["r"]["q"] > 95.0
+
+
 def test_gauss_newton_sqp_and_ipopt_reach_the_same_optimum(pendulum_run, upright_run):
     cases = [(PENDULUM, pendulum_run, start(PENDULUM, {"J": 0.8, "c": 1.5, "mgl": 1.2}), "single"),
              (UPRIGHT, upright_run[1], UPRIGHT_START, "multiple")]

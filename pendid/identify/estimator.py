@@ -340,7 +340,7 @@ class Identifier:
                         np.asarray(c0_map[run.name], dtype=float) if run.name in c0_map
                         else controller_initial_state(model, self.controller, run)),
                     measured=tuple(run.measured), output_names=tuple(model.output_names),
-                    fit=f, nrmse=e, y_segments=seg_outputs.get(run.name), fit_segments=fseg,
+                    fit=f, nrmse=e, y_segments=seg_outputs.get(run.name), fit_segments=fseg, series=run.series,
                 )
             )
         cost = ev.cost if ev is not None else float("nan")

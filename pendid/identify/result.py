@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from pendid.metrics import fit_percent, nrmse
+
 __all__ = ["RunFit", "IdentificationResult"]
 
 
@@ -54,6 +56,9 @@ class RunFit:
         simulations at the optimum, each segment from its own start state.
     fit_segments : dict or None
         Fit percent of ``y_segments``.
+    series : str
+        The recorded run this one is a piece of (config ``split``; its own
+        name otherwise): fits are reported per series.
     """
 
     name: str
@@ -70,6 +75,7 @@ class RunFit:
     controller_state: np.ndarray | None = None
     y_segments: np.ndarray | None = None
     fit_segments: dict[str, float] | None = None
+    series: str = ""
 
     @property
     def residual(self) -> np.ndarray:
@@ -166,20 +172,34 @@ class IdentificationResult:
                 return r
         raise KeyError(f"no run named {name!r} (have: {', '.join(r.name for r in self.runs)})")
 
-    @property
-    def fit(self) -> dict[str, dict[str, dict[str, float]]]:
-        """``{"train": {run: {output: percent}}, "validation": {...}}``."""
-        out: dict[str, dict[str, dict[str, float]]] = {"train": {}, "validation": {}}
+    def _per_series(self, metric) -> dict[str, dict[str, dict[str, float]]]:
+        """Role -> series -> output -> ``metric(y, y_sim)`` over the series' pieces together."""
+        groups: dict[str, list[RunFit]] = {}
         for r in self.runs:
-            out.setdefault(r.role, {})[r.name] = dict(r.fit)
+            groups.setdefault(r.series or r.name, []).append(r)
+        out: dict[str, dict[str, dict[str, float]]] = {"train": {}, "validation": {}}
+        for series, pieces in groups.items():
+            if len(pieces) == 1:
+                per = dict(pieces[0].fit if metric is fit_percent else pieces[0].nrmse)
+            else:
+                per = {}
+                for name in pieces[0].fit:
+                    i = pieces[0].output_names.index(name)
+                    y = np.concatenate([r.y[:, i] for r in pieces])
+                    ys = np.concatenate([r.y_sim[:, i] for r in pieces])
+                    per[name] = float(metric(y, ys))
+            out.setdefault(pieces[0].role, {})[series] = per
         return out
 
     @property
+    def fit(self) -> dict[str, dict[str, dict[str, float]]]:
+        """``{"train": {run: {output: percent}}, "validation": {...}}``; a split run's pieces count as one run."""
+        return self._per_series(fit_percent)
+
+    @property
     def nrmse(self) -> dict[str, dict[str, dict[str, float]]]:
-        out: dict[str, dict[str, dict[str, float]]] = {"train": {}, "validation": {}}
-        for r in self.runs:
-            out.setdefault(r.role, {})[r.name] = dict(r.nrmse)
-        return out
+        """Like :attr:`fit`, with the NRMSE."""
+        return self._per_series(nrmse)
 
     # ----------------------------------------------------------------- JSON
     def to_dict(self) -> dict:
@@ -246,8 +266,9 @@ class IdentificationResult:
             sd = f"{self.std[i]:.3g}" if self.free[i] else ""
             flag = ("yes" if self.free[i] else ("tied" if name in self.tied else "")) + (" at bound" if self.at_bound[i] else "")
             lines.append(f"{name:>12} {self.values[i]:>12.6g} {sd:>10} {ci:>25}  {flag}")
-        for r in self.runs:
-            fits = ", ".join(f"{k} {v:.1f} %" for k, v in r.fit.items())
-            lines.append(f"{r.role:>10} {r.name}: {fits}")
+        for role, table in self.fit.items():
+            for name, per in table.items():
+                fits = ", ".join(f"{k} {v:.1f} %" for k, v in per.items())
+                lines.append(f"{role:>10} {name}: {fits}")
         lines.extend(f"warning: {w}" for w in self.warnings)
         return "\n".join(lines)
