@@ -14,6 +14,7 @@ diagnoses with the defaults::
       evidence_ratio: 0.5          # after a kept refit, refit the rest of the round only with comparable evidence
       max_effects: 3               # effects added at most
       criterion: bic               # information criterion that must agree: bic | aic
+      min_criterion_drop: 10.0     # ... and fall by at least this ("very strong" evidence for BIC)
       min_validation_gain: 0.005   # validation weighted SSE must fall by this fraction
       stop_when_white: true        # after an effect is added, stop when the training residuals are white
       starts: {}                   # effect name -> {parameter: start value} for its refit
@@ -54,6 +55,11 @@ class DiagnoseConfig(BaseModel):
     )
     max_effects: int = Field(3, ge=1, description="effects added at most")
     criterion: Literal["bic", "aic"] = Field("bic", description="information criterion that must agree")
+    min_criterion_drop: float = Field(
+        10.0, ge=0,
+        description="the criterion must fall by at least this: 10 is 'very strong' evidence for BIC (Kass and "
+        "Raftery 1995); on the benchmark every right effect gains more than 100, the one wrong one 5",
+    )
     min_validation_gain: float = Field(
         0.005, ge=0, lt=1, description="relative decrease of the validation weighted SSE a kept effect must give"
     )

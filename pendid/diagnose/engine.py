@@ -19,7 +19,9 @@ One step, from the current rung of the ladder (first: the identified base model)
    that keeps none is followed by the next, up to ``max_refits``.
 4. A refitted candidate is *kept* when the weighted SSE of the validation
    runs falls by at least ``min_validation_gain`` (relative), the
-   information criterion (BIC, or AIC) falls, its refit did not fail, and
+   information criterion (BIC, or AIC) falls by at least
+   ``min_criterion_drop`` (10: "very strong" evidence on Kass and Raftery's
+   scale for BIC), its refit did not fail, and
    its parameters left their neutral values.  Of the kept, the one with
    the lowest criterion becomes the next rung.
 
@@ -181,6 +183,10 @@ def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -
             reasons.append(f"validation SSE falls by only {100 * gain:.2f} % (needs {100 * opts.min_validation_gain:g} %)")
     if not cand.delta_criterion < 0:
         reasons.append(f"{opts.criterion.upper()} rises by {cand.delta_criterion:.1f}")
+    elif not cand.delta_criterion <= -opts.min_criterion_drop:
+        reasons.append(
+            f"{opts.criterion.upper()} falls by only {-cand.delta_criterion:.1f} (needs {opts.min_criterion_drop:g})"
+        )
     if not reasons:
         cand.contribution = effect_contribution(ctx, fit, cand.name)
         if not (np.isfinite(cand.contribution) and cand.contribution >= opts.min_validation_gain):
