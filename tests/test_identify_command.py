@@ -98,3 +98,21 @@ def test_identify_refuses_no_free_parameter_and_existing_dir(experiment, tmp_pat
 def test_report_on_a_directory_without_result(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "no result.json" in capsys.readouterr().err
+
+
+def test_identify_split_run_reports_and_draws_each_run_once(experiment, tmp_path):
+    """``split``: the pieces are fitted from their own states; fits and figures are per recorded run."""
+    text = CONFIG.replace("outputs: {q: q}, initial_state: {q_dot: 0.0}}", "outputs: {q: q}, split: 1.0}")
+    experiment.write_text(text + "identify: {estimate_initial_state: [q, q_dot]}\n")
+    out = tmp_path / "split"
+    assert main(["identify", str(experiment), "--out", str(out)]) == 0
+    data = json.loads((out / "result.json").read_text())
+    # 4 s runs in 1 s pieces: 8 pieces, reported as the two runs
+    assert sorted(data["runs"]) == sorted(f"{r}@{t:g}" for r in "ab" for t in (0, 1, 2, 3))
+    assert set(data["fit"]["train"]) == {"a"} and set(data["fit"]["validation"]) == {"b"}
+    assert data["fit"]["validation"]["b"]["q"] > 95.0
+    figs = set(data["figures"])
+    assert {"fit_a.png", "fit_b.png", "residuals_a.png", "correlation_b.png"} <= figs
+    assert not any("@" in f for f in figs)
+    J = data["parameters"]["J"]
+    assert J["ci95"][0] <= TRUE_J <= J["ci95"][1]

@@ -64,6 +64,43 @@ def residual_tests(result, model, max_lag: int | None = None) -> dict:
     return out
 
 
+def _series_views(result) -> list:
+    """One view per recorded run: a split run's pieces (config ``split``) joined, with NaN rows between them.
+
+    Line plots show the gaps; the residual correlations are taken over the
+    pieces joined without them (consecutive in time).
+    """
+    from types import SimpleNamespace
+
+    groups: dict[str, list] = {}
+    for rf in result.runs:
+        groups.setdefault(rf.series or rf.name, []).append(rf)
+    views = []
+    for name, pieces in groups.items():
+        if len(pieces) == 1:
+            rf = pieces[0]
+            views.append(SimpleNamespace(name=rf.name, role=rf.role, t=rf.t, y=rf.y, y_sim=rf.y_sim, u=rf.u,
+                                         y_segments=rf.y_segments, diverged=rf.diverged, measured=rf.measured,
+                                         pieces=1))
+            continue
+
+        def join(attr, pieces=pieces):
+            parts = []
+            for k, r in enumerate(pieces):
+                a = getattr(r, attr)
+                if k:
+                    parts.append(np.full((1,) + a.shape[1:], np.nan))
+                parts.append(a)
+            return np.concatenate(parts)
+
+        views.append(SimpleNamespace(
+            name=name, role=pieces[0].role, t=join("t"), y=join("y"), y_sim=join("y_sim"), u=join("u"),
+            y_segments=None, diverged=any(r.diverged for r in pieces), measured=pieces[0].measured,
+            pieces=len(pieces),
+        ))
+    return views
+
+
 def _figures(result, model, tmp: Path) -> list[str]:
     from pendid import plotting
     from pendid.metrics import (
@@ -76,7 +113,7 @@ def _figures(result, model, tmp: Path) -> list[str]:
     names = model.output_names
     units = [s.unit for s in model.outputs]
     files: list[str] = []
-    for rf in result.runs:
+    for rf in _series_views(result):
         stem = _safe(rf.name)
         sims = {"simulated (identified)": rf.y_sim}
         if rf.y_segments is not None:
@@ -95,14 +132,16 @@ def _figures(result, model, tmp: Path) -> list[str]:
                                       [units[i] for i in measured], title=f"residuals: {rf.name} ({rf.role})")
         files.append(plotting.save(fig, tmp / f"residuals_{stem}.png").name)
         auto, cross, band, lags = {}, {}, 0.0, None
+        joined = np.isfinite(rf.t)  # a split run's pieces without the gap rows
+        resid, u = resid[joined], rf.u[joined]
         for i in measured:
             a = residual_autocorrelation(resid[:, i])
             auto[names[i]] = a.values
             band = a.band
             for j in range(model.nu):
-                if np.ptp(rf.u[:, j]) == 0:
+                if np.ptp(u[:, j]) == 0:
                     continue
-                c = residual_input_crosscorrelation(resid[:, i], rf.u[:, j])
+                c = residual_input_crosscorrelation(resid[:, i], u[:, j])
                 cross[f"{names[i]} x {model.input_names[j]}"] = c.values
                 lags = c.lags
         if lags is None:
@@ -110,7 +149,7 @@ def _figures(result, model, tmp: Path) -> list[str]:
         fig = plotting.plot_correlations(lags, auto, cross, band, title=f"residual tests: {rf.name} ({rf.role})")
         files.append(plotting.save(fig, tmp / f"correlation_{stem}.png").name)
         dt = float(rf.t[1] - rf.t[0])
-        if model.nu == 1 and looks_like_chirp(rf.u[:, 0], dt):
+        if rf.pieces == 1 and model.nu == 1 and looks_like_chirp(rf.u[:, 0], dt):
             check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
             band_f = check.band
             fig = plotting.plot_frequency_response(
