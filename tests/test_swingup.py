@@ -252,6 +252,104 @@ def test_cli_writes_trajectories_metrics_figures_and_animation(tmp_path, capsys)
     assert "exists" in capsys.readouterr().err
 
 
+def test_gauss_newton_residuals_are_the_cost():
+    """|r(w)|^2 is the NMPC's cost, angle terms (2 sin(e/2))^2 and the LQR terminal cost included."""
+    import casadi as ca
+
+    from pendid.nmpc import NMPC
+
+    model = get_model("furuta")
+    p = model.parameter_vector("srv02_seed002_identified")
+    nmpc = NMPC(model, p, dt=0.03, horizon=6, weights={"theta": 5, "alpha": 50, "theta_dot": 0.1, "alpha_dot": 0.05,
+                                                        "V": 2}, x_ref=[0] * 4, u_ref=[0], angles=["alpha"],
+                u_limits=[10], hessian="gauss-newton", solver="rti")
+    cost = ca.Function("J", [nmpc._nlp["x"], nmpc._nlp["p"]], [nmpc._nlp["f"]])
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        w = 2 * rng.normal(size=nmpc._nw)
+        params = np.concatenate([p, rng.normal(size=(nmpc.N + 1) * 4), rng.normal(size=nmpc.N)])
+        r = np.array(nmpc._residual(w, params)).ravel()
+        assert r @ r == pytest.approx(float(cost(w, params)), rel=1e-12)
+
+
+def test_rti_swings_up_the_double_pendulum_in_real_time(tmp_path):
+    """The shipped double-pendulum config: RTI tracking the offline plan on the full stiff plant (CVODES).
+
+    Measured on the 2-core machine (this session): success, swing-up time 4.01 s, peak |x| 0.407 m,
+    current at the +-8 A limit but not beyond, solve median 6-9 ms, p95 9-12 ms, max 12-16 ms
+    against the 50 ms period (IPOPT with exact Hessians before: median 227-292 ms, max 3.6-4.6 s).
+    """
+    raw = yaml.safe_load((CONFIGS / "swingup_double_pendulum_cart.yaml").read_text())
+    plan = raw["swingup"]["controllers"]["nmpc"]["plan"]
+    for key in ("guess", "reference"):
+        plan[key] = str(CONFIGS / plan[key])
+    raw["swingup"]["animation"] = False
+    path = tmp_path / "dp.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    res, m = _run(path, "nmpc")
+    assert m["success"], m
+    assert m["swingup_time"] == pytest.approx(4.01, abs=0.1)
+    assert m["constraints_respected"] and m["peak_positions"]["x"] == pytest.approx(0.407, abs=0.03)
+    current = res.x[:, get_model("double_pendulum_cart").state_index("i")]
+    assert np.max(np.abs(current)) == pytest.approx(8.0, abs=1e-6)  # the limit is used, and kept
+    assert m["plan_reference"]["max_gap"] < 1e-6  # the offline plan is consistent with the controller model
+    sv = m["solver"]
+    assert sv["statuses"] == {"RTI_Step": sv["solves"]} and sv["fallbacks"] == 0
+    assert sv["median"] < 0.5 * sv["period"] and sv["p95"] < sv["period"]
+
+
+def test_qube_identified_swings_up_inside_the_limit_time_spec(tmp_path):
+    """QUBE-Servo 2 with the values identified on the real rig: at most 0.1 s at 10 V (seed 002's spec).
+
+    Measured (this session): swing-up time 0.75 s, caught (0.3 rad) after 0.39 s, 0 s at the limit,
+    peak 9.64 V, |theta| 1.67 rad, solve median 4-5 ms against 24 ms.  On the maker's preset
+    (qube_servo2, Dp nine times the identified Bp) the same NMPC needed 2.2 s at the limit.
+    """
+    _, m = _run(_config(tmp_path, "swingup_furuta_qube.yaml", swingup={"duration": 2.0, "animation": False}), "nmpc")
+    assert m["success"], m
+    assert m["swingup_time"] == pytest.approx(0.75, abs=0.15)
+    assert m["limit_time_spec_met"] and m["time_at_input_limit"]["V"] <= 0.1
+    assert m["peak_input"]["V"] < 10.0 and m["peak_positions"]["theta"] < 2.0
+    assert m["solver"]["median"] < m["solver"]["period"]
+
+
+def test_offline_plan_tracked_as_the_plan_solved_at_run_time(tmp_path):
+    """scripts/plan_swingup.py writes the plan a config would solve at the start; tracking that file
+    (plan.reference) gives the same closed loop as planning at run time."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "plan_swingup.py"
+    online = _config(tmp_path, "swingup_furuta_qube.yaml", swingup={"duration": 2.0, "animation": False})
+    csv = tmp_path / "plan.csv"
+    done = subprocess.run([sys.executable, str(script), str(online), "--out", str(csv)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "Solve_Succeeded" in csv.read_text().splitlines()[3]
+    raw = yaml.safe_load(online.read_text())
+    raw["swingup"]["controllers"]["nmpc"]["plan"]["reference"] = str(csv)
+    offline = tmp_path / "offline.yaml"
+    offline.write_text(yaml.safe_dump(raw, sort_keys=False))
+    res_on, m_on = _run(online, "nmpc")
+    res_off, m_off = _run(offline, "nmpc")
+    assert m_on["planner"]["plans"] == 1 and "planner" not in m_off
+    assert m_off["plan_reference"]["max_gap"] < 1e-6
+    assert np.array_equal(res_off.u, res_on.u)  # the file holds the plan to the last bit (17 digits)
+    assert m_off["swingup_time"] == m_on["swingup_time"] is not None
+
+
+def test_plan_reference_shorter_than_the_plan_is_refused(tmp_path):
+    raw = yaml.safe_load((CONFIGS / "swingup_furuta_qube.yaml").read_text())
+    short = tmp_path / "short.csv"
+    short.write_text("t, theta, alpha, theta_dot, alpha_dot, V\n0, 0, 3.14, 0, 0, 0\n0.5, 0, 3.14, 0, 0, 0\n")
+    raw["swingup"]["controllers"]["nmpc"]["plan"]["reference"] = str(short)
+    path = tmp_path / "q.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    cfg = load_config(path)
+    sw = parse_swingup_config(cfg)
+    with pytest.raises(ConfigError, match=r"plan\.reference: .*ends at 0\.5 s, before the plan's duration 1\.2 s"):
+        run_controller(setup_swingup(cfg, sw), "nmpc")
+
+
 # ------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     "change, match",
@@ -270,6 +368,11 @@ def test_cli_writes_trajectories_metrics_figures_and_animation(tmp_path, capsys)
         ({"runs": [{"name": "mpc", "file": "a.csv", "inputs": {"V": "V"}, "outputs": {"alpha": "a"}}]},
          r"runs: run 'mpc' names no controller"),
         ({"energy_balance": {"type": "lqr"}}, r"an lqr balance needs K or lqr_q"),
+        ({"nmpc": {"solver": {"type": "rti"}}}, r"solver: .*type rti needs hessian gauss-newton"),
+        ({"nmpc": {"plan": {"duration": 1.2, "reference": "plan.csv", "replan": 0.3}}},
+         r"plan: .*a reference planned offline cannot be re-planned"),
+        ({"nmpc": {"plan": {"duration": 1.2, "input_limit": 12.0}}},
+         r"controllers\.nmpc\.plan\.input_limit: expected positive bounds within input_limit"),
     ],
 )
 def test_bad_swingup_keys_are_refused(tmp_path, change, match):

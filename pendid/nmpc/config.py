@@ -163,14 +163,26 @@ class BalanceConfig(_Strict):
 class SolverConfig(_Strict):
     """The NLP solver behind the NMPC (CasADi nlpsol)."""
 
-    type: Literal["ipopt", "sqp"] = Field("ipopt", description="interior point, or SQP (sqpmethod) with a QP solver")
-    qp_solver: Literal["qrqp", "osqp", "qpoases", "proxqp"] = Field("qrqp", description="sqp: the QP solver")
-    max_iter: int = Field(100, ge=1, description="iterations per step (1 with sqp: real-time iteration)")
+    type: Literal["ipopt", "sqp", "rti"] = Field(
+        "ipopt", description="interior point, SQP (sqpmethod) with a QP solver, or the real-time iteration "
+        "(Gauss-Newton SQP, max_iter full steps, one QP each; needs hessian gauss-newton)"
+    )
+    qp_solver: Literal["qrqp", "osqp", "qpoases", "proxqp"] = Field("qrqp", description="sqp, rti: the QP solver")
+    max_iter: int = Field(
+        100, ge=1, description="iterations per step (rti: Gauss-Newton steps, 1 for the real-time iteration)"
+    )
     first_max_iter: int = Field(1000, ge=1, description="iterations of the first solve (cold start)")
     tol: float = Field(1e-6, gt=0, description="convergence tolerance")
-    hessian: Literal["exact", "limited-memory"] = Field(
-        "exact", description="ipopt: exact Hessian (AD) or L-BFGS (cheaper iterations for an expensive model)"
+    hessian: Literal["exact", "limited-memory", "gauss-newton"] = Field(
+        "exact", description="exact Hessian (AD; sqp: convexified), L-BFGS (cheaper iterations for an expensive "
+        "model), or Gauss-Newton (2 J_r' J_r of the least-squares cost, no second derivatives)"
     )
+
+    @model_validator(mode="after")
+    def _rti_needs_gauss_newton(self):
+        if self.type == "rti" and self.hessian != "gauss-newton":
+            raise ValueError("type rti needs hessian gauss-newton (its QP's Hessian)")
+        return self
 
 
 class TerminalConfig(_Strict):
@@ -197,7 +209,9 @@ class PlanConfig(_Strict):
     duration: float = Field(gt=0, description="planning horizon, s (a whole number of NMPC intervals)")
     terminal_scale: float = Field(10.0, gt=0, description="factor on the planner's terminal cost")
     max_iter: int = Field(3000, ge=1, description="IPOPT iterations of the plan")
-    hessian: Literal["exact", "limited-memory"] = Field("exact", description="IPOPT's Hessian for the plan")
+    hessian: Literal["exact", "limited-memory", "gauss-newton"] = Field(
+        "exact", description="IPOPT's Hessian for the plan"
+    )
     guess: str | None = Field(
         None, description="CSV (t and the planned states and inputs by name, e.g. a trajectory this command wrote) "
         "to start the first plan from, relative to the config"
@@ -205,6 +219,23 @@ class PlanConfig(_Strict):
     replan: float | None = Field(
         None, gt=0, description="re-plan from the current state every this many s (a multiple of the NMPC's dt)"
     )
+    input_limit: float | list[float] | None = Field(
+        None, description="the plan's bound of each input (default swingup.input_limit): a plan inside the "
+        "actuator limit leaves the tracking NMPC room to correct"
+    )
+    constraint_margin: float | None = Field(
+        None, ge=0, description="the plan's state bounds tightened by this (default: the NMPC's constraint_margin)"
+    )
+    reference: str | None = Field(
+        None, description="CSV of a swing-up planned offline with this section's settings "
+        "(scripts/plan_swingup.py), relative to the config: tracked as it is, no planner is built at run time"
+    )
+
+    @model_validator(mode="after")
+    def _offline(self):
+        if self.reference is not None and self.replan is not None:
+            raise ValueError("replan needs a planner at run time; a reference planned offline cannot be re-planned")
+        return self
 
 
 class NMPCConfig(_Strict):
@@ -298,6 +329,11 @@ class SwingupConfig(_Strict):
         limits = self.input_limit if isinstance(self.input_limit, list) else [self.input_limit]
         if any(not (v > 0 and math.isfinite(v)) for v in limits):
             raise ValueError("input_limit: expected positive finite bounds")
+        plan = self.controllers.nmpc.plan if self.controllers.nmpc is not None else None
+        if plan is not None and plan.input_limit is not None:
+            inner = plan.input_limit if isinstance(plan.input_limit, list) else [plan.input_limit] * len(limits)
+            if len(inner) != len(limits) or any(not 0 < a <= b for a, b in zip(inner, limits)):
+                raise ValueError("controllers.nmpc.plan.input_limit: expected positive bounds within input_limit")
         if self.controllers.nmpc is not None and not _multiple(self.controllers.nmpc.dt, self.dt):
             raise ValueError(
                 f"controllers.nmpc.dt: expected a multiple of the plant's dt = {self.dt:g} s, "

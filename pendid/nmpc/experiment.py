@@ -7,6 +7,12 @@ values, ``parameters.*.value``), then the values of an identification
 ``swingup.controller_model.scale``.  The true plant is ``swingup.plant``
 (:func:`pendid.nmpc.plant.true_plant`).  Both controllers of a config run on
 the same plant, from the same initial state, with the same noise draws.
+
+A tracking NMPC's plan (``nmpc.plan``) is solved when the run starts, or,
+with ``plan.reference``, read from a CSV planned offline by
+``scripts/plan_swingup.py`` (:func:`build_planner`, :func:`write_plan`);
+its continuity gap under the NMPC's own step is reported
+(``plan_reference.max_gap``).
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -35,6 +42,10 @@ __all__ = [
     "SEED002_SWINGUP",
     "seed002_row",
     "read_trajectory_guess",
+    "read_plan_reference",
+    "build_planner",
+    "write_plan",
+    "reference_gap",
 ]
 
 
@@ -142,31 +153,141 @@ def _hanging_frequency(model: PlantModel, p: np.ndarray, start: str) -> float:
     return omega / (2 * math.pi) if omega > 1e-6 else 1.0
 
 
-def read_trajectory_guess(path, nmpc: NMPC) -> tuple[np.ndarray, np.ndarray]:
+def read_trajectory_guess(path, nmpc: NMPC, key: str = "guess") -> tuple[np.ndarray, np.ndarray]:
     """States and inputs of a trajectory CSV at ``nmpc``'s nodes (linear interpolation, ends held).
 
+    ``nmpc`` is an :class:`NMPC` or anything with its ``N``, ``dt``, ``dyn.names``
+    and ``model.input_names``.  A ``reference`` must reach the last node.
+
     The CSV has a header line with ``t`` and the planned states and inputs by name
-    (``#`` lines skipped), as the trajectories ``pendid swingup`` writes.
+    (``#`` lines skipped), as the trajectories ``pendid swingup`` writes.  ``key``
+    names the config key in error messages (``guess`` or ``reference``).
     """
-    where = str(path)
+    where = f"swingup.controllers.nmpc.plan.{key}: {path}"
     try:
         lines = [ln for ln in open(path).read().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
         header = [h.strip() for h in lines[0].split(",")]
         table = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]], dtype=float)
     except (OSError, ValueError, IndexError) as exc:
-        raise ConfigError(f"swingup.controllers.nmpc.plan.guess: {where}: cannot read the trajectory ({exc})") from None
+        raise ConfigError(f"{where}: cannot read the trajectory ({exc})") from None
     names = nmpc.dyn.names + nmpc.model.input_names
     missing = [n for n in ["t", *names] if n not in header]
     if missing:
-        raise ConfigError(
-            f"swingup.controllers.nmpc.plan.guess: {where}: column(s) {', '.join(missing)} missing (have: {', '.join(header)})"
-        )
+        raise ConfigError(f"{where}: column(s) {', '.join(missing)} missing (have: {', '.join(header)})")
     t = table[:, header.index("t")]
     nodes = np.arange(nmpc.N + 1) * nmpc.dt
+    if key == "reference" and t[-1] < nodes[-1] - 1e-9:
+        raise ConfigError(f"{where}: ends at {t[-1]:g} s, before the plan's duration {nodes[-1]:g} s")
     col = {n: np.interp(nodes, t, table[:, header.index(n)]) for n in names}
     X = np.stack([col[n] for n in nmpc.dyn.names], axis=1)
     U = np.stack([col[n][:-1] for n in nmpc.model.input_names], axis=1)
     return X, U
+
+
+def _nmpc_settings(s: SwingupSetup, nc) -> dict:
+    """The NMPC keywords the tracking NMPC and its planner share."""
+    sw = s.sw
+    guess = nc.initial_guess
+    return dict(
+        dt=nc.dt,
+        substeps=nc.substeps,
+        weights=nc.weights,
+        x_ref=s.x_ref,
+        u_ref=s.u_ref,
+        angles=sw.angles,
+        u_limits=s.u_limits,
+        state_bounds=sw.state_bounds,
+        terminal=nc.terminal.type,
+        terminal_weights=nc.terminal.weights,
+        fast_states=sw.controller_model.fast_states,
+        qp_solver=nc.solver.qp_solver,
+        tol=nc.solver.tol,
+        constraint_margin=nc.constraint_margin,
+        guess=guess.type,
+        guess_amplitude=guess.amplitude,
+        guess_frequency=guess.frequency or _hanging_frequency(s.model, s.p, sw.start),
+        energy_weight=nc.energy_weight,
+    )
+
+
+def _plan_intervals(nc) -> int:
+    intervals = int(round(nc.plan.duration / nc.dt))
+    if intervals < nc.horizon:
+        raise ConfigError(
+            f"swingup.controllers.nmpc.plan.duration: expected at least the horizon "
+            f"({nc.horizon * nc.dt:g} s), found {nc.plan.duration:g}"
+        )
+    return intervals
+
+
+def build_planner(s: SwingupSetup, nc=None) -> NMPC:
+    """The long-horizon problem of ``nmpc.plan`` (IPOPT, the plan's Hessian and iterations)."""
+    nc = nc or s.sw.controllers.nmpc
+    if nc is None or nc.plan is None:
+        raise ConfigError("swingup.controllers.nmpc.plan: not in the config")
+    settings = _nmpc_settings(s, nc)
+    if nc.plan.input_limit is not None:
+        limit = nc.plan.input_limit
+        settings["u_limits"] = list(limit) if isinstance(limit, list) else [float(limit)] * s.model.nu
+    if nc.plan.constraint_margin is not None:
+        settings["constraint_margin"] = nc.plan.constraint_margin
+    return NMPC(
+        s.model,
+        s.p,
+        horizon=_plan_intervals(nc),
+        terminal_scale=nc.plan.terminal_scale,
+        solver="ipopt",
+        max_iter=nc.plan.max_iter,
+        first_max_iter=nc.plan.max_iter,
+        hessian=nc.plan.hessian,
+        **settings,
+    )
+
+
+@dataclass(frozen=True)
+class _Nodes:
+    """What :func:`read_trajectory_guess` needs of an NMPC: its nodes and names."""
+
+    N: int
+    dt: float
+    dyn: object
+    model: PlantModel
+
+
+def read_plan_reference(s: SwingupSetup, nc=None) -> tuple[np.ndarray, np.ndarray]:
+    """The offline plan ``nmpc.plan.reference`` at the plan's nodes (reduced states, inputs)."""
+    from pendid.nmpc.ocp import ReducedDynamics
+
+    nc = nc or s.sw.controllers.nmpc
+    dyn = ReducedDynamics(s.model, s.sw.controller_model.fast_states)
+    nodes = _Nodes(_plan_intervals(nc), nc.dt, dyn, s.model)
+    return read_trajectory_guess(s.cfg.resolve(nc.plan.reference), nodes, key="reference")
+
+
+def write_plan(path, s: SwingupSetup, X: np.ndarray, U: np.ndarray, comments: Sequence[str] = ()) -> None:
+    """Write a plan (reduced states ``X`` at its N + 1 nodes, inputs ``U`` over its N intervals) as a CSV.
+
+    The columns are ``t``, the NMPC's states and the inputs, which
+    :func:`read_trajectory_guess` reads back; the last row's inputs (no interval
+    follows) are the target's.  ``comments`` become ``#`` lines at the top.
+    """
+    from pendid.nmpc.ocp import ReducedDynamics
+
+    nc = s.sw.controllers.nmpc
+    dyn = ReducedDynamics(s.model, s.sw.controller_model.fast_states)
+    X = np.asarray(X, dtype=float)
+    U = np.vstack([np.asarray(U, dtype=float), s.u_ref[None, :]])
+    t = np.arange(X.shape[0]) * nc.dt
+    header = ", ".join(["t", *dyn.names, *s.model.input_names])
+    lines = [f"# {c}" for c in comments] + [header]
+    lines += [", ".join(f"{v:.17g}" for v in row) for row in np.hstack([t[:, None], X, U])]  # exact round trip
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def reference_gap(nmpc: NMPC, X: np.ndarray, U: np.ndarray) -> float:
+    """Largest continuity gap ``|F(x_k, u_k) - x_{k+1}|`` of a plan under the NMPC's own step ``F``."""
+    gaps = [np.max(np.abs(np.array(nmpc.F(X[k], U[k], nmpc.p)).ravel() - X[k + 1])) for k in range(U.shape[0])]
+    return float(max(gaps)) if gaps else 0.0
 
 
 def build_controller(s: SwingupSetup, name: str) -> SwingupController:
@@ -178,27 +299,6 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     fast = sw.controller_model.fast_states
     if name == "nmpc":
         nc = section
-        guess = nc.initial_guess
-        common = dict(
-            dt=nc.dt,
-            substeps=nc.substeps,
-            weights=nc.weights,
-            x_ref=s.x_ref,
-            u_ref=s.u_ref,
-            angles=sw.angles,
-            u_limits=s.u_limits,
-            state_bounds=sw.state_bounds,
-            terminal=nc.terminal.type,
-            terminal_weights=nc.terminal.weights,
-            fast_states=fast,
-            qp_solver=nc.solver.qp_solver,
-            tol=nc.solver.tol,
-            constraint_margin=nc.constraint_margin,
-            guess=guess.type,
-            guess_amplitude=guess.amplitude,
-            guess_frequency=guess.frequency or _hanging_frequency(s.model, s.p, sw.start),
-            energy_weight=nc.energy_weight,
-        )
         nmpc = NMPC(
             s.model,
             s.p,
@@ -208,34 +308,21 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
             max_iter=nc.solver.max_iter,
             first_max_iter=nc.solver.first_max_iter,
             hessian=nc.solver.hessian,
-            **common,
+            **_nmpc_settings(s, nc),
         )
         planner = None
-        if nc.plan is not None:
-            intervals = int(round(nc.plan.duration / nc.dt))
-            if intervals < nc.horizon:
-                raise ConfigError(
-                    f"swingup.controllers.nmpc.plan.duration: expected at least the horizon "
-                    f"({nc.horizon * nc.dt:g} s), found {nc.plan.duration:g}"
-                )
-            planner = NMPC(
-                s.model,
-                s.p,
-                horizon=intervals,
-                terminal_scale=nc.plan.terminal_scale,
-                solver="ipopt",
-                max_iter=nc.plan.max_iter,
-                first_max_iter=nc.plan.max_iter,
-                hessian=nc.plan.hessian,
-                **common,
-            )
-        replan = None
+        reference = None
         plan_guess = None
-        if nc.plan is not None and nc.plan.replan is not None:
-            replan = max(1, int(round(nc.plan.replan / nc.dt)))
-        if nc.plan is not None and nc.plan.guess is not None:
-            plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
-        swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess)
+        replan = None
+        if nc.plan is not None and nc.plan.reference is not None:
+            reference = read_plan_reference(s, nc)
+        elif nc.plan is not None:
+            planner = build_planner(s, nc)
+            if nc.plan.guess is not None:
+                plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
+            if nc.plan.replan is not None:
+                replan = max(1, int(round(nc.plan.replan / nc.dt)))
+        swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference)
     else:
         swing = EnergySwingup(
             s.model,
@@ -292,6 +379,14 @@ def run_controller(s: SwingupSetup, name: str, *, controller: SwingupController 
         catch_angle=sw.catch_angle,
         plans=res.plans,
     )
+    reference = getattr(controller.swing, "reference", None)
+    if reference is not None:
+        nc = sw.controllers.nmpc
+        metrics["plan_reference"] = {
+            "file": nc.plan.reference,
+            "duration": nc.plan.duration,
+            "max_gap": reference_gap(controller.swing.nmpc, *reference),
+        }
     return res, metrics
 
 

@@ -44,14 +44,24 @@ Warm start: the last solution shifted by one interval (the last input held,
 the last state propagated), primal and dual.  The first solve (cold) starts
 from a rollout of a sine input at the hanging pendulum's frequency, or of
 energy pumping, which breaks the symmetry of the hanging rest state (a
-stationary point of the problem), and always uses IPOPT.
+stationary point of the problem), and uses IPOPT; a cold solve given a guess
+(the plan a tracking NMPC follows) starts from it with the configured solver
+when that is SQP or RTI.  Solvers are built when first needed.
 
-Solvers: IPOPT (interior point, exact Hessian by default), or SQP
+Solvers: IPOPT (interior point, exact Hessian by default), SQP
 (``sqpmethod``) with a QP solver (``qrqp``, ``osqp``, ``qpoases``,
 ``proxqp``), exact Hessian convexified block by block (``eigen-clip``:
 regularising the whole Hessian instead made it take 20 and more
-iterations per step on the Furuta problem), and ``max_iter = 1`` for a
-real-time iteration.
+iterations per step on the Furuta problem), or the real-time iteration
+(:class:`RealTimeIteration`: Gauss-Newton, full steps, one QP and one
+Jacobian per iteration, the iterate applied whether converged or not).
+
+Hessians: exact (AD), limited-memory (L-BFGS), or Gauss-Newton.  The cost is
+a sum of squares, ``J = |r(w)|^2`` (``2 (1 - cos e) = (2 sin(e / 2))^2``, the
+LQR terminal cost ``|diag(sqrt(lambda)) V' e_s|^2`` from ``P = V diag(lambda) V'``),
+so ``2 J_r' J_r`` approximates the Lagrangian's Hessian without second
+derivatives of the dynamics; for the double pendulum's RK4 step with 40
+substeps those cost 2.5 ms per interval, its Jacobian 1 ms.
 """
 
 from __future__ import annotations
@@ -67,7 +77,7 @@ import scipy.linalg
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
-__all__ = ["ReducedDynamics", "NMPC", "NMPCStep", "wrap_angle"]
+__all__ = ["ReducedDynamics", "NMPC", "NMPCStep", "RealTimeIteration", "wrap_angle"]
 
 
 def wrap_angle(a):
@@ -156,6 +166,94 @@ class ReducedDynamics:
         return np.array(A, dtype=float), np.array(B, dtype=float)
 
 
+def _qp_options(qp_solver: str) -> dict:
+    """Quiet options of a CasADi QP solver (``conic``)."""
+    opts: dict = {"error_on_fail": False}
+    if qp_solver == "qrqp":
+        opts.update({"print_iter": False, "print_header": False})
+    elif qp_solver == "osqp":
+        opts.update({"osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}})
+    elif qp_solver == "qpoases":
+        opts.update({"printLevel": "none"})
+    return opts
+
+
+class RealTimeIteration:
+    """Gauss-Newton SQP with full steps: the real-time iteration of Diehl et al. (2002, 2005).
+
+    Each iteration linearises the continuity constraints ``g(w) = 0`` and the
+    least-squares residuals ``r(w)`` of the cost (``J = |r|^2``) at the current
+    iterate and solves one sparse QP::
+
+        min_d  d' J_r' J_r d + 2 r' J_r d    s.t.  g + J_g d = 0,  lbx - w <= d <= ubx - w
+
+    then ``w <- w + d`` (no line search) and the QP's multipliers become the
+    NLP's.  One iteration from the shifted previous solution is the
+    real-time iteration proper: the problem is never solved to convergence,
+    the iterate follows the moving optimum from step to step.  The iterate is
+    always returned (``success`` means the QP was solved); one Jacobian
+    evaluation per iteration, where ``sqpmethod`` evaluates it again at the
+    new point for its convergence test.
+
+    Called like a CasADi ``nlpsol`` (``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0``;
+    ``lbg = ubg = 0``) and with its ``stats()``.
+    """
+
+    def __init__(self, nlp: dict, residual: ca.Function, qp_solver: str, qp_options: dict, max_iter: int = 1):
+        w, p = nlp["x"], nlp["p"]
+        g = nlp["g"]
+        R = residual(w, p)
+        JR = ca.jacobian(R, w)
+        H = 2.0 * ca.mtimes(JR.T, JR)
+        grad = 2.0 * ca.mtimes(JR.T, R)
+        Jg = ca.jacobian(g, w)
+        self._lin = ca.Function("rti_linearisation", [w, p], [H, grad, g, Jg])
+        self._qp = ca.conic("rti_qp", qp_solver, {"h": H.sparsity(), "a": Jg.sparsity()}, qp_options)
+        self.max_iter = int(max_iter)
+        self._stats: dict = {}
+
+    def stats(self) -> dict:
+        return dict(self._stats)
+
+    def __call__(self, *, x0, p, lbx, ubx, lbg=0.0, ubg=0.0, lam_x0=None, lam_g0=None) -> dict:
+        w = np.asarray(x0, dtype=float).copy()
+        lbx = np.asarray(lbx, dtype=float)
+        ubx = np.asarray(ubx, dtype=float)
+        lam_x = np.zeros(w.size) if lam_x0 is None else np.asarray(lam_x0, dtype=float)
+        lam_g = None if lam_g0 is None else np.asarray(lam_g0, dtype=float)
+        ok = True
+        status = "RTI_Step"
+        for _ in range(self.max_iter):
+            H, grad, g, Jg = self._lin(w, p)
+            g = np.array(g, dtype=float).ravel()
+            if not (np.all(np.isfinite(g)) and np.all(np.isfinite(np.array(grad)))
+                    and np.all(np.isfinite(Jg.nonzeros())) and np.all(np.isfinite(H.nonzeros()))):
+                ok = False
+                status = "RTI_Nonfinite"
+                break
+            args = dict(h=H, g=grad, a=Jg, lba=-g, uba=-g, lbx=lbx - w, ubx=ubx - w, x0=np.zeros(w.size),
+                        lam_x0=lam_x)
+            if lam_g is not None:
+                args["lam_a0"] = lam_g
+            sol = self._qp(**args)
+            ok = bool(self._qp.stats().get("success", False))
+            d = np.array(sol["x"], dtype=float).ravel()
+            if not np.all(np.isfinite(d)):
+                ok = False
+                status = "RTI_QP_Failed"
+                break
+            w = w + d
+            lam_x = np.array(sol["lam_x"], dtype=float).ravel()
+            lam_g = np.array(sol["lam_a"], dtype=float).ravel()
+            if not ok:
+                status = "RTI_QP_Failed"
+                break
+        self._stats = {"return_status": status, "success": ok, "iter_count": self.max_iter}
+        if lam_g is None:
+            lam_g = np.zeros(int(self._lin.size1_out(2)))
+        return {"x": w, "lam_x": lam_x, "lam_g": lam_g}
+
+
 @dataclass(frozen=True)
 class NMPCStep:
     """One NMPC solve.
@@ -213,18 +311,19 @@ class NMPC:
         State name -> ``(lower, upper)``, hard on nodes ``1..N``.
     substeps : int
         Integrator steps per interval.
-    hessian : {"exact", "limited-memory"}
-        IPOPT's Hessian: exact (AD), or L-BFGS (cheaper iterations for an
-        expensive model, more of them).
+    hessian : {"exact", "limited-memory", "gauss-newton"}
+        Exact (AD), L-BFGS (cheaper iterations for an expensive model, more
+        of them), or Gauss-Newton of the least-squares cost (no second
+        derivatives; required by ``rti``).
     terminal : {"lqr", "weights", "none"}
     terminal_scale : float
     terminal_weights : dict
         For ``terminal="weights"``: state -> weight.
     fast_states : sequence of str
         Quasi-steady states (see :class:`ReducedDynamics`).
-    solver : {"ipopt", "sqp"}
+    solver : {"ipopt", "sqp", "rti"}
     qp_solver : str
-        QP solver of ``sqp`` (``qrqp``, ``osqp``, ``qpoases``, ``proxqp``).
+        QP solver of ``sqp`` and ``rti`` (``qrqp``, ``osqp``, ``qpoases``, ``proxqp``).
     max_iter, first_max_iter : int
         Iterations per warm-started solve and for the cold first solve.
     tol : float
@@ -318,11 +417,21 @@ class NMPC:
             periodic = 2.0 * (1.0 - ca.cos(e))
             return ca.dot(ca.DM(w), ang * periodic + (1 - ang) * e**2)
 
+        def err_residual(x, xr, w):
+            # err_cost = |err_residual|^2: 2 (1 - cos e) = (2 sin(e / 2))^2
+            e = x - xr
+            return ca.sqrt(ca.DM(w)) * (ang * 2.0 * ca.sin(e / 2.0) + (1 - ang) * e)
+
         energy_cost = self._energy_cost(energy_weight, P)
+        energy_residual = self._energy_residual(energy_weight, P)
         J = 0
         g = []
+        res = []  # least-squares residuals: J = |res|^2 (the Gauss-Newton Hessian's)
         for k in range(self.N):
             J += self.dt * (err_cost(X[k], XR[k], q) + ca.dot(ca.DM(r), (U[k] - UR[k]) ** 2) + energy_cost(X[k]))
+            res += [np.sqrt(self.dt) * err_residual(X[k], XR[k], q),
+                    np.sqrt(self.dt) * ca.sqrt(ca.DM(r)) * (U[k] - UR[k]),
+                    np.sqrt(self.dt) * energy_residual(X[k])]
             g.append(self.F(X[k], U[k], P) - X[k + 1])
         self.P_terminal = None
         if terminal == "lqr":
@@ -331,9 +440,14 @@ class NMPC:
             e = X[self.N] - XR[self.N]
             es = ang * ca.sin(e) + (1 - ang) * e
             J += terminal_scale * (ca.mtimes([es.T, ca.DM(Pt), es]) + ca.dot(ang * ca.DM(np.diag(Pt)), (1 - ca.cos(e)) ** 2))
+            lam, vec = np.linalg.eigh(Pt)  # e' P e = |diag(sqrt(lam)) V' e|^2
+            root = np.diag(np.sqrt(np.maximum(lam, 0.0))) @ vec.T
+            res += [np.sqrt(terminal_scale) * ca.mtimes(ca.DM(root), es),
+                    np.sqrt(terminal_scale) * ang * ca.sqrt(ca.DM(np.diag(Pt))) * (1 - ca.cos(e))]
         elif terminal == "weights":
             tw = np.array([float((terminal_weights or {}).get(n, 0.0)) for n in names])
             J += terminal_scale * err_cost(X[self.N], XR[self.N], tw)
+            res.append(np.sqrt(terminal_scale) * err_residual(X[self.N], XR[self.N], tw))
         elif terminal != "none":
             raise ConfigError(f"nmpc.terminal.type: expected lqr, weights or none, found {terminal!r}")
         w = []
@@ -344,8 +458,33 @@ class NMPC:
         nlp = {"x": ca.vertcat(*w), "f": J, "g": ca.vertcat(*g), "p": params}
         self._nw = nlp["x"].shape[0]
         self._ng = nlp["g"].shape[0]
-        self._cold = self._make_solver(nlp, "ipopt", qp_solver, first_max_iter, tol, warm=False)
-        self._warm = self._make_solver(nlp, solver, qp_solver, max_iter, tol, warm=True)
+        R = ca.vertcat(*res)
+        self._residual = ca.Function("residuals", [nlp["x"], params], [R])
+        self._gn_hessian = None
+        if hessian == "gauss-newton":
+            # Hessian of the Lagrangian without second derivatives: 2 lam_f J_R' J_R (constraint
+            # curvature dropped); positive semidefinite, so no convexification is needed
+            lam_f = ca.SX.sym("lam_f")
+            lam_g = ca.SX.sym("lam_g", self._ng)
+            JR = ca.jacobian(R, nlp["x"])
+            H = 2.0 * lam_f * ca.mtimes(JR.T, JR)
+            # sqpmethod takes the whole symmetric matrix, IPOPT its upper triangle
+            self._gn_hessian = {
+                kind: ca.Function("nlp_hess_l", [nlp["x"], params, lam_f, lam_g], [h],
+                                  ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+                for kind, h in (("sqp", H), ("ipopt", ca.triu(H)))
+            }
+        elif hessian not in ("exact", "limited-memory"):
+            raise ConfigError(f"nmpc.solver.hessian: expected exact, limited-memory or gauss-newton, found {hessian!r}")
+        if solver not in ("ipopt", "sqp", "rti"):
+            raise ConfigError(f"nmpc.solver.type: expected ipopt, sqp or rti, found {solver!r}")
+        if solver == "rti" and self._gn_hessian is None:
+            raise ConfigError("nmpc.solver: type rti needs hessian gauss-newton")
+        # solvers are built when first needed: a tracking SQP/RTI may never solve cold, a plan never warm
+        self._solvers: dict = {}
+        self._solver_args = {"cold": ("ipopt", qp_solver, first_max_iter, tol, False),
+                             "warm": (solver, qp_solver, max_iter, tol, True)}
+        self._nlp = nlp
         self._g_fun = ca.Function("g", [nlp["x"], params], [nlp["g"]])
         self.reset()
 
@@ -362,6 +501,15 @@ class NMPC:
         E_ref = float(E(self.x_ref_full, self.p))
         scale = abs(E_ref) if abs(E_ref) > 0 else 1.0
         return lambda x: weight * ((E(x, P) - E_ref) / scale) ** 2
+
+    def _energy_residual(self, weight: float, P: ca.SX):
+        """``sqrt(w) (E(x) - E_ref) / E_ref``, whose square is :meth:`_energy_cost`'s term."""
+        if weight == 0.0:
+            return lambda x: ca.SX(0, 1)
+        E = self.model.energy_function
+        E_ref = float(E(self.x_ref_full, self.p))
+        scale = abs(E_ref) if abs(E_ref) > 0 else 1.0
+        return lambda x: np.sqrt(weight) * (E(x, P) - E_ref) / scale
 
     def _riccati(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         """``P`` of the discrete LQR at the target with weights ``dt q``, ``dt r``."""
@@ -383,21 +531,22 @@ class NMPC:
 
     def _make_solver(self, nlp: dict, kind: str, qp_solver: str, max_iter: int, tol: float, *, warm: bool):
         if kind == "ipopt":
+            gn = self._gn_hessian is not None
             ipopt = {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": tol, "acceptable_tol": 1e-4,
-                     "hessian_approximation": self.hessian}
+                     "hessian_approximation": "exact" if gn else self.hessian}
             if warm:
                 ipopt.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
                               "warm_start_mult_bound_push": 1e-6})
             opts = {"expand": True, "print_time": False, "ipopt": ipopt}
+            if gn:
+                opts["hess_lag"] = self._gn_hessian["ipopt"]
             return ca.nlpsol("nmpc_ipopt", "ipopt", nlp, opts)
+        if kind == "rti":
+            if self._gn_hessian is None:
+                raise ConfigError("nmpc.solver: type rti needs hessian gauss-newton")
+            return RealTimeIteration(nlp, self._residual, qp_solver, _qp_options(qp_solver), max_iter)
         if kind == "sqp":
-            qp_opts: dict = {"error_on_fail": False}
-            if qp_solver == "qrqp":
-                qp_opts.update({"print_iter": False, "print_header": False})
-            elif qp_solver == "osqp":
-                qp_opts.update({"osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}})
-            elif qp_solver == "qpoases":
-                qp_opts.update({"printLevel": "none"})
+            qp_opts = _qp_options(qp_solver)
             opts = {
                 "expand": True,
                 "print_time": False,
@@ -409,13 +558,34 @@ class NMPC:
                 "print_header": False,
                 "print_iteration": False,
                 "print_status": False,
-                "convexify_strategy": "eigen-clip",
                 "error_on_fail": False,
             }
+            if self._gn_hessian is not None:
+                opts["hess_lag"] = self._gn_hessian["sqp"]
+            elif self.hessian == "limited-memory":
+                opts["hessian_approximation"] = "limited-memory"
+            else:
+                opts["convexify_strategy"] = "eigen-clip"
             if int(max_iter) == 1:
                 opts["max_iter_ls"] = 0
             return ca.nlpsol("nmpc_sqp", "sqpmethod", nlp, opts)
-        raise ConfigError(f"nmpc.solver.type: expected ipopt or sqp, found {kind!r}")
+        raise ConfigError(f"nmpc.solver.type: expected ipopt, sqp or rti, found {kind!r}")
+
+    def _solver(self, which: str):
+        if which not in self._solvers:
+            kind, qp_solver, max_iter, tol, warm = self._solver_args[which]
+            self._solvers[which] = self._make_solver(self._nlp, kind, qp_solver, max_iter, tol, warm=warm)
+        return self._solvers[which]
+
+    @property
+    def _cold(self):
+        """IPOPT for cold solves."""
+        return self._solver("cold")
+
+    @property
+    def _warm(self):
+        """The configured solver for warm-started solves."""
+        return self._solver("warm")
 
     # ------------------------------------------------------------ packing
     def _pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -540,7 +710,8 @@ class NMPC:
             Xg, Ug = self.initial_guess(x0) if guess is None else guess
             w0 = self._pack(Xg, Ug)
             args = {}
-            solver = self._cold
+            # a given guess (the plan a tracking NMPC follows) is a good start for SQP too
+            solver = self._warm if (guess is not None and self.solver_name in ("sqp", "rti")) else self._cold
         else:
             w0 = self._w.copy()
             w0[: self.nx] = x0

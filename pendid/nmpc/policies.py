@@ -89,6 +89,9 @@ class NMPCPolicy:
     plan_guess : (X, U), optional
         Starting point of the first plan (planner nodes), instead of the
         planner's own cold guess.
+    reference : (X, U), optional
+        A swing-up planned offline (NMPC nodes), tracked instead of a plan
+        solved at the start (no ``planner``).
     """
 
     name = "nmpc"
@@ -100,8 +103,12 @@ class NMPCPolicy:
         planner: NMPC | None = None,
         replan_every: int | None = None,
         plan_guess: tuple[np.ndarray, np.ndarray] | None = None,
+        reference: tuple[np.ndarray, np.ndarray] | None = None,
     ):
+        if planner is not None and reference is not None:
+            raise ValueError("NMPCPolicy: a planner or an offline reference, not both")
         self.nmpc = nmpc
+        self.reference = reference
         self.planner = planner
         self.replan_every = replan_every
         self.plan_guess = plan_guess
@@ -117,7 +124,7 @@ class NMPCPolicy:
         self._k0: int | None = None
         self._u = np.zeros(self.nmpc.nu)
         self.plan = None
-        self.guide = None
+        self.guide = self.reference
         self._j0 = 0
 
     def _replan(self, t: float, x: np.ndarray) -> None:
