@@ -72,6 +72,7 @@ def _summary(m: dict) -> dict:
         "failures": sv.get("failures"),
         "plan_first": (m.get("planner") or {}).get("first"),
         "plan_max": (m.get("planner") or {}).get("max"),
+        "state_extremes": m["state_extremes"],
     }
 
 

@@ -1,0 +1,76 @@
+"""Plan a swing-up offline: the planner of a config's ``nmpc.plan`` section, solved once, written as a CSV.
+
+A tracking NMPC whose ``plan:`` names a ``reference:`` file follows that plan instead of solving
+one when the run starts (for a rig whose plan takes minutes: the double pendulum on a cart).
+This script makes the file: it builds the planner exactly as ``pendid swingup`` would (the
+section's ``duration``, ``hessian``, ``max_iter``, ``terminal_scale``, ``input_limit``,
+``constraint_margin``, the NMPC's weights, step and bounds, the controller model), solves it
+from the config's initial state, starting from ``plan.guess`` (or ``--guess``), and writes the
+states and inputs at the plan's nodes with the solver's status in ``#`` lines.
+
+Usage::
+
+    python scripts/plan_swingup.py configs/swingup_double_pendulum_cart.yaml [--out FILE] [--guess CSV]
+
+Without ``--out`` the file is the config's ``plan.reference``.  Exits 1 (writing nothing) when
+IPOPT does not converge, unless ``--keep-unconverged``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from pendid.config import load_config
+from pendid.nmpc import parse_swingup_config, setup_swingup
+from pendid.nmpc.experiment import build_planner, read_trajectory_guess, reference_gap, write_plan
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("config")
+    parser.add_argument("--out", help="CSV to write (default: the config's plan.reference)")
+    parser.add_argument("--guess", help="CSV to start from (default: the config's plan.guess)")
+    parser.add_argument("--keep-unconverged", action="store_true", help="write the last iterate even if not converged")
+    args = parser.parse_args(argv)
+    cfg = load_config(args.config)
+    sw = parse_swingup_config(cfg)
+    nc = sw.controllers.nmpc
+    if nc is None or nc.plan is None:
+        print(f"{args.config}: no swingup.controllers.nmpc.plan section", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else (cfg.resolve(nc.plan.reference) if nc.plan.reference else None)
+    if out is None:
+        print(f"{args.config}: give --out (the plan section names no reference file)", file=sys.stderr)
+        return 2
+    setup = setup_swingup(cfg, sw)
+    t0 = time.perf_counter()
+    planner = build_planner(setup, nc)
+    guess_path = args.guess or (str(cfg.resolve(nc.plan.guess)) if nc.plan.guess else None)
+    guess = read_trajectory_guess(guess_path, planner) if guess_path else None
+    step = planner.solve(setup.x0, guess=guess)
+    total = time.perf_counter() - t0
+    gap = reference_gap(planner, step.X, step.U)
+    print(f"plan: {step.status}, {step.iterations} iterations, IPOPT {step.solve_time:.1f} s ({total:.1f} s with "
+          f"building the problem), largest continuity gap {gap:.2e}")
+    if not step.success and not args.keep_unconverged:
+        print("not converged: nothing written (--keep-unconverged writes the last iterate)", file=sys.stderr)
+        return 1
+    limits = ", ".join(f"{v:g}" for v in planner.u_limits)
+    margin = nc.plan.constraint_margin if nc.plan.constraint_margin is not None else nc.constraint_margin
+    comments = [
+        f"{cfg.model} swing-up planned offline by scripts/plan_swingup.py {Path(args.config).name}",
+        f"planner: IPOPT, hessian {nc.plan.hessian}, {planner.N} intervals of {nc.dt:g} s, {nc.substeps} RK4 steps each, "
+        f"input bound {limits}, state margin {margin:g}",
+        f"start: {Path(guess_path).name if guess_path else 'the planner own cold guess'}",
+        f"result: {step.status} after {step.iterations} iterations ({step.solve_time:.0f} s); largest continuity gap {gap:.1e}",
+    ]
+    write_plan(out, setup, step.X, step.U, comments)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
