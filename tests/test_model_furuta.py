@@ -19,7 +19,7 @@ from pendid.linear import linearize, lqr, place_poles
 from pendid.models.furuta import GRAVITY, QUBE_SERVO2
 from pendid.simulate import simulate
 
-PRESETS = ["srv02_seed003", "srv02_seed002_nominal", "srv02_seed002_identified", "qube_servo2"]
+PRESETS = ["srv02_seed003", "srv02_seed002_nominal", "srv02_seed002_identified", "qube_servo2", "qube_servo2_identified"]
 
 # seed 003 Part IV section 1.1 (downward position), state [theta, alpha, theta_dot, alpha_dot]
 A_DOWN_003 = [

@@ -97,6 +97,14 @@ Presets
     ``m_r L_r^2 / 3``): with the larger value the PD balance loop recorded in
     ``../shared/data/qube_servo2_closed_loop`` is unstable in the model, with
     Quanser's it is stable, as the real loop was.
+``qube_servo2_identified``
+    ``qube_servo2`` with the values identified on the real QUBE's recordings
+    (``configs/identify_qube_servo2.yaml`` on
+    ``../shared/data/qube_servo2_closed_loop``, ``k_m`` and ``k_t`` fixed at the
+    maker's 0.042): ``R_m = 7.80 +- 0.12 ohm``, ``J_arm = 1.239e-4 +- 2.6e-6``,
+    ``J_p = 2.927e-5 +- 1.9e-7 kg m^2``, ``B_p = 5.65e-5 +- 3.9e-6 N m s/rad``
+    (a tenth of the maker's ``D_p``), ``B_r = 0`` (at its bound; the back-e.m.f.
+    damping ``k_m^2 / R_m`` remains).
 
 Identifiability
 ---------------
@@ -120,7 +128,7 @@ import casadi as ca
 
 from pendid.models.base import ModelBuilder, PlantModel
 
-__all__ = ["build", "GRAVITY", "QUBE_SERVO2"]
+__all__ = ["build", "GRAVITY", "QUBE_SERVO2", "QUBE_SERVO2_IDENTIFIED"]
 
 GRAVITY = 9.81
 """Gravitational acceleration in m/s^2 (seed 003 Matlab listing ``g = 9.81``; seed 002 Table 5.8)."""
@@ -145,6 +153,20 @@ QUBE_SERVO2 = {
     "Dp": 0.0005,  # N m s/rad, pendulum equivalent viscous damping
 }
 """The maker's published QUBE-Servo 2 values (SI units) that the ``qube_servo2`` preset maps."""
+
+
+_QUBE_ID = (
+    "pendid identify configs/identify_qube_servo2.yaml on shared/data/qube_servo2_closed_loop "
+    "(real QUBE-Servo 2, closed-loop balancing runs; gauss_newton, fit 84-94 %)"
+)
+QUBE_SERVO2_IDENTIFIED = {
+    "Rm": 7.80,  # ohm (std 0.12; strongly correlated with Jarm, -0.965)
+    "Jarm": 1.239e-4,  # kg m^2 (std 2.6e-6)
+    "Jp": 2.927e-5,  # kg m^2 (std 1.9e-7)
+    "Bp": 5.65e-5,  # N m s/rad (std 3.9e-6)
+    "Br": 0.0,  # N m s/rad: at its lower bound (the data push it past 0)
+}
+"""The QUBE-Servo 2 values identified on the real rig's recordings (``qube_servo2_identified`` preset)."""
 
 
 def _qube_preset() -> dict[str, float]:
@@ -176,7 +198,8 @@ def build() -> PlantModel:
         ``alpha = 0`` upright), input ``V`` (V), outputs ``theta``, ``alpha``
         (rad), joints ``arm`` and ``pendulum`` (N m), equilibria ``down`` and
         ``upright``, presets ``srv02_seed003`` (default),
-        ``srv02_seed002_nominal``, ``srv02_seed002_identified``, ``qube_servo2``.
+        ``srv02_seed002_nominal``, ``srv02_seed002_identified``, ``qube_servo2``,
+        ``qube_servo2_identified``.
     """
     b = ModelBuilder(
         "furuta",
@@ -318,5 +341,11 @@ def build() -> PlantModel:
         _qube_preset(),
         source=f"{_QUBE_FILE} (Rm, kt, km, Mr, Lr, Dr, Mp, Lp, Dp; Jr = Mr Lr^2/12, Jp = Mp Lp^2/12) "
         f"and {_QUBE_TABLE}; direct drive Kg = 1, eta = 1; lp = Lp/2, Jarm = Jm + Jh + Mr Lr^2/12",
+    )
+    b.preset(
+        "qube_servo2_identified",
+        {**_qube_preset(), **QUBE_SERVO2_IDENTIFIED},
+        source=f"{_QUBE_ID}: Rm 7.80 +- 0.12 ohm, Jarm 1.239e-4 +- 2.6e-6 kg m^2, Jp 2.927e-5 +- 1.9e-7 kg m^2, "
+        "Bp 5.65e-5 +- 3.9e-6 N m s/rad, Br 0 (at its bound); the rest (km, kt fixed) the qube_servo2 preset's",
     )
     return b.build()
