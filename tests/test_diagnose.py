@@ -410,11 +410,11 @@ def test_bad_diagnose_sections_are_refused_in_one_line(tmp_path, section, match)
 QUBE_RUNS = [("train", "qube_20230828T150615_434_696_394.csv"), ("validation", "qube_20230828T162807_494_586_378.csv")]
 
 
-def qube_planted(tmp_path, plant, edit=None, window=(1.0, 5.0)):
-    """Two real QUBE runs (configs/identify_qube_servo2.yaml's mapping, closed loop), edited by ``plant`` in tmp_path."""
+def qube_planted(tmp_path, plant, edit=None, window=(1.0, 5.0), config="configs/identify_qube_servo2.yaml"):
+    """Two real QUBE runs (``config``'s mapping; default closed loop), edited by ``plant`` in tmp_path."""
     import copy
 
-    base = yaml.safe_load((REPO / "configs/identify_qube_servo2.yaml").read_text())
+    base = yaml.safe_load((REPO / config).read_text())
     if edit is not None:
         edit(base)
     template = base["runs"][0]
@@ -491,27 +491,7 @@ def test_qube_planted_pendulum_sign_reversal(tmp_path):
 
 def qube_open_loop(tmp_path, plant, edit=None):
     """Two real QUBE runs, 2-8 s, open loop in 0.25 s pieces (configs/diagnose_qube_servo2_open_loop.yaml), edited by ``plant``."""
-    import copy
-
-    base = yaml.safe_load((REPO / "configs/diagnose_qube_servo2_open_loop.yaml").read_text())
-    if edit is not None:
-        edit(base)
-    template = base["runs"][0]
-    runs = []
-    for role, fname in QUBE_RUNS:
-        frame = pd.read_csv(SHARED / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
-        frame.columns = [c.strip() for c in frame.columns]
-        plant(frame)
-        frame.to_csv(tmp_path / fname, index=False)
-        r = copy.deepcopy(template)
-        r.update({"name": role, "role": role, "file": fname, "window": [2.0, 8.0]})
-        runs.append(r)
-    base["runs"] = runs
-    path = tmp_path / "qube_open_loop.yaml"
-    path.write_text(yaml.safe_dump(base, sort_keys=False))
-    cfg = load_config(path)
-    model = config_model(cfg)
-    return cfg, model, load_runs(cfg, model)
+    return qube_planted(tmp_path, plant, edit, window=(2.0, 8.0), config="configs/diagnose_qube_servo2_open_loop.yaml")
 
 
 @pytest.mark.shared
