@@ -19,6 +19,7 @@ from pendid.diagnose.verdict import effect_sentence, no_cause_sentence
 from pendid.effects import effect_info
 from pendid.errors import ConfigError
 from pendid.identify import Identifier, output_weights
+from pendid.identify.estimator import config_controller
 from pendid.identify.parameters import ParameterSet
 from pendid.models.base import PlantModel
 
@@ -180,14 +181,7 @@ class Diagnosis:
 def make_context(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], options: DiagnoseConfig) -> Context:
     """The shared context: output weights from the training runs, the controller in closed loop."""
     train = [r for r in runs if r.role == "train"]
-    controller = None
-    if cfg.simulation.closed_loop:
-        if cfg.controller is None:
-            raise ConfigError("simulation.closed_loop: true needs a controller section")
-        from pendid.controllers import build_controller
-
-        p_start = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset).values
-        controller = build_controller(cfg.controller, model, p_start)
+    controller = config_controller(cfg, model)
     weights = output_weights(model, train, cfg.identify.weights)
     p_start = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset).values
     return Context(

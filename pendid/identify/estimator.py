@@ -409,6 +409,18 @@ class Identifier:
         return out
 
 
+def config_controller(cfg: "ExperimentConfig", model: PlantModel):
+    """The config's controller when ``simulation.closed_loop`` is true (designed at the start parameters), else None."""
+    if not cfg.simulation.closed_loop:
+        return None
+    if cfg.controller is None:
+        raise ConfigError("simulation.closed_loop: true needs a controller section")
+    from pendid.controllers import build_controller
+
+    p_start = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset).values
+    return build_controller(cfg.controller, model, p_start)
+
+
 def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **kwargs) -> IdentificationResult:
     """Identify from a config: its ``parameters``, ``preset``, ``identify``, ``controller`` and ``simulation`` sections.
 
@@ -416,14 +428,7 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
     (its gain designed, if asked, on the model with the start parameters).
     Extra keyword arguments go to :class:`Identifier` (``jit``, ``log``).
     """
-    controller = None
-    if cfg.simulation.closed_loop:
-        if cfg.controller is None:
-            raise ConfigError("simulation.closed_loop: true needs a controller section")
-        from pendid.controllers import build_controller
-
-        p_start = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset).values
-        controller = build_controller(cfg.controller, model, p_start)
+    controller = config_controller(cfg, model)
     est = Identifier(
         model,
         parameters=cfg.parameters,
