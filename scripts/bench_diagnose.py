@@ -4,18 +4,18 @@ For every effect of the library on a shipped rig, at a small and a realistic
 size, at two sensor noise levels and over several noise draws, the virtual lab
 records the runs with that one hidden effect and ``diagnose`` runs with its
 default options.  The rigs (``--rig``) and their experiments
-(:mod:`pendid.diagnose.lab`):
+(``tests/diagnose/lab.py``, the diagnosis tests' virtual lab):
 
 ``furuta`` (default)
-    the SRV02 Furuta pendulum (:func:`~pendid.diagnose.lab.furuta_spec`:
+    the SRV02 Furuta pendulum (:func:`~tests.diagnose.lab.furuta_spec`:
     5 s + 4 s of pulses and PRBS at 200 Hz, 4096-count encoders); noise in rad.
 ``cart_pendulum``
     seed 004's pendulum on a velocity-steered cart
-    (:func:`~pendid.diagnose.lab.cart_spec`: 6 s + 5 s of a release and
+    (:func:`~tests.diagnose.lab.cart_spec`: 6 s + 5 s of a release and
     cart-velocity steps at 100 Hz); noise as a factor on seed 004's sensors.
 ``double_pendulum_cart``
     seed 001's double pendulum on a motor-driven cart
-    (:func:`~pendid.diagnose.lab.double_pendulum_spec`: 1.5 s + 1 s of
+    (:func:`~tests.diagnose.lab.double_pendulum_spec`: 1.5 s + 1 s of
     command chirps at 500 Hz, arms hanging); noise as a factor on seed 001's
     sensors.
 
@@ -48,6 +48,12 @@ import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+# the virtual-lab experiments are the diagnosis tests' scaffolding (tests/diagnose/lab.py): the repo root on the
+# path makes them importable as tests.diagnose.lab (here and in the worker processes, which import this module)
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
 
 #: effect -> (small values, realistic values, base free parameters or None, base fixed values or None): the Furuta
 GRID = {
@@ -139,7 +145,7 @@ DOUBLE_GRID = {
     "output_sign:x": ({"y_sign_x": -1.0}, {"y_sign_x": -1.0}, None, None),
 }
 
-#: rig -> (spec function of pendid.diagnose.lab, grid, noise levels, unit of the noise levels)
+#: rig -> (spec function of tests.diagnose.lab, grid, noise levels, unit of the noise levels)
 RIGS = {
     "furuta": ("furuta_spec", GRID, NOISE, "rad"),
     "cart_pendulum": ("cart_spec", CART_GRID, (1.0, 3.0), "x nominal"),
@@ -150,8 +156,8 @@ RIGS = {
 def one(task: dict) -> dict:
     """Record and diagnose one draw; returns the outcome."""
     from pendid.diagnose import DiagnoseConfig, diagnose
-    from pendid.diagnose import lab
-    from pendid.diagnose.lab import virtual_experiment
+    from tests.diagnose import lab
+    from tests.diagnose.lab import virtual_experiment
 
     effect, values, free, fixed = task["effect"], task["values"], task["free"], task["fixed"]
     if effect is not None:

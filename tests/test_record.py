@@ -34,7 +34,8 @@ from pendid.record import (
 )
 from pendid.simulate import simulate
 
-REPO = Path(__file__).resolve().parents[1]
+from tests.paths import REPO
+
 STEP_4096 = 2 * math.pi / 4096
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -14,7 +13,8 @@ from pendid.linear import linearize, lqr
 from pendid.models.base import ModelBuilder
 from pendid.simulate import delayed_inputs, discretize, simulate, simulate_closed_loop
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from tests.paths import SHARED_DATA
+
 
 
 def pendulum(damping: float = 0.0):
@@ -135,10 +135,10 @@ def test_lqr_state_feedback_balances_upright_and_saturates():
 
 
 @pytest.mark.shared
-@pytest.mark.skipif(not (SHARED / "qube_servo2_closed_loop").is_dir(), reason="../shared/data/qube_servo2_closed_loop not present (fresh clone without the shared data)")
+@pytest.mark.skipif(not (SHARED_DATA / "qube_servo2_closed_loop").is_dir(), reason="../shared/data/qube_servo2_closed_loop not present (fresh clone without the shared data)")
 def test_filtered_pd_reproduces_recorded_qube_controller():
     """shared/data/README.md: the PD with filtered derivative reproduces control_output to machine precision."""
-    f = sorted((SHARED / "qube_servo2_closed_loop").glob("*.csv"))[0]
+    f = sorted((SHARED_DATA / "qube_servo2_closed_loop").glob("*.csv"))[0]
     d = pd.read_csv(f, skipinitialspace=True)
     b = ModelBuilder("qube_io", "outputs only")
     th = b.state("theta", "rad")

@@ -13,8 +13,9 @@ import yaml
 
 from pendid.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "data" / "qube_servo2_closed_loop"
+from tests.paths import CONFIGS, SHARED_DATA
+
+SHARED = SHARED_DATA / "qube_servo2_closed_loop"
 
 pytestmark = [
     pytest.mark.shared,
@@ -29,7 +30,7 @@ def test_closed_loop_identification_validates_on_other_runs(tmp_path):
     maker's nominal values the same validation runs fall over (fit < 0 %), so
     80 % fails if the closed loop, the sign conventions or the fit are wrong.
     """
-    cfg = yaml.safe_load((ROOT / "configs" / "identify_qube_servo2.yaml").read_text())
+    cfg = yaml.safe_load((CONFIGS / "identify_qube_servo2.yaml").read_text())
     train = [r for r in cfg["runs"] if r["role"] == "train"][:2]
     val = [r for r in cfg["runs"] if r["role"] == "validation"][:2]
     for r in train:

@@ -9,7 +9,6 @@ computed here, as each comment says.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -22,8 +21,9 @@ from pendid.linear import linearize
 from pendid.models.cartpole import GRAVITY
 from pendid.simulate import simulate
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-CARTPOLE_DATA = DATA / "cartpole_physical"
+from tests.paths import SHARED_DATA
+
+CARTPOLE_DATA = SHARED_DATA / "cartpole_physical"
 
 # The lab's nominal values (CartPole_config_savefile.yml: M: 0.23, m: 0.087,
 # L: 0.395/2.0, k: 1.0/3.0, M_fric: 6.34, J_fric: 0.00025, u_max: 6.21, g: 9.81).

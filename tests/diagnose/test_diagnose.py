@@ -1,6 +1,6 @@
 """pendid diagnose: a hidden effect is named, its size recovered, and clean data is left alone.
 
-The virtual lab (:mod:`pendid.record`, through :func:`pendid.diagnose.lab.virtual_experiment`)
+The virtual lab (:mod:`pendid.record`, through :func:`tests.diagnose.lab.virtual_experiment`)
 records short runs of a rig whose true plant carries one or two effects of
 :mod:`pendid.effects` with sensor noise and encoder quantisation; the base model
 (without the effect) is identified, and ``diagnose`` must name exactly that
@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -28,14 +27,14 @@ from pendid.config import load_config
 from pendid.data import load_runs
 from pendid.config import config_model
 from pendid.diagnose import DiagnoseConfig, diagnose, parse_diagnose_config
-from pendid.diagnose.lab import cart_spec, double_pendulum_spec, furuta_spec, pendulum_spec, virtual_experiment
 from pendid.diagnose.score import long_run_covariance
 from pendid.errors import ConfigError
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from tests.diagnose.lab import cart_spec, double_pendulum_spec, furuta_spec, pendulum_spec, virtual_experiment
+from tests.paths import REPO, SHARED_DATA
+
 needs_shared = pytest.mark.skipif(
-    not SHARED.is_dir(), reason=f"real recordings not found at {SHARED} (the shared data folder beside the repo)"
+    not SHARED_DATA.is_dir(), reason=f"real recordings not found at {SHARED_DATA} (the shared data folder beside the repo)"
 )
 
 FAST = DiagnoseConfig(jit=False)
@@ -420,7 +419,7 @@ def qube_planted(tmp_path, plant, edit=None, window=(1.0, 5.0), config="configs/
     template = base["runs"][0]
     runs = []
     for role, fname in QUBE_RUNS:
-        frame = pd.read_csv(SHARED / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
+        frame = pd.read_csv(SHARED_DATA / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
         frame.columns = [c.strip() for c in frame.columns]
         plant(frame)
         frame.to_csv(tmp_path / fname, index=False)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -16,8 +15,10 @@ from pendid.linear import linearize
 from pendid.models.simple_pendulum import GRAVITY
 from pendid.simulate import simulate
 
+from tests.paths import SHARED_DATA
+
 G = GRAVITY
-DFKI_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "dfki_simple_pendulum"
+DFKI_DIR = SHARED_DATA / "dfki_simple_pendulum"
 needs_dfki = pytest.mark.skipif(not DFKI_DIR.is_dir(), reason="../shared/data/dfki_simple_pendulum absent")
 
 # pd_system_identification_result.txt (the lab's identification of its rig)

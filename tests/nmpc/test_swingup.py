@@ -30,7 +30,8 @@ from pendid.nmpc import (
 from pendid.nmpc.experiment import seed002_row
 from pendid.nmpc.policies import SolveRecord
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+from tests.paths import CONFIGS, SCRIPTS
+
 SEED002_K_LQ = [-20.66, 66.53, -7.84, 9.77]  # seed 002 eq. 4.7
 
 
@@ -319,7 +320,7 @@ def test_offline_plan_tracked_as_the_plan_solved_at_run_time(tmp_path):
     import subprocess
     import sys
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "plan_swingup.py"
+    script = SCRIPTS / "plan_swingup.py"
     online = _config(tmp_path, "swingup_furuta_qube.yaml", swingup={"duration": 2.0, "animation": False})
     csv = tmp_path / "plan.csv"
     done = subprocess.run([sys.executable, str(script), str(online), "--out", str(csv)], capture_output=True, text=True)

@@ -39,10 +39,10 @@ from pendid.estimate.reference import filter_loop
 from pendid.linear import linearize
 from pendid.simulate import simulate
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+from tests.paths import CONFIGS, SHARED_DATA
+
 needs_shared = pytest.mark.skipif(
-    not SHARED.is_dir(), reason=f"real recordings not found at {SHARED} (the shared data folder beside the repo)"
+    not SHARED_DATA.is_dir(), reason=f"real recordings not found at {SHARED_DATA} (the shared data folder beside the repo)"
 )
 
 DT = 0.002  # s: 500 Hz, the QUBE recordings' rate

@@ -1,5 +1,9 @@
 """Virtual-lab experiments with hidden effects, for tests and benchmarks of the diagnosis.
 
+Test scaffolding, not part of the library: ``tests/diagnose/test_diagnose.py``
+imports it as ``tests.diagnose.lab``, ``scripts/bench_diagnose.py`` puts the
+repo root on ``sys.path`` to do the same.
+
 :func:`virtual_experiment` writes an experiment config (a ``record:``
 section for the true plant, and the identification sections for the base
 model) into a directory, records its runs there with :mod:`pendid.record`

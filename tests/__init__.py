@@ -1,0 +1,1 @@
+"""pendid's tests, one package per package of pendid (tests/<subpackage>/ mirrors pendid/<subpackage>/)."""
