@@ -369,16 +369,25 @@ def test_cli_writes_diagnosis_json_reports_and_figures(tmp_path, capsys):
     assert main(["diagnose", str(ex.cfg.path), "--out", str(out)]) == 2
 
 
-def test_base_result_json_is_reused(tmp_path):
+def test_base_result_json_is_reused(tmp_path, monkeypatch):
     """diagnose.base_result: start from an earlier `pendid identify` result.json instead of identifying."""
     spec = pendulum_spec([{"name": "coulomb_friction:pendulum", "values": {"Fc_pendulum": 0.05}}], seed=3)
     ex = virtual_experiment(tmp_path / "lab", spec)
     assert main(["identify", str(ex.cfg.path), "--out", str(tmp_path / "ident")]) == 0
     spec["diagnose"] = {"jit": False, "base_result": "../ident/result.json"}
     ex2 = virtual_experiment(tmp_path / "lab", spec, name="with_base.yaml")
+
+    def no_identification(*args, **kwargs):
+        raise AssertionError("diagnose identified the base model although diagnose.base_result names one")
+
+    # no identification of the base, only a simulation of the runs (not timed: a test must not time the machine)
+    monkeypatch.setattr("pendid.diagnose.diagnosis.Identifier", no_identification)
     dg = diagnose(ex2.cfg, ex2.model, ex2.runs)
     assert dg.base_source.startswith("read from")
-    assert dg.base_seconds < 1.0  # no identification, a simulation of the runs
+    written = json.loads((tmp_path / "ident" / "result.json").read_text())["parameters"]
+    base = dg.ladder[0]
+    assert {n: base.values[i] for i, n in enumerate(base.model.parameter_names)} == {
+        n: entry["value"] for n, entry in written.items()}
     assert dg.cause == ["coulomb_friction:pendulum"]
     lo, hi = dg.parameter_estimate("coulomb_friction:pendulum")["Fc_pendulum"]["ci95"]
     assert lo <= 0.05 <= hi
