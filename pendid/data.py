@@ -64,6 +64,9 @@ class Run:
     feedforward : ndarray, shape (N, nu) or None
     resampled : bool
         Whether the file's time stamps were resampled onto the grid.
+    irregular : bool
+        Whether the run is kept on irregular recorded time stamps (jitter
+        above :data:`JITTER_TOLERANCE` of ``dt``, the median step).
     series : str
         Name of the recorded run this one is a piece of (the config's
         ``split``); its own name otherwise.  Fits are reported per series.
@@ -85,6 +88,7 @@ class Run:
     resampled: bool = False
     notes: tuple[str, ...] = field(default_factory=tuple)
     series: str = ""
+    irregular: bool = False
 
     def __post_init__(self):
         if not self.series:
@@ -93,6 +97,20 @@ class Run:
     @property
     def n_samples(self) -> int:
         return self.t.size
+
+    @property
+    def intervals(self) -> np.ndarray:
+        """Interval from each sample to the next, shape (N,), s: ``dt`` on a regular run, else the
+        recorded ``t[k+1] - t[k]`` (the last one repeats the one before)."""
+        if not self.irregular:
+            return np.full(self.n_samples, self.dt)
+        h = np.diff(self.t)
+        return np.append(h, h[-1])
+
+    @property
+    def timing(self) -> float | np.ndarray:
+        """``dt`` on a regular run, else the recorded instants ``t`` (for :mod:`pendid.delay`)."""
+        return self.t - self.t[0] if self.irregular else self.dt
 
     def reference_for(self, names: list[str]) -> np.ndarray:
         """Reference columns in the order ``names`` (a controller's), zero where not mapped."""
@@ -266,6 +284,12 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
         )
         t = t_new
         resampled = True
+        irregular = False
+    elif irregular:
+        notes.append(
+            f"irregular time stamps (steps {float(np.min(steps)):.6g} to {float(np.max(steps)):.6g} s, median "
+            f"{median:.6g} s): simulated over the recorded intervals"
+        )
     if t.size < 2:
         raise DataError(f"{path}: runs[{index}]: expected at least 2 samples after resampling, found {t.size}")
     x0 = _initial_state(model, run_cfg, y, dt)
@@ -285,6 +309,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
         reference_names=tuple(ref_names),
         resampled=resampled,
         notes=tuple(notes),
+        irregular=irregular,
     )
 
 
@@ -313,6 +338,7 @@ def split_run(run: Run, run_cfg: "RunConfig", model: PlantModel, length: float, 
             feedforward=None if run.feedforward is None else run.feedforward[a:b],
             reference_names=run.reference_names, resampled=run.resampled,
             notes=run.notes + (f"piece {k + 1} of {len(starts)} of run {run.name}",), series=run.name,
+            irregular=run.irregular,
         ))
     return pieces
 

@@ -42,8 +42,9 @@ Sampling model
 * Zero-order hold: the input computed at ``t_k`` acts on ``[t_k, t_{k+1})``.
   A continuous input delay ``d`` (the ``input_delay`` effect) is applied
   exactly: each sample interval is split where the delayed held input
-  switches (``t_j + d``), rather than interpolated as the identification
-  simulator does.
+  switches (``t_j + d``): the finer form of the one delay definition of
+  :mod:`pendid.delay`, whose interval means are what the identification
+  simulator applies.
 * Sensors: additive Gaussian noise of standard deviation ``noise_std`` is
   added to the true output *before* quantisation (electrical noise in front
   of the converter, or chatter at an encoder's count edges), then the value
@@ -82,6 +83,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pendid._version import __version__
+from pendid.delay import delayed_pieces
+from pendid.discretization import Discretization, step_function
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
@@ -629,32 +632,13 @@ def _signal(programmes: list, t: np.ndarray, rng: np.random.Generator, dt: float
 
 # ----------------------------------------------------------- integration
 def _step_function(model: PlantModel, method: str, substeps: int) -> ca.Function:
-    """``G(x, u, p, h) -> x(h)``: the plant over a span ``h`` s with constant input."""
-    x = ca.SX.sym("x", model.nx)
-    u = ca.SX.sym("u", model.nu)
-    p = ca.SX.sym("p", model.np_)
-    h = ca.SX.sym("h")
-    f = model.f
-    if method == "rk4":
-        hs = h / substeps
-        xk = x
-        for _ in range(substeps):
-            k1 = f(xk, u, p)
-            k2 = f(xk + hs / 2 * k1, u, p)
-            k3 = f(xk + hs / 2 * k2, u, p)
-            k4 = f(xk + hs * k3, u, p)
-            xk = xk + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.Function("G", [x, u, p, h], [xk], ["x", "u", "p", "h"], ["x_next"])
-    # implicit: integrate dx/ds = h f(x, u, p) over s in [0, 1]
-    dae = {"x": x, "p": ca.vertcat(u, p, h), "ode": h * f(x, u, p)}
-    if method == "collocation":
-        opts = {"number_of_finite_elements": substeps, "interpolation_order": 3, "collocation_scheme": "radau"}
-    else:
-        opts = {"abstol": 1e-11, "reltol": 1e-9}
-    integ = ca.integrator("I", method, dae, 0.0, 1.0, opts)
-    xs, us, ps, hs_ = ca.MX.sym("x", model.nx), ca.MX.sym("u", model.nu), ca.MX.sym("p", model.np_), ca.MX.sym("h")
-    out = integ(x0=xs, p=ca.vertcat(us, ps, hs_))["xf"]
-    return ca.Function("G", [xs, us, ps, hs_], [out], ["x", "u", "p", "h"], ["x_next"])
+    """``G(x, u, p, h) -> x(h)``: the true plant over a span ``h`` s with constant input.
+
+    The one discretisation (:func:`pendid.discretization.step_function`),
+    as a reference solution (CVODES with tight tolerances by default for a
+    stiff model).
+    """
+    return step_function(model, Discretization(method, substeps), reference=True)
 
 
 def _sampling_instants(n: int, dt: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
@@ -730,23 +714,8 @@ def _to_column(values: np.ndarray, spec) -> np.ndarray:
     return (values - spec.offset) / (spec.sign * spec.scale)
 
 
-def _delayed_pieces(t: np.ndarray, U: np.ndarray, k: int, delay: float) -> list[tuple[float, np.ndarray]]:
-    """Spans and inputs over ``[t_k, t_k+1)`` of the held input delayed by ``delay`` s.
-
-    The input commanded at ``t_j`` reaches the plant at ``t_j + delay``; before
-    the first one arrives, the first input is held (as in
-    :func:`pendid.simulate.delayed_inputs`).
-    """
-    ta, tb = t[k], t[k + 1]
-    eps = 1e-12 * max(1.0, abs(tb))
-    arrivals = t[: k + 1] + delay
-    inside = arrivals[(arrivals > ta + eps) & (arrivals < tb - eps)]
-    bounds = [ta, *inside.tolist(), tb]
-    pieces = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        j = int(np.searchsorted(arrivals, a + eps, side="right")) - 1
-        pieces.append((b - a, U[max(j, 0)]))
-    return pieces
+#: the exact delayed held input over one interval: the one delay definition's finer form
+_delayed_pieces = delayed_pieces
 
 
 def _quantise(y: np.ndarray, stds: np.ndarray, steps: list, noise: np.ndarray) -> np.ndarray:
@@ -870,7 +839,7 @@ def record(cfg, rec: RecordConfig | None = None) -> Recording:
     base = get_model(cfg.model)
     model = truth_model(base, rec.truth)
     p = truth_parameters(cfg, model, rec)
-    method = rec.integration.method or ("cvodes" if model.stiff else "rk4")
+    method = Discretization(rec.integration.method, rec.integration.substeps).resolved(model, reference=True).method
     G = _step_function(model, method, rec.integration.substeps)
 
     controller = ctrl_fun = None

@@ -1,12 +1,14 @@
-"""Discretisation and whole-run simulation of a plant model with CasADi.
+"""Whole-run simulation of a plant model with CasADi, open or closed loop.
 
 Recorded runs hold a zero-order-hold input: ``u[k]`` acts on
-``[t_k, t_k + dt)``.  :func:`discretize` turns ``f(x, u, p)`` into the exact
-step map ``x[k+1] = F(x[k], u[k], p)`` computed by fixed-step RK4 with
-sub-steps, or by an implicit integrator for stiff models (CasADi's Radau
-collocation, or CVODES).  :func:`rollout` maps that step over a whole run
-with ``mapaccum`` inside CasADi, so a run costs one CasADi call and its
-sensitivities come from AD.
+``[t_k, t_{k+1})``, of length ``h_k`` (the recorded interval; a constant
+``dt`` on a regular grid).  The step over one interval is the one
+discretisation of :mod:`pendid.discretization` (``F(x, u, p, h)``); an input
+delay is the one definition of :mod:`pendid.delay` (the mean over the
+interval of the delayed held input), applied from a window of past inputs
+and intervals, open loop and closed loop alike.  :func:`rollout_function`
+maps the step over a whole run with ``mapaccum`` inside CasADi, so a run
+costs one CasADi call and its sensitivities come from AD.
 
 Sample convention: ``y[k] = h(x[k], p)`` for ``k = 0 .. N-1``; ``x[0]`` is the
 initial state; ``u[:, k]`` is applied between samples ``k`` and ``k+1``.
@@ -20,6 +22,8 @@ from typing import TYPE_CHECKING, Sequence
 import casadi as ca
 import numpy as np
 
+from pendid.delay import buffered_delayed_input, delay_window, delayed_inputs, sample_intervals
+from pendid.discretization import INTEGRATORS, Discretization, fixed_step, step_function
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
@@ -31,102 +35,101 @@ __all__ = [
     "discretize",
     "delayed_inputs",
     "rollout_function",
+    "interval_rollout_function",
     "closed_loop_function",
+    "interval_closed_loop_function",
+    "plant_step",
+    "closed_loop_step",
+    "closed_loop_initial_buffer",
     "simulate",
     "simulate_closed_loop",
     "SimulationResult",
 ]
 
-INTEGRATORS = ("rk4", "collocation", "cvodes")
-
-
-def _rk4_step(model: PlantModel, dt: float, substeps: int) -> ca.Function:
-    x = ca.SX.sym("x", model.nx)
-    u = ca.SX.sym("u", model.nu)
-    p = ca.SX.sym("p", model.np_)
-    f = model.f
-    h = dt / substeps
-    xk = x
-    for _ in range(substeps):
-        k1 = f(xk, u, p)
-        k2 = f(xk + h / 2 * k1, u, p)
-        k3 = f(xk + h / 2 * k2, u, p)
-        k4 = f(xk + h * k3, u, p)
-        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
-
-
-def _implicit_step(model: PlantModel, dt: float, substeps: int, method: str) -> ca.Function:
-    x = ca.SX.sym("x", model.nx)
-    u = ca.SX.sym("u", model.nu)
-    p = ca.SX.sym("p", model.np_)
-    dae = {"x": x, "p": ca.vertcat(u, p), "ode": model.f(x, u, p)}
-    if method == "collocation":
-        opts = {"number_of_finite_elements": substeps, "interpolation_order": 3, "collocation_scheme": "radau"}
-    else:
-        opts = {"abstol": 1e-10, "reltol": 1e-8}
-    integ = ca.integrator("I", method, dae, 0.0, dt, opts)
-    xs = ca.MX.sym("x", model.nx)
-    us = ca.MX.sym("u", model.nu)
-    ps = ca.MX.sym("p", model.np_)
-    out = integ(x0=xs, p=ca.vertcat(us, ps))["xf"]
-    return ca.Function("F", [xs, us, ps], [out], ["x", "u", "p"], ["x_next"])
-
 
 def discretize(model: PlantModel, dt: float, *, method: str | None = None, substeps: int = 4) -> ca.Function:
     """Zero-order-hold step map ``F(x, u, p) -> x_next`` over one sample ``dt`` (s).
 
-    Parameters
-    ----------
-    model : PlantModel
-    dt : float
-        Sampling period in s.
-    method : {"rk4", "collocation", "cvodes"}, optional
-        Fixed-step RK4 (explicit), Radau collocation (implicit, for stiff
-        models) or CVODES (adaptive BDF).  Default: ``collocation`` for a model
-        marked stiff, ``rk4`` otherwise.
-    substeps : int
-        RK4 steps or collocation finite elements per sample.
+    A thin wrapper of :func:`pendid.discretization.fixed_step` (methods and
+    the default for stiff models: :mod:`pendid.discretization`).
     """
-    if method is None:
-        method = "collocation" if model.stiff else "rk4"
-    if method not in INTEGRATORS:
-        raise ConfigError(f"integrator: expected one of {', '.join(INTEGRATORS)}, found {method!r}")
-    if not dt > 0:
-        raise ConfigError(f"dt: expected a positive sampling period, found {dt!r}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ConfigError(f"substeps: expected a positive integer, found {substeps!r}")
-    key = ("discretize", float(dt), method, int(substeps))
-    if key not in model._cache:
-        if method == "rk4":
-            model._cache[key] = _rk4_step(model, float(dt), int(substeps))
-        else:
-            model._cache[key] = _implicit_step(model, float(dt), int(substeps), method)
-    return model._cache[key]
+    return fixed_step(model, Discretization(method, substeps), dt)
 
 
-def delayed_inputs(U: ca.SX | ca.MX, delay: ca.SX | ca.MX, dt: float, max_delay: float) -> ca.SX | ca.MX:
-    """Input sequence delayed by a continuous time ``delay`` (s), linearly interpolated.
+def _window_size(model: PlantModel, min_interval: float) -> int:
+    """Inputs kept for the input delay (1 without one): :func:`pendid.delay.delay_window`."""
+    if model.input_delay is None:
+        return 1
+    return delay_window(model.parameter(model.input_delay).upper, min_interval)
 
-    ``u_d[k] = sum_j w_j u[k - j]`` with hat weights ``w_j = max(0, 1 - |delay/dt - j|)``,
-    which is exact linear interpolation between samples and piecewise linear (so
-    differentiable almost everywhere) in ``delay``; before the start of the run the
-    first input is held.  ``max_delay`` bounds the number of shifted copies.
+
+def plant_step(model: PlantModel, disc: Discretization, window: int) -> ca.Function:
+    """``G(x, ubuf, hbuf, h, p) -> x_next``: one interval of the plant with its input delay.
+
+    ``ubuf`` (``nu * window``) holds the current input and the ``window - 1``
+    before it, newest first; ``hbuf`` (``window - 1``) the intervals before
+    the current one, newest first; ``h`` is the current interval, s.
+    Without an input delay ``window`` is 1 and ``hbuf`` empty.
     """
-    n = U.shape[1]
-    jmax = int(np.ceil(max_delay / dt)) + 1
-    # a delay beyond max_delay is clamped to it (never silently dropped to zero input)
-    s = ca.fmin(ca.fmax(delay / dt, 0), jmax)
-    out = 0
-    for j in range(jmax + 1):
-        w = ca.fmax(0, 1 - ca.fabs(s - j))
+    key = ("simulate", "plant_step", disc.resolved(model), int(window))
+    if key in model._cache:
+        return model._cache[key]
+    F = step_function(model, disc)
+    sym = ca.SX if F.class_name() == "SXFunction" else ca.MX
+    x, ub = sym.sym("x", model.nx), sym.sym("ubuf", model.nu * window)
+    hb, h, p = sym.sym("hbuf", window - 1), sym.sym("h"), sym.sym("p", model.np_)
+    if window > 1:
+        delay = p[model.parameter_index(model.input_delay)]
+        u = buffered_delayed_input(ca.reshape(ub, model.nu, window), hb, h, delay)
+    else:
+        u = ub
+    fun = ca.Function("G", [x, ub, hb, h, p], [F(x, u, p, h)], ["x", "ubuf", "hbuf", "h", "p"], ["x_next"])
+    model._cache[key] = fun
+    return fun
+
+
+def _history(M: ca.MX, window: int, first) -> ca.MX:
+    """Rows ``[M[:, k]; M[:, k-1]; ...]`` (``window`` blocks) for every column ``k``, ``first`` before the start."""
+    n = M.shape[1]
+    blocks = []
+    for j in range(window):
         if j == 0:
-            shifted = U
+            blocks.append(M)
         else:
-            pad = ca.repmat(U[:, 0], 1, min(j, n))
-            shifted = ca.horzcat(pad, U[:, : max(n - j, 0)]) if n > j else pad[:, :n]
-        out = out + w * shifted
-    return out
+            pad = ca.repmat(first, 1, min(j, n))
+            blocks.append(ca.horzcat(pad, M[:, : n - j]) if n > j else pad[:, :n])
+    return ca.vertcat(*blocks)
+
+
+def interval_rollout_function(
+    model: PlantModel, n_samples: int, disc: Discretization, min_interval: float
+) -> ca.Function:
+    """``sim(x0, U, p, H) -> (X, Y)`` over one run with the per-sample intervals ``H`` (``1 x n_samples``, s).
+
+    ``min_interval`` (s) sizes the input-delay window: no interval of ``H``
+    may be shorter.  ``U`` is ``nu x n_samples``; ``X`` is ``nx x n_samples``
+    (``X[:, 0] = x0``) and ``Y = h(X)`` is ``ny x n_samples``.
+    """
+    if n_samples < 2:
+        raise ConfigError(f"run length: expected at least 2 samples, found {n_samples}")
+    W = _window_size(model, min_interval)
+    key = ("simulate", "rollout", disc.resolved(model), int(n_samples), W)
+    if key in model._cache:
+        return model._cache[key]
+    G = plant_step(model, disc, W)
+    m = n_samples - 1
+    x0 = ca.MX.sym("x0", model.nx)
+    U = ca.MX.sym("U", model.nu, n_samples)
+    p = ca.MX.sym("p", model.np_)
+    H = ca.MX.sym("H", 1, n_samples)
+    Ub = _history(U[:, :m], W, U[:, 0])
+    Hb = _history(H[:, :m], W, H[:, 0])[1:, :] if W > 1 else ca.MX(0, m)
+    Xn = G.mapaccum("acc", m)(x0, Ub, Hb, H[:, :m], ca.repmat(p, 1, m))
+    X = ca.horzcat(x0, Xn)
+    Y = model.h.map(n_samples)(X, ca.repmat(p, 1, n_samples))
+    fun = ca.Function("sim", [x0, U, p, H], [X, Y], ["x0", "U", "p", "H"], ["X", "Y"])
+    model._cache[key] = fun
+    return fun
 
 
 def rollout_function(
@@ -137,32 +140,108 @@ def rollout_function(
     method: str | None = None,
     substeps: int = 4,
 ) -> ca.Function:
-    """CasADi function ``sim(x0, U, p) -> (X, Y)`` over one run of ``n_samples`` samples.
+    """``sim(x0, U, p) -> (X, Y)`` over one run of ``n_samples`` samples ``dt`` s apart.
 
-    ``U`` is ``nu x n_samples``; ``X`` is ``nx x n_samples`` (``X[:, 0] = x0``) and
-    ``Y = h(X)`` is ``ny x n_samples``.  The step is mapped with ``mapaccum``.
+    :func:`interval_rollout_function` with every interval ``dt``.
     """
-    if n_samples < 2:
-        raise ConfigError(f"run length: expected at least 2 samples, found {n_samples}")
-    key = ("rollout", float(dt), int(n_samples), method, int(substeps))
+    disc = Discretization(method, substeps)
+    if not dt > 0:
+        raise ConfigError(f"dt: expected a positive sampling period, found {dt!r}")
+    key = ("simulate", "rollout_dt", disc.resolved(model), float(dt), int(n_samples))
     if key in model._cache:
         return model._cache[key]
-    F = discretize(model, dt, method=method, substeps=substeps)
-    acc = F.mapaccum("acc", n_samples - 1)
-    hmap = model.h.map(n_samples)
-    x0 = ca.MX.sym("x0", model.nx)
-    U = ca.MX.sym("U", model.nu, n_samples)
-    p = ca.MX.sym("p", model.np_)
-    Ueff = U
-    if model.input_delay is not None:
-        idx = model.parameter_index(model.input_delay)
-        Ueff = delayed_inputs(U, p[idx], dt, model.parameter(model.input_delay).upper)
-    Xn = acc(x0, Ueff[:, : n_samples - 1], ca.repmat(p, 1, n_samples - 1))
-    X = ca.horzcat(x0, Xn)
-    Y = hmap(X, ca.repmat(p, 1, n_samples))
+    sim = interval_rollout_function(model, n_samples, disc, dt)
+    x0, U, p = ca.MX.sym("x0", model.nx), ca.MX.sym("U", model.nu, n_samples), ca.MX.sym("p", model.np_)
+    X, Y = sim(x0, U, p, ca.DM.ones(1, n_samples) * float(dt))
     fun = ca.Function("sim", [x0, U, p], [X, Y], ["x0", "U", "p"], ["X", "Y"])
     model._cache[key] = fun
     return fun
+
+
+def closed_loop_step(
+    model: PlantModel, controller: "Controller", dt: float, disc: Discretization, window: int
+) -> ca.Function:
+    """``cl_step(z, v, p) -> (z_next, u)``: one sample of plant and controller.
+
+    The loop state is ``z = [x; c; ubuf; hbuf]``: plant state, controller
+    state, and (with an input delay, ``window > 1``) the ``window - 1``
+    previous inputs (newest first) and their intervals; the exogenous data
+    ``v = [r; uff; h]`` are the reference, the feedforward and the interval
+    to the next sample (s).  ``u`` is the controller's saturated output at
+    the sample.  SX when the plant's step is SX.
+    """
+    key = ("simulate", "closed_loop_step", disc.resolved(model), float(dt), int(window), id(controller),
+           repr(controller.describe()))
+    if key in model._cache:
+        return model._cache[key][1]
+    G = plant_step(model, disc, window)
+    sym = ca.SX if G.class_name() == "SXFunction" else ca.MX
+    ctrl = controller.step_function(model, dt)
+    nr, nc, nu, W = controller.n_reference(model), controller.n_states, model.nu, int(window)
+    x, c = sym.sym("x", model.nx), sym.sym("c", nc)
+    ub, hb = sym.sym("ubuf", nu * (W - 1)), sym.sym("hbuf", W - 1)
+    r, uff, h, p = sym.sym("r", nr), sym.sym("uff", nu), sym.sym("h"), sym.sym("p", model.np_)
+    c_next, u = ctrl(c, model.h(x, p), x, r, uff)
+    ubuf = ca.vertcat(u, ub)  # the current input first
+    x_next = G(x, ubuf, hb, h, p)
+    buf_next = ca.vertcat(ubuf[: nu * (W - 1), 0], ca.vertcat(h, hb)[: W - 1, 0]) if W > 1 else sym(0, 1)
+    z_next = ca.vertcat(x_next, c_next, buf_next)
+    fun = ca.Function("cl_step", [ca.vertcat(x, c, ub, hb), ca.vertcat(r, uff, h), p], [z_next, u])
+    model._cache[key] = (controller, fun)  # the controller is kept alive, so its id stays its own
+    return fun
+
+
+def closed_loop_initial_buffer(model: PlantModel, window: int, u_first: np.ndarray, h_first: float) -> np.ndarray:
+    """Delay buffers at the first sample: the first commanded input held before the run, intervals ``h_first``."""
+    W = int(window)
+    return np.concatenate([np.tile(np.asarray(u_first, dtype=float).reshape(-1), W - 1), np.full(W - 1, float(h_first))])
+
+
+def interval_closed_loop_function(
+    model: PlantModel,
+    controller: "Controller",
+    dt: float,
+    n_samples: int,
+    disc: Discretization,
+    min_interval: float,
+) -> ca.Function:
+    """``sim(x0, c0, R, Uff, p, H) -> (X, Y, U)`` with ``controller`` in the loop, intervals ``H`` (s).
+
+    At each sample the controller (discretised for its own period ``dt``)
+    sees the model's outputs ``y[k]`` (and, for state feedback, the state),
+    the reference ``R[:, k]`` and the feedforward ``Uff[:, k]``; its
+    saturated output ``U[:, k]`` drives the plant over the next interval
+    ``H[k]``, delayed by ``model.input_delay`` (:mod:`pendid.delay`, from a
+    buffer of past inputs and intervals in the loop state; before the run
+    the first commanded input is taken as held, as in open loop).  ``U`` is
+    the controller's output before the delay.
+    """
+    W = _window_size(model, min_interval)
+    step = closed_loop_step(model, controller, dt, disc, W)
+    ctrl = controller.step_function(model, dt)
+    nr = controller.n_reference(model)
+    nc = controller.n_states
+    nu = model.nu
+    m = n_samples - 1
+    acc = step.mapaccum("cl_acc", m, [0], [0])
+    x0, c0 = ca.MX.sym("x0", model.nx), ca.MX.sym("c0", nc)
+    R, Uff = ca.MX.sym("R", nr, n_samples), ca.MX.sym("Uff", nu, n_samples)
+    ps, H = ca.MX.sym("p", model.np_), ca.MX.sym("H", 1, n_samples)
+    if W > 1:
+        _, u_first = ctrl(c0, model.h(x0, ps), x0, R[:, 0], Uff[:, 0])
+        buf0 = ca.vertcat(ca.repmat(u_first, W - 1, 1), ca.repmat(H[0, 0], W - 1, 1))
+    else:
+        buf0 = ca.MX(0, 1)
+    Z, Uc = acc(ca.vertcat(x0, c0, buf0), ca.vertcat(R, Uff, H)[:, :m], ca.repmat(ps, 1, m))
+    X = ca.horzcat(x0, Z[: model.nx, :])
+    Cs = ca.horzcat(c0, Z[model.nx : model.nx + nc, :])
+    Y = model.h.map(n_samples)(X, ca.repmat(ps, 1, n_samples))
+    # the input at the last sample, for a full-length record
+    _, u_last = ctrl(Cs[:, -1], Y[:, -1], X[:, -1], R[:, -1], Uff[:, -1])
+    U = ca.horzcat(Uc, u_last)
+    return ca.Function(
+        "cl_sim", [x0, c0, R, Uff, ps, H], [X, Y, U], ["x0", "c0", "R", "Uff", "p", "H"], ["X", "Y", "U"]
+    )
 
 
 def closed_loop_function(
@@ -174,67 +253,26 @@ def closed_loop_function(
     method: str | None = None,
     substeps: int = 4,
 ) -> ca.Function:
-    """``sim(x0, c0, R, Uff, p) -> (X, Y, U)`` with ``controller`` in the loop.
-
-    At each sample the controller sees the model's outputs ``y[k]`` (and, for
-    state feedback, the state), the reference ``R[:, k]`` and the feedforward
-    ``Uff[:, k]``; its saturated output ``U[:, k]`` drives the plant over the
-    next sample (delayed by ``model.input_delay`` when the model has one; ``U``
-    is the controller's output before the delay).
-    """
-    F = discretize(model, dt, method=method, substeps=substeps)
-    ctrl = controller.step_function(model, dt)
-    nr = controller.n_reference(model)
-    nc = controller.n_states
-    # an input delay needs the last inputs: a buffer of jmax + 1 samples in the loop state
-    nbuf = 0
-    if model.input_delay is not None:
-        jmax = int(np.ceil(model.parameter(model.input_delay).upper / dt)) + 1
-        nbuf = jmax + 1
-    x = ca.MX.sym("x", model.nx)
-    c = ca.MX.sym("c", nc)
-    buf = ca.MX.sym("buf", model.nu * nbuf)
-    r = ca.MX.sym("r", nr)
-    uff = ca.MX.sym("uff", model.nu)
-    p = ca.MX.sym("p", model.np_)
-    y = model.h(x, p)
-    c_next, u = ctrl(c, y, x, r, uff)
-    if nbuf:
-        B = ca.reshape(buf, model.nu, nbuf)
-        B_next = ca.horzcat(u, B[:, : nbuf - 1])
-        delay = p[model.parameter_index(model.input_delay)]
-        s = ca.fmin(ca.fmax(delay / dt, 0), nbuf - 1)
-        u_plant = 0
-        for j in range(nbuf):
-            u_plant = u_plant + ca.fmax(0, 1 - ca.fabs(s - j)) * B_next[:, j]
-        buf_next = ca.vec(B_next)
-    else:
-        u_plant = u
-        buf_next = buf
-    x_next = F(x, u_plant, p)
-    step = ca.Function(
-        "cl_step", [ca.vertcat(x, c, buf), ca.vertcat(r, uff), p], [ca.vertcat(x_next, c_next, buf_next), u]
-    )
-    acc = step.mapaccum("cl_acc", n_samples - 1, [0], [0])
-    x0 = ca.MX.sym("x0", model.nx)
-    c0 = ca.MX.sym("c0", nc)
-    R = ca.MX.sym("R", nr, n_samples)
-    Uff = ca.MX.sym("Uff", model.nu, n_samples)
+    """``sim(x0, c0, R, Uff, p) -> (X, Y, U)``: :func:`interval_closed_loop_function` with every interval ``dt``."""
+    sim = interval_closed_loop_function(model, controller, dt, n_samples, Discretization(method, substeps), dt)
+    nr, nc = controller.n_reference(model), controller.n_states
+    x0, c0 = ca.MX.sym("x0", model.nx), ca.MX.sym("c0", nc)
+    R, Uff = ca.MX.sym("R", nr, n_samples), ca.MX.sym("Uff", model.nu, n_samples)
     ps = ca.MX.sym("p", model.np_)
-    if nbuf:
-        # before the run the first commanded input is taken as held (as in open loop)
-        _, u_first = ctrl(c0, model.h(x0, ps), x0, R[:, 0], Uff[:, 0])
-        buf0 = ca.repmat(u_first, nbuf, 1)
-    else:
-        buf0 = ca.MX(0, 1)
-    Z, Uc = acc(ca.vertcat(x0, c0, buf0), ca.vertcat(R, Uff)[:, : n_samples - 1], ca.repmat(ps, 1, n_samples - 1))
-    X = ca.horzcat(x0, Z[: model.nx, :])
-    Cs = ca.horzcat(c0, Z[model.nx : model.nx + nc, :])
-    Y = model.h.map(n_samples)(X, ca.repmat(ps, 1, n_samples))
-    # the input at the last sample, for a full-length record
-    _, u_last = ctrl(Cs[:, -1], Y[:, -1], X[:, -1], R[:, -1], Uff[:, -1])
-    U = ca.horzcat(Uc, u_last)
+    X, Y, U = sim(x0, c0, R, Uff, ps, ca.DM.ones(1, n_samples) * float(dt))
     return ca.Function("cl_sim", [x0, c0, R, Uff, ps], [X, Y, U], ["x0", "c0", "R", "Uff", "p"], ["X", "Y", "U"])
+
+
+def _intervals(dt: float, intervals, n: int) -> np.ndarray | None:
+    """Per-sample intervals (n,) from ``intervals`` (n - 1 or n values), or None for a uniform ``dt``."""
+    if intervals is None:
+        return None
+    h = np.asarray(intervals, dtype=float).reshape(-1)
+    if h.size == n - 1:
+        h = sample_intervals(np.concatenate([[0.0], np.cumsum(h)]), n)
+    if h.size != n or not np.all(h > 0):
+        raise ConfigError(f"simulate: expected {n - 1} positive sample intervals, found {h.size}")
+    return h
 
 
 @dataclass(frozen=True)
@@ -269,6 +307,7 @@ def simulate(
     *,
     method: str | None = None,
     substeps: int = 4,
+    intervals: np.ndarray | None = None,
 ) -> SimulationResult:
     """Open-loop simulation over a whole run.
 
@@ -278,6 +317,9 @@ def simulate(
         Zero-order-hold input, one row per sample.
     dt : float
         Sampling period in s.
+    intervals : ndarray, shape (N - 1,), optional
+        The recorded sample intervals ``t[k+1] - t[k]`` (s) of a run with
+        irregular time stamps; default: every interval ``dt``.
     """
     u = np.asarray(u, dtype=float)
     if u.ndim == 1:
@@ -288,9 +330,16 @@ def simulate(
     x0 = np.asarray(x0, dtype=float).reshape(-1)
     if x0.size != model.nx:
         raise ConfigError(f"simulate: model {model.name} has {model.nx} states, initial state has {x0.size}")
-    fun = rollout_function(model, dt, n, method=method, substeps=substeps)
-    X, Y = fun(x0, u.T, np.asarray(p, dtype=float))
-    return SimulationResult(t=np.arange(n) * dt, x=np.array(X).T, y=np.array(Y).T, u=u)
+    p = np.asarray(p, dtype=float)
+    h = _intervals(dt, intervals, n)
+    if h is None:
+        X, Y = rollout_function(model, dt, n, method=method, substeps=substeps)(x0, u.T, p)
+        t = np.arange(n) * dt
+    else:
+        fun = interval_rollout_function(model, n, Discretization(method, substeps), float(np.min(h)))
+        X, Y = fun(x0, u.T, p, h[None, :])
+        t = np.concatenate([[0.0], np.cumsum(h[:-1])])
+    return SimulationResult(t=t, x=np.array(X).T, y=np.array(Y).T, u=u)
 
 
 def simulate_closed_loop(
@@ -306,8 +355,13 @@ def simulate_closed_loop(
     c0: Sequence[float] | None = None,
     method: str | None = None,
     substeps: int = 4,
+    intervals: np.ndarray | None = None,
 ) -> SimulationResult:
-    """Closed-loop simulation with ``controller`` (see :func:`closed_loop_function`)."""
+    """Closed-loop simulation with ``controller`` (see :func:`interval_closed_loop_function`).
+
+    ``dt`` is the controller's period; ``intervals`` (``n_samples - 1``
+    values, s) the recorded sample intervals (default: every one ``dt``).
+    """
     nr = controller.n_reference(model)
     R = np.zeros((n_samples, nr)) if reference is None else np.asarray(reference, dtype=float).reshape(n_samples, nr)
     Uff = (
@@ -315,9 +369,18 @@ def simulate_closed_loop(
         if feedforward is None
         else np.asarray(feedforward, dtype=float).reshape(n_samples, model.nu)
     )
+    p = np.asarray(p, dtype=float)
     if c0 is None:
-        c0 = controller.initial_state(model, np.asarray(p, dtype=float), x0, R[0])
+        c0 = controller.initial_state(model, p, x0, R[0])
     c0 = np.asarray(c0, dtype=float)
-    fun = closed_loop_function(model, controller, dt, n_samples, method=method, substeps=substeps)
-    X, Y, U = fun(np.asarray(x0, dtype=float), c0, R.T, Uff.T, np.asarray(p, dtype=float))
-    return SimulationResult(t=np.arange(n_samples) * dt, x=np.array(X).T, y=np.array(Y).T, u=np.array(U).T)
+    h = _intervals(dt, intervals, n_samples)
+    if h is None:
+        fun = closed_loop_function(model, controller, dt, n_samples, method=method, substeps=substeps)
+        X, Y, U = fun(np.asarray(x0, dtype=float), c0, R.T, Uff.T, p)
+        t = np.arange(n_samples) * dt
+    else:
+        disc = Discretization(method, substeps)
+        fun = interval_closed_loop_function(model, controller, dt, n_samples, disc, float(np.min(h)))
+        X, Y, U = fun(np.asarray(x0, dtype=float), c0, R.T, Uff.T, p, h[None, :])
+        t = np.concatenate([[0.0], np.cumsum(h[:-1])])
+    return SimulationResult(t=t, x=np.array(X).T, y=np.array(Y).T, u=np.array(U).T)

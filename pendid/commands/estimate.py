@@ -29,6 +29,7 @@ import numpy as np
 from pendid.commands.simulate import config_parameters
 from pendid.config import config_model, load_config
 from pendid.data import Run, load_runs, read_csv
+from pendid.discretization import Discretization
 from pendid.errors import DataError
 from pendid.estimate.baseline import derivative_lowpass
 from pendid.estimate.config import (
@@ -115,7 +116,7 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
         "parameters": dict(zip(model.parameter_names, p.tolist())),
         "parameters_from": parameters_file,
         "filter": {
-            "integrator": est.integrator or cfg.simulation.integrator or ("collocation" if model.stiff else "rk4"),
+            "integrator": Discretization(est.integrator or cfg.simulation.integrator).resolved(model).method,
             "substeps": est.substeps if est.substeps is not None else cfg.simulation.substeps,
             "jit": est.jit,
             "augmented_parameters": list(est.augment_parameters),

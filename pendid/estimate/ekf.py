@@ -4,7 +4,7 @@ Filter
 ------
 A discrete-time extended Kalman filter (EKF) whose prediction is the model's
 own zero-order-hold step ``x[k+1] = F(x[k], u[k], p)``
-(:func:`pendid.simulate.discretize`: RK4 with sub-steps, or an implicit
+(:func:`pendid.discretization.fixed_step`: RK4 with sub-steps, or an implicit
 integrator for stiff models) and whose Jacobians ``A = dF/dz``,
 ``G = dF/du`` and ``H = dh/dz`` come from CasADi's automatic differentiation of
 that step and of the output map ``h``.  Nothing is differentiated by hand.
@@ -76,7 +76,8 @@ import scipy.stats
 
 from pendid.errors import ConfigError, DataError
 from pendid.models.base import PlantModel
-from pendid.simulate import delayed_inputs, discretize
+from pendid.delay import delayed_inputs
+from pendid.discretization import Discretization, fixed_step
 
 __all__ = [
     "CHUNK",
@@ -507,7 +508,7 @@ class KalmanFilter:
     # ------------------------------------------------------------ the model
     def _transition(self) -> tuple[ca.Function, ca.Function]:
         """``(F(x, u, p) -> x_next, h(x, p) -> y)`` the filter predicts and measures with."""
-        return discretize(self.model, self.dt, method=self.method, substeps=self.substeps), self.model.h
+        return fixed_step(self.model, Discretization(self.method, self.substeps), self.dt), self.model.h
 
     def _augmented_functions(self) -> dict[str, ca.Function]:
         """Augmented step, output map and their Jacobians, as CasADi functions."""
@@ -800,7 +801,7 @@ class LinearKalmanFilter(KalmanFilter):
 
     def _transition(self) -> tuple[ca.Function, ca.Function]:
         model = self.model
-        F = discretize(model, self.dt, method=self.method, substeps=self.substeps)
+        F = fixed_step(model, Discretization(self.method, self.substeps), self.dt)
         x_eq = np.array(self.equilibrium.x, dtype=float)
         u_eq = np.array(self.equilibrium.u, dtype=float)
         xs, us, ps = ca.MX.sym("x", model.nx), ca.MX.sym("u", model.nu), ca.MX.sym("p", model.np_)

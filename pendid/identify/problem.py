@@ -58,7 +58,9 @@ from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
 from pendid.models.base import PlantModel
-from pendid.simulate import delayed_inputs, discretize
+from pendid.delay import delayed_input_and_derivative, delayed_inputs
+from pendid.discretization import Discretization, step_function
+from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.controllers import Controller
@@ -165,49 +167,30 @@ def run_reference(run: Run, controller, model: PlantModel) -> np.ndarray:
     return R
 
 
-def delayed_input_and_derivative(U: np.ndarray, delay: float, dt: float, max_delay: float):
-    """Delayed input and its derivative w.r.t. the delay, row-major ``(N, nu)`` each.
-
-    The values are those of :func:`pendid.simulate.delayed_inputs` (linear
-    interpolation between samples, the first input held before the start):
-    ``u_d[k] = (1 - f) u[k - j] + f u[k - j - 1]`` with ``j = floor(delay / dt)``,
-    ``f = delay / dt - j``; the derivative is the right derivative
-    ``(u[k - j - 1] - u[k - j]) / dt`` (also at whole samples, e.g. at delay 0).
-    """
-    U = np.asarray(U, dtype=float)
-    n = U.shape[0]
-    jmax = int(np.ceil(max_delay / dt)) + 1
-    s = float(np.clip(delay / dt, 0.0, jmax))
-    j = min(int(np.floor(s)), jmax - 1)
-    f = s - j
-    idx = np.arange(n)
-    a = U[np.clip(idx - j, 0, n - 1)]
-    b = U[np.clip(idx - j - 1, 0, n - 1)]
-    return (1.0 - f) * a + f * b, (b - a) / dt
-
-
 # ------------------------------------------------------------------ CasADi functions
-def _step_expressions(model: PlantModel, dt: float, method: str | None, substeps: int, controller):
-    """Symbols and expressions of one sample: ``z_next(z, v, p)`` and ``y(z, p)``."""
-    F = discretize(model, dt, method=method, substeps=substeps)
+def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
+    """Symbols and expressions of one sample: ``z_next(z, v, p)`` and ``y(z, p)``.
+
+    Open loop ``z = x`` and ``v = [u; h]`` (the input already delayed, and
+    the interval to the next sample, s); closed loop ``z`` and ``v`` are those
+    of :func:`pendid.simulate.closed_loop_step` (the delay from a buffer in
+    ``z``, so that a free delay is differentiated by AD).
+    """
+    if controller is None:
+        F = step_function(model, disc)
+    else:
+        F = closed_loop_step(model, controller, dt, disc, window)
     sym = ca.SX if F.class_name() == "SXFunction" else ca.MX
-    nx = model.nx
     p = sym.sym("p", model.np_)
     if controller is None:
-        z = sym.sym("z", nx)
-        v = sym.sym("v", model.nu)
-        z_next = F(z, v, p)
-        y = model.h(z, p)
+        z = sym.sym("z", model.nx)
+        v = sym.sym("v", model.nu + 1)
+        z_next = F(z, v[: model.nu], p, v[model.nu])
     else:
-        ctrl = controller.step_function(model, dt)
-        nc = controller.n_states
-        nr = controller.n_reference(model)
-        z = sym.sym("z", nx + nc)
-        v = sym.sym("v", nr + model.nu)
-        x, c = z[:nx], z[nx:]
-        y = model.h(x, p)
-        c_next, u = ctrl(c, y, x, v[:nr], v[nr:])
-        z_next = ca.vertcat(F(x, u, p), c_next)
+        z = sym.sym("z", F.size1_in(0))
+        v = sym.sym("v", F.size1_in(1))
+        z_next, _ = F(z, v, p)
+    y = model.h(z[: model.nx], p)
     return sym, z, v, p, z_next, y
 
 
@@ -279,14 +262,16 @@ def _chunk_functions(
     T: np.ndarray,
     n_state_dirs: int,
     *,
-    method: str | None,
-    substeps: int,
+    disc: Discretization,
     controller,
     jit: bool,
     notes: list[str],
     delay_column: int | None = None,
+    window: int = 1,
 ) -> _ChunkFunctions:
     """Chunk functions; ``delay_column`` (open loop) is the free-parameter column of an input delay.
+
+    ``window`` is the closed loop's input-delay buffer (:func:`pendid.simulate.closed_loop_step`).
 
     With a free input delay the Jacobian function takes one more input: the
     derivative ``dV`` of the (delayed) input with respect to the delay, and
@@ -302,14 +287,14 @@ def _chunk_functions(
         T.shape,
         tuple(map(tuple, np.argwhere(T))),
         int(n_state_dirs),
-        method,
-        int(substeps),
+        disc.resolved(model),
+        int(window),
         None if controller is None else (id(controller), repr(controller.describe())),
         bool(jit),
     )
     if key in model._cache:
         return model._cache[key]
-    sym, z, v, p, z_next, y = _step_expressions(model, dt, method, substeps, controller)
+    sym, z, v, p, z_next, y = _step_expressions(model, dt, disc, controller, window)
     nz, nv, nq, nm = z.numel(), v.numel(), T.shape[1], len(meas)
     nd = n_state_dirs + nq
     step = ca.Function("step", [z, v, p], [z_next, y[list(meas)] if nm else sym(0, 1)])
@@ -462,9 +447,9 @@ class Problem:
     n_z: int = 0
     row_groups: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     group_names: list[tuple[str, str]] = field(default_factory=list)
-    _method: str | None = None
-    _substeps: int = 4
-    delay_column: int | None = None  # free-parameter column of a free input delay
+    disc: Discretization = field(default_factory=Discretization)
+    delay_column: int | None = None  # open loop: free-parameter column of a free input delay
+    window: int = 1  # closed loop: inputs kept for the input delay (1: none)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -488,27 +473,25 @@ class Problem:
             raise ConfigError(f"identify.shooting: expected 'single' or 'multiple', found {shooting!r}")
         if not runs:
             raise ConfigError("identify: no training runs (every run has role 'validation')")
+        disc = Discretization(method, substeps)
         x0_free = tuple(model.state_index(n) for n in estimate_initial_state)
         nx = model.nx
         nc = 0 if controller is None else controller.n_states
-        nz = nx + nc
+        # closed loop with an input delay: the loop state carries the last inputs and intervals
+        window = 1 if controller is None else _window_size(model, min(float(np.min(r.intervals)) for r in runs))
+        nz = nx + nc + (window - 1) * (model.nu + 1)
         if x0_free and nc:
             # closed loop: the controller's state at the first sample is unknown as well
-            x0_free = x0_free + tuple(range(nx, nz))
+            x0_free = x0_free + tuple(range(nx, nx + nc))
         delay_column = None
-        if model.input_delay is not None:
+        if model.input_delay is not None and controller is None:
             row = params.T[model.parameter_index(model.input_delay)]
-            if row.any():
-                if controller is not None:
-                    raise ConfigError(
-                        f"parameters.{model.input_delay}: the closed-loop simulation has no input delay; "
-                        "fix it (free: false) or identify in open loop"
-                    )
+            if row.any():  # open loop: the delayed input is data, its derivative added by hand
                 delay_column = int(np.flatnonzero(row)[0])
         notes: list[str] = []
         setups: list[_RunSetup] = []
         for run in runs:
-            setups.append(cls._setup_run(model, run, weights, controller, nz, shooting, segment_length, params))
+            setups.append(cls._setup_run(model, run, weights, controller, nz, shooting, segment_length, params, window))
         # state scales from the reconstructed states
         scale = np.ones(nz)
         for j in range(nz):
@@ -526,9 +509,9 @@ class Problem:
             nz=nz,
             state_scale=scale,
             notes=notes,
-            _method=method,
-            _substeps=int(substeps),
+            disc=disc,
             delay_column=delay_column,
+            window=window,
         )
         # chunk lengths
         total = sum(s.run.n_samples for s in setups)
@@ -548,15 +531,15 @@ class Problem:
                 continue
             if want_jit == "auto":
                 probe = _chunk_functions(
-                    model, s.run.dt, L, s.meas, params.T, n_dirs, method=method, substeps=substeps,
-                    controller=controller, jit=False, notes=notes,
+                    model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
+                    controller=controller, jit=False, notes=notes, window=window,
                 )
                 use_jit = probe.instructions * total > JIT_WORK_THRESHOLD
             else:
                 use_jit = bool(want_jit)
             funs = _chunk_functions(
-                model, s.run.dt, L, s.meas, params.T, n_dirs, method=method, substeps=substeps,
-                controller=controller, jit=use_jit, notes=notes, delay_column=delay_column,
+                model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
+                controller=controller, jit=use_jit, notes=notes, delay_column=delay_column, window=window,
             )
             problem.functions[key] = funs
             problem.compile_time += funs.compile_time
@@ -565,7 +548,7 @@ class Problem:
         return problem
 
     @staticmethod
-    def _setup_run(model, run: Run, weights, controller, nz, shooting, segment_length, params) -> _RunSetup:
+    def _setup_run(model, run: Run, weights, controller, nz, shooting, segment_length, params, window=1) -> _RunSetup:
         n = run.n_samples
         if run.u.shape != (n, model.nu) or run.y.shape != (n, model.ny):
             raise ConfigError(
@@ -581,32 +564,44 @@ class Problem:
         Wt = np.sqrt(np.asarray(weights, dtype=float)[list(meas)])[:, None] * finite
         Y[~finite] = 0.0
         U_raw = None
+        H = np.asarray(run.intervals, dtype=float)[None, :]  # the recorded interval after each sample, s
         if controller is None:
             U = np.asarray(run.u, dtype=float)
             U_raw = U.copy()
             if model.input_delay is not None:
                 delay = params.values[model.parameter_index(model.input_delay)]
-                Ud = delayed_inputs(ca.DM(U.T), delay, run.dt, model.parameter(model.input_delay).upper)
-                U = np.array(ca.evalf(Ud)).T
-            V = U.T.copy()
+                U, _ = delayed_input_and_derivative(U, delay, run.timing, model.parameter(model.input_delay).upper)
+            V = np.vstack([U.T, H])
         else:
             R = run_reference(run, controller, model)
             Uff = np.zeros((n, model.nu)) if run.feedforward is None else np.asarray(run.feedforward, dtype=float)
-            V = np.vstack([R.T, Uff.T])
+            V = np.vstack([R.T, Uff.T, H])
         if not np.all(np.isfinite(V)):
             raise ConfigError(f"run {run.name}: input, reference or feedforward contains NaN")
+        nx, nc = model.nx, 0 if controller is None else controller.n_states
         guess = np.full((n, nz), np.nan)
-        guess[:, : model.nx] = state_guess(model, run)
-        if controller is not None and controller.n_states:
-            guess[:, model.nx :] = _controller_state_guess(model, controller, run, V, Y, meas)
+        guess[:, :nx] = state_guess(model, run)
+        if nc:
+            guess[:, nx : nx + nc] = _controller_state_guess(model, controller, run, V, Y, meas)
         z0 = np.zeros(nz)
-        z0[: model.nx] = run.x0
-        if controller is not None and controller.n_states:
-            z0[model.nx :] = controller_initial_state(model, controller, run)
+        z0[:nx] = run.x0
+        if nc:
+            z0[nx : nx + nc] = controller_initial_state(model, controller, run)
+        if window > 1:
+            # the delay buffers: the first commanded input held before the run (as simulate does)
+            nr = controller.n_reference(model)
+            ctrl = controller.step_function(model, run.dt)
+            y0 = model.h(run.x0, params.values)
+            _, u_first = ctrl(z0[nx : nx + nc], y0, run.x0, V[:nr, 0], V[nr : nr + model.nu, 0])
+            z0[nx + nc :] = closed_loop_initial_buffer(model, window, np.array(u_first).ravel(), run.intervals[0])
+            nb = (window - 1) * model.nu
+            for k in range(n):  # the interval buffer is known data
+                past = run.intervals[max(k - window + 1, 0) : k][::-1]
+                guess[k, nx + nc + nb :] = np.concatenate([past, np.full(window - 1 - past.size, run.intervals[0])])
         if shooting == "single":
             segments = [(0, n)]
         else:
-            seg = max(2, int(round(segment_length / run.dt)))
+            seg = max(2, int(round(segment_length / run.dt)))  # in samples of the nominal period
             starts = list(range(0, n, seg))
             if len(starts) > 1 and n - starts[-1] < 2:
                 starts.pop()
@@ -732,9 +727,10 @@ class Problem:
         par = self.model.parameter(self.model.input_delay)
         delay = float(q[self.delay_column])
         for s in self.runs:
-            Vd, dV = delayed_input_and_derivative(s.U_raw, delay, s.run.dt, par.upper)
-            s.Vr = np.ascontiguousarray(Vd)
-            s.dVr = np.ascontiguousarray(dV)
+            Vd, dV = delayed_input_and_derivative(s.U_raw, delay, s.run.timing, par.upper)
+            h = s.run.intervals[:, None]  # the interval row of V: no dependence on the delay
+            s.Vr = np.ascontiguousarray(np.hstack([Vd, h]))
+            s.dVr = np.ascontiguousarray(np.hstack([dV, np.zeros_like(h)]))
 
     def _simulate_segment(self, funs, s, state, a, ln, pb, q) -> np.ndarray:
         """State at sample ``a + ln`` simulated from ``state`` at ``a`` (residual-only function)."""
@@ -866,8 +862,8 @@ class Problem:
             key = next(k for k, v in self.functions.items() if v is self._funs(s))
             funs = _chunk_functions(
                 self.model, key[0], key[2], s.meas, self.params.T, self._funs(s).n_state_dirs,
-                method=self._method, substeps=self._substeps, controller=self.controller, jit=False, notes=[],
-                delay_column=self.delay_column,
+                disc=self.disc, controller=self.controller, jit=False, notes=[],
+                delay_column=self.delay_column, window=self.window,
             )
             i0 = nq + r * n0
             entries = []
@@ -884,7 +880,10 @@ class Problem:
             V_sym = None
             if self.delay_column is not None:  # the delayed input depends on the free delay
                 par = self.model.parameter(self.model.input_delay)
-                V_sym = delayed_inputs(ca.DM(s.U_raw.T), q[self.delay_column], s.run.dt, par.upper)
+                V_sym = ca.vertcat(
+                    delayed_inputs(ca.DM(s.U_raw.T), q[self.delay_column], s.run.timing, par.upper),
+                    ca.DM(s.run.intervals).T,
+                )
             for k, (a, ln) in enumerate(s.segments):
                 zc = starts[k]
                 pos = a
@@ -1024,7 +1023,7 @@ def _controller_state_guess(model, controller, run: Run, V: np.ndarray, Y: np.nd
     out = np.zeros((n, nc))
     x_dummy = np.zeros(model.nx)
     acc = ctrl.mapaccum("ctrl_acc", n, [0], [0])
-    C, _ = acc(c, ca.DM(y_full), ca.repmat(ca.DM(x_dummy), 1, n), ca.DM(V[:nr]), ca.DM(V[nr:]))
+    C, _ = acc(c, ca.DM(y_full), ca.repmat(ca.DM(x_dummy), 1, n), ca.DM(V[:nr]), ca.DM(V[nr : nr + model.nu]))
     C = np.array(C)
     out[0] = c
     out[1:] = C[:, : n - 1].T

@@ -117,8 +117,7 @@ def closed_loop(plant, observer, controller, x0: Sequence[float], duration: floa
     mode = np.array(["swing"] * n, dtype=object)
     controller.reset()
     x = np.asarray(x0, dtype=float).copy()
-    delay = plant.delay_samples
-    queue = [np.zeros(model.nu)] * delay
+    plant.reset()
     diverged = False
     u_prev = np.zeros(model.nu)
     for k in range(n):
@@ -134,9 +133,7 @@ def closed_loop(plant, observer, controller, x0: Sequence[float], duration: floa
         u_prev = u
         if k == n - 1:
             break
-        queue.append(u)
-        u_applied = queue.pop(0)
-        x = plant.advance(x, u_applied)
+        x = plant.advance(x, u)
         if not np.all(np.isfinite(x)):
             diverged = True
             break

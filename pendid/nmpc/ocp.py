@@ -74,6 +74,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from pendid.discretization import Discretization, ode_step
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
@@ -141,19 +142,11 @@ class ReducedDynamics:
         return len(self.slow)
 
     def step(self, dt: float, substeps: int) -> ca.Function:
-        """RK4 map ``F(x, u, p)`` over ``dt`` s with ``substeps`` steps (zero-order-hold input)."""
-        x = ca.SX.sym("x", self.nx)
-        u = ca.SX.sym("u", self.model.nu)
-        p = ca.SX.sym("p", self.model.np_)
-        h = dt / substeps
-        xk = x
-        for _ in range(substeps):
-            k1 = self.f(xk, u, p)
-            k2 = self.f(xk + h / 2 * k1, u, p)
-            k3 = self.f(xk + h / 2 * k2, u, p)
-            k4 = self.f(xk + h * k3, u, p)
-            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+        """RK4 map ``F(x, u, p)`` over ``dt`` s with ``substeps`` steps (zero-order-hold input).
+
+        The one discretisation (:func:`pendid.discretization.ode_step`) of the reduced ODE.
+        """
+        return ode_step(self.f, Discretization("rk4", substeps), self.nx, self.model.nu, self.model.np_, dt)
 
     def linearize(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Continuous-time ``A, B`` of the reduced dynamics at ``(x, u)``."""

@@ -32,7 +32,9 @@ import numpy as np
 
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
-from pendid.simulate import discretize
+from pendid.delay import delay_window
+from pendid.discretization import Discretization
+from pendid.simulate import plant_step
 
 __all__ = [
     "TruePlant",
@@ -58,13 +60,18 @@ class TruePlant:
     dt : float
         Sampling period, s.
     step : casadi.Function
-        ``F(x, u, p) -> x_next`` over one sampling period (zero-order hold).
+        ``G(x, ubuf, hbuf, h, p) -> x_next`` over one sampling period with
+        the input delay (:func:`pendid.simulate.plant_step`).
     steps : list of float or None
         Quantisation step of each output (None: not quantised).
     noise_std : ndarray, shape (ny,)
         Standard deviation of additive output noise (before quantisation).
-    delay_samples : int
-        Input delay of the ``input_delay`` effect, rounded to whole samples.
+    window : int
+        Inputs kept for the input delay (1: no delay).
+    delay : float
+        Input delay of the ``input_delay`` effect, s, applied as
+        :mod:`pendid.delay` defines it (the mean over each sample of the
+        delayed held input); before the run the input is zero (the rig at rest).
     """
 
     model: PlantModel
@@ -73,7 +80,20 @@ class TruePlant:
     step: ca.Function
     steps: list
     noise_std: np.ndarray
-    delay_samples: int = 0
+    window: int = 1
+    delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    @property
+    def delay_samples(self) -> float:
+        """The input delay in sampling periods (may be fractional)."""
+        return self.delay / self.dt
+
+    def reset(self) -> None:
+        """Forget the inputs of an earlier run: zero input before the next one starts."""
+        self._inputs = np.zeros(self.model.nu * max(self.window - 1, 0))
 
     def measure(self, x: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """Sensor readings at state ``x`` with standard-normal draws ``noise`` (ny,)."""
@@ -84,8 +104,12 @@ class TruePlant:
         return y
 
     def advance(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """State one sampling period later under the held input ``u``."""
-        return np.array(self.step(x, u, self.p), dtype=float).ravel()
+        """State one sampling period later; ``u`` is the input commanded at this sample (delayed by the plant)."""
+        ubuf = np.concatenate([np.asarray(u, dtype=float).reshape(-1), self._inputs])
+        hbuf = np.full(self.window - 1, self.dt)
+        x_next = np.array(self.step(x, ubuf, hbuf, self.dt, self.p), dtype=float).ravel()
+        self._inputs = ubuf[: self._inputs.size]
+        return x_next
 
 
 def true_plant(cfg, sw) -> TruePlant:
@@ -104,13 +128,15 @@ def true_plant(cfg, sw) -> TruePlant:
     overrides = dict(effect_values(plant.effects)) if plant.effects else {}
     overrides.update(plant.parameters)
     p = model.parameter_vector(plant.preset or cfg.preset, overrides)
-    step = discretize(model, sw.dt, method=plant.integration.method, substeps=plant.integration.substeps)
+    disc = Discretization(plant.integration.method, plant.integration.substeps)
+    delay, window = 0.0, 1
+    if model.input_delay is not None:
+        delay = float(p[model.parameter_index(model.input_delay)])
+        window = delay_window(delay, sw.dt)
+    step = plant_step(model, disc, window)
     steps = [plant.sensors[n].step if n in plant.sensors else None for n in model.output_names]
     noise = np.array([plant.sensors[n].noise_std if n in plant.sensors else 0.0 for n in model.output_names])
-    delay = 0
-    if model.input_delay is not None:
-        delay = int(round(float(p[model.parameter_index(model.input_delay)]) / sw.dt))
-    return TruePlant(model=model, p=p, dt=sw.dt, step=step, steps=steps, noise_std=noise, delay_samples=delay)
+    return TruePlant(model=model, p=p, dt=sw.dt, step=step, steps=steps, noise_std=noise, window=window, delay=delay)
 
 
 class TrueStateObserver:
