@@ -7,9 +7,16 @@ one column per signal.  The config maps each model input and output to a
 column with ``value = sign * scale * column + offset``.
 
 A run must have strictly increasing time and no NaN in the columns it uses.
-Irregular time stamps (jitter above 1 % of the median step) or an explicit
-``dt`` are resampled onto a fixed grid: inputs by zero-order hold (the value
-last applied), outputs, references and feedforward by linear interpolation.
+A run stays on its recorded time stamps: with jitter above 1 % of the
+median step it is *irregular*, and every simulator steps it over its
+recorded intervals (the input held over each, :attr:`Run.intervals`); with
+less it is taken as sampled every median step.  Only an explicit ``dt``
+resamples a run onto a fixed grid: inputs and feedforward by zero-order hold
+(the value last applied), outputs and references by linear interpolation.
+(Resampling a jittered run is not unbiased: the zero-order-hold input moves
+its switching instants to the grid and interpolation smooths the outputs,
+which biased inertias and the motor resistance beyond their intervals at
+5 % jitter; ``tests/test_jitter.py``.)
 """
 
 from __future__ import annotations
@@ -272,7 +279,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     irregular = float(np.max(np.abs(steps - median))) > JITTER_TOLERANCE * median
     resampled = False
     notes: list[str] = []
-    if irregular or abs(dt - median) > 1e-9 * median:
+    if run_cfg.dt is not None and (irregular or abs(dt - median) > 1e-9 * median):
         n_new = int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
         t_new = t[0] + np.arange(n_new) * dt
         u = _zoh(t, u, t_new)

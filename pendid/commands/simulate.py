@@ -50,14 +50,15 @@ def config_parameters(cfg, model: PlantModel) -> np.ndarray:
 def simulate_run(cfg, model: PlantModel, p: np.ndarray, run_: Run) -> SimulationResult:
     """Simulate one run open loop, or closed loop when the config asks for it."""
     sim = cfg.simulation
+    h = run_.intervals if run_.irregular else None  # recorded intervals of a jittered run
     if sim.closed_loop:
         controller = build_controller(cfg.controller, model, p)
         return simulate_closed_loop(
             model, controller, p, run_.x0, run_.dt, run_.n_samples,
             reference=run_.reference_for(controller.reference_names(model)), feedforward=run_.feedforward,
-            method=sim.integrator, substeps=sim.substeps,
+            method=sim.integrator, substeps=sim.substeps, intervals=h,
         )
-    return simulate(model, p, run_.x0, run_.u, run_.dt, method=sim.integrator, substeps=sim.substeps)
+    return simulate(model, p, run_.x0, run_.u, run_.dt, method=sim.integrator, substeps=sim.substeps, intervals=h)
 
 
 def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False) -> dict:

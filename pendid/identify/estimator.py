@@ -107,15 +107,17 @@ def simulate_runs(
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
         try:
             with np.errstate(all="ignore"):
+                h = run.intervals if run.irregular else None  # recorded intervals of a jittered run
                 if controller is None:
-                    res = simulate(model, p, start, run.u, run.dt, method=sim.integrator, substeps=sim.substeps)
+                    res = simulate(model, p, start, run.u, run.dt, method=sim.integrator, substeps=sim.substeps,
+                                   intervals=h)
                 else:
                     res = simulate_closed_loop(
                         model, controller, p, start, run.dt, run.n_samples,
                         reference=run_reference(run, controller, model), feedforward=run.feedforward,
                         c0=np.asarray((c0 or {}).get(run.name, controller_initial_state(model, controller, run)),
                                       dtype=float),
-                        method=sim.integrator, substeps=sim.substeps,
+                        method=sim.integrator, substeps=sim.substeps, intervals=h,
                     )
             out[run.name] = SimulationResult(t=run.t.copy(), x=res.x, y=res.y, u=res.u)
         except RuntimeError:  # an implicit integrator failed: report the run as diverged
