@@ -9,19 +9,20 @@ in seconds, not only in whole samples.
 Smooth form
 -----------
 The model's ODE is unchanged: the effect sets
-:attr:`PlantModel.input_delay` to the parameter's name, and the simulator's
-:func:`pendid.simulate.rollout_function` feeds the integrator
-:func:`pendid.simulate.delayed_inputs` of the recorded inputs, which
-interpolates linearly between samples:
+:attr:`PlantModel.input_delay` to the parameter's name, and every simulator
+applies the one discrete-time definition of :mod:`pendid.delay`: over each
+sample interval the mean of the delayed held input, which on a uniform grid
+interpolates linearly between samples,
 ``u_d[k] = sum_j max(0, 1 - |tau_delay / dt - j|) u[k - j]``.  That is
 piecewise linear in ``tau_delay``, hence differentiable except at whole
-multiples of ``dt`` (where one-sided derivatives exist), which is enough for
-Gauss-Newton; an exact delay of a zero-order-hold signal would shift a step
-within a sample and have an impulsive Jacobian.  The first input is held
-before the run starts.  All inputs share the one delay.
+multiples of ``dt`` (where the derivative from the right is taken), which is
+enough for Gauss-Newton; an exact delay of a zero-order-hold signal would
+shift a step within a sample and have an impulsive Jacobian (the virtual lab
+applies it exactly, integrating finer than a sample).  The first input is
+held before the run starts.  All inputs share the one delay.
 
 The simulator sizes its buffer from the parameter's *upper bound*
-(``0.1`` s): delays beyond it are not represented.
+(``0.1`` s): a delay beyond it holds the oldest kept input.
 
 Neutral value ``tau_delay = 0``: the weights are ``1`` on ``u[k]`` and ``0``
 on every shifted copy, so ``u_d = u`` exactly.

@@ -398,7 +398,7 @@ class KalmanFilter:
     disturbances : sequence of InputDisturbance
         Additive input disturbances estimated alongside the states.
     method : {"rk4", "collocation", "cvodes"}, optional
-        Integrator of the step (default: the model's, see :func:`discretize`).
+        Integrator of the step (default: :func:`pendid.discretization.default_method`).
     substeps : int
         Integrator steps per sample.
     jit : bool
