@@ -7,9 +7,16 @@ one column per signal.  The config maps each model input and output to a
 column with ``value = sign * scale * column + offset``.
 
 A run must have strictly increasing time and no NaN in the columns it uses.
-Irregular time stamps (jitter above 1 % of the median step) or an explicit
-``dt`` are resampled onto a fixed grid: inputs by zero-order hold (the value
-last applied), outputs, references and feedforward by linear interpolation.
+A run stays on its recorded time stamps: with jitter above 1 % of the
+median step it is *irregular*, and every simulator steps it over its
+recorded intervals (the input held over each, :attr:`Run.intervals`); with
+less it is taken as sampled every median step.  Only an explicit ``dt``
+resamples a run onto a fixed grid: inputs and feedforward by zero-order hold
+(the value last applied), outputs and references by linear interpolation.
+(Resampling a jittered run is not unbiased: the zero-order-hold input moves
+its switching instants to the grid and interpolation smooths the outputs,
+which biased inertias and the motor resistance beyond their intervals at
+5 % jitter; ``tests/test_jitter.py``.)
 """
 
 from __future__ import annotations
@@ -64,6 +71,9 @@ class Run:
     feedforward : ndarray, shape (N, nu) or None
     resampled : bool
         Whether the file's time stamps were resampled onto the grid.
+    irregular : bool
+        Whether the run is kept on irregular recorded time stamps (jitter
+        above :data:`JITTER_TOLERANCE` of ``dt``, the median step).
     series : str
         Name of the recorded run this one is a piece of (the config's
         ``split``); its own name otherwise.  Fits are reported per series.
@@ -85,6 +95,7 @@ class Run:
     resampled: bool = False
     notes: tuple[str, ...] = field(default_factory=tuple)
     series: str = ""
+    irregular: bool = False
 
     def __post_init__(self):
         if not self.series:
@@ -93,6 +104,20 @@ class Run:
     @property
     def n_samples(self) -> int:
         return self.t.size
+
+    @property
+    def intervals(self) -> np.ndarray:
+        """Interval from each sample to the next, shape (N,), s: ``dt`` on a regular run, else the
+        recorded ``t[k+1] - t[k]`` (the last one repeats the one before)."""
+        if not self.irregular:
+            return np.full(self.n_samples, self.dt)
+        h = np.diff(self.t)
+        return np.append(h, h[-1])
+
+    @property
+    def timing(self) -> float | np.ndarray:
+        """``dt`` on a regular run, else the recorded instants ``t`` (for :mod:`pendid.delay`)."""
+        return self.t - self.t[0] if self.irregular else self.dt
 
     def reference_for(self, names: list[str]) -> np.ndarray:
         """Reference columns in the order ``names`` (a controller's), zero where not mapped."""
@@ -254,7 +279,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     irregular = float(np.max(np.abs(steps - median))) > JITTER_TOLERANCE * median
     resampled = False
     notes: list[str] = []
-    if irregular or abs(dt - median) > 1e-9 * median:
+    if run_cfg.dt is not None and (irregular or abs(dt - median) > 1e-9 * median):
         n_new = int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
         t_new = t[0] + np.arange(n_new) * dt
         u = _zoh(t, u, t_new)
@@ -266,6 +291,12 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
         )
         t = t_new
         resampled = True
+        irregular = False
+    elif irregular:
+        notes.append(
+            f"irregular time stamps (steps {float(np.min(steps)):.6g} to {float(np.max(steps)):.6g} s, median "
+            f"{median:.6g} s): simulated over the recorded intervals"
+        )
     if t.size < 2:
         raise DataError(f"{path}: runs[{index}]: expected at least 2 samples after resampling, found {t.size}")
     x0 = _initial_state(model, run_cfg, y, dt)
@@ -285,6 +316,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
         reference_names=tuple(ref_names),
         resampled=resampled,
         notes=tuple(notes),
+        irregular=irregular,
     )
 
 
@@ -313,6 +345,7 @@ def split_run(run: Run, run_cfg: "RunConfig", model: PlantModel, length: float, 
             feedforward=None if run.feedforward is None else run.feedforward[a:b],
             reference_names=run.reference_names, resampled=run.resampled,
             notes=run.notes + (f"piece {k + 1} of {len(starts)} of run {run.name}",), series=run.name,
+            irregular=run.irregular,
         ))
     return pieces
 
