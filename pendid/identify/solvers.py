@@ -208,6 +208,146 @@ class _KKTSteps:
         return dw, self.J @ dw, float(np.max(np.abs(mu))) if mu.size else 0.0
 
 
+@dataclass
+class _Iterate:
+    """The state of a Gauss-Newton run between steps: the iterate, its linearisation and the damping."""
+
+    z: np.ndarray
+    ev: Evaluation
+    lam: float
+    grow: float = 2.0
+    nu: float = 0.0  # weight of the l1 continuity penalty in the merit
+    dmax: np.ndarray | None = None
+    steps: object = None  # _DenseSteps or _KKTSteps at z
+    rr: float = 0.0  # ||r||^2 at z
+    dl1: float = 0.0  # ||defects||_1 at z
+    iterations: int = 0
+    trials: int = 0
+    evaluations: int = 1
+    diverged: int = 0
+    rejected_since_accept: int = 0
+    diverged_since_accept: int = 0
+    step: float = 0.0  # largest change of the last trial step
+    history: list[float] = field(default_factory=list)
+
+
+@dataclass
+class _Trial:
+    """The outcome of one line search along a damped step."""
+
+    accepted: bool
+    z: np.ndarray | None = None
+    alpha: float = 1.0
+    ratio: float = -np.inf
+    pred: float = 0.0  # predicted merit decrease
+    phi: float = 0.0  # merit at the iterate
+    phit: float = 0.0  # merit at the accepted point
+
+
+def _linearise(problem: Problem, it: _Iterate, Steps, lb, ub, tolerance: float) -> tuple[str, str] | None:
+    """Build the step generator at ``it.z``; ``(status, message)`` when the iterate is final, else None."""
+    it.steps = Steps(problem, it.ev, lb - it.z, ub - it.z, it.dmax)
+    if not it.steps.finite:
+        return "simulation diverged", "the sensitivities became NaN or inf"
+    it.dmax = it.steps.dmax
+    r = it.ev.r
+    it.rr = _dot(r, r)
+    it.dl1 = float(np.sum(np.abs(it.ev.defects)))
+    dinf = float(np.max(np.abs(it.ev.defects))) if it.ev.defects.size else 0.0
+    # first-order test: the (almost) undamped Gauss-Newton step
+    _, v_gn, _ = it.steps.step(1e-12)
+    rho_gn = r + v_gn
+    pred_gn = 0.5 * (it.rr - _dot(rho_gn, rho_gn))
+    if dinf <= FEASIBILITY_TOLERANCE and pred_gn <= tolerance * max(0.5 * it.rr, 1e-300):
+        return "converged", f"the Gauss-Newton step predicts a relative decrease of the cost below {tolerance:g}"
+    return None
+
+
+def _line_search(problem: Problem, it: _Iterate, lb, ub, alphas, cost0: float, multiple: bool, log) -> _Trial:
+    """Try the damped step ``steps.step(lam)`` at the step lengths ``alphas`` on the merit function.
+
+    Single shooting: ``alphas = [1]`` (pure Levenberg-Marquardt, merit = cost);
+    multiple shooting: backtracking on ``0.5 ||r||^2 + nu ||defects||_1``.
+    """
+    dz, v, mult = it.steps.step(it.lam)
+    r = it.ev.r
+    if multiple:
+        # the step must descend on the merit: nu above the continuity multipliers and above 2 r.v / ||defects||_1
+        it.nu = max(it.nu, 1.01 * mult)
+        if it.dl1 > 0:
+            it.nu = max(it.nu, 2.0 * _dot(r, v) / it.dl1)
+    phi = 0.5 * it.rr + it.nu * it.dl1
+    trial = _Trial(accepted=False, phi=phi)
+    for alpha in alphas:
+        zt = np.clip(it.z + alpha * dz, lb, ub)
+        it.step = float(np.max(np.abs(zt - it.z))) if zt.size else 0.0
+        if it.step <= 1e-14 * (1.0 + float(np.max(np.abs(it.z)))):
+            break
+        rt = r + alpha * v
+        pred = phi - (0.5 * _dot(rt, rt) + it.nu * (1.0 - alpha) * it.dl1)
+        evt = problem.evaluate(zt, jacobian=False)
+        it.evaluations += 1
+        it.trials += 1
+        ok = _finite(evt) and evt.cost < HUGE_COST_FACTOR * cost0
+        phit = 0.0
+        if ok:
+            phit = 0.5 * evt.cost + it.nu * float(np.sum(np.abs(evt.defects)))
+            ratio = (phi - phit) / pred if pred > 0 else -np.inf
+        else:
+            it.diverged += 1
+            it.diverged_since_accept += 1
+            ratio = -np.inf
+        if log is not None:
+            log(
+                f"trial {it.trials:3d}: cost {evt.cost if ok else float('nan'):.6e} "
+                f"lambda {it.lam:.2e} alpha {alpha:.3g} ratio {ratio:.3g}"
+            )
+        if ratio > 1e-4:
+            return _Trial(True, zt, alpha, ratio, pred, phi, phit)
+        trial = _Trial(False, None, alpha, ratio, pred, phi, phit)
+    return trial
+
+
+def _accept(problem: Problem, it: _Iterate, trial: _Trial, tolerance: float, max_iterations: int) -> tuple[str, str] | None:
+    """Move to the accepted point, update the damping (Nielsen); ``(status, message)`` when done."""
+    it.z = trial.z
+    it.iterations += 1
+    it.rejected_since_accept = it.diverged_since_accept = 0
+    it.ev = problem.evaluate(it.z, jacobian=True)
+    it.evaluations += 1
+    it.history.append(it.ev.cost)
+    if trial.alpha == 1.0:
+        it.lam *= max(1.0 / 3.0, 1.0 - (2.0 * trial.ratio - 1.0) ** 3)
+        it.grow = 2.0
+    else:
+        it.lam *= 2.0
+    decrease = trial.phi - trial.phit
+    dinf = float(np.max(np.abs(it.ev.defects))) if it.ev.defects.size else 0.0
+    if decrease <= tolerance * trial.phi and trial.pred <= tolerance * trial.phi and dinf <= FEASIBILITY_TOLERANCE:
+        return "converged", f"relative decrease of the cost below {tolerance:g}"
+    if it.iterations >= max_iterations:
+        return "iteration limit", f"stopped after {max_iterations} iterations"
+    return None
+
+
+def _reject(it: _Iterate, max_trials: int) -> tuple[str, str] | None:
+    """Grow the damping after a rejected step; ``(status, message)`` when no step can be found."""
+    it.rejected_since_accept += 1
+    if it.step <= 1e-14 * (1.0 + float(np.max(np.abs(it.z)))) and it.lam > 1e10:
+        return "step too small", (
+            f"the step became smaller than 1e-14 (relative) after {it.iterations} iterations"
+        )
+    it.lam *= it.grow
+    it.grow *= 2.0
+    if it.lam > 1e16 or it.trials >= max_trials:
+        if it.diverged_since_accept > 0 and it.diverged_since_accept >= it.rejected_since_accept:
+            return "simulation diverged", (
+                f"every trial step after iteration {it.iterations} gave a diverging simulation"
+            )
+        return "step too small", "no step decreasing the cost was found (damping at its limit)"
+    return None
+
+
 def gauss_newton(
     problem: Problem,
     z0: np.ndarray,
@@ -222,6 +362,11 @@ def gauss_newton(
     Parameters
     ----------
     problem : Problem
+        Or any object with the least-squares interface the solver uses:
+        ``n_z``, ``shooting``, ``bounds()``, ``evaluate(z, jacobian=...)``
+        returning an :class:`~pendid.identify.problem.Evaluation`, and
+        ``dense_jacobian(ev)`` (single shooting) or ``sparse_system(ev)``
+        (multiple shooting).
     z0 : ndarray
         Scaled start (clipped into the bounds).
     max_iterations : int
@@ -239,137 +384,45 @@ def gauss_newton(
     lb, ub = problem.bounds()
     z = np.clip(np.asarray(z0, dtype=float), lb, ub)
     ev = problem.evaluate(z, jacobian=True)
-    evaluations = 1
     if not _finite(ev):
         return SolverOutcome(
             z, "simulation diverged", "the simulation at the initial values gives NaN or inf", 0, 1,
             solve_time=time.perf_counter() - t0,
         )
-    history = [ev.cost]
     if problem.n_z == 0:
-        return SolverOutcome(z, "converged", "nothing to estimate", 0, 1, history=history,
+        return SolverOutcome(z, "converged", "nothing to estimate", 0, 1, history=[ev.cost],
                              solve_time=time.perf_counter() - t0, evaluation=ev)
     cost0 = max(ev.cost, 1e-300)
     multiple = problem.shooting == "multiple"
     Steps = _KKTSteps if multiple else _DenseSteps
-    # multiple shooting: backtracking along the step; single shooting: pure LM
     alphas = [0.5**k for k in range(11)] if multiple else [1.0]
-    nu = 0.0  # weight of the l1 continuity penalty in the merit
-    lam = float(initial_damping)
-    grow = 2.0
-    dmax = np.zeros(problem.n_z)
-    iterations = trials = diverged = 0
-    rejected_since_accept = diverged_since_accept = 0
+    it = _Iterate(z=z, ev=ev, lam=float(initial_damping), dmax=np.zeros(problem.n_z), history=[ev.cost])
     max_trials = 10 * max_iterations + 50
-    status, message = "iteration limit", f"stopped after {max_iterations} iterations"
+    done: tuple[str, str] | None = None
     recompute = True
-    step = 0.0
-    while True:
+    while done is None:
         if recompute:
-            lo, hi = lb - z, ub - z
-            steps = Steps(problem, ev, lo, hi, dmax)
-            if not steps.finite:
-                status, message = "simulation diverged", "the sensitivities became NaN or inf"
-                break
-            dmax = steps.dmax
-            r = ev.r
-            rr = _dot(r, r)
-            dl1 = float(np.sum(np.abs(ev.defects)))
-            dinf = float(np.max(np.abs(ev.defects))) if ev.defects.size else 0.0
-            # first-order test: the (almost) undamped Gauss-Newton step
-            _, v_gn, _ = steps.step(1e-12)
-            rho_gn = r + v_gn
-            pred_gn = 0.5 * (rr - _dot(rho_gn, rho_gn))
-            if dinf <= FEASIBILITY_TOLERANCE and pred_gn <= tolerance * max(0.5 * rr, 1e-300):
-                status, message = "converged", (
-                    f"the Gauss-Newton step predicts a relative decrease of the cost below {tolerance:g}"
-                )
+            done = _linearise(problem, it, Steps, lb, ub, tolerance)
+            if done is not None:
                 break
             recompute = False
-        dz, v, mult = steps.step(lam)
-        if multiple:
-            # the step must descend on the merit 0.5||r||^2 + nu ||defects||_1:
-            # nu above the continuity multipliers and above 2 r.v / ||defects||_1
-            nu = max(nu, 1.01 * mult)
-            if dl1 > 0:
-                nu = max(nu, 2.0 * _dot(r, v) / dl1)
-        phi = 0.5 * rr + nu * dl1
-        accepted = False
-        ratio = -np.inf
-        for alpha in alphas:
-            zt = np.clip(z + alpha * dz, lb, ub)
-            step = float(np.max(np.abs(zt - z))) if zt.size else 0.0
-            if step <= 1e-14 * (1.0 + float(np.max(np.abs(z)))):
-                break
-            rt = r + alpha * v
-            pred = phi - (0.5 * _dot(rt, rt) + nu * (1.0 - alpha) * dl1)
-            evt = problem.evaluate(zt, jacobian=False)
-            evaluations += 1
-            trials += 1
-            ok = _finite(evt) and evt.cost < HUGE_COST_FACTOR * cost0
-            if ok:
-                phit = 0.5 * evt.cost + nu * float(np.sum(np.abs(evt.defects)))
-                ratio = (phi - phit) / pred if pred > 0 else -np.inf
-            else:
-                diverged += 1
-                diverged_since_accept += 1
-                ratio = -np.inf
-            if log is not None:
-                log(
-                    f"trial {trials:3d}: cost {evt.cost if ok else float('nan'):.6e} "
-                    f"lambda {lam:.2e} alpha {alpha:.3g} ratio {ratio:.3g}"
-                )
-            if ratio > 1e-4:
-                accepted = True
-                break
-        if accepted:
-            z = zt
-            iterations += 1
-            rejected_since_accept = diverged_since_accept = 0
-            ev = problem.evaluate(z, jacobian=True)
-            evaluations += 1
-            history.append(ev.cost)
-            if alpha == 1.0:
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
-                grow = 2.0
-            else:
-                lam *= 2.0
+        trial = _line_search(problem, it, lb, ub, alphas, cost0, multiple, log)
+        if trial.accepted:
+            done = _accept(problem, it, trial, tolerance, max_iterations)
             recompute = True
-            decrease = phi - phit
-            dinf_t = float(np.max(np.abs(ev.defects))) if ev.defects.size else 0.0
-            if decrease <= tolerance * phi and pred <= tolerance * phi and dinf_t <= FEASIBILITY_TOLERANCE:
-                status, message = "converged", f"relative decrease of the cost below {tolerance:g}"
-                break
-            if iterations >= max_iterations:
-                status, message = "iteration limit", f"stopped after {max_iterations} iterations"
-                break
         else:
-            rejected_since_accept += 1
-            if step <= 1e-14 * (1.0 + float(np.max(np.abs(z)))) and lam > 1e10:
-                status, message = "step too small", (
-                    f"the step became smaller than 1e-14 (relative) after {iterations} iterations"
-                )
-                break
-            lam *= grow
-            grow *= 2.0
-            if lam > 1e16 or trials >= max_trials:
-                if diverged_since_accept > 0 and diverged_since_accept >= rejected_since_accept:
-                    status, message = "simulation diverged", (
-                        f"every trial step after iteration {iterations} gave a diverging simulation"
-                    )
-                else:
-                    status, message = "step too small", "no step decreasing the cost was found (damping at its limit)"
-                break
+            done = _reject(it, max_trials)
+    status, message = done
     return SolverOutcome(
-        z=z,
+        z=it.z,
         status=status,
         message=message,
-        iterations=iterations,
-        evaluations=evaluations,
-        diverged_trials=diverged,
-        history=history,
+        iterations=it.iterations,
+        evaluations=it.evaluations,
+        diverged_trials=it.diverged,
+        history=it.history,
         solve_time=time.perf_counter() - t0,
-        evaluation=ev,
+        evaluation=it.ev,
     )
 
 
