@@ -632,6 +632,21 @@ class Problem:
         self.group_names = groups
         self.row_groups = np.concatenate(row_groups) if row_groups else np.zeros(0, dtype=int)
 
+    def row_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """Run index and sample index of every residual row, shape (n_res,) each (the order of ``Evaluation.r``).
+
+        For covariances that follow the residuals' correlation in time
+        (:func:`pendid.identify.uncertainty.robust_covariance`).
+        """
+        runs, samples = [], []
+        for k, s in enumerate(self.runs):
+            idx = np.argwhere(s.Wt.T > 0)[:, 0]  # sample-major, as the rows of each chunk
+            runs.append(np.full(idx.size, k, dtype=int))
+            samples.append(idx)
+        if not runs:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        return np.concatenate(runs), np.concatenate(samples)
+
     # ------------------------------------------------------------ variables
     @property
     def n_reduced(self) -> int:
