@@ -47,6 +47,51 @@ def _fit_table(fit: dict[str, dict[str, float]], title: str) -> list[str]:
     return lines + [""]
 
 
+def _not_white(result: dict) -> list[str]:
+    """``run:output`` pairs whose residual tests (result.json ``residual_tests``) say "not white"."""
+    tests = result.get("residual_tests")
+    if not isinstance(tests, dict):
+        return []
+    return [f"{run}:{out}" for run, per in tests.items() if isinstance(per, dict)
+            for out, t in per.items() if isinstance(t, dict) and t.get("white") is False]
+
+
+def _interval(ci: Any) -> str:
+    return f"[{_num(ci[0])}, {_num(ci[1])}]" if isinstance(ci, (list, tuple)) and len(ci) == 2 else "–"
+
+
+def _parameter_table(params: dict, result: dict) -> list[str]:
+    """The parameter table with both 95 % intervals, the one that leads first, and the flag for non-white residuals."""
+    intervals = result.get("intervals") if isinstance(result.get("intervals"), dict) else {}
+    robust_leads = intervals.get("lead") == "robust"
+    lines = []
+    if robust_leads:
+        lines += ["The robust 95 % interval (HAC sandwich: Newey-West over each run, Bartlett kernel, Andrews' "
+                  "bandwidth) leads, and `std` is its standard deviation; it holds when the model is slightly "
+                  "wrong and the residuals are correlated. The Gauss-Newton interval beside it assumes white "
+                  "residuals and a right model.", ""]
+    bad = _not_white(result)
+    if bad:
+        shown = ", ".join(bad[:6]) + (f" and {len(bad) - 6} more" if len(bad) > 6 else "")
+        lines += [f"**Intervals flagged:** the residual tests say \"not white\" for {shown}: the Gauss-Newton "
+                  "interval is too narrow there; read the robust one (and the model may miss an effect: "
+                  "`pendid diagnose`).", ""]
+    first, second = ("robust", "Gauss-Newton") if robust_leads else ("Gauss-Newton", "robust")
+    lines += [f"| parameter | unit | nominal | identified | std | 95 % interval ({first}) | 95 % interval ({second}) "
+              "| bounds | free | at bound |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, p in params.items():
+        gn = _interval(p.get("ci95_gn", p.get("ci95"))) + (" ⚠" if bad and p.get("free") else "")
+        rb = _interval(p.get("ci95_robust"))
+        lead, other = (rb, gn) if robust_leads else (gn, rb)
+        lines.append(
+            f"| {name} | {p.get('unit', '')} | {_num(p.get('nominal'))} | {_num(p.get('value'))} | {_num(p.get('std'), 2)} "
+            f"| {lead} | {other} | [{_num(p.get('lower'))}, {_num(p.get('upper'))}] "
+            f"| {_num(p.get('free'))} | {_num(p.get('at_bound')) if p.get('free') else '–'} |"
+        )
+    return lines
+
+
 def render_markdown(result: dict, figures: list[str] | None = None) -> str:
     """The report as Markdown (figures linked by file name)."""
     figures = list(result.get("figures", [])) if figures is None else figures
@@ -74,17 +119,7 @@ def render_markdown(result: dict, figures: list[str] | None = None) -> str:
     warnings = result.get("warnings", [])
     lines += ["## Identifiability warnings", ""]
     lines += [f"- {w}" for w in warnings] if warnings else ["- none: no free parameter at a bound, no pair with |correlation| > 0.95"]
-    lines += ["", "## Parameters", "",
-              "| parameter | unit | nominal | identified | std | 95 % interval | bounds | free | at bound |",
-              "|---|---|---|---|---|---|---|---|---|"]
-    for name, p in params.items():
-        ci = p.get("ci95")
-        ci_text = f"[{_num(ci[0])}, {_num(ci[1])}]" if ci else "–"
-        lines.append(
-            f"| {name} | {p.get('unit', '')} | {_num(p.get('nominal'))} | {_num(p.get('value'))} | {_num(p.get('std'), 2)} "
-            f"| {ci_text} | [{_num(p.get('lower'))}, {_num(p.get('upper'))}] | {_num(p.get('free'))} "
-            f"| {_num(p.get('at_bound')) if p.get('free') else '–'} |"
-        )
+    lines += ["", "## Parameters", ""] + _parameter_table(params, result)
     lines += ["", "## Fit", "", "Fit % = 100 (1 - ||y - ŷ|| / ||y - mean(y)||) (seed 002 eq. A2).", ""]
     fit = result.get("fit", {})
     lines += _fit_table(fit.get("train", {}), "training runs")

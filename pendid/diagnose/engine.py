@@ -129,7 +129,7 @@ def _stretched(fit: Fit, effect: str) -> str:
     out = []
     for q in info.parameters:
         i = fit.model.parameter_index(q.name)
-        std = fit.std[i]
+        std = fit.std_determined(i)  # Gauss-Newton: whether the data determine it at all
         if np.isfinite(std) and 2 * 1.96 * std > q.upper - q.lower:
             out.append(f"{q.name} is undetermined (95 % interval ±{1.96 * std:.3g} {q.unit}, wider than its range)")
             continue

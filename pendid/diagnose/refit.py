@@ -89,6 +89,9 @@ class Fit:
     values : ndarray, shape (np,)
     free : list of str
     std, ci95, at_bound : per-parameter arrays (NaN / False where not estimated)
+        ``std`` and ``ci95`` are the lead (robust) interval of :mod:`pendid.identify.uncertainty`.
+    std_gn, ci95_gn, ci95_robust : per-parameter arrays, optional
+        The Gauss-Newton standard deviation and interval, and the robust interval.
     x0 : dict run -> initial state used
     y_sim : dict run -> simulated outputs (N, ny)
     fit : dict
@@ -120,6 +123,9 @@ class Fit:
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
     solver: str = "gauss_newton"
+    std_gn: np.ndarray | None = None
+    ci95_gn: np.ndarray | None = None
+    ci95_robust: np.ndarray | None = None
 
     # ------------------------------------------------------------- criteria
     @property
@@ -156,14 +162,24 @@ class Fit:
     def value(self, name: str) -> float:
         return float(self.values[self.model.parameter_index(name)])
 
+    def std_determined(self, i: int) -> float:
+        """Gauss-Newton standard deviation of parameter ``i`` (what the data can determine; the lead ``std`` if absent)."""
+        return float(self.std_gn[i]) if self.std_gn is not None else float(self.std[i])
+
     def parameter(self, name: str) -> dict:
         i = self.model.parameter_index(name)
         q = self.model.parameters[i]
         free = name in self.free
+
+        def ci(a):
+            return [float(a[i, 0]), float(a[i, 1])] if free and a is not None else None
+
         return {
             "value": float(self.values[i]),
             "std": float(self.std[i]) if free else None,
-            "ci95": [float(self.ci95[i, 0]), float(self.ci95[i, 1])] if free else None,
+            "ci95": ci(self.ci95),
+            "ci95_gn": ci(self.ci95_gn),
+            "ci95_robust": ci(self.ci95_robust),
             "unit": q.unit,
             "free": free,
             "at_bound": bool(self.at_bound[i]),
@@ -221,7 +237,7 @@ def _fit_table(model: PlantModel, runs: Sequence[Run], y_sim: Mapping[str, np.nd
 
 
 def assemble_fit(ctx: Context, model, effects, values, free, std, ci95, at_bound, x0, y_sim, n_estimated,
-              status, warnings, seconds, solver) -> Fit:
+              status, warnings, seconds, solver, *, std_gn=None, ci95_gn=None, ci95_robust=None) -> Fit:
     """A :class:`Fit` from its parts: fit tables, residual groups and validation SSE computed here."""
     val = ctx.validation
     vgroups = residual_groups(model, val, y_sim, ctx.weights)
@@ -232,6 +248,7 @@ def assemble_fit(ctx: Context, model, effects, values, free, std, ci95, at_bound
         fit=_fit_table(model, ctx.runs, y_sim), groups=residual_groups(model, ctx.train, y_sim, ctx.weights),
         validation_sse=vsse if np.isfinite(vsse) else float("inf"), validation_groups=vgroups,
         n_estimated=int(n_estimated), status=status, warnings=list(warnings), seconds=float(seconds), solver=solver,
+        std_gn=std_gn, ci95_gn=ci95_gn, ci95_robust=ci95_robust,
     )
 
 
@@ -243,6 +260,7 @@ def fit_from_result(ctx: Context, model: PlantModel, result: "IdentificationResu
     return assemble_fit(
         ctx, model, effects, result.values, result.free_names, result.std, result.ci95, result.at_bound, x0, y_sim,
         n_est, result.status, result.warnings, seconds, result.solver,
+        std_gn=result.std_gn, ci95_gn=result.ci95_gn, ci95_robust=result.ci95_robust,
     )
 
 
@@ -444,6 +462,7 @@ class _DelayProblem:
         self.dt = min(r.dt for r in runs)
         self.row_groups = np.zeros(0, dtype=int)
         self.group_names: list[tuple[str, str]] = []
+        self._row_samples = (np.zeros(0, dtype=int), np.zeros(0, dtype=int))
 
     @property
     def nq(self) -> int:
@@ -504,7 +523,7 @@ class _DelayProblem:
         if not np.array_equal(p_jac, p):
             for s, e in zip(sens, self._sensitivities(p, x0, np.zeros((nz, 0)))):
                 s.y = e.y
-        rs, Js, groups, names = [], [], [], []
+        rs, Js, groups, names, samples = [], [], [], [], []
         for k, s in enumerate(sens):
             r, J, idx = weighted_rows(self.model, s, self.ctx.weights)
             full = np.zeros((r.size, self.n_z))
@@ -515,12 +534,19 @@ class _DelayProblem:
             outs = sorted(set(idx[:, 1].tolist()))
             groups.append(len(names) + np.searchsorted(outs, idx[:, 1]))
             names += [(s.run.name, self.model.output_names[o]) for o in outs]
+            samples.append(idx[:, 0])
         self.row_groups, self.group_names = np.concatenate(groups), names
+        self._row_samples = (np.concatenate([np.full(a.size, k) for k, a in enumerate(samples)]),
+                             np.concatenate(samples))
         # r = sqrt(w) (y - yhat): d r / d z = -sqrt(w) d yhat / d z
         return _DelayEvaluation(r=np.concatenate(rs), defects=np.zeros(0), lin=[], jac=-np.vstack(Js))
 
     def dense_jacobian(self, ev: _DelayEvaluation) -> np.ndarray:
         return ev.jac
+
+    def row_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """Run and sample of each residual row of the last evaluation with the Jacobian."""
+        return self._row_samples
 
 
 def _best_delay_start(prob: _DelayProblem, z0: np.ndarray, jd: int) -> np.ndarray:
@@ -608,19 +634,23 @@ def least_squares_fit(ctx: Context, current: Fit, model: PlantModel, effects, st
     std = np.full(model.np_, np.nan)
     ci95 = np.full((model.np_, 2), np.nan)
     at_bound = np.zeros(model.np_, dtype=bool)
+    intervals: dict = {}
     if np.all(np.isfinite(ev.r)) and np.all(np.isfinite(ev.jac)) and ev.jac.size:
         B, blind, null = covariance_factor(prob, ev)
         unc = parameter_uncertainty(
             B, blind, null, ev.r, prob.row_groups, prob.group_names, n_free=len(pidx), scale=qscale,
             values=p[pidx], lower=lower[pidx], upper=upper[pidx], names=free,
-            units=[model.parameters[i].unit for i in pidx],
+            units=[model.parameters[i].unit for i in pidx], row_samples=prob.row_samples(),
         )
         std[pidx] = unc.std
         ci95[pidx] = unc.ci95
         at_bound[pidx] = unc.at_bound
         warnings.extend(unc.warnings)
+        for key, part in (("std_gn", unc.std_gn), ("ci95_gn", unc.ci95_gn), ("ci95_robust", unc.ci95_robust)):
+            intervals[key] = np.full((model.np_, 2) if key.startswith("ci95") else model.np_, np.nan)
+            intervals[key][pidx] = part
     if outcome.status != "converged":
         warnings.append(f"the solver did not converge: {outcome.status} ({outcome.message})")
     y_sim = simulate_fit(ctx, model, p, x0_all)
     return assemble_fit(ctx, model, effects, p, free, std, ci95, at_bound, x0_all, y_sim, len(pidx) + n_states,
-                        outcome.status, warnings, time.perf_counter() - t0, "gauss_newton")
+                        outcome.status, warnings, time.perf_counter() - t0, "gauss_newton", **intervals)

@@ -39,7 +39,8 @@ every p-value, far too large.  Two corrections are available:
     outputs ``o``, ``o'`` at lag ``l`` within a run, ``w_l = 1 - |l| / (L + 1)``
     the Bartlett taper (which keeps ``V`` positive semi-definite), and ``L``
     the bandwidth of Andrews' (1991) AR(1) plug-in rule for the Bartlett
-    kernel, ``L = 1.1447 (a N)^(1/3)``, ``a = 4 rho^2 / ((1 - rho)^2 (1 + rho)^2)``
+    kernel (:func:`pendid.identify.uncertainty.bartlett_bandwidth`, the rule
+    of the robust parameter intervals), ``L = 1.1447 (a N)^(1/3)``, ``a = 4 rho^2 / ((1 - rho)^2 (1 + rho)^2)``
     with ``rho`` the residuals' lag-one autocorrelation (capped at ``N / 4``).
     A Newey-West long-run variance built from the residual's
     autocovariance rather than from the score contributions ``Jt_k r_k``
@@ -86,6 +87,7 @@ from pendid.config import SimulationConfig
 from pendid.data import Run
 from pendid.diagnose.sensitivity import RunSensitivity, run_sensitivities, weighted_rows
 from pendid.effects import apply_effects, effect_info
+from pendid.identify.uncertainty import bartlett_bandwidth
 from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -247,32 +249,6 @@ def base_linearization(
 
 
 # ------------------------------------------------------------ long-run variance
-def bartlett_bandwidth(e: np.ndarray) -> int:
-    """Andrews' (1991) AR(1) plug-in bandwidth for the Bartlett kernel.
-
-    ``e`` is (N, m): one column per output (zeros where missing).  The
-    lag-one autocorrelation ``rho`` of each column is pooled with weights
-    ``sigma^4 / (1 - rho)^4`` as in Andrews' eq. 6.4; capped at ``N / 4``.
-    """
-    n = e.shape[0]
-    num = den = 0.0
-    for j in range(e.shape[1]):
-        x = e[:, j]
-        v = float(x @ x)
-        if v <= 0 or n < 3:
-            continue
-        rho = float(x[1:] @ x[:-1]) / v
-        rho = min(max(rho, -0.999), 0.999)
-        s4 = (v / n) ** 2 * (1 - rho**2) ** 2  # innovation variance squared
-        num += 4 * rho**2 * s4 / ((1 - rho) ** 6 * (1 + rho) ** 2)
-        den += s4 / (1 - rho) ** 4
-    if den <= 0:
-        return 0
-    a = num / den
-    L = 1.1447 * (a * n) ** (1.0 / 3.0)
-    return int(min(max(math.floor(L), 0), n // 4))
-
-
 def _cross_cov(a: np.ndarray, b: np.ndarray, L: int) -> np.ndarray:
     """``gamma(l) = sum_k a[k + l] b[k] / N`` for ``l = -L .. L``."""
     n = a.size

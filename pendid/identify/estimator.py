@@ -271,6 +271,7 @@ class Identifier:
         cov = np.full((nf, nf), np.nan)
         corr = np.full((nf, nf), np.nan)
         s2, dof, group_var = float("nan"), 0, {}
+        intervals: dict = {}
         units = [par.unit for par in model.parameters]
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
         if finite and problem.n_reduced > 0:
@@ -285,9 +286,11 @@ class Identifier:
                     n_free=nf, scale=params.scale, values=q,
                     lower=params.q_lower, upper=params.q_upper,
                     names=list(params.free), units=[units[i] for i in free_idx],
+                    row_samples=problem.row_samples(),
                 )
                 std[free_idx] = unc.std
                 ci95[free_idx] = unc.ci95
+                intervals = _interval_arrays(model.np_, free_idx, unc, [s.run.name for s in problem.runs])
                 at_bound[free_idx] = unc.at_bound
                 cov, corr = unc.covariance, unc.correlation
                 s2, dof, group_var = unc.residual_variance, unc.dof, unc.group_variance
@@ -383,6 +386,7 @@ class Identifier:
             solve_time=outcome.solve_time,
             jit=problem.jit,
             cost_history=list(outcome.history),
+            **intervals,
         )
 
     def _validation_initial_states(self, params: ParameterSet, p, runs, weights, warnings) -> dict:
@@ -407,6 +411,17 @@ class Identifier:
             _, x0s, _ = prob.unpack(res.z)
             out[run.name] = x0s[0]
         return out
+
+
+def _interval_arrays(n_params: int, free_idx, unc, run_names: list[str]) -> dict:
+    """The Gauss-Newton and robust intervals of :class:`IdentificationResult`, per model parameter."""
+    out: dict = {"interval_lead": unc.lead, "bandwidth": dict(zip(run_names, unc.bandwidth))}
+    for key in ("std_gn", "ci95_gn", "std_robust", "ci95_robust"):
+        part = getattr(unc, key)
+        full = np.full((n_params, 2) if key.startswith("ci95") else n_params, np.nan)
+        full[free_idx] = part
+        out[key] = full
+    return out
 
 
 def config_controller(cfg: "ExperimentConfig", model: PlantModel):

@@ -95,7 +95,14 @@ class IdentificationResult:
     ``upper``, ``std``, ``ci95``, ``at_bound``, ``free``) have one entry per
     model parameter, model order; ``std`` and ``ci95`` are NaN for parameters
     that were not estimated.  ``covariance`` and ``correlation`` are over the
-    free parameters (``free_names`` order).
+    free parameters (``free_names`` order), Gauss-Newton.
+
+    Two intervals (:mod:`pendid.identify.uncertainty`): ``std_gn`` /
+    ``ci95_gn`` from the Gauss-Newton covariance (white residuals, right
+    model) and ``std_robust`` / ``ci95_robust`` from the HAC sandwich (holds
+    under misspecification and correlated residuals; ``bandwidth``: its
+    Bartlett bandwidth per training run, samples).  ``std`` and ``ci95`` are
+    the one named by ``interval_lead`` (``robust`` whenever it was computed).
     """
 
     model: str
@@ -136,6 +143,12 @@ class IdentificationResult:
     solve_time: float = 0.0
     jit: bool = False
     cost_history: list[float] = field(default_factory=list)
+    std_gn: np.ndarray | None = None
+    ci95_gn: np.ndarray | None = None
+    std_robust: np.ndarray | None = None
+    ci95_robust: np.ndarray | None = None
+    interval_lead: str = "gauss_newton"
+    bandwidth: dict[str, int] = field(default_factory=dict)
 
     # --------------------------------------------------------------- access
     @property
@@ -154,6 +167,7 @@ class IdentificationResult:
             "value": _num(self.values[i]),
             "std": _num(self.std[i]) if free else None,
             "ci95": [_num(self.ci95[i, 0]), _num(self.ci95[i, 1])] if free else None,
+            **self._interval_entries(i, free),
             "lower": _num(self.lower[i]),
             "upper": _num(self.upper[i]),
             "nominal": _num(self.nominal[i]),
@@ -165,6 +179,26 @@ class IdentificationResult:
         if name in self.tied:
             entry["tied_to"] = self.tied[name]
         return entry
+
+    def _interval_entries(self, i: int, free: bool) -> dict:
+        """``std_gn``, ``ci95_gn``, ``std_robust``, ``ci95_robust`` of parameter ``i`` (None where not estimated)."""
+        out = {}
+        for kind in ("gn", "robust"):
+            std, ci = getattr(self, f"std_{kind}"), getattr(self, f"ci95_{kind}")
+            ok = free and std is not None
+            out[f"std_{kind}"] = _num(std[i]) if ok else None
+            out[f"ci95_{kind}"] = [_num(ci[i, 0]), _num(ci[i, 1])] if ok else None
+        return out
+
+    def intervals(self) -> dict:
+        """The result.json ``intervals`` entry: which interval leads, and what each one is."""
+        return {
+            "lead": self.interval_lead,
+            "ci95_gn": "Gauss-Newton: s_g^2 (J^T J)^-1 per (run, output) group; assumes white residuals and a right model",
+            "ci95_robust": "HAC sandwich: Newey-West over each run's score contributions, Bartlett kernel, Andrews' "
+                           "AR(1) bandwidth; holds under misspecification and correlated residuals",
+            "bandwidth": {k: int(v) for k, v in self.bandwidth.items()},
+        }
 
     def run(self, name: str) -> RunFit:
         for r in self.runs:
@@ -222,6 +256,7 @@ class IdentificationResult:
             "shooting": self.shooting,
             "closed_loop": self.closed_loop,
             "weights": {k: _num(v) for k, v in self.weights.items()},
+            "intervals": self.intervals(),
             "correlation": {
                 "parameters": list(self.free_names),
                 "matrix": [[_num(v) for v in row] for row in np.atleast_2d(self.correlation)] if self.free_names else [],
@@ -260,7 +295,8 @@ class IdentificationResult:
         """A plain-text parameter table and fit table."""
         lines = [f"{self.model}: {self.solver} ({self.shooting} shooting) — {self.status}, "
                  f"{self.iterations} iterations, cost {self.cost:.6g}"]
-        lines.append(f"{'parameter':>12} {'value':>12} {'std':>10} {'ci95':>25}  free")
+        lead = "robust" if self.interval_lead == "robust" else "Gauss-Newton"
+        lines.append(f"{'parameter':>12} {'value':>12} {'std':>10} {'ci95 (' + lead + ')':>25}  free")
         for i, name in enumerate(self.parameter_names):
             ci = f"[{self.ci95[i, 0]:.4g}, {self.ci95[i, 1]:.4g}]" if self.free[i] else ""
             sd = f"{self.std[i]:.3g}" if self.free[i] else ""
