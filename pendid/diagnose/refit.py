@@ -16,11 +16,11 @@ and ``n = sum_g n_g``.
 Extensions are refitted with :class:`pendid.identify.Identifier`, all base
 free parameters free again, started from the current estimates and the
 score test's linearised step for the new effect's parameters.  A model with
-an input delay is refitted by :func:`least_squares_fit` instead (bounded
-trust-region least squares, ``scipy.optimize.least_squares``, on the CasADi
-forward sensitivities of :mod:`pendid.diagnose.sensitivity`), because
-:class:`pendid.identify.Problem` does not estimate a delay (and, in closed
-loop, does not apply one).
+an input delay is refitted by :func:`pendid.diagnose.delay_refit.least_squares_fit` instead: the same
+fitter (:func:`pendid.identify.solvers.gauss_newton`) and covariance
+(:mod:`pendid.identify.uncertainty`), on the CasADi forward sensitivities of
+:mod:`pendid.diagnose.sensitivity`, because :class:`pendid.identify.Problem`
+does not estimate a delay in closed loop (nor apply one there).
 """
 
 from __future__ import annotations
@@ -35,11 +35,9 @@ import numpy as np
 
 from pendid.config import IdentifyConfig, ParameterConfig, SimulationConfig
 from pendid.data import Run
-from pendid.diagnose.sensitivity import run_sensitivities, weighted_rows
 from pendid.errors import IdentificationError
 from pendid.identify import Identifier, simulate_runs
 from pendid.identify.parameters import ParameterSet
-from pendid.identify.uncertainty import parameter_uncertainty
 from pendid.metrics import fit_percent
 from pendid.models.base import PlantModel
 
@@ -47,7 +45,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pendid.controllers import Controller
     from pendid.identify import IdentificationResult
 
-__all__ = ["Context", "Fit", "fit_from_result", "assemble_fit", "residual_groups", "refit", "least_squares_fit",
+__all__ = ["Context", "Fit", "fit_from_result", "assemble_fit", "residual_groups", "refit",
            "simulate_fit", "consistent_runs", "reconcile_x0"]
 
 
@@ -87,6 +85,9 @@ class Fit:
     values : ndarray, shape (np,)
     free : list of str
     std, ci95, at_bound : per-parameter arrays (NaN / False where not estimated)
+        ``std`` and ``ci95`` are the lead (robust) interval of :mod:`pendid.identify.uncertainty`.
+    std_gn, ci95_gn, ci95_robust : per-parameter arrays, optional
+        The Gauss-Newton standard deviation and interval, and the robust interval.
     x0 : dict run -> initial state used
     y_sim : dict run -> simulated outputs (N, ny)
     fit : dict
@@ -118,6 +119,9 @@ class Fit:
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
     solver: str = "gauss_newton"
+    std_gn: np.ndarray | None = None
+    ci95_gn: np.ndarray | None = None
+    ci95_robust: np.ndarray | None = None
 
     # ------------------------------------------------------------- criteria
     @property
@@ -154,14 +158,24 @@ class Fit:
     def value(self, name: str) -> float:
         return float(self.values[self.model.parameter_index(name)])
 
+    def std_determined(self, i: int) -> float:
+        """Gauss-Newton standard deviation of parameter ``i`` (what the data can determine; the lead ``std`` if absent)."""
+        return float(self.std_gn[i]) if self.std_gn is not None else float(self.std[i])
+
     def parameter(self, name: str) -> dict:
         i = self.model.parameter_index(name)
         q = self.model.parameters[i]
         free = name in self.free
+
+        def ci(a):
+            return [float(a[i, 0]), float(a[i, 1])] if free and a is not None else None
+
         return {
             "value": float(self.values[i]),
             "std": float(self.std[i]) if free else None,
-            "ci95": [float(self.ci95[i, 0]), float(self.ci95[i, 1])] if free else None,
+            "ci95": ci(self.ci95),
+            "ci95_gn": ci(self.ci95_gn),
+            "ci95_robust": ci(self.ci95_robust),
             "unit": q.unit,
             "free": free,
             "at_bound": bool(self.at_bound[i]),
@@ -219,7 +233,7 @@ def _fit_table(model: PlantModel, runs: Sequence[Run], y_sim: Mapping[str, np.nd
 
 
 def assemble_fit(ctx: Context, model, effects, values, free, std, ci95, at_bound, x0, y_sim, n_estimated,
-              status, warnings, seconds, solver) -> Fit:
+              status, warnings, seconds, solver, *, std_gn=None, ci95_gn=None, ci95_robust=None) -> Fit:
     """A :class:`Fit` from its parts: fit tables, residual groups and validation SSE computed here."""
     val = ctx.validation
     vgroups = residual_groups(model, val, y_sim, ctx.weights)
@@ -230,6 +244,7 @@ def assemble_fit(ctx: Context, model, effects, values, free, std, ci95, at_bound
         fit=_fit_table(model, ctx.runs, y_sim), groups=residual_groups(model, ctx.train, y_sim, ctx.weights),
         validation_sse=vsse if np.isfinite(vsse) else float("inf"), validation_groups=vgroups,
         n_estimated=int(n_estimated), status=status, warnings=list(warnings), seconds=float(seconds), solver=solver,
+        std_gn=std_gn, ci95_gn=ci95_gn, ci95_robust=ci95_robust,
     )
 
 
@@ -241,6 +256,7 @@ def fit_from_result(ctx: Context, model: PlantModel, result: "IdentificationResu
     return assemble_fit(
         ctx, model, effects, result.values, result.free_names, result.std, result.ci95, result.at_bound, x0, y_sim,
         n_est, result.status, result.warnings, seconds, result.solver,
+        std_gn=result.std_gn, ci95_gn=result.ci95_gn, ci95_robust=result.ci95_robust,
     )
 
 
@@ -294,6 +310,8 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
     model = apply_effects(current.model, [effect])
     effects = current.effects + (effect,)
     if model.input_delay is not None:
+        from pendid.diagnose.delay_refit import least_squares_fit
+
         return least_squares_fit(ctx, current, model, effects, starts, t0)
     specs = _parameter_specs(ctx, current, model, starts, from_start=from_start)
     from pendid.effects import effect_info
@@ -409,210 +427,3 @@ def _scale(model: PlantModel, i: int, value: float) -> float:
         if v != 0.0 and np.isfinite(v):
             return abs(float(v))
     return 1.0
-
-
-class _Evaluator:
-    """Weighted residuals and Jacobian of a set of runs over ``z = [q / scale; x0 entries / scale]``."""
-
-    def __init__(self, ctx: Context, model: PlantModel, p_fixed: np.ndarray, pidx, runs, sidx, x0s, qscale, sscale):
-        self.ctx, self.model, self.p_fixed = ctx, model, np.asarray(p_fixed, dtype=float)
-        self.pidx, self.runs, self.sidx = list(pidx), list(runs), list(sidx)
-        self.x0s = {k: np.asarray(v, dtype=float) for k, v in x0s.items()}
-        self.qscale, self.sscale = np.asarray(qscale, dtype=float), np.asarray(sscale, dtype=float)
-        self.delay_index = None if model.input_delay is None else model.parameter_index(model.input_delay)
-        self.dt = min(r.dt for r in runs)
-        self._cache: tuple | None = None
-
-    @property
-    def nq(self) -> int:
-        return len(self.pidx)
-
-    def unpack(self, z):
-        p = self.p_fixed.copy()
-        p[self.pidx] = z[: self.nq] * self.qscale
-        x0 = {}
-        ns = len(self.sidx)
-        for k, run in enumerate(self.runs):
-            x = self.x0s[run.name].copy()
-            x[self.sidx] = z[self.nq + k * ns : self.nq + (k + 1) * ns] * self.sscale
-            x0[run.name] = x
-        return p, x0
-
-    def _residual_only(self, z):
-        p, x0 = self.unpack(z)
-        nz = self.model.nx + self.model.np_
-        sens = run_sensitivities(self.model, p, self.runs, np.zeros((nz, 0)), x0=x0, controller=self.ctx.controller,
-                                 simulation=self.ctx.simulation)
-        return np.concatenate([weighted_rows(self.model, s, self.ctx.weights)[0] for s in sens])
-
-    def evaluate(self, z):
-        z = np.asarray(z, dtype=float)
-        if self._cache is not None and np.array_equal(self._cache[0], z):
-            return self._cache[1], self._cache[2]
-        p, x0 = self.unpack(z)
-        p_jac = p.copy()
-        if self.delay_index is not None and self.delay_index in self.pidx:
-            s = p[self.delay_index] / self.dt
-            if abs(s - round(s)) < 1e-7:  # kink of the interpolated delay: take the right derivative
-                p_jac[self.delay_index] = (round(s) + 1e-6) * self.dt
-        nx = self.model.nx
-        nz = nx + self.model.np_
-        ns = len(self.sidx)
-        D = np.zeros((len(self.runs), nz, self.nq + ns))
-        for k in range(len(self.runs)):
-            for j, i in enumerate(self.pidx):
-                D[k, nx + i, j] = 1.0
-            for j, i in enumerate(self.sidx):
-                D[k, i, self.nq + j] = 1.0
-        sens = run_sensitivities(self.model, p_jac, self.runs, D, x0=x0, controller=self.ctx.controller,
-                                 simulation=self.ctx.simulation)
-        if not np.array_equal(p_jac, p):
-            exact = run_sensitivities(self.model, p, self.runs, np.zeros((nz, 0)), x0=x0,
-                                      controller=self.ctx.controller, simulation=self.ctx.simulation)
-            for s, e in zip(sens, exact):
-                s.y = e.y
-        rs, Js = [], []
-        ncols = self.nq + len(self.runs) * ns
-        groups = []
-        for k, s in enumerate(sens):
-            r, J, idx = weighted_rows(self.model, s, self.ctx.weights)
-            full = np.zeros((r.size, ncols))
-            full[:, : self.nq] = J[:, : self.nq] * self.qscale
-            full[:, self.nq + k * ns : self.nq + (k + 1) * ns] = J[:, self.nq :] * self.sscale
-            rs.append(r)
-            Js.append(full)
-            groups.append(idx[:, 1] + 1000 * k)
-        r = np.concatenate(rs)
-        J = -np.vstack(Js)  # d r / d z
-        self._cache = (z.copy(), r, J)
-        self.groups = np.concatenate(groups)
-        return r, J
-
-    def residual(self, z):
-        z = np.asarray(z, dtype=float)
-        if self._cache is not None and np.array_equal(self._cache[0], z):
-            r = self._cache[1]
-        else:
-            r = self._residual_only(z)
-        return np.where(np.isfinite(r), r, 1e10)
-
-    def jacobian(self, z):
-        _, J = self.evaluate(z)
-        return np.where(np.isfinite(J), J, 0.0)
-
-
-def _least_squares(ev: _Evaluator, z0, lb, ub, max_nfev: int):
-    from scipy.optimize import least_squares
-
-    z0 = np.clip(z0, lb, ub)
-    sol = least_squares(ev.residual, z0, jac=ev.jacobian, bounds=(lb, ub), method="trf", x_scale="jac",
-                        max_nfev=max_nfev, ftol=1e-10, xtol=1e-10, gtol=1e-10)
-    status = "converged" if sol.status > 0 else ("iteration limit" if sol.status == 0 else f"failed: {sol.message}")
-    return sol.x, status
-
-
-def _best_delay_start(ev: _Evaluator, z0: np.ndarray, jd: int, lb, ub) -> np.ndarray:
-    """Start of the delay: the best of the given start and whole-sample delays (other parameters fixed)."""
-    best_z, best_cost = z0, float(np.sum(ev.residual(z0) ** 2))
-    dt = ev.dt
-    upper = ub[jd] * ev.qscale[jd]
-    for j in range(0, int(min(upper / dt, 40)) + 1):
-        z = z0.copy()
-        z[jd] = min(j * dt / ev.qscale[jd], ub[jd])
-        cost = float(np.sum(ev.residual(z) ** 2))
-        if cost < best_cost:
-            best_z, best_cost = z, cost
-    return best_z
-
-
-def least_squares_fit(ctx: Context, current: Fit, model: PlantModel, effects, starts: Mapping[str, float], t0=None) -> Fit:
-    """Refit a model with an input delay: free base parameters, effect parameters and initial states.
-
-    Bounded trust-region least squares (``scipy.optimize.least_squares``,
-    ``trf``) on the weighted simulation-error residuals of the training runs,
-    Jacobians by CasADi forward AD through the rollout (the delay through
-    the simulator's interpolated delayed input).  The delay starts at the
-    better of the given start and every whole-sample delay.  Validation runs
-    get their estimated initial states with the parameters fixed.  The
-    covariance is the Gauss-Newton one of :mod:`pendid.identify.uncertainty`.
-    """
-    t0 = time.perf_counter() if t0 is None else t0
-    n_old = current.model.np_
-    values = np.concatenate([current.values, [q.nominal for q in model.parameters[n_old:]]])
-    for name, v in starts.items():
-        values[model.parameter_index(name)] = v
-    new_params = [q.name for q in model.parameters[n_old:]]
-    free = list(current.free) + [n for n in new_params if n not in current.free]
-    free = [n for n in model.parameter_names if n in free]
-    pidx = [model.parameter_index(n) for n in free]
-    lower = model.lower_bounds()
-    upper = model.upper_bounds()
-    for name, spec in ctx.parameters.items():
-        i = model.parameter_index(name)
-        if spec.lower is not None:
-            lower[i] = spec.lower
-        if spec.upper is not None:
-            upper[i] = spec.upper
-    values = np.clip(values, lower, upper)
-    qscale = np.array([_scale(model, i, values[i]) for i in pidx])
-    states = list(ctx.identify.estimate_initial_state)
-    sidx = [model.state_index(n) for n in states]
-    x0s = {r.name: current.x0.get(r.name, r.x0) for r in ctx.runs}
-    sscale = np.ones(len(sidx))
-    for j, i in enumerate(sidx):
-        vals = [abs(x0s[r.name][i]) for r in ctx.train]
-        sscale[j] = max(max(vals) if vals else 1.0, 1e-2)
-    train = ctx.train
-    ev = _Evaluator(ctx, model, values, pidx, train, sidx, x0s, qscale, sscale)
-    nq = len(pidx)
-    z0 = np.concatenate([values[pidx] / qscale] + [x0s[r.name][sidx] / sscale for r in train])
-    lb = np.concatenate([lower[pidx] / qscale, np.full(len(train) * len(sidx), -np.inf)])
-    ub = np.concatenate([upper[pidx] / qscale, np.full(len(train) * len(sidx), np.inf)])
-    jd = free.index(model.input_delay) if model.input_delay in free else None
-    if jd is not None:
-        z0 = _best_delay_start(ev, np.clip(z0, lb, ub), jd, lb, ub)
-    z, status = _least_squares(ev, z0, lb, ub, max_nfev=ctx.identify.max_iterations)
-    r, J = ev.evaluate(z)
-    p, x0_train = ev.unpack(z)
-    x0_all = dict(x0s)
-    x0_all.update(x0_train)
-    warnings: list[str] = []
-    # validation initial states with the parameters fixed
-    if sidx:
-        for run in ctx.validation:
-            evv = _Evaluator(ctx, model, p, [], [run], sidx, x0s, np.zeros(0), sscale)
-            zv0 = x0s[run.name][sidx] / sscale
-            zv, st = _least_squares(evv, zv0, np.full(len(sidx), -np.inf), np.full(len(sidx), np.inf),
-                                    max_nfev=ctx.identify.max_iterations)
-            _, xv = evv.unpack(zv)
-            x0_all[run.name] = xv[run.name]
-    # covariance (Gauss-Newton, group-wise residual variance)
-    std = np.full(model.np_, np.nan)
-    ci95 = np.full((model.np_, 2), np.nan)
-    at_bound = np.zeros(model.np_, dtype=bool)
-    Js = -J
-    if np.all(np.isfinite(Js)) and Js.size:
-        U, sv, Vt = np.linalg.svd(Js, full_matrices=False)
-        tol = (sv[0] if sv.size else 0.0) * max(Js.shape) * np.finfo(float).eps * 1e3
-        keep = sv > tol
-        B = (U[:, keep] / sv[keep]) @ Vt[keep]
-        blind = np.zeros(Js.shape[1], dtype=bool)
-        null = [vec for vec in Vt[~keep]]
-        for vec in null:
-            blind |= np.abs(vec) > 0.1 * np.max(np.abs(vec))
-        units = [model.parameters[i].unit for i in pidx]
-        groups = ev.groups
-        names_g = sorted(set(groups.tolist()))
-        row_groups = np.searchsorted(names_g, groups)
-        unc = parameter_uncertainty(
-            B, blind, null, r, row_groups, [(str(g), "") for g in names_g], n_free=nq, scale=qscale,
-            values=p[pidx], lower=lower[pidx], upper=upper[pidx], names=free, units=units,
-        )
-        std[pidx] = unc.std
-        ci95[pidx] = unc.ci95
-        at_bound[pidx] = unc.at_bound
-        warnings.extend(unc.warnings)
-    y_sim = simulate_fit(ctx, model, p, x0_all)
-    n_est = nq + len(train) * len(sidx)
-    return assemble_fit(ctx, model, effects, p, free, std, ci95, at_bound, x0_all, y_sim, n_est, status, warnings,
-                     time.perf_counter() - t0, "least_squares (trf)")
