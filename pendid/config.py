@@ -13,6 +13,7 @@ line: ``configs/x.yaml: runs[0].outputs.theta.scale: expected a number, found 'a
 from __future__ import annotations
 
 import hashlib
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -20,6 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pendid.errors import ConfigError
+from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, substeps_problem
 
 __all__ = [
     "Column",
@@ -33,12 +35,15 @@ __all__ = [
     "config_model",
     "file_sha256",
     "read_yaml",
+    "read_text",
+    "check_document",
     "format_validation_error",
 ]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # allow_inf_nan=False: a number in a config is finite (NaN or inf given as text is refused too)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class Column(_Strict):
@@ -150,8 +155,16 @@ class SimulationConfig(_Strict):
     integrator: Literal["rk4", "collocation", "cvodes"] | None = Field(
         None, description="default: collocation for stiff models, rk4 otherwise"
     )
-    substeps: int = Field(4, ge=1, description="integrator steps per sample")
+    substeps: int = Field(4, ge=1, description="integrator steps per sample (at most pendid.limits.MAX_SUBSTEPS)")
     closed_loop: bool = Field(False, description="simulate with the controller in the loop")
+
+    @field_validator("substeps")
+    @classmethod
+    def _substeps_cap(cls, v):
+        problem = substeps_problem(v)
+        if problem:
+            raise ValueError(problem)
+        return v
 
 
 class IdentifyConfig(_Strict):
@@ -243,6 +256,8 @@ def format_validation_error(
         msg = "unknown key"
     elif kind == "missing":
         msg = "required key missing"
+    elif kind == "finite_number":
+        msg = f"expected a finite number, found {found!r}"
     elif kind == "union_tag_invalid" and union_tags:
         msg = f"unknown {union_name} {found.get('type')!r}" if isinstance(found, dict) else first["msg"]
         msg += " (have: " + ", ".join(union_tags) + ")"
@@ -273,14 +288,65 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
-def read_yaml(path: Path) -> object:
-    """Parse a YAML file, refusing duplicate keys; errors as one ConfigError line with the line number."""
+def read_text(path: Path, what: str = "file") -> str:
+    """A file's text, decoded as UTF-8; anything else is one ConfigError line naming the first bad byte."""
+    raw = path.read_bytes()
     try:
-        return yaml.load(path.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: expected a UTF-8 text {what}, found byte 0x{raw[exc.start]:02x} at line {line} "
+            f"(offset {exc.start})"
+        ) from None
+
+
+def check_document(doc: object, where: str) -> None:
+    """Refuse a parsed YAML/JSON document that is too deep, too large, or holds a NaN or inf number.
+
+    The walk is iterative (no recursion on hostile nesting); the caps are
+    :data:`pendid.limits.MAX_CONFIG_DEPTH` and :data:`pendid.limits.MAX_CONFIG_NODES`.
+
+    Raises
+    ------
+    ConfigError
+        ``where: key.path: expected a finite number, found nan`` and the like.
+    """
+    stack: list[tuple[object, tuple, int]] = [(doc, (), 0)]
+    seen = 0
+    while stack:
+        node, loc, depth = stack.pop()
+        seen += 1
+        if seen > MAX_CONFIG_NODES:
+            raise ConfigError(f"{where}: more than {MAX_CONFIG_NODES:,} values (pendid's fixed cap for one document)")
+        if depth > MAX_CONFIG_DEPTH:
+            raise ConfigError(
+                f"{where}: {_loc(loc[:3])}...: nested deeper than {MAX_CONFIG_DEPTH} levels "
+                "(pendid's fixed cap for one document)"
+            )
+        if isinstance(node, float) and not math.isfinite(node):
+            raise ConfigError(f"{where}: {_loc(loc) or '<top>'}: expected a finite number, found {node}")
+        if isinstance(node, dict):
+            stack.extend((v, loc + (str(k),), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, loc + (i,), depth + 1) for i, v in enumerate(node))
+
+
+def read_yaml(path: Path) -> object:
+    """Parse a UTF-8 YAML file, refusing duplicate keys, NaN/inf numbers and hostile nesting (one ConfigError line)."""
+    text = read_text(path, "YAML file")
+    try:
+        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    except RecursionError:
+        raise ConfigError(
+            f"{path}: not valid YAML: nested deeper than {MAX_CONFIG_DEPTH} levels (pendid's fixed cap)"
+        ) from None
+    check_document(doc, str(path))
+    return doc
 
 
 def file_sha256(path: Path | str) -> str:

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from pendid.errors import ConfigError, DataError
+from pendid.limits import check_integrator_steps, check_samples
 from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -114,10 +115,23 @@ def read_csv(path: Path, where: str) -> pd.DataFrame:
         frame = pd.read_csv(path, comment="#", skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise DataError(f"{path}: not a readable CSV file: {str(exc).splitlines()[0]}") from None
+    _refuse_duplicate_columns(path)
     frame.columns = [str(c).strip() for c in frame.columns]
     if frame.empty:
         raise DataError(f"{path}: no data rows")
     return frame
+
+
+def _refuse_duplicate_columns(path: Path) -> None:
+    """Refuse a header naming one column twice (pandas would silently rename the second ``V.1``)."""
+    header = pd.read_csv(path, comment="#", skipinitialspace=True, header=None, nrows=1, dtype=str)
+    names = [str(c).strip() for c in header.iloc[0].tolist()] if not header.empty else []
+    for k, name in enumerate(names):
+        if name in names[:k]:
+            raise DataError(
+                f"{path}: column {name!r} appears twice in the header (columns {names.index(name) + 1} and {k + 1}); "
+                "expected unique column names"
+            )
 
 
 def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.ndarray:
@@ -255,6 +269,8 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     resampled = False
     notes: list[str] = []
     if irregular or abs(dt - median) > 1e-9 * median:
+        check_samples((t[-1] - t[0]) / dt + 1, where=f"{config_path or '<config>'}: runs[{index}].dt",
+                      what=f"{t[-1] - t[0]:.6g} s at dt = {dt:.6g} s")
         n_new = int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
         t_new = t[0] + np.arange(n_new) * dt
         u = _zoh(t, u, t_new)
@@ -330,4 +346,7 @@ def load_runs(cfg: "ExperimentConfig", model: PlantModel) -> list[Run]:
             runs.append(run)
         else:
             runs.extend(split_run(run, rc, model, rc.split, f"{cfg.path}: runs[{i}].split"))
+    samples = sum(r.n_samples for r in runs)
+    check_integrator_steps(samples * cfg.simulation.substeps, where=f"{cfg.path}: simulation.substeps",
+                           what=f"{len(runs)} run(s), {samples} samples x {cfg.simulation.substeps} substeps")
     return runs

@@ -105,7 +105,8 @@ __all__ = [
 
 # ---------------------------------------------------------------- schema
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # allow_inf_nan=False: every number of the section is finite (NaN or inf given as text is refused too)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class _Window(_Strict):
@@ -335,7 +336,19 @@ class IntegrationConfig(_Strict):
     method: Literal["rk4", "collocation", "cvodes"] | None = Field(
         None, description="default: cvodes (adaptive BDF, tight tolerances) for stiff models, rk4 otherwise"
     )
-    substeps: int = Field(20, ge=1, description="RK4 steps or collocation elements per sample")
+    substeps: int = Field(
+        20, ge=1, description="RK4 steps or collocation elements per sample (at most pendid.limits.MAX_SUBSTEPS)"
+    )
+
+    @field_validator("substeps")
+    @classmethod
+    def _substeps_cap(cls, v):
+        from pendid.limits import substeps_problem
+
+        problem = substeps_problem(v)
+        if problem:
+            raise ValueError(problem)
+        return v
 
 
 class RecordConfig(_Strict):
@@ -387,8 +400,11 @@ def parse_record_config(cfg) -> RecordConfig:
     ------
     ConfigError
         One line naming the config file and the key, for unknown keys,
-        wrong types, and names the model, the runs or the controller lack.
+        wrong types, names the model, the runs or the controller lack, and
+        recordings larger than
+        the caps of :mod:`pendid.limits` (samples per run, integrator steps).
     """
+    from pendid.limits import check_integrator_steps, check_samples
     from pendid.models import get_model
 
     where = str(cfg.path) if cfg.path is not None else "<config>"
@@ -444,6 +460,8 @@ def parse_record_config(cfg) -> RecordConfig:
         run_cfg = cfg.runs[run_names.index(name)]
         if spec.duration < 2 * rec.dt:
             raise ConfigError(f"{key}.duration: expected at least two samples ({2 * rec.dt:g} s), found {spec.duration:g}")
+        check_samples(spec.duration / rec.dt + 1, where=f"{key}.duration",
+                      what=f"{spec.duration:g} s at dt = {rec.dt:g} s")
         for state in spec.initial_state:
             if state not in model.state_names:
                 raise ConfigError(
@@ -479,6 +497,9 @@ def parse_record_config(cfg) -> RecordConfig:
             raise ConfigError(
                 f"{where}: runs[{run_names.index(name)}].inputs: a recorded run needs a column for input(s) {', '.join(missing)}"
             )
+    samples = sum(spec.duration / rec.dt + 1 for spec in rec.runs.values())
+    check_integrator_steps(samples * rec.integration.substeps, where=f"{where}: record.integration.substeps",
+                           what=f"{len(rec.runs)} run(s), {samples:.0f} samples x {rec.integration.substeps} substeps")
     return rec
 
 
