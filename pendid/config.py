@@ -400,6 +400,9 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
         if pname not in names:
             raise ConfigError(f"{path}: parameters.{pname}: model {model.name} has no such parameter (have: {', '.join(names)})")
         par = model.parameter(pname)
+        for key in ("value", "lower", "upper"):
+            if getattr(pc, key) is not None:
+                par.check_limits(getattr(pc, key), key=f"{path}: parameters.{pname}.{key}")
         lo = par.lower if pc.lower is None else pc.lower
         hi = par.upper if pc.upper is None else pc.upper
         if lo > hi:

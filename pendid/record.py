@@ -400,8 +400,8 @@ def parse_record_config(cfg) -> RecordConfig:
     ------
     ConfigError
         One line naming the config file and the key, for unknown keys,
-        wrong types, names the model, the runs or the controller lack, and
-        recordings larger than
+        wrong types, names the model, the runs or the controller lack, true
+        values outside a parameter's hard limits, and recordings larger than
         the caps of :mod:`pendid.limits` (samples per run, integrator steps).
     """
     from pendid.limits import check_integrator_steps, check_samples
@@ -424,12 +424,13 @@ def parse_record_config(cfg) -> RecordConfig:
         raise ConfigError(
             f"{where}: record.truth.preset: model {model.name} has no preset {preset!r} (have: {', '.join(model.presets)})"
         )
-    for name in rec.truth.parameters:
+    for name, value in rec.truth.parameters.items():
         if name not in model.parameter_names:
             raise ConfigError(
                 f"{where}: record.truth.parameters.{name}: the true model has no such parameter "
                 f"(have: {', '.join(model.parameter_names)})"
             )
+        model.parameter(name).check_limits(value, key=f"{where}: record.truth.parameters.{name}")
     for name, sensor in rec.sensors.items():
         if name not in model.output_names:
             raise ConfigError(

@@ -11,7 +11,9 @@ a bound, see :attr:`pendid.models.base.Parameter.scale`).
 
 Bounds are the model's, overridden by the config's ``lower``/``upper``; a
 tied parameter's bounds are intersected with those of the parameter it is
-tied to.
+tied to.  No value or bound may cross the parameter's hard limits (a
+positive inertia, a fraction for an efficiency: see
+:class:`pendid.models.base.Parameter`).
 """
 
 from __future__ import annotations
@@ -111,6 +113,10 @@ class ParameterSet:
         warnings: list[str] = []
         for name, spec in specs.items():
             i = names.index(name)
+            par = model.parameters[i]
+            for key in ("value", "lower", "upper"):  # hard limits no config may cross (Parameter.limits)
+                if getattr(spec, key) is not None:
+                    par.check_limits(getattr(spec, key), key=f"parameters.{name}.{key}")
             if spec.lower is not None:
                 lower[i] = spec.lower
             if spec.upper is not None:

@@ -35,7 +35,18 @@ __all__ = [
     "Equilibrium",
     "PlantModel",
     "ModelBuilder",
+    "PARAMETER_KINDS",
 ]
+
+#: kind -> default hard limits (low, high, low_open, high_open) of a :class:`Parameter`
+PARAMETER_KINDS: dict[str, tuple[float, float, bool, bool]] = {
+    "real": (-math.inf, math.inf, False, False),
+    "positive": (0.0, math.inf, True, False),
+    "nonnegative": (0.0, math.inf, False, False),
+    "fraction": (0.0, 1.0, True, False),
+}
+_KIND_WORDS = {"positive": "a positive quantity", "nonnegative": "a non-negative quantity",
+               "fraction": "a fraction, like an efficiency"}
 
 
 @dataclass(frozen=True)
@@ -75,6 +86,15 @@ class Parameter:
         Where the nominal value comes from (seed, section, table).
     description : str
         What the parameter is, in words.
+    kind : {"real", "positive", "nonnegative", "fraction"}
+        The physical kind, which sets the default hard limits: ``positive``
+        (> 0: masses, inertias, lengths, resistances, gains), ``nonnegative``
+        (>= 0: friction and damping coefficients, a current limit),
+        ``fraction`` (in (0, 1]: efficiencies), ``real`` (none: offsets).
+    hard_lower, hard_upper : float, optional
+        Explicit hard limits (inclusive), replacing the kind's.  No config
+        value or bound may cross the hard limits (see :meth:`limit_problem`),
+        unlike ``lower``/``upper``, which a config may widen.
     """
 
     name: str
@@ -84,10 +104,21 @@ class Parameter:
     unit: str
     source: str
     description: str = ""
+    kind: str = "real"
+    hard_lower: float | None = None
+    hard_upper: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.nominal) and math.isfinite(self.lower) and math.isfinite(self.upper)):
             raise ConfigError(f"parameter {self.name}: nominal and bounds must be finite numbers")
+        if self.kind not in PARAMETER_KINDS:
+            raise ConfigError(
+                f"parameter {self.name}: unknown kind {self.kind!r} (have: {', '.join(PARAMETER_KINDS)})"
+            )
+        for key in ("lower", "upper", "nominal"):
+            problem = self.limit_problem(getattr(self, key))
+            if problem:
+                raise ConfigError(f"parameter {self.name}: {key} {problem}")
         if self.lower > self.upper:
             raise ConfigError(
                 f"parameter {self.name}: lower bound {self.lower:g} > upper bound {self.upper:g}"
@@ -97,6 +128,47 @@ class Parameter:
                 f"parameter {self.name}: nominal {self.nominal:g} outside its bounds "
                 f"[{self.lower:g}, {self.upper:g}]"
             )
+
+    @property
+    def limits(self) -> tuple[float, float, bool, bool]:
+        """Hard limits ``(low, high, low_open, high_open)``: explicit ones (inclusive), else the kind's."""
+        low, high, low_open, high_open = PARAMETER_KINDS[self.kind]
+        if self.hard_lower is not None:
+            low, low_open = float(self.hard_lower), False
+        if self.hard_upper is not None:
+            high, high_open = float(self.hard_upper), False
+        return low, high, low_open, high_open
+
+    def limit_text(self) -> str:
+        """The hard limits in words: ``> 0``, ``in (0, 1]``, or ``any finite number``."""
+        low, high, low_open, high_open = self.limits
+        if math.isinf(low) and math.isinf(high):
+            return "any finite number"
+        if math.isinf(high):
+            return f"{'>' if low_open else '>='} {low:g}"
+        if math.isinf(low):
+            return f"{'<' if high_open else '<='} {high:g}"
+        return f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+
+    def limit_problem(self, value: float) -> str | None:
+        """Why ``value`` crosses this parameter's hard limits, in words, or None when it does not."""
+        low, high, low_open, high_open = self.limits
+        value = float(value)
+        ok = math.isfinite(value) and (value > low if low_open else value >= low) and (
+            value < high if high_open else value <= high)
+        if ok:
+            return None
+        if self.kind in _KIND_WORDS and self.hard_lower is None and self.hard_upper is None:
+            why = f"{self.name} ({self.unit}) is {_KIND_WORDS[self.kind]}"
+        else:
+            why = f"the physical limit of {self.name} ({self.unit})"
+        return f"expected {self.limit_text()} ({why}), found {value:g}"
+
+    def check_limits(self, value: float, *, key: str) -> None:
+        """Refuse a value or bound outside the hard limits (one ConfigError line naming ``key``)."""
+        problem = self.limit_problem(value)
+        if problem:
+            raise ConfigError(f"{key}: {problem}")
 
     @property
     def scale(self) -> float:
@@ -293,6 +365,12 @@ class PlantModel:
         """Parameter vector from a preset (default: the model's default) and overrides.
 
         Parameters not named by the preset keep their nominal value.
+
+        Raises
+        ------
+        ConfigError
+            When an override crosses its parameter's hard limits
+            (:meth:`Parameter.limit_problem`).
         """
         values = self.nominal()
         name = preset or self.default_preset
@@ -303,7 +381,9 @@ class PlantModel:
         for key, value in self.presets[name].values.items():
             values[self.parameter_index(key)] = float(value)
         for key, value in (overrides or {}).items():
-            values[self.parameter_index(key)] = float(value)
+            i = self.parameter_index(key)
+            self.parameters[i].check_limits(value, key=f"parameters.{key}")
+            values[i] = float(value)
         return values
 
     def lower_bounds(self) -> np.ndarray:
@@ -384,6 +464,8 @@ class PlantModel:
                     "lower": q.lower,
                     "upper": q.upper,
                     "unit": q.unit,
+                    "kind": q.kind,
+                    "hard_limits": q.limit_text(),
                     "source": q.source,
                     "description": q.description,
                 }
@@ -450,9 +532,20 @@ class ModelBuilder:
         unit: str,
         source: str,
         description: str = "",
+        *,
+        kind: str = "real",
+        hard_lower: float | None = None,
+        hard_upper: float | None = None,
     ) -> ca.SX:
+        """Declare a parameter (see :class:`Parameter`); returns its symbol.
+
+        ``kind`` (``positive``, ``nonnegative``, ``fraction``, ``real``) sets
+        the hard limits no config may cross; ``hard_lower``/``hard_upper``
+        replace them explicitly.
+        """
         sym = ca.SX.sym(name)
-        self._params.append((Parameter(name, float(nominal), float(lower), float(upper), unit, source, description), sym))
+        self._params.append((Parameter(name, float(nominal), float(lower), float(upper), unit, source, description,
+                                       kind=kind, hard_lower=hard_lower, hard_upper=hard_upper), sym))
         return sym
 
     def joint(
@@ -505,11 +598,13 @@ class ModelBuilder:
         extra = [n for n in self._ode if n not in state_names]
         if missing or extra:
             raise ValueError(f"model {self.name}: ODE missing for {missing}, unknown states {extra}")
-        param_names = {q.name for q, _ in self._params}
+        params = {q.name: q for q, _ in self._params}
         for pr in self._presets.values():
-            unknown = set(pr.values) - param_names
+            unknown = set(pr.values) - set(params)
             if unknown:
                 raise ValueError(f"model {self.name}: preset {pr.name} names unknown parameters {sorted(unknown)}")
+            for key, value in pr.values.items():
+                params[key].check_limits(value, key=f"model {self.name}: preset {pr.name}: {key}")
         x = ca.vertcat(*[s for _, s in self._states])
         u = ca.vertcat(*[s for _, s in self._inputs])
         p = ca.vertcat(*[s for _, s in self._params])

@@ -142,7 +142,7 @@ def build() -> PlantModel:
         "m",
         f"{_SEED} §1.4, eq. 18 (from T = 0.71 s, zeta = 0.0327); bounds: measured pivot-to-end length "
         "L_m = 0.151 m, with margin",
-        "distance from the pivot to the centre of gravity (equivalent length, J = m L^2)",
+        "distance from the pivot to the centre of gravity (equivalent length, J = m L^2)", kind="positive",
     )
     zeta = b.parameter(
         "zeta",
@@ -151,7 +151,7 @@ def build() -> PlantModel:
         0.5,
         "1",
         f"{_SEED} §1.4, eq. 15-16 (logarithmic decrement)",
-        "damping ratio of the pendulum swing, zeta = c / (2 J omega_n) (eq. 19)",
+        "damping ratio of the pendulum swing, zeta = c / (2 J omega_n) (eq. 19)", kind="nonnegative",
     )
     m = b.parameter(
         "m",
@@ -160,7 +160,7 @@ def build() -> PlantModel:
         1.0,
         "kg",
         f"assumed: {_SEED} §1.4 states the pendulum mass is unknown; only scales joint torques and energy",
-        "pendulum mass (point mass at distance L)",
+        "pendulum mass (point mass at distance L)", kind="positive",
     )
     g = GRAVITY
     # theta_dot is not a state: from the definition of v_tan (eq. 4), theta_dot = (v_tan - v_c cos(theta)) / L

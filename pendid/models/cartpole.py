@@ -129,8 +129,8 @@ def build() -> PlantModel:
     theta_dot = b.state("theta_dot", "rad/s", "pole angular velocity (files' angleD)")
     Q = b.input("Q", "1", "normalised motor command in [-1, 1]; force on the cart u_max * Q")
 
-    M = b.parameter("M", 0.23, 0.05, 2.0, "kg", f"{_CONFIG} (M: 0.23)", "cart mass")
-    m = b.parameter("m", 0.087, 0.01, 0.5, "kg", f"{_CONFIG} (m: 0.087)", "pole mass")
+    M = b.parameter("M", 0.23, 0.05, 2.0, "kg", f"{_CONFIG} (M: 0.23)", "cart mass", kind="positive")
+    m = b.parameter("m", 0.087, 0.01, 0.5, "kg", f"{_CONFIG} (m: 0.087)", "pole mass", kind="positive")
     L = b.parameter(
         "L",
         HALF_POLE_LENGTH,
@@ -138,7 +138,7 @@ def build() -> PlantModel:
         0.5,
         "m",
         f"{_CONFIG} (L: 0.395/2.0)",
-        "half pole length: distance from the joint to the pole's centre of mass",
+        "half pole length: distance from the joint to the pole's centre of mass", kind="positive",
     )
     k = b.parameter(
         "k",
@@ -147,7 +147,7 @@ def build() -> PlantModel:
         1.5,
         "1",
         f"{_CONFIG} (k: 1.0/3.0)",
-        "pole inertia factor about its centre of mass, I = k m L^2 (1/3: uniform rod)",
+        "pole inertia factor about its centre of mass, I = k m L^2 (1/3: uniform rod)", kind="nonnegative",
     )
     M_fric = b.parameter(
         "M_fric",
@@ -156,7 +156,7 @@ def build() -> PlantModel:
         50.0,
         "N s/m",
         f"{_CONFIG} (M_fric: 6.34)",
-        "viscous friction of the cart on the track (includes the motor's back-EMF damping)",
+        "viscous friction of the cart on the track (includes the motor's back-EMF damping)", kind="nonnegative",
     )
     J_fric = b.parameter(
         "J_fric",
@@ -165,7 +165,7 @@ def build() -> PlantModel:
         0.05,
         "N m s/rad",
         f"{_CONFIG} (J_fric: 0.00025)",
-        "viscous friction in the pole joint",
+        "viscous friction in the pole joint", kind="nonnegative",
     )
     u_max = b.parameter(
         "u_max",
@@ -174,7 +174,7 @@ def build() -> PlantModel:
         30.0,
         "N",
         f"{_CONFIG} (u_max: 6.21)",
-        "force on the cart per unit command Q",
+        "force on the cart per unit command Q", kind="positive",
     )
     tau_cart = b.joint(
         "cart", position="x", velocity="x_dot", unit="N", description="cart on its track (horizontal force)"

@@ -332,73 +332,88 @@ def build() -> PlantModel:
     U = b.input("U", "V", "servo amplifier command voltage (speed reference of the tacho loop, seed 001 eq. 3.8)")
 
     # ----------------------------------------------------------- parameters
-    m0 = b.parameter("m0", 0.84, 0.2, 3.0, "kg", f"{_TB} Table B.1 (M_0)", "cart mass")
-    m1 = b.parameter("m1", 0.584, 0.1, 2.0, "kg", f"{_TB} Table B.2 (M_1)", "lower arm mass")
-    m2 = b.parameter("m2", 0.21, 0.03, 1.0, "kg", f"{_TB} Table B.3 (M_2)", "upper arm mass")
+    m0 = b.parameter("m0", 0.84, 0.2, 3.0, "kg", f"{_TB} Table B.1 (M_0)", "cart mass", kind="positive")
+    m1 = b.parameter("m1", 0.584, 0.1, 2.0, "kg", f"{_TB} Table B.2 (M_1)", "lower arm mass", kind="positive")
+    m2 = b.parameter("m2", 0.21, 0.03, 1.0, "kg", f"{_TB} Table B.3 (M_2)", "upper arm mass", kind="positive")
     I1 = b.parameter(
         "I1", 2.678e-2, 1e-4, 0.1, "kg m^2", f"{_TB} Table B.2 (I_1)",
-        "lower arm inertia about its centre of mass (as it enters eq. A.3)",
+        "lower arm inertia about its centre of mass (as it enters eq. A.3)", kind="positive",
     )
     I2 = b.parameter(
         "I2", 5.217e-3, 1e-5, 0.03, "kg m^2", f"{_TB} Table B.3 (I_2)",
-        "upper arm inertia about its centre of mass (as it enters eq. A.3)",
+        "upper arm inertia about its centre of mass (as it enters eq. A.3)", kind="positive",
     )
-    l1 = b.parameter("l1", 0.535, 0.3, 0.8, "m", f"{_TB} Table B.2 (l_1)", "lower arm length (joint to joint)")
+    l1 = b.parameter(
+        "l1", 0.535, 0.3, 0.8, "m", f"{_TB} Table B.2 (l_1)", "lower arm length (joint to joint)", kind="positive"
+    )
     l1cm = b.parameter(
-        "l1cm", 0.355, 0.05, 0.6, "m", f"{_TB} Table B.2 (l_1cm)", "lower joint to lower arm centre of mass"
+        "l1cm", 0.355, 0.05, 0.6, "m", f"{_TB} Table B.2 (l_1cm)", "lower joint to lower arm centre of mass",
+        kind="positive"
     )
     l2cm = b.parameter(
-        "l2cm", 0.12, 0.02, 0.5, "m", f"{_TB} Table B.3 (l_2cm)", "upper joint to upper arm centre of mass"
+        "l2cm", 0.12, 0.02, 0.5, "m", f"{_TB} Table B.3 (l_2cm)", "upper joint to upper arm centre of mass",
+        kind="positive"
     )
     Im = b.parameter(
         "Im", MOTOR_INERTIA_SEED001, 5e-6, 2e-4, "kg m^2",
         f"{_TB} eqs. B.1-B.2 with Table B.4 (I_rm + I_c, computed)",
-        "inertia of rotor and belt drive seen from the motor axis",
+        "inertia of rotor and belt drive seen from the motor axis", kind="positive",
     )
-    rc3 = b.parameter("rc3", 30.32e-3, 0.02, 0.045, "m", f"{_TB} Table B.4 (r_c3)", "radius of the cart's cog wheel")
-    N = b.parameter("N", 5.0, 4.0, 6.0, "1", f"{_TB} Table B.4 (N)", "gear ratio, theta_m = N x / rc3 (eq. 3.11)")
-    Kt = b.parameter("Kt", 21.44e-3, 0.01, 0.04, "N m/A", f"{_TB} Table B.4 (K_t)", "motor torque constant")
-    Ke = b.parameter("Ke", 21.44e-3, 0.01, 0.04, "V s/rad", f"{_TB} Table B.4 (K_e)", "motor back-EMF constant")
+    rc3 = b.parameter(
+        "rc3", 30.32e-3, 0.02, 0.045, "m", f"{_TB} Table B.4 (r_c3)", "radius of the cart's cog wheel", kind="positive"
+    )
+    N = b.parameter(
+        "N", 5.0, 4.0, 6.0, "1", f"{_TB} Table B.4 (N)", "gear ratio, theta_m = N x / rc3 (eq. 3.11)", kind="positive"
+    )
+    Kt = b.parameter(
+        "Kt", 21.44e-3, 0.01, 0.04, "N m/A", f"{_TB} Table B.4 (K_t)", "motor torque constant", kind="positive"
+    )
+    Ke = b.parameter(
+        "Ke", 21.44e-3, 0.01, 0.04, "V s/rad", f"{_TB} Table B.4 (K_e)", "motor back-EMF constant", kind="positive"
+    )
     Keta = b.parameter(
-        "Keta", 41.06e-3, 0.01, 0.1, "V s/rad", f"{_TB} Table B.4 (K_eta)", "tachometer EMF constant"
+        "Keta", 41.06e-3, 0.01, 0.1, "V s/rad", f"{_TB} Table B.4 (K_eta)", "tachometer EMF constant", kind="positive"
     )
     Ktacho = b.parameter(
         "Ktacho", 60.0, 1.0, 200.0, "1", f"{_TB} Table B.4 (K_tacho)",
-        "amplifier gain of the tacho speed loop (adjustable on the amplifier, Figure 3.2)",
+        "amplifier gain of the tacho speed loop (adjustable on the amplifier, Figure 3.2)", kind="nonnegative",
     )
     Kref = b.parameter(
         "Kref", 1.0, 0.1, 10.0, "1", f"{_TB} Table B.4 (K_ref)",
-        "amplifier gain on the command voltage (adjustable on the amplifier, Figure 3.2)",
+        "amplifier gain on the command voltage (adjustable on the amplifier, Figure 3.2)", kind="positive",
     )
-    Ra = b.parameter("Ra", 0.5, 0.1, 5.0, "ohm", f"{_TB} Table B.4 (R_a)", "armature (terminal) resistance")
-    La = b.parameter("La", 65e-6, 1e-5, 1e-3, "H", f"{_TB} Table B.4 (L_a)", "armature inductance")
+    Ra = b.parameter(
+        "Ra", 0.5, 0.1, 5.0, "ohm", f"{_TB} Table B.4 (R_a)", "armature (terminal) resistance", kind="positive"
+    )
+    La = b.parameter("La", 65e-6, 1e-5, 1e-3, "H", f"{_TB} Table B.4 (L_a)", "armature inductance", kind="positive")
     I_max = b.parameter(
         "I_max", 8.0, 0.0, 24.0, "A", "seed 001 §3.7.2 and §4.1 (±8 A limiter, Figure 3.8)",
         "current limit of the amplifier (0: amplifier off); §4.1 suggests up to 24 A for the motor",
+        kind="nonnegative",
     )
     Kv1 = b.parameter(
         "Kv1", 0.0, 0.0, 0.05, "N m s/rad", "seed 001 eq. 3.4 / A.17 (K_v1 = 0, §3.3.2)",
-        "viscous friction of the lower joint",
+        "viscous friction of the lower joint", kind="nonnegative",
     )
     Kv2 = b.parameter(
         "Kv2", 0.0, 0.0, 0.05, "N m s/rad", "seed 001 eq. 3.7 / A.18 (K_v2 = 0, §3.3.3)",
-        "viscous friction of the upper joint (on the relative rotation theta2 - theta1)",
+        "viscous friction of the upper joint (on the relative rotation theta2 - theta1)", kind="nonnegative",
     )
     Kvm = b.parameter(
         "Kvm", 0.0, 0.0, 1e-3, "N m s/rad", "seed 001 eq. 3.23 (K_vm, no value given)",
-        "viscous friction at the motor shaft (motor, belt drive and track, seen from the motor)",
+        "viscous friction at the motor shaft (motor, belt drive and track, seen from the motor)", kind="nonnegative",
     )
     Kd1 = b.parameter(
         "Kd1", 4.0e-4, 0.0, 0.05, "N m", f"{_TB} Table B.2 (K_d1, printed in N)",
-        "Coulomb friction torque of the lower joint",
+        "Coulomb friction torque of the lower joint", kind="nonnegative",
     )
     Kd2 = b.parameter(
         "Kd2", 4.0e-4, 0.0, 0.05, "N m", f"{_TB} Table B.3 (K_d2, printed in N)",
-        "Coulomb friction torque of the upper joint (on the relative rotation theta2 - theta1)",
+        "Coulomb friction torque of the upper joint (on the relative rotation theta2 - theta1)", kind="nonnegative",
     )
     Kdm = b.parameter(
         "Kdm", 6.06e-2, 0.0, 0.2, "N m", f"{_TB} Table B.4 (K_dm, printed in N)",
-        "Coulomb friction torque of motor and drive, seen from the motor axis",
+        "Coulomb friction torque of motor and drive, seen from the motor axis", kind="nonnegative",
     )
 
     tau_cart = b.joint("cart", position="x", velocity="x_dot", unit="N", description="cart on its rails (force)")

@@ -212,30 +212,41 @@ def build() -> PlantModel:
     V = b.input("V", "V", "motor voltage")
 
     # Nominal values are seed 003's (the default preset).
-    Rm = b.parameter("Rm", 2.6, 0.1, 50.0, "ohm", f"{_S003}: Rm = 2.6", "motor armature resistance")
-    kt = b.parameter("kt", 7.68e-3, 1e-3, 0.2, "N m/A", f"{_S003}: Kt = 7.68e-3", "motor current-torque constant")
+    Rm = b.parameter("Rm", 2.6, 0.1, 50.0, "ohm", f"{_S003}: Rm = 2.6", "motor armature resistance", kind="positive")
+    kt = b.parameter(
+        "kt", 7.68e-3, 1e-3, 0.2, "N m/A", f"{_S003}: Kt = 7.68e-3", "motor current-torque constant", kind="positive"
+    )
     km = b.parameter(
-        "km", 7.68e-3, 0.0, 0.2, "V s/rad", f"{_S003}: Km = 7.68e-3", "motor back-e.m.f. constant"
+        "km", 7.68e-3, 0.0, 0.2, "V s/rad", f"{_S003}: Km = 7.68e-3", "motor back-e.m.f. constant", kind="nonnegative"
     )
-    Kg = b.parameter("Kg", 70.0, 1.0, 200.0, "1", f"{_S003}: Kg = 70", "gearbox ratio (1: direct drive)")
-    eta_g = b.parameter("eta_g", 0.9, 0.1, 1.0, "1", f"{_S003}: Eg = 0.9", "gearbox efficiency")
-    eta_m = b.parameter("eta_m", 0.69, 0.1, 1.0, "1", f"{_S003}: Em = 0.69", "motor efficiency")
-    mp = b.parameter("mp", 0.127, 1e-3, 2.0, "kg", f"{_S003}: mp = 0.127", "pendulum mass")
+    Kg = b.parameter(
+        "Kg", 70.0, 1.0, 200.0, "1", f"{_S003}: Kg = 70", "gearbox ratio (1: direct drive)", kind="positive"
+    )
+    eta_g = b.parameter("eta_g", 0.9, 0.1, 1.0, "1", f"{_S003}: Eg = 0.9", "gearbox efficiency", kind="fraction")
+    eta_m = b.parameter("eta_m", 0.69, 0.1, 1.0, "1", f"{_S003}: Em = 0.69", "motor efficiency", kind="fraction")
+    mp = b.parameter("mp", 0.127, 1e-3, 2.0, "kg", f"{_S003}: mp = 0.127", "pendulum mass", kind="positive")
     lp = b.parameter(
-        "lp", 0.1556, 1e-3, 0.5, "m", f"{_S003}: lp = 0.1556", "distance from pendulum pivot to its centre of mass"
+        "lp", 0.1556, 1e-3, 0.5, "m", f"{_S003}: lp = 0.1556", "distance from pendulum pivot to its centre of mass",
+        kind="positive"
     )
-    r = b.parameter("r", 0.2159, 0.01, 0.5, "m", f"{_S003}: r = 0.2159", "arm length, motor axis to pendulum pivot")
+    r = b.parameter(
+        "r", 0.2159, 0.01, 0.5, "m", f"{_S003}: r = 0.2159", "arm length, motor axis to pendulum pivot", kind="positive"
+    )
     Jp = b.parameter(
-        "Jp", 0.0012, 1e-7, 0.05, "kg m^2", f"{_S003}: Jp = 0.0012", "pendulum inertia about its centre of mass"
+        "Jp", 0.0012, 1e-7, 0.05, "kg m^2", f"{_S003}: Jp = 0.0012", "pendulum inertia about its centre of mass",
+        kind="positive"
     )
     Jarm = b.parameter(
-        "Jarm", 0.002, 1e-6, 0.05, "kg m^2", f"{_S003}: Jarm = 0.002", "arm inertia about the motor axis"
+        "Jarm", 0.002, 1e-6, 0.05, "kg m^2", f"{_S003}: Jarm = 0.002", "arm inertia about the motor axis",
+        kind="positive"
     )
     Br = b.parameter(
-        "Br", 0.0024, 0.0, 0.1, "N m s/rad", f"{_S003}: Barm = 0.0024", "viscous damping of the arm joint"
+        "Br", 0.0024, 0.0, 0.1, "N m s/rad", f"{_S003}: Barm = 0.0024", "viscous damping of the arm joint",
+        kind="nonnegative"
     )
     Bp = b.parameter(
-        "Bp", 0.0024, 0.0, 0.05, "N m s/rad", f"{_S003}: Bp = 0.0024", "viscous damping of the pendulum joint"
+        "Bp", 0.0024, 0.0, 0.05, "N m s/rad", f"{_S003}: Bp = 0.0024", "viscous damping of the pendulum joint",
+        kind="nonnegative"
     )
     tau_arm = b.joint(
         "arm", position="theta", velocity="theta_dot", unit="N m", description="arm about the vertical motor axis"

@@ -88,7 +88,7 @@ def build() -> PlantModel:
         1.0,
         "kg m^2",
         f"{_IDENT} (J = +6.259e-02)",
-        "moment of inertia about the motor axis (pendulum and rotor)",
+        "moment of inertia about the motor axis (pendulum and rotor)", kind="positive",
     )
     m_cx = b.parameter(
         "m_cx",
@@ -97,7 +97,7 @@ def build() -> PlantModel:
         1.0,
         "kg m",
         f"{_IDENT} (m*cx = +1.022e-01)",
-        "mass times distance from the axis to the centre of gravity (gravity moment arm)",
+        "mass times distance from the axis to the centre of gravity (gravity moment arm)", kind="positive",
     )
     Fv = b.parameter(
         "Fv",
@@ -106,7 +106,7 @@ def build() -> PlantModel:
         1.0,
         "N m s",
         f"{_IDENT} (Fv = +4.707e-02)",
-        "viscous friction coefficient",
+        "viscous friction coefficient", kind="nonnegative",
     )
     tau_pendulum = b.joint(
         "pendulum", position="q", velocity="q_dot", unit="N m", description="motor axis carrying the pendulum"
