@@ -27,7 +27,7 @@ import numpy as np
 
 from pendid.config import config_model, load_config
 from pendid.data import load_runs
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, IdentificationError
 from pendid.io import output_dir, provenance, to_jsonable, write_json
 from pendid.report import write_reports
 
@@ -210,22 +210,36 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
         raise ConfigError(f"{cfg.path}: parameters: no parameter is free; mark at least one with free: true")
     with output_dir(out, overwrite=overwrite) as tmp:
         result = identify(cfg, model, runs, log=log)
+        if not np.isfinite(result.cost):  # nothing was fitted: refuse rather than write a result of None
+            raise IdentificationError(
+                f"{cfg.path}: {result.status}: {result.message}; nothing was fitted (check the initial values, "
+                "the input scale and the integrator, or try identify.shooting: multiple)"
+            )
         data = write_identification(tmp, cfg, model, runs, result)
     return data
 
 
+def _num(value, spec: str) -> str:
+    """``value`` formatted with ``spec``, or ``–`` for a missing (None) or non-finite one."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value):
+        return format(value, spec)
+    return "–"
+
+
 def _print_summary(data: dict, out: str) -> None:
+    """The result in a few lines on stdout: status, free parameters with 95 % intervals, fits, warnings."""
     print(f"{data['model']}: {data['solver']} — {data['status']} after {data['iterations']} iterations, "
-          f"cost {data['cost']:.6g}")
+          f"cost {_num(data['cost'], '.6g')}")
     for name, p in data["parameters"].items():
         if p["free"]:
             ci = p["ci95"] or [None, None]
             flag = "  AT BOUND" if p["at_bound"] else ""
-            print(f"  {name:<12} {p['value']:<12.6g} 95 % [{ci[0]:.4g}, {ci[1]:.4g}] {p.get('unit', '')}{flag}"
-                  if ci[0] is not None else f"  {name:<12} {p['value']:<12.6g}{flag}")
+            interval = (f" 95 % [{_num(ci[0], '.4g')}, {_num(ci[1], '.4g')}] {p.get('unit', '')}"
+                        if ci[0] is not None and ci[1] is not None else "")
+            print(f"  {name:<12} {_num(p['value'], '<12.6g')}{interval}{flag}")
     for role in ("train", "validation"):
         for run_name, fits in data["fit"].get(role, {}).items():
-            text = ", ".join(f"{k} {v:.1f} %" if v is not None else f"{k} –" for k, v in fits.items())
+            text = ", ".join(f"{k} {_num(v, '.1f')} %" for k, v in fits.items())
             print(f"  fit {role:<10} {run_name}: {text}")
     for w in data.get("warnings", []):
         print(f"  warning: {w}")
@@ -234,7 +248,8 @@ def _print_summary(data: dict, out: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
+        # progress on stdout: a failing run ends with its one error line alone on stderr
+        print(msg, flush=True)
 
     data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log)
     _print_summary(data, args.out)
@@ -242,14 +257,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def rerender(args: argparse.Namespace) -> int:
+    """``pendid report DIR``: re-render report.md and report.html from DIR/result.json.
+
+    A result.json that is not UTF-8, not JSON, or not shaped like the one
+    ``pendid identify`` writes is refused with one line naming the key.
+    """
+    from pendid.identify.result_file import read_result
+
     directory = Path(args.dir)
     path = directory / "result.json"
     if not path.is_file():
         raise ConfigError(f"{directory}: no result.json (is this a `pendid identify` output directory?)")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    data = read_result(path)
     write_reports(directory, data)
     print(f"re-rendered {directory / 'report.md'} and {directory / 'report.html'}")
     return 0
