@@ -37,14 +37,16 @@ def _complexes(text: str) -> list[complex]:
 
 # ------------------------------------------------------------------ commands
 def cmd_models(args: argparse.Namespace) -> int:
-    from pendid.models import get_model, model_names
+    from pendid.models import available_models, model_source, resolve_model
 
-    models = [get_model(name) for name in model_names()]
+    specs = args.models or available_models()
+    models = [(resolve_model(spec), model_source(spec)) for spec in specs]
     if args.json:
-        print(json.dumps([m.describe() for m in models], indent=2))
+        print(json.dumps([{**m.describe(), "source": src.to_json()} for m, src in models], indent=2))
         return 0
-    for m in models:
+    for m, src in models:
         print(f"{m.name}: {m.description}")
+        print(f"  source:     {src.describe()}")
         print(f"  states:     {', '.join(f'{s.name} [{s.unit}]' for s in m.states)}")
         print(f"  inputs:     {', '.join(f'{s.name} [{s.unit}]' for s in m.inputs)}")
         print(f"  outputs:    {', '.join(f'{s.name} [{s.unit}]' for s in m.outputs)}")
@@ -60,14 +62,15 @@ def cmd_models(args: argparse.Namespace) -> int:
 
 def cmd_linearize(args: argparse.Namespace) -> int:
     from pendid.linear import linearize, lqr, place_poles
-    from pendid.models import get_model
+    from pendid.models import model_source, resolve_model
 
-    model = get_model(args.model)
+    model = resolve_model(args.model)
     p = model.parameter_vector(args.preset)
     lin = linearize(model, p, at=args.at)
     out = lin.to_json()
     out.update({"model": model.name, "preset": args.preset or model.default_preset, "equilibrium": args.at,
-                "states": model.state_names, "inputs": model.input_names, "outputs": model.output_names})
+                "states": model.state_names, "inputs": model.input_names, "outputs": model.output_names,
+                "model_source": model_source(args.model).to_json()})
     K = None
     if args.lqr_q is not None:
         K = lqr(lin, args.lqr_q, args.lqr_r)
@@ -112,11 +115,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("models", help="list the rigs, their presets, signals and parameters")
+    p.add_argument("models", nargs="*", metavar="MODEL",
+                   help="rig names, Python files or module:function to describe (default: every built-in and "
+                        "entry-point rig)")
     p.add_argument("--json", action="store_true", help="print one JSON array")
     p.set_defaults(func=cmd_models)
 
     p = sub.add_parser("linearize", help="A, B, C, D at an equilibrium, eigenvalues, LQR or pole placement gain")
-    p.add_argument("model", help="model name (see `pendid models`)")
+    p.add_argument("model", help="model name (see `pendid models`), Python file or package.module:function")
     p.add_argument("--preset", help="parameter preset (default: the model's default)")
     p.add_argument("--at", required=True, help="equilibrium name (e.g. down, upright)")
     p.add_argument("--lqr-q", type=_floats, help="LQR state weights Q1,Q2,... (diagonal)")

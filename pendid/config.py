@@ -31,6 +31,9 @@ __all__ = [
     "ExperimentConfig",
     "load_config",
     "config_model",
+    "config_model_source",
+    "config_base_model",
+    "config_base_dir",
     "file_sha256",
     "read_yaml",
     "format_validation_error",
@@ -176,7 +179,7 @@ class ExperimentConfig(_Strict):
 
     name: str | None = None
     description: str | None = None
-    model: str
+    model: str = Field(description="built-in rig name, Python file (relative to the config) or package.module:function")
     preset: str | None = None
     extensions: list[str | dict[str, Any]] = Field(default_factory=list, description="effects added to the model")
     parameters: dict[str, ParameterConfig] = Field(default_factory=dict)
@@ -312,12 +315,37 @@ def load_config(path: str | Path) -> ExperimentConfig:
     return cfg
 
 
-def config_model(cfg: ExperimentConfig):
-    """The config's model: the rig's base model with the config's ``extensions`` applied."""
-    from pendid.effects import apply_effects
-    from pendid.models import get_model
+def config_base_dir(cfg: ExperimentConfig) -> Path:
+    """The folder a config's relative paths (runs, a rig file in ``model:``) are taken from."""
+    return cfg.path.parent if cfg.path is not None else Path.cwd()
 
-    return apply_effects(get_model(cfg.model), cfg.extensions)
+
+def config_base_model(cfg: ExperimentConfig):
+    """The rig named by the config's ``model:``, without extensions (:func:`pendid.models.resolve_model`)."""
+    from pendid.models import resolve_model
+
+    return resolve_model(cfg.model, config_base_dir(cfg))
+
+
+def config_model(cfg: ExperimentConfig, runs=None):
+    """The config's model: the rig named by ``model:`` with the config's ``extensions`` applied.
+
+    ``model:`` is resolved by :func:`pendid.models.resolve_model` (a built-in
+    name, a Python file relative to the config, ``package.module:function``
+    or an entry point).  Given the loaded ``runs``, the effects' bounds follow
+    the data's scale (:func:`pendid.effects.scale.with_scale`).
+    """
+    from pendid.effects import apply_effects
+    from pendid.effects.scale import with_scale
+
+    return apply_effects(with_scale(config_base_model(cfg), runs), cfg.extensions)
+
+
+def config_model_source(cfg: ExperimentConfig) -> dict:
+    """Where the config's model comes from, with the SHA-256 of its file (for provenance)."""
+    from pendid.models import model_source
+
+    return model_source(cfg.model, config_base_dir(cfg)).to_json()
 
 
 def _check_against_model(cfg: ExperimentConfig) -> None:

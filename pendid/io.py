@@ -83,11 +83,19 @@ def write_json(path: Path, data: Any) -> None:
 
 
 def provenance(cfg=None, runs=None) -> dict:
-    """pendid version, config path and hash, and the hash of every data file used."""
+    """pendid version, config path and hash, where the model came from, and the hash of every data file used.
+
+    ``model_source`` holds the config's ``model:`` text, its kind (built-in,
+    file, module, entry point), what it resolved to, and the path and SHA-256
+    of the Python file holding the model.
+    """
     out: dict[str, Any] = {"pendid_version": __version__}
     if cfg is not None:
+        from pendid.config import config_model_source
+
         out["config"] = str(cfg.path) if cfg.path is not None else None
         out["config_sha256"] = cfg.sha256
+        out["model_source"] = config_model_source(cfg)
     if runs is not None:
         out["data"] = {run.name: {"file": str(run.file), "sha256": run.sha256} for run in runs}
     return out

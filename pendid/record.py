@@ -389,7 +389,7 @@ def parse_record_config(cfg) -> RecordConfig:
         One line naming the config file and the key, for unknown keys,
         wrong types, and names the model, the runs or the controller lack.
     """
-    from pendid.models import get_model
+    from pendid.config import config_base_model
 
     where = str(cfg.path) if cfg.path is not None else "<config>"
     if cfg.record is None:
@@ -400,7 +400,7 @@ def parse_record_config(cfg) -> RecordConfig:
         raise ConfigError(_format_error(where, err)) from None
 
     try:
-        model = truth_model(get_model(cfg.model), rec.truth)
+        model = truth_model(config_base_model(cfg), rec.truth)
     except ConfigError as exc:
         raise ConfigError(f"{where}: record.truth.effects: {exc}") from None
     preset = rec.truth.preset or cfg.preset
@@ -863,11 +863,11 @@ def record(cfg, rec: RecordConfig | None = None) -> Recording:
     -------
     Recording
     """
-    from pendid.models import get_model
+    from pendid.config import config_base_model
 
     if rec is None:
         rec = parse_record_config(cfg)
-    base = get_model(cfg.model)
+    base = config_base_model(cfg)
     model = truth_model(base, rec.truth)
     p = truth_parameters(cfg, model, rec)
     method = rec.integration.method or ("cvodes" if model.stiff else "rk4")
@@ -1028,6 +1028,11 @@ def _truth_document(cfg, rec: RecordConfig, model: PlantModel, p: np.ndarray, me
             for r in runs
         },
     }
+    from pendid.config import config_model_source
+
+    source = config_model_source(cfg)
+    if source["kind"] != "built-in":  # (the built-in rigs' datasets stay byte for byte as they were)
+        doc["model_source"] = source
     return _plain(doc)
 
 

@@ -60,6 +60,7 @@ def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False
     options = parse_diagnose_config(cfg)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
+    model = config_model(cfg, runs)  # effect bounds from the data's scale
     with output_dir(out, overwrite=overwrite) as tmp:
         diagnosis = diagnose(cfg, model, runs, options, log=log)
         data = write_diagnosis(tmp, cfg, runs, diagnosis)

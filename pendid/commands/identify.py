@@ -204,6 +204,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
     cfg = load_config(config)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
+    model = config_model(cfg, runs)  # effect bounds from the data's scale
     if not any(r.role == "train" for r in runs):
         raise ConfigError(f"{cfg.path}: runs: expected at least one run with role: train")
     if not any(pc.free for pc in cfg.parameters.values()):

@@ -328,8 +328,18 @@ class InputEffect(Effect):
         return (input_parameter_name(self.prefix, target),)
 
     def parameters(self, model: PlantModel, target):
+        from pendid.effects.scale import scale_of
+
         name = self.resolve(model, target)
-        return (self.parameter(self.parameter_names(target)[0], name, input_unit(model, name)),)
+        q = self.parameter(self.parameter_names(target)[0], name, input_unit(model, name))
+        return (self.scaled(q, scale_of(model).inputs.get(name, float("nan"))),)
+
+    def scaled(self, q: Parameter, size: float) -> Parameter:
+        """``q`` with bounds fitted to the recorded input's largest magnitude ``size`` (NaN: unknown).
+
+        Default: ``q`` unchanged (a gain, a sign: dimensionless).
+        """
+        return q
 
     @abc.abstractmethod
     def parameter(self, pname: str, input_name: str, unit: str) -> Parameter:
@@ -361,9 +371,16 @@ class OutputEffect(Effect):
         return (f"{self.prefix}_{target}",)
 
     def parameters(self, model: PlantModel, target):
+        from pendid.effects.scale import scale_of
+
         name = self.resolve(model, target)
         unit = model.outputs[model.output_index(name)].unit or "1"
-        return (self.parameter(self.parameter_names(target)[0], name, unit),)
+        q = self.parameter(self.parameter_names(target)[0], name, unit)
+        return (self.scaled(q, scale_of(model).outputs.get(name, float("nan"))),)
+
+    def scaled(self, q: Parameter, size: float) -> Parameter:
+        """``q`` with bounds fitted to the recorded output's largest magnitude ``size`` (NaN: unknown)."""
+        return q
 
     @abc.abstractmethod
     def parameter(self, pname: str, output_name: str, unit: str) -> Parameter:

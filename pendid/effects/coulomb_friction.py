@@ -20,6 +20,10 @@ speeds of a swinging rig (the force is within 4 % of ``Fc`` above
 body creeps at ``v = v_eps artanh(T / Fc)`` instead of sticking.
 
 Neutral value ``Fc = 0``: the added force is ``-0 * tanh(...) = 0`` exactly.
+
+Bounds ``[0, max(0.5 N m or 20 N, 2 F)]``, ``F`` the joint's force scale
+(:mod:`pendid.effects.scale`: the input's range times its gain onto the joint,
+the gravity moment or the moving mass's weight).
 """
 
 from __future__ import annotations
@@ -34,11 +38,12 @@ from pendid.effects.base import (
     add_joint_force,
     joint_kind,
 )
+from pendid.effects.scale import scale_of, scaled_upper
 from pendid.models.base import Parameter, PlantModel
 
 __all__ = ["CoulombFriction"]
 
-_UPPER = {"revolute": 0.5, "prismatic": 20.0}  # N m, N: well above bench-top rigs' dry friction
+_UPPER = {"revolute": 0.5, "prismatic": 20.0}  # N m, N: the floor, well above bench-top rigs' dry friction
 
 
 class CoulombFriction(Effect):
@@ -62,7 +67,7 @@ class CoulombFriction(Effect):
                 f"Fc_{target}",
                 0.0,
                 0.0,
-                _UPPER[jk.name],
+                scaled_upper(_UPPER[jk.name], scale_of(model).joints[target].force),
                 jk.force_unit,
                 SOURCE,
                 f"Coulomb (dry) friction force on joint {target}",

@@ -28,6 +28,8 @@ Neutral value ``d = 0``: the subtracted term is ``u * 0 / (...) = 0`` exactly
 
 from __future__ import annotations
 
+import dataclasses
+
 from pendid.effects.base import SOURCE, InputEffect
 from pendid.models.base import Parameter
 
@@ -40,7 +42,10 @@ D_UPPER = 1.0
 
 
 class InputDeadzone(InputEffect):
-    """``input_deadzone[:<input>]``: adds ``u_dz`` (dead-zone width, neutral 0)."""
+    """``input_deadzone[:<input>]``: adds ``u_dz`` (dead-zone width, neutral 0).
+
+    Upper bound ``max(1, U / 2)`` in the input's unit, ``U`` the largest recorded input.
+    """
 
     kind = "input_deadzone"
     prefix = "u_dz"
@@ -54,6 +59,11 @@ class InputDeadzone(InputEffect):
         return Parameter(
             pname, 0.0, 0.0, D_UPPER, unit, SOURCE, f"dead-zone half-width of input {input_name}"
         )
+
+    def scaled(self, q, size):
+        if not 0.5 * size > D_UPPER:
+            return q
+        return dataclasses.replace(q, upper=0.5 * float(size))
 
     def transform(self, u, q):
         return u - u * q / (u**4 + q**4 + EPS**4) ** 0.25

@@ -12,12 +12,14 @@ Smooth form
 -----------
 Linear in ``u`` and ``c``; no approximation.
 
-Neutral value ``c = 0``: ``u + 0 = u`` exactly.  Bounds ``+-10`` in the
-input's unit (V, N m, N, m/s): far beyond any zero error, so a bound is never
-what stops the fit.
+Neutral value ``c = 0``: ``u + 0 = u`` exactly.  Bounds ``+-max(10, U)`` in
+the input's unit (V, N m, N, m/s), ``U`` the largest recorded input: far
+beyond any zero error, so a bound is never what stops the fit.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 from pendid.effects.base import SOURCE, InputEffect
 from pendid.models.base import Parameter
@@ -40,6 +42,11 @@ class InputOffset(InputEffect):
 
     def parameter(self, pname, input_name, unit):
         return Parameter(pname, 0.0, -_BOUND, _BOUND, unit or "1", SOURCE, f"offset added to input {input_name}")
+
+    def scaled(self, q, size):
+        if not size > _BOUND:
+            return q
+        return dataclasses.replace(q, lower=-float(size), upper=float(size))
 
     def transform(self, u, q):
         return u + q

@@ -11,11 +11,13 @@ Smooth form
 Linear; no approximation.  Later output effects act on the offset output.
 
 Neutral value ``c = 0``: ``y + 0 = y`` exactly.  Bounds ``+-2 pi`` for an
-angle, ``+-2`` m for a position, ``+-10`` in the output's unit otherwise.
+angle, ``+-2`` m for a position, ``+-10`` in the output's unit otherwise, or
+the largest recorded magnitude of the output when that is larger.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from pendid.effects.base import SOURCE, OutputEffect
@@ -41,6 +43,11 @@ class OutputOffset(OutputEffect):
     def parameter(self, pname, output_name, unit):
         bound = _BOUND.get(unit, _DEFAULT_BOUND)
         return Parameter(pname, 0.0, -bound, bound, unit, SOURCE, f"offset added to output {output_name}")
+
+    def scaled(self, q, size):
+        if not size > q.upper:
+            return q
+        return dataclasses.replace(q, lower=-float(size), upper=float(size))
 
     def transform(self, y, q):
         return y + q

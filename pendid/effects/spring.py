@@ -20,6 +20,11 @@ Neutral value ``k = 0``: the added force and energy are exactly 0 for any
 ``q_rest`` (neutral ``0``; ``q_rest`` is not identifiable while ``k = 0``).
 The rest position is relative to the joint's own zero (on seed 002's
 Furuta pendulum the hanging position is ``alpha = pi``).
+
+Bounds: ``k`` in ``[0, max(2 N m/rad or 200 N/m, 2 F / d)]``, ``F`` the
+joint's force scale and ``d`` half its recorded travel (at least 0.1; 1
+without data); ``q_rest`` within ``+-2 pi`` rad, or ``+-max(2, 2 d)`` m (see
+:mod:`pendid.effects.scale`).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from __future__ import annotations
 import math
 
 from pendid.effects.base import SOURCE, Effect, Extension, add_joint_force, joint_kind
+from pendid.effects.scale import MIN_TRAVEL, scale_of, scaled_upper
 from pendid.models.base import Parameter, PlantModel
 
 __all__ = ["Spring"]
@@ -51,13 +57,17 @@ class Spring(Effect):
 
     def parameters(self, model: PlantModel, target):
         jk = joint_kind(model, target)
+        js = scale_of(model).joints[target]
+        travel = max(js.travel, MIN_TRAVEL) if math.isfinite(js.travel) else 1.0
         rest = _REST_BOUND[jk.name]
+        if jk.name == "prismatic" and math.isfinite(js.travel):
+            rest = max(rest, 2 * js.travel)
         return (
             Parameter(
                 f"k_spring_{target}",
                 0.0,
                 0.0,
-                _K_UPPER[jk.name],
+                scaled_upper(_K_UPPER[jk.name], js.force / travel),
                 f"{jk.force_unit}/{jk.position_unit}",
                 SOURCE,
                 f"stiffness of a spring or cable on joint {target}",

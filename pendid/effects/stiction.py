@@ -28,13 +28,19 @@ smoothed away.  A torque ``T`` below the peak of the curve (about ``Fst`` for
 Neutral value ``Fst = 0``: the added force is ``-0 * (...) = 0`` exactly, for
 any ``vs`` (whose neutral value ``0.1`` is then irrelevant; ``vs`` is not
 identifiable while ``Fst = 0``).
+
+Bounds: ``Fst`` in ``[0, max(0.5 N m or 20 N, 2 F)]`` as Coulomb friction;
+``vs`` in ``[0.02, max(2, v)]``, ``v`` the recorded speed of the joint
+(:mod:`pendid.effects.scale`).
 """
 
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from pendid.effects.base import SOURCE, VELOCITY_SMOOTHING, Effect, Extension, add_joint_force, joint_kind
+from pendid.effects.scale import scale_of, scaled_upper
 from pendid.models.base import Parameter, PlantModel
 
 __all__ = ["Stiction"]
@@ -62,12 +68,14 @@ class Stiction(Effect):
 
     def parameters(self, model: PlantModel, target):
         jk = joint_kind(model, target)
+        js = scale_of(model).joints[target]
+        vs_upper = max(VS_BOUNDS[1], js.velocity) if np.isfinite(js.velocity) else VS_BOUNDS[1]
         return (
             Parameter(
                 f"Fst_{target}",
                 0.0,
                 0.0,
-                _UPPER[jk.name],
+                scaled_upper(_UPPER[jk.name], js.force),
                 jk.force_unit,
                 SOURCE,
                 f"stiction on joint {target}: static minus Coulomb friction, Fs - Fc",
@@ -76,7 +84,7 @@ class Stiction(Effect):
                 f"vs_{target}",
                 VS_NEUTRAL,
                 VS_BOUNDS[0],
-                VS_BOUNDS[1],
+                vs_upper,
                 jk.velocity_unit,
                 SOURCE,
                 f"Stribeck velocity on joint {target} (width of the stiction hump)",

@@ -13,11 +13,18 @@ Smooth form
 The force is already smooth (linear in ``v`` and ``B``); no approximation.
 
 Neutral value ``B = 0``: the added force is ``-0 * v = 0`` exactly.
+
+Bounds ``[0, max(0.5 N m s/rad or 50 N s/m, 2 F / v)]``, ``F`` the joint's
+force scale and ``v`` its recorded speed (at least 0.1; 1 without data), see
+:mod:`pendid.effects.scale`.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from pendid.effects.base import SOURCE, Effect, Extension, add_joint_force, joint_kind
+from pendid.effects.scale import MIN_SPEED, scale_of, scaled_upper
 from pendid.models.base import Parameter, PlantModel
 
 __all__ = ["ViscousFriction"]
@@ -41,12 +48,14 @@ class ViscousFriction(Effect):
 
     def parameters(self, model: PlantModel, target):
         jk = joint_kind(model, target)
+        js = scale_of(model).joints[target]
+        speed = max(js.velocity, MIN_SPEED) if np.isfinite(js.velocity) else 1.0
         return (
             Parameter(
                 f"B_{target}",
                 0.0,
                 0.0,
-                _UPPER[jk.name],
+                scaled_upper(_UPPER[jk.name], js.force / speed),
                 f"{jk.force_unit} s/{jk.position_unit}",
                 SOURCE,
                 f"viscous friction coefficient on joint {target}",

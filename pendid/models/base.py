@@ -183,6 +183,10 @@ class PlantModel:
         the discrete-time simulator (set by the ``input_delay`` effect).
     effects : tuple of str
         Names of effects applied on top of the base model, in order.
+    scale : pendid.effects.scale.RigScale or None
+        Magnitudes of the recorded data (forces, speeds, ranges) from which
+        the effect library derives its parameters' bounds; None: the model's
+        own (see :mod:`pendid.effects.scale`).
     """
 
     name: str
@@ -207,6 +211,7 @@ class PlantModel:
     input_delay: str | None = None
     effects: tuple[str, ...] = ()
     stiff: bool = False
+    scale: object = field(default=None, compare=False, repr=False)
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     # ----------------------------------------------------------------- names

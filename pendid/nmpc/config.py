@@ -376,7 +376,7 @@ def parse_swingup_config(cfg) -> SwingupConfig:
     """
     from pendid.config import config_model
     from pendid.effects import apply_effects
-    from pendid.models import get_model
+    from pendid.config import config_base_model
 
     where = str(cfg.path) if cfg.path is not None else "<config>"
     if cfg.swingup is None:
@@ -413,7 +413,7 @@ def parse_swingup_config(cfg) -> SwingupConfig:
         fail("controller_model.result", f"file not found: {sw.controller_model.result}")
 
     # the true plant
-    base = get_model(cfg.model)
+    base = config_base_model(cfg)
     try:
         plant = apply_effects(base, sw.plant.effects)
     except ConfigError as exc:

@@ -97,10 +97,10 @@ def true_plant(cfg, sw) -> TruePlant:
     sw : pendid.nmpc.config.SwingupConfig
     """
     from pendid.effects import apply_effects, effect_values
-    from pendid.models import get_model
+    from pendid.config import config_base_model
 
     plant = sw.plant
-    model = apply_effects(get_model(cfg.model), plant.effects)
+    model = apply_effects(config_base_model(cfg), plant.effects)
     overrides = dict(effect_values(plant.effects)) if plant.effects else {}
     overrides.update(plant.parameters)
     p = model.parameter_vector(plant.preset or cfg.preset, overrides)
