@@ -85,6 +85,15 @@ def test_user_rig_recorded_identified_and_its_friction_diagnosed(crane, capsys):
     assert truth["model_source"]["sha256"] == sha
 
 
+def test_swingup_runs_on_the_user_rig(crane):
+    # anti_sway.yaml: the load released at 0.3 rad is brought back to rest within 0.05 rad by the NMPC
+    shutil.copy(EXAMPLE / "anti_sway.yaml", crane / "anti_sway.yaml")
+    assert main(["swingup", str(crane / "anti_sway.yaml"), "--out", str(crane / "sway")]) == 0
+    summary = json.loads((crane / "sway" / "swingup.json").read_text())
+    assert summary["model"] == "gantry_crane" and summary["model_source"]["sha256"] == _sha(crane / "rig.py")
+    assert summary["controllers"]["nmpc"]["metrics"]["success"]
+
+
 def test_effect_bounds_follow_the_rig_and_a_config_overrides_them(crane):
     model = resolve_model(str(crane / "rig.py"))
     # datasheet preset M = 100 kg, m = 20 kg, l = 0.9 m.  The trolley's inertia from AD at rest is M (the hanging
