@@ -407,8 +407,8 @@ def parse_record_config(cfg) -> RecordConfig:
         values outside a parameter's hard limits, and recordings larger than
         the caps of :mod:`pendid.limits` (samples per run, integrator steps).
     """
+    from pendid.config import config_base_model
     from pendid.limits import check_integrator_steps, check_samples
-    from pendid.models import get_model
 
     where = str(cfg.path) if cfg.path is not None else "<config>"
     if cfg.record is None:
@@ -419,7 +419,7 @@ def parse_record_config(cfg) -> RecordConfig:
         raise ConfigError(_format_error(where, err)) from None
 
     try:
-        model = truth_model(get_model(cfg.model), rec.truth)
+        model = truth_model(config_base_model(cfg), rec.truth)
     except ConfigError as exc:
         raise ConfigError(f"{where}: record.truth.effects: {exc}") from None
     preset = rec.truth.preset or cfg.preset
@@ -854,11 +854,11 @@ def record(cfg, rec: RecordConfig | None = None) -> Recording:
     -------
     Recording
     """
-    from pendid.models import get_model
+    from pendid.config import config_base_model
 
     if rec is None:
         rec = parse_record_config(cfg)
-    base = get_model(cfg.model)
+    base = config_base_model(cfg)
     model = truth_model(base, rec.truth)
     p = truth_parameters(cfg, model, rec)
     method = Discretization(rec.integration.method, rec.integration.substeps).resolved(model, reference=True).method
@@ -1019,6 +1019,11 @@ def _truth_document(cfg, rec: RecordConfig, model: PlantModel, p: np.ndarray, me
             for r in runs
         },
     }
+    from pendid.config import config_model_source
+
+    source = config_model_source(cfg)
+    if source["kind"] != "built-in":  # (the built-in rigs' datasets stay byte for byte as they were)
+        doc["model_source"] = source
     return _plain(doc)
 
 
