@@ -332,10 +332,26 @@ def check_document(doc: object, where: str) -> None:
             stack.extend((v, loc + (i,), depth + 1) for i, v in enumerate(node))
 
 
+def _check_yaml_depth(text: str, path: Path) -> None:
+    """Refuse nesting deeper than MAX_CONFIG_DEPTH from the event stream, before any recursive construction."""
+    depth = 0
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            depth += 1
+            if depth > MAX_CONFIG_DEPTH:
+                raise ConfigError(
+                    f"{path}: line {event.start_mark.line + 1}: nested deeper than {MAX_CONFIG_DEPTH} levels "
+                    "(pendid's fixed cap for one document)"
+                )
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            depth -= 1
+
+
 def read_yaml(path: Path) -> object:
     """Parse a UTF-8 YAML file, refusing duplicate keys, NaN/inf numbers and hostile nesting (one ConfigError line)."""
     text = read_text(path, "YAML file")
     try:
+        _check_yaml_depth(text, path)
         doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
