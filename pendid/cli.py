@@ -2,23 +2,26 @@
 
 Every command is one subcommand; bad input (config keys, data columns,
 bounds, an existing output directory) is reported as one line on stderr with
-exit code 2 and no traceback.
+exit code 2 and no traceback.  SIGTERM unwinds like Ctrl-C: the temporary
+result directory is removed, one line is printed, the exit code is 143.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
 from pendid._version import __version__
 from pendid.errors import PendidError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "Terminated"]
 
 
 def _floats(text: str) -> list[float]:
@@ -152,6 +155,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program runs so it unwinds (and cleans up) like Ctrl-C."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    """While the block runs, SIGTERM raises :class:`Terminated` (main thread only; others keep theirs)."""
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except (ValueError, OSError):  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -159,7 +184,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        with _sigterm_unwinds():
+            return int(args.func(args) or 0)
     except PendidError as exc:
         print(f"pendid {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -168,6 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"pendid {args.command}: error: this command is not available in pendid {__version__}", file=sys.stderr)
             return 2
         raise
+    except Terminated:
+        print(f"pendid {args.command}: terminated (SIGTERM); no result written", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"pendid {args.command}: interrupted; no result written", file=sys.stderr)
         return 130

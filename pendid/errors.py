@@ -5,7 +5,7 @@ They subclass the builtins so that callers can catch ``ValueError`` or
 exit code 2, without a traceback.
 """
 
-__all__ = ["PendidError", "ConfigError", "DataError", "IdentificationError", "ResultExistsError"]
+__all__ = ["PendidError", "ConfigError", "DataError", "IdentificationError", "ResultExistsError", "OutputError"]
 
 
 class PendidError(Exception):
@@ -26,3 +26,7 @@ class IdentificationError(PendidError, RuntimeError):
 
 class ResultExistsError(PendidError, FileExistsError):
     """An output directory already holds a result and overwriting was not asked for."""
+
+
+class OutputError(PendidError, OSError):
+    """An output directory cannot be created, claimed or replaced (names the directory and why)."""

@@ -93,7 +93,7 @@ def test_same_seed_gives_identical_files(tmp_path, capsys):
     assert main(["record", str(cfg), "--out", str(tmp_path / "a")]) == 0
     assert main(["record", str(cfg), "--out", str(tmp_path / "b")]) == 0
     a, b = files(tmp_path / "a"), files(tmp_path / "b")
-    assert sorted(a) == ["README.md", "chirp.csv", "swing.csv", "truth.yaml"]
+    assert sorted(a) == [".pendid-result", "README.md", "chirp.csv", "swing.csv", "truth.yaml"]
     assert a == b
     assert "swing.csv" in capsys.readouterr().out
 
