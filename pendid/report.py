@@ -9,10 +9,86 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
+import string
 from pathlib import Path
 from typing import Any
 
-__all__ = ["render_markdown", "render_html", "write_reports"]
+__all__ = ["render_markdown", "render_html", "write_reports", "md_text", "md_code", "figure_lines", "figures_in", "is_figure_name"]
+
+#: characters with a meaning in Markdown wherever they stand (``(``, ``)``, ``!`` only after ``[``, ``]``)
+_MD_ALWAYS = set("\\`*[]<>#|~&")
+_CODE_SAFE = re.compile(r"[A-Za-z0-9 _.,:;/@+=%-]*")
+_FIGURE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\.png")
+_FIGURE_LINE = re.compile(r"!\[([A-Za-z0-9._-]+)\]\(([A-Za-z0-9._-]+)\)")
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def md_text(value: Any) -> str:
+    """``value`` as Markdown that renders as exactly its text, on one line (never markup).
+
+    Line breaks and other unprintable characters become spaces; every
+    character Markdown (CommonMark, GitHub tables) could read as markup is
+    backslash-escaped: ``\\ ` * [ ] < > # | ~ &``, ``_`` unless
+    between two letters or digits, and a leading ``-``, ``+``, ``=``, ``1.`` or ``1)``,
+    ``://`` and ``www.`` (autolinks).
+    """
+    text = "".join(ch if ch.isprintable() else " " for ch in str(value))
+    out = []
+    for k, ch in enumerate(text):
+        if ch in _MD_ALWAYS:
+            out.append("\\" + ch)
+        elif ch == "_" and not (0 < k < len(text) - 1 and text[k - 1].isalnum() and text[k + 1].isalnum()):
+            out.append("\\_")
+        elif k == 0 and ch in "-+=":
+            out.append("\\" + ch)
+        elif ch in ".)" and text[:k].isdigit() and k > 0:
+            out.append("\\" + ch)
+        elif ch == ":" and text.startswith("//", k + 1):
+            out.append("\\:")
+        elif ch == "." and text[max(0, k - 3):k].lower() == "www":
+            out.append("\\.")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+def md_code(value: Any) -> str:
+    """``value`` as a Markdown code span when it holds only plain characters, else as :func:`md_text`."""
+    text = str(value)
+    if text and _CODE_SAFE.fullmatch(text) and text.strip() == text and "://" not in text:
+        return f"`{text}`"
+    return md_text(text)
+
+
+def is_figure_name(name: Any) -> bool:
+    """Whether ``name`` can be a figure pendid wrote: a plain ``*.png`` file name, no directory."""
+    return isinstance(name, str) and _FIGURE_NAME.fullmatch(name) is not None and ".." not in name
+
+
+def figure_lines(figures: Any) -> list[str]:
+    """The ``## Figures`` section: one image line per figure name (others, such as paths, left out)."""
+    names = [f for f in (figures if isinstance(figures, list) else []) if is_figure_name(f)]
+    lines = ["## Figures", ""] if names else []
+    for name in names:
+        lines += [f"![{name}]({name})", ""]
+    return lines
+
+
+def _figure_data(directory: Path, name: str) -> str | None:
+    """base64 of a PNG file ``name`` directly inside ``directory`` (not a link, not elsewhere), else None."""
+    if not is_figure_name(name):
+        return None
+    path = directory / name
+    try:
+        if path.is_symlink() or not path.is_file() or path.resolve().parent != directory.resolve():
+            return None
+        data = path.read_bytes()
+    except OSError:
+        return None
+    if not data.startswith(_PNG_MAGIC):
+        return None
+    return base64.b64encode(data).decode()
 
 
 def _num(value: Any, digits: int = 4) -> str:
@@ -24,13 +100,17 @@ def _num(value: Any, digits: int = 4) -> str:
         if not math.isfinite(value):
             return "–"
         return f"{value:.{digits}g}"
-    return str(value)
+    return md_text(value)
 
 
 def _pct(value: Any) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
     return f"{value:.1f} %"
+
+
+def _names(names) -> str:
+    return ", ".join(md_text(n) for n in names) or "none"
 
 
 def _fit_table(fit: dict[str, dict[str, float]], title: str) -> list[str]:
@@ -41,14 +121,15 @@ def _fit_table(fit: dict[str, dict[str, float]], title: str) -> list[str]:
         for name in per_run:
             if name not in outputs:
                 outputs.append(name)
-    lines = [f"**{title}**", "", "| run | " + " | ".join(outputs) + " |", "|---|" + "---|" * len(outputs)]
+    lines = [f"**{title}**", "", "| run | " + " | ".join(md_text(o) for o in outputs) + " |",
+             "|---|" + "---|" * len(outputs)]
     for run, per_run in fit.items():
-        lines.append(f"| {run} | " + " | ".join(_pct(per_run.get(o)) for o in outputs) + " |")
+        lines.append(f"| {md_text(run)} | " + " | ".join(_pct(per_run.get(o)) for o in outputs) + " |")
     return lines + [""]
 
 
 def render_markdown(result: dict, figures: list[str] | None = None) -> str:
-    """The report as Markdown (figures linked by file name)."""
+    """The report as Markdown (figures linked by file name; every text from the result escaped as text)."""
     figures = list(result.get("figures", [])) if figures is None else figures
     params = result.get("parameters", {})
     free = [n for n, p in params.items() if p.get("free")]
@@ -56,24 +137,26 @@ def render_markdown(result: dict, figures: list[str] | None = None) -> str:
     train = [n for n, r in runs.items() if r.get("role") == "train"]
     val = [n for n, r in runs.items() if r.get("role") == "validation"]
     lines = [
-        f"# Identification report: {result.get('name') or result.get('model')}",
+        f"# Identification report: {md_text(result.get('name') or result.get('model'))}",
         "",
-        f"Model `{result.get('model')}` (preset `{result.get('preset')}`"
-        + (f", effects {', '.join(f'`{e}`' for e in result.get('effects', []))}" if result.get("effects") else "")
-        + f"), {len(free)} free parameter(s) ({', '.join(free) or 'none'}) fitted by the simulation error method "
-        f"to {len(train)} training run(s) ({', '.join(train) or 'none'}); "
-        f"{len(val)} validation run(s) ({', '.join(val) or 'none'}).",
+        f"Model {md_code(result.get('model'))} (preset {md_code(result.get('preset'))}"
+        + (f", effects {', '.join(md_code(e) for e in result.get('effects', []))}" if result.get("effects") else "")
+        + f"), {len(free)} free parameter(s) ({_names(free)}) fitted by the simulation error method "
+        f"to {len(train)} training run(s) ({_names(train)}); "
+        f"{len(val)} validation run(s) ({_names(val)}).",
         "",
-        f"- solver: `{result.get('solver')}`, shooting: `{result.get('shooting', 'single')}`"
+        f"- solver: {md_code(result.get('solver'))}, shooting: {md_code(result.get('shooting', 'single'))}"
         + (", closed loop with the known controller" if result.get("closed_loop") else ""),
-        f"- status: **{result.get('status')}** after {result.get('iterations')} iteration(s); "
+        f"- status: **{md_text(result.get('status'))}** after {_num(result.get('iterations'))} iteration(s); "
         f"cost {_num(result.get('cost'), 6)} (initial {_num(result.get('initial_cost'), 6)})",
-        f"- pendid {result.get('pendid_version')}, config `{result.get('config')}` (sha256 `{str(result.get('config_sha256'))[:12]}…`)",
+        f"- pendid {md_text(result.get('pendid_version'))}, config {md_code(result.get('config'))} "
+        f"(sha256 {md_code(str(result.get('config_sha256'))[:12])}…)",
         "",
     ]
     warnings = result.get("warnings", [])
     lines += ["## Identifiability warnings", ""]
-    lines += [f"- {w}" for w in warnings] if warnings else ["- none: no free parameter at a bound, no pair with |correlation| > 0.95"]
+    lines += ([f"- {md_text(w)}" for w in warnings] if warnings
+              else ["- none: no free parameter at a bound, no pair with |correlation| > 0.95"])
     lines += ["", "## Parameters", "",
               "| parameter | unit | nominal | identified | std | 95 % interval | bounds | free | at bound |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -81,9 +164,9 @@ def render_markdown(result: dict, figures: list[str] | None = None) -> str:
         ci = p.get("ci95")
         ci_text = f"[{_num(ci[0])}, {_num(ci[1])}]" if ci else "–"
         lines.append(
-            f"| {name} | {p.get('unit', '')} | {_num(p.get('nominal'))} | {_num(p.get('value'))} | {_num(p.get('std'), 2)} "
-            f"| {ci_text} | [{_num(p.get('lower'))}, {_num(p.get('upper'))}] | {_num(p.get('free'))} "
-            f"| {_num(p.get('at_bound')) if p.get('free') else '–'} |"
+            f"| {md_text(name)} | {md_text(p.get('unit', ''))} | {_num(p.get('nominal'))} | {_num(p.get('value'))} "
+            f"| {_num(p.get('std'), 2)} | {ci_text} | [{_num(p.get('lower'))}, {_num(p.get('upper'))}] "
+            f"| {_num(p.get('free'))} | {_num(p.get('at_bound')) if p.get('free') else '–'} |"
         )
     lines += ["", "## Fit", "", "Fit % = 100 (1 - ||y - ŷ|| / ||y - mean(y)||) (seed 002 eq. A2).", ""]
     fit = result.get("fit", {})
@@ -96,26 +179,37 @@ def render_markdown(result: dict, figures: list[str] | None = None) -> str:
                   "| run | output | autocorrelation | cross-correlation | white |", "|---|---|---|---|---|"]
         for run, per in tests.items():
             for out, t in per.items():
-                lines.append(f"| {run} | {out} | {_pct(100 * t.get('auto_outside', float('nan')))} "
+                lines.append(f"| {md_text(run)} | {md_text(out)} | {_pct(100 * t.get('auto_outside', float('nan')))} "
                              f"| {_pct(100 * t.get('cross_outside', float('nan')))} | {_num(t.get('white'))} |")
         lines.append("")
-    if figures:
-        lines += ["## Figures", ""]
-        for fig in figures:
-            lines += [f"![{fig}]({fig})", ""]
+    lines += figure_lines(figures)
     return "\n".join(lines) + "\n"
 
 
+def _cells(row: str) -> list[str]:
+    """The cells of a Markdown table row (``\\|`` is a ``|`` inside a cell)."""
+    row = row.strip()
+    row = row[1:] if row.startswith("|") else row
+    row = row[:-1] if row.endswith("|") and not row.endswith("\\|") else row
+    return re.split(r"(?<!\\)\|", row)
+
+
 def render_html(markdown: str, directory: Path) -> str:
-    """A self-contained HTML page: the Markdown's tables and lists, figures embedded as base64."""
+    """A self-contained HTML page of the Markdown: tables, lists, headings, and the figures embedded.
+
+    A figure is embedded only from an image line naming a plain ``*.png``
+    file directly inside ``directory`` that is a PNG (no path, no link); all
+    text is HTML-escaped.
+    """
     body: list[str] = []
     table: list[str] = []
     in_list = False
+    directory = Path(directory)
 
     def flush_table():
         if not table:
             return
-        rows = [r.strip().strip("|").split("|") for r in table if not set(r.replace("|", "").strip()) <= {"-"}]
+        rows = [_cells(r) for r in table if not set(r.replace("|", "").strip()) <= {"-"}]
         out = ["<table>"]
         for k, cells in enumerate(rows):
             tag = "th" if k == 0 else "td"
@@ -138,11 +232,11 @@ def render_html(markdown: str, directory: Path) -> str:
         if in_list:
             body.append("</ul>")
             in_list = False
-        if line.startswith("!["):
-            name = line[line.index("(") + 1 : line.rindex(")")]
-            path = directory / name
-            if path.is_file():
-                data = base64.b64encode(path.read_bytes()).decode()
+        figure = _FIGURE_LINE.fullmatch(line)
+        if figure and figure.group(1) == figure.group(2):
+            name = figure.group(1)
+            data = _figure_data(directory, name)
+            if data is not None:
                 body.append(f'<p><img alt="{html.escape(name)}" src="data:image/png;base64,{data}" style="max-width:100%"></p>')
         elif line.startswith("## "):
             body.append(f"<h2>{_inline(line[3:])}</h2>")
@@ -159,18 +253,40 @@ def render_html(markdown: str, directory: Path) -> str:
 
 
 def _inline(text: str) -> str:
-    out = html.escape(text)
-    import re
+    """One line of Markdown as HTML: backslash escapes, `code` and **bold**; everything else escaped."""
+    out: list[str] = []
+    bold = False
+    i = 0
+    while i < len(text):
+        ch = text[i]
+        if ch == "\\" and i + 1 < len(text) and text[i + 1] in string.punctuation:
+            out.append(html.escape(text[i + 1]))
+            i += 2
+        elif ch == "`" and text.find("`", i + 1) > i:
+            j = text.find("`", i + 1)
+            out.append(f"<code>{html.escape(text[i + 1:j])}</code>")
+            i = j + 1
+        elif text.startswith("**", i) and (bold or "**" in text[i + 2:]):
+            out.append("</b>" if bold else "<b>")
+            bold = not bold
+            i += 2
+        else:
+            out.append(html.escape(ch))
+            i += 1
+    if bold:
+        out.append("</b>")
+    return "".join(out)
 
-    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
-    out = re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
-    return out
+
+def figures_in(directory: Path, figures: Any) -> list[str]:
+    """The names of ``figures`` that are PNG files directly inside ``directory`` (what a report may show)."""
+    return [f for f in (figures if isinstance(figures, list) else []) if _figure_data(Path(directory), f) is not None]
 
 
 def write_reports(directory: Path, result: dict) -> None:
     """Write ``report.md`` and ``report.html`` into ``directory`` atomically."""
     from pendid.io import write_text
 
-    md = render_markdown(result)
+    md = render_markdown(result, figures_in(directory, result.get("figures", [])))
     write_text(directory / "report.md", md)
     write_text(directory / "report.html", render_html(md, directory))

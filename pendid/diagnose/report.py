@@ -15,6 +15,7 @@ import numpy as np
 
 from pendid.diagnose.refit import series_groups
 from pendid.effects import effect_info
+from pendid.report import figure_lines, md_code, md_text
 
 __all__ = ["render_markdown", "write_reports", "write_figures", "signature_signal_name"]
 
@@ -26,7 +27,7 @@ def _num(v: Any, digits: int = 4) -> str:
         return "yes" if v else "no"
     if isinstance(v, (int, float)):
         return f"{v:.{digits}g}" if math.isfinite(v) else "–"
-    return str(v)
+    return md_text(v)
 
 
 def _pct(v: Any) -> str:
@@ -42,16 +43,17 @@ def _p(v: Any) -> str:
 
 
 def render_markdown(data: dict, figures: list[str] | None = None) -> str:
-    """The diagnosis report as Markdown, verdict first."""
+    """The diagnosis report as Markdown, verdict first (every text from ``data`` escaped as text)."""
     figures = list(data.get("figures", [])) if figures is None else figures
-    lines = [f"# Diagnosis: {data.get('name') or data.get('model')}", "", f"**{data.get('verdict', '')}**", ""]
+    lines = [f"# Diagnosis: {md_text(data.get('name') or data.get('model'))}", "",
+             f"**{md_text(data.get('verdict', ''))}**", ""]
     cause = data.get("cause", [])
     lines += [
-        "Cause: " + (", ".join(f"`{c}`" for c in cause) if cause else "none found") + ".",
+        "Cause: " + (", ".join(md_code(c) for c in cause) if cause else "none found") + ".",
         "",
-        f"Model `{data.get('model')}`" + (f" with effects {', '.join(f'`{e}`' for e in data.get('effects', []))}"
-                                         if data.get("effects") else "")
-        + f"; base {data.get('base', 'identified')}; diagnosis took {_num((data.get('timing') or {}).get('total_s'), 3)} s.",
+        f"Model {md_code(data.get('model'))}" + (f" with effects {', '.join(md_code(e) for e in data.get('effects', []))}"
+                                                if data.get("effects") else "")
+        + f"; base {md_text(data.get('base', 'identified'))}; diagnosis took {_num((data.get('timing') or {}).get('total_s'), 3)} s.",
         "",
     ]
     ladder = data.get("ladder", [])
@@ -63,12 +65,12 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
                     outputs.append(o)
     lines += ["## Ladder", "",
               "Fit % = 100 (1 - ||y - ŷ|| / ||y - mean(y)||) (seed 002 eq. A2), mean over the runs of each role.", "",
-              "| model | " + " | ".join(f"train {o}" for o in outputs) + " | "
-              + " | ".join(f"validation {o}" for o in outputs) + " | validation SSE | AIC | BIC | estimated |",
+              "| model | " + " | ".join(f"train {md_text(o)}" for o in outputs) + " | "
+              + " | ".join(f"validation {md_text(o)}" for o in outputs) + " | validation SSE | AIC | BIC | estimated |",
               "|---|" + "---|" * (2 * len(outputs) + 4)]
     for rung in ladder:
         lines.append(
-            f"| {rung['label']} | " + " | ".join(_pct(rung['mean_train_fit'].get(o)) for o in outputs) + " | "
+            f"| {md_text(rung['label'])} | " + " | ".join(_pct(rung['mean_train_fit'].get(o)) for o in outputs) + " | "
             + " | ".join(_pct(rung['mean_validation_fit'].get(o)) for o in outputs)
             + f" | {_num(rung.get('validation_sse'))} | {_num(rung.get('aic'), 6)} | {_num(rung.get('bic'), 6)} "
             f"| {rung.get('n_estimated')} |"
@@ -84,19 +86,19 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
             for pname, p in found.get(name, {}).items():
                 ci = p.get("ci95")
                 ci_text = f"[{_num(ci[0])}, {_num(ci[1])}]" if ci else "–"
-                lines.append(f"| `{name}` | {pname} | {_num(p.get('value'))} | {_num(p.get('std'), 2)} | {ci_text} "
-                             f"| {p.get('unit', '')} |")
+                lines.append(f"| {md_code(name)} | {md_text(pname)} | {_num(p.get('value'))} | {_num(p.get('std'), 2)} "
+                             f"| {ci_text} | {md_text(p.get('unit', ''))} |")
         lines += ["", "Values of the final fit (all effects):", ""]
-        lines += [f"- `{k}` = {_num(v.get('value'))} {v.get('unit', '')}" + (
+        lines += [f"- {md_code(k)} = {_num(v.get('value'))} {md_text(v.get('unit', ''))}" + (
             f" ± {_num(v.get('std'), 2)}" if v.get("std") is not None else "") for k, v in final.get("parameters", {}).items()]
         lines.append("")
     steps = data.get("steps", [])
     for step in steps:
         k = step["step"]
         cands = [c for c in data.get("candidates", []) if c.get("step") == k]
-        lines += [f"## Step {k}: candidates at `{step['start']}`", ""]
+        lines += [f"## Step {_num(k)}: candidates at {md_code(step['start'])}", ""]
         if not cands:
-            lines += [f"Stopped: {step.get('stop_reason') or '–'}.", ""]
+            lines += [f"Stopped: {md_text(step.get('stop_reason') or '–')}.", ""]
             continue
         lines += ["Score test at the fit (no refit): LM statistic with its degrees of freedom, p-value (one-sided "
                   "where the effect's parameter is bounded at neutral; corrected for correlated residuals), the "
@@ -108,53 +110,51 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
         for c in sorted(cands, key=lambda c: (c.get("status") != "tested", c.get("log10_p") or 0.0)):
             gain = c.get("validation_gain")
             own = c.get("effect_contribution")
-            decision = c.get("decision") or c.get("note") or ""
+            decision = md_text(c.get("decision") or c.get("note") or "")
             if c.get("chosen"):
                 decision = "**chosen**: " + decision
             lines.append(
-                f"| `{c['name']}` | {c.get('status')} | {_num(c.get('statistic'))} | {c.get('dof') or '–'} "
+                f"| {md_code(c['name'])} | {md_text(c.get('status'))} | {_num(c.get('statistic'))} | {_num(c.get('dof') or '–')} "
                 f"| {_p(c.get('p_value'))} | {_p(c.get('p_adjusted'))} | {_pct(100 * c['explained']) if c.get('explained') is not None else '–'} "
                 f"| {_pct(-100 * gain) if gain is not None else '–'} | {_pct(100 * own) if own is not None else '–'} "
                 f"| {_num(c.get('delta_criterion'), 5)} | {decision} |"
             )
-        lines += ["", f"Step result: {'kept `' + step['chosen'] + '`' if step.get('chosen') else 'nothing kept'}"
-                  + (f"; stopped: {step['stop_reason']}" if step.get("stop_reason") else "") + ".", ""]
+        lines += ["", f"Step result: {'kept ' + md_code(step['chosen']) if step.get('chosen') else 'nothing kept'}"
+                  + (f"; stopped: {md_text(step['stop_reason'])}" if step.get("stop_reason") else "") + ".", ""]
     if steps:
         lines += ["## What the simulation gets wrong", ""]
         for step in (steps[0], steps[-1]) if len(steps) > 1 else (steps[0],):
             res = step.get("residuals", {})
-            lines += [f"Residuals of `{step['start']}` (white: {_num(res.get('white'))}).", "",
+            lines += [f"Residuals of {md_code(step['start'])} (white: {_num(res.get('white'))}).", "",
                       "| run | output | rms | noise std | mean | autocorr. lags outside | cross-corr. lags outside | white "
                       "| power > 10× noise floor | strongest signature (corr. / 99 % band) |",
                       "|---|---|---|---|---|---|---|---|---|---|"]
             for o in res.get("outputs", []):
                 sigs = [s for s in o.get("signatures", []) if s.get("correlation") is not None]
                 top = max(sigs, key=lambda s: abs(s["correlation"]) / max(s["band"], 1e-12), default=None)
-                top_text = (f"{top['signal']} ({top['correlation']:+.2f} / {top['band']:.2f})" if top else "–")
+                top_text = (f"{md_text(top['signal'])} ({top['correlation']:+.2f} / {top['band']:.2f})" if top else "–")
                 lines.append(
-                    f"| {o['run']} | {o['output']} | {_num(o['rms'], 3)} {o['unit']} | {_num(o['noise_std'], 3)} | "
+                    f"| {md_text(o['run'])} | {md_text(o['output'])} | {_num(o['rms'], 3)} {md_text(o['unit'])} "
+                    f"| {_num(o['noise_std'], 3)} | "
                     f"{_num(o['mean'], 3)} | {_pct(100 * o['auto_outside'])} | {_pct(100 * o['cross_outside'])} "
                     f"| {_num(o['white'])} | {_pct(100 * o['excess_power'])} | {top_text} |"
                 )
             lines.append("")
-    if figures:
-        lines += ["## Figures", ""]
-        for fig in figures:
-            lines += [f"![{fig}]({fig})", ""]
+    lines += figure_lines(figures)
     lines += ["## Provenance", "",
-              f"- pendid {data.get('pendid_version')}, config `{data.get('config')}` "
-              f"(sha256 `{str(data.get('config_sha256'))[:12]}…`)"]
+              f"- pendid {md_text(data.get('pendid_version'))}, config {md_code(data.get('config'))} "
+              f"(sha256 {md_code(str(data.get('config_sha256'))[:12])}…)"]
     for run, d in (data.get("data") or {}).items():
-        lines.append(f"- run `{run}`: `{d.get('file')}` (sha256 `{str(d.get('sha256'))[:12]}…`)")
+        lines.append(f"- run {md_code(run)}: {md_code(d.get('file'))} (sha256 {md_code(str(d.get('sha256'))[:12])}…)")
     return "\n".join(lines) + "\n"
 
 
 def write_reports(directory: Path, data: dict) -> None:
     """Write ``diagnosis.md`` and ``diagnosis.html`` into ``directory``."""
     from pendid.io import write_text
-    from pendid.report import render_html
+    from pendid.report import figures_in, render_html
 
-    md = render_markdown(data)
+    md = render_markdown(data, figures_in(directory, data.get("figures", [])))
     write_text(directory / "diagnosis.md", md)
     write_text(directory / "diagnosis.html", render_html(md, directory).replace("pendid report", "pendid diagnosis"))
 
@@ -195,7 +195,9 @@ def _stack(parts: list) -> np.ndarray:
 
 
 def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+    from pendid.io import safe_file_name
+
+    return safe_file_name(name, f"name {name!r}")
 
 
 def write_figures(diagnosis, directory: Path) -> list[str]:
