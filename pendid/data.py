@@ -120,11 +120,33 @@ def read_csv(path: Path, where: str) -> pd.DataFrame:
     return frame
 
 
+#: at most this many column names (each at most ``_NAME_CHARS`` characters) in a "not in file" error
+_LISTED_COLUMNS, _NAME_CHARS = 12, 40
+
+
+def missing_column_error(frame: pd.DataFrame, column: str, path: Path, key: str) -> DataError:
+    """"column not in file": the file's column names only when it parsed as pendid's CSV format.
+
+    That is a header line over at least two columns of numbers (empty cells
+    allowed); otherwise the header line may be anything (a key, a password),
+    and the error does not repeat it.  Long lists are cut.
+    """
+    numeric = frame.shape[1] >= 2 and all(
+        not (pd.to_numeric(frame[c], errors="coerce").isna() & frame[c].notna()).any() for c in frame.columns
+    )
+    if not numeric:
+        return DataError(f"{path}: {key}: column {column!r} not in file (the file is not a CSV of numeric "
+                         "columns under a header line, so its first line is not shown)")
+    names = ["".join(ch if ch.isprintable() else "?" for ch in str(c)) for c in frame.columns]
+    names = [c if len(c) <= _NAME_CHARS else c[: _NAME_CHARS - 3] + "..." for c in names]
+    more = len(names) - _LISTED_COLUMNS
+    listed = ", ".join(names[:_LISTED_COLUMNS]) + (f", ... ({more} more)" if more > 0 else "")
+    return DataError(f"{path}: {key}: column {column!r} not in file (have: {listed})")
+
+
 def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.ndarray:
     if spec.column not in frame.columns:
-        raise DataError(
-            f"{path}: {key}: column {spec.column!r} not in file (have: {', '.join(frame.columns)})"
-        )
+        raise missing_column_error(frame, spec.column, path, key)
     values = pd.to_numeric(frame[spec.column], errors="coerce").to_numpy(dtype=float)
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
@@ -197,7 +219,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     frame = read_csv(path, where)
     tspec_col = run_cfg.time
     if tspec_col not in frame.columns:
-        raise DataError(f"{path}: runs[{index}].time: column {tspec_col!r} not in file (have: {', '.join(frame.columns)})")
+        raise missing_column_error(frame, tspec_col, path, f"runs[{index}].time")
     t = pd.to_numeric(frame[tspec_col], errors="coerce").to_numpy(dtype=float) * run_cfg.time_scale
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
