@@ -27,7 +27,7 @@ from pathlib import Path
 
 from pendid.config import config_model, load_config
 from pendid.data import load_runs
-from pendid.io import output_dir, provenance, to_jsonable, write_json
+from pendid.io import config_inputs, output_dir, provenance, run_file_stems, to_jsonable, write_json
 
 __all__ = ["run", "run_diagnose", "write_diagnosis"]
 
@@ -60,7 +60,8 @@ def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False
     options = parse_diagnose_config(cfg)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
-    with output_dir(out, overwrite=overwrite) as tmp:
+    run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the search
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         diagnosis = diagnose(cfg, model, runs, options, log=log)
         data = write_diagnosis(tmp, cfg, runs, diagnosis)
     return data

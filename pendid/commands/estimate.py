@@ -8,9 +8,10 @@ measured outputs with the recorded input; the parameters are the config's
 equilibrium runs alongside, and every velocity whose position is measured is
 also estimated by seed 002 section 4.1's ``s / (1 + s / 125)``.
 
-Writes, per run, ``<run>.csv`` (time, input, every filtered state and its
-standard deviation, measured / predicted / filtered outputs, innovations
-and their standard deviations, NIS, and the comparison signals),
+Writes, per run (``<run>``: the run's name as a file name), ``<run>.csv``
+(time, input, every filtered state and its standard deviation, measured /
+predicted / filtered outputs, innovations and their standard deviations,
+NIS, and the comparison signals),
 ``<run>_outputs.png``, ``<run>_velocities.png`` (estimates with ±2σ bands),
 ``<run>_nis.png`` (NIS against its chi-square band) and, with augmented
 states, ``<run>_augmented.png``; and ``estimate.json`` (NIS statistics,
@@ -28,7 +29,7 @@ import numpy as np
 
 from pendid.commands.simulate import config_parameters
 from pendid.config import config_model, load_config
-from pendid.data import Run, load_runs, read_csv
+from pendid.data import Run, load_runs, missing_column_error, read_csv
 from pendid.errors import DataError
 from pendid.estimate.baseline import derivative_lowpass
 from pendid.estimate.config import (
@@ -39,7 +40,7 @@ from pendid.estimate.config import (
     read_parameters_from,
 )
 from pendid.estimate.ekf import FilterResult, KalmanFilter
-from pendid.io import output_dir, provenance, write_json, write_text
+from pendid.io import config_inputs, output_dir, provenance, run_file_stems, write_json, write_text
 
 __all__ = ["run", "run_estimate", "reference_signals"]
 
@@ -60,7 +61,7 @@ def reference_signals(cfg, est: EstimateConfig, index: int, run_: Run, model) ->
     for state, spec in est.reference_states.items():
         key = f"estimate.reference_states.{state}"
         if spec.column not in frame.columns:
-            raise DataError(f"{run_.file}: {key}: column {spec.column!r} not in file (have: {', '.join(frame.columns)})")
+            raise missing_column_error(frame, spec.column, run_.file, key)
         values = frame[spec.column].to_numpy(dtype=float)
         if not np.all(np.isfinite(values)):
             raise DataError(f"{run_.file}: {key}: column {spec.column!r} has NaN or non-numeric values")
@@ -103,6 +104,7 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
     p = config_parameters(cfg, model)
     p, parameters_file = read_parameters_from(cfg, est, model, p)
     runs = load_runs(cfg, model)
+    stems = run_file_stems(cfg, runs)
     plotting = None
     if est.figures:
         from pendid import plotting
@@ -126,7 +128,7 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
         "runs": {},
         **provenance(cfg, runs),
     }
-    with output_dir(out, overwrite=overwrite) as tmp:
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         for index, run_ in enumerate(runs):
             key = (round(run_.dt, 12), run_.measured)  # median steps differ in the last digits
             if key not in filters:
@@ -156,9 +158,9 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
                 "input_variance_per_sample": dict(zip(model.input_names, ekf.input_variance.tolist())),
             }
             summary["runs"][run_.name] = info
-            _write_csv(tmp / f"{run_.name}.csv", model, run_, res, res_lin, refs, baseline)
+            _write_csv(tmp / f"{stems[run_.name]}.csv", model, run_, res, res_lin, refs, baseline)
             if est.figures:
-                _figures(plotting, tmp, model, run_, est, res, res_lin, refs, baseline, direct)
+                _figures(plotting, tmp / stems[run_.name], model, run_, est, res, res_lin, refs, baseline, direct)
         write_json(tmp / "estimate.json", summary)
     return summary
 
@@ -226,7 +228,8 @@ def _write_csv(path: Path, model, run_: Run, res: FilterResult, res_lin, refs, b
     write_text(path, "\n".join(lines) + "\n")
 
 
-def _figures(plotting, tmp: Path, model, run_: Run, est, res: FilterResult, res_lin, refs, baseline, direct) -> None:
+def _figures(plotting, stem: Path, model, run_: Run, est, res: FilterResult, res_lin, refs, baseline, direct) -> None:
+    """The figures of one run, written to ``<stem>_outputs.png`` etc. (``stem``: result directory / run's file stem)."""
     title = f"{model.name}: {run_.name}"
     # measured and filtered outputs (all model outputs; unmeasured columns NaN)
     y_est = np.full((run_.n_samples, model.ny), np.nan)
@@ -241,7 +244,7 @@ def _figures(plotting, tmp: Path, model, run_: Run, est, res: FilterResult, res_
         title=f"{title}: measured and estimated outputs", u=run_.u, input_names=model.input_names,
         input_units=[s.unit for s in model.inputs], role=run_.role,
     )
-    plotting.save(fig, tmp / f"{run_.name}_outputs.png")
+    plotting.save(fig, stem.with_name(f"{stem.name}_outputs.png"))
     # states the outputs do not read directly: velocities (and any other hidden state)
     hidden = [s for s in model.state_names if s not in direct.values()]
     if hidden:
@@ -256,7 +259,7 @@ def _figures(plotting, tmp: Path, model, run_: Run, est, res: FilterResult, res_
             run_.t, res.x[:, idx], res.std[:, idx], hidden, [res.units[i] for i in idx],
             title=f"{title}: estimated states, ±2σ", others=others,
         )
-        plotting.save(fig, tmp / f"{run_.name}_velocities.png")
+        plotting.save(fig, stem.with_name(f"{stem.name}_velocities.png"))
     augmented = [n for n in res.names if n not in model.state_names]
     if augmented:
         idx = [res.index(n) for n in augmented]
@@ -264,7 +267,7 @@ def _figures(plotting, tmp: Path, model, run_: Run, est, res: FilterResult, res_
             run_.t, res.x[:, idx], res.std[:, idx], augmented, [res.units[i] for i in idx],
             title=f"{title}: augmented states, ±2σ",
         )
-        plotting.save(fig, tmp / f"{run_.name}_augmented.png")
+        plotting.save(fig, stem.with_name(f"{stem.name}_augmented.png"))
     nis = {"EKF": res.nis}
     fractions = {"EKF": res.nis_fraction(est.nis_confidence)}
     if res_lin is not None:
@@ -274,7 +277,7 @@ def _figures(plotting, tmp: Path, model, run_: Run, est, res: FilterResult, res_
         run_.t, nis, res.nis_band(est.nis_confidence), title=f"{title}: NIS ({res.dof} output{'s' if res.dof > 1 else ''})",
         confidence=est.nis_confidence, fractions=fractions,
     )
-    plotting.save(fig, tmp / f"{run_.name}_nis.png")
+    plotting.save(fig, stem.with_name(f"{stem.name}_nis.png"))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -28,14 +28,10 @@ import numpy as np
 from pendid.config import config_model, load_config
 from pendid.data import load_runs
 from pendid.errors import ConfigError
-from pendid.io import output_dir, provenance, to_jsonable, write_json
+from pendid.io import config_inputs, output_dir, provenance, run_file_stems, to_jsonable, write_json
 from pendid.report import write_reports
 
 __all__ = ["run", "rerender", "run_identify", "residual_tests", "write_identification"]
-
-
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
 def residual_tests(result, model, max_lag: int | None = None) -> dict:
@@ -101,7 +97,8 @@ def _series_views(result) -> list:
     return views
 
 
-def _figures(result, model, tmp: Path) -> list[str]:
+def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
+    """Figures of an identification into ``tmp``; ``stems``: each recorded run's file stem. Returns the file names."""
     from pendid import plotting
     from pendid.metrics import (
         chirp_check,
@@ -114,7 +111,7 @@ def _figures(result, model, tmp: Path) -> list[str]:
     units = [s.unit for s in model.outputs]
     files: list[str] = []
     for rf in _series_views(result):
-        stem = _safe(rf.name)
+        stem = stems[rf.name]
         sims = {"simulated (identified)": rf.y_sim}
         if rf.y_segments is not None:
             sims["multiple-shooting segments"] = rf.y_segments
@@ -192,7 +189,7 @@ def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
         "frequency_mismatch_db": _chirp_summary(result, model),
         **provenance(cfg, runs),
     })
-    data["figures"] = _figures(result, model, tmp)
+    data["figures"] = _figures(result, model, tmp, run_file_stems(cfg, runs, series=True))
     write_json(tmp / "result.json", data)
     write_reports(tmp, to_jsonable(data))
     return data
@@ -208,7 +205,8 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
         raise ConfigError(f"{cfg.path}: runs: expected at least one run with role: train")
     if not any(pc.free for pc in cfg.parameters.values()):
         raise ConfigError(f"{cfg.path}: parameters: no parameter is free; mark at least one with free: true")
-    with output_dir(out, overwrite=overwrite) as tmp:
+    run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the fit
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         result = identify(cfg, model, runs, log=log)
         data = write_identification(tmp, cfg, model, runs, result)
     return data

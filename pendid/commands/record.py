@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 
 from pendid.config import load_config
-from pendid.io import output_dir
+from pendid.io import config_inputs, file_stems, output_dir
 from pendid.record import Recording, parse_record_config, record, write_recording
 
 __all__ = ["run", "run_record"]
@@ -21,8 +21,12 @@ def run_record(config: str | Path, out: str | Path, *, overwrite: bool = False) 
     """Record every run of ``config`` into the directory ``out``; returns the recording."""
     cfg = load_config(config)
     rec = parse_record_config(cfg)
-    recording = record(cfg, rec)
-    with output_dir(out, overwrite=overwrite) as tmp:
+    # each run's CSV is named by the file name of its ``file:`` (directories dropped), written as it is
+    file_stems([(Path(rc.file).name, f"{cfg.path}: runs[{i}].file") for i, rc in enumerate(cfg.runs)],
+               clean=False, reserved=("truth.yaml", "README.md"))
+    # the runs' files are what this command writes, not inputs that --overwrite must keep
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, run_files=False)) as tmp:
+        recording = record(cfg, rec)
         write_recording(cfg, recording, tmp)
     return recording
 

@@ -3,7 +3,8 @@
 For each run: the model (preset, overrides, extensions) is simulated from the
 run's initial state, open loop with the recorded input, or in closed loop
 with the config's controller (``simulation.closed_loop: true``), using the
-run's reference and feedforward columns.  Writes ``<run>.csv`` (time,
+run's reference and feedforward columns.  Writes (``<run>``: the run's name
+as a file name, :func:`pendid.io.safe_file_name`) ``<run>.csv`` (time,
 simulated outputs, the input that drove the model), ``<run>.png``
 (measured against simulated) and ``simulate.json`` (fit per output, whether
 the simulation diverged, provenance).
@@ -19,7 +20,7 @@ import numpy as np
 from pendid.config import config_model, load_config
 from pendid.controllers import build_controller
 from pendid.data import Run, load_runs
-from pendid.io import output_dir, provenance, write_json, write_text
+from pendid.io import config_inputs, output_dir, provenance, run_file_stems, write_json, write_text
 from pendid.models.base import PlantModel
 from pendid.simulate import SimulationResult, simulate, simulate_closed_loop
 
@@ -65,6 +66,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
     model = config_model(cfg)
     p = config_parameters(cfg, model)
     runs = load_runs(cfg, model)
+    stems = run_file_stems(cfg, runs)
     from pendid import plotting
 
     summary: dict = {
@@ -76,14 +78,14 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
         "runs": {},
         **provenance(cfg, runs),
     }
-    with output_dir(out, overwrite=overwrite) as tmp:
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         for run_ in runs:
             res = simulate_run(cfg, model, p, run_)
             t = run_.t
             header = ["t"] + [f"{n}_sim" for n in model.output_names] + [f"{n}_applied" for n in model.input_names]
             table = np.column_stack([t, res.y, res.u])
             lines = [",".join(header)] + [",".join(f"{v:.10g}" for v in row) for row in table]
-            write_text(tmp / f"{run_.name}.csv", "\n".join(lines) + "\n")
+            write_text(tmp / f"{stems[run_.name]}.csv", "\n".join(lines) + "\n")
             fits = {
                 name: fit_percent(run_.y[:, i], res.y[:, i])
                 for i, name in enumerate(model.output_names)
@@ -103,7 +105,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
                 title=f"{model.name}: {run_.name}", u=res.u, input_names=model.input_names,
                 input_units=[s.unit for s in model.inputs], role=run_.role,
             )
-            plotting.save(fig, tmp / f"{run_.name}.png")
+            plotting.save(fig, tmp / f"{stems[run_.name]}.png")
         write_json(tmp / "simulate.json", summary)
     return summary
 

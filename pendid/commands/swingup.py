@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from pendid.config import load_config
-from pendid.io import output_dir, provenance, write_json, write_text
+from pendid.io import config_inputs, file_stems, output_dir, provenance, write_json, write_text
 from pendid.nmpc.config import parse_swingup_config
 from pendid.nmpc.experiment import SEED002_SWINGUP, run_controller, seed002_row, setup_swingup
 from pendid.record import format_csv
@@ -53,51 +53,55 @@ def run_swingup(config: str | Path, out: str | Path, *, overwrite: bool = False)
 
     cfg = load_config(config)
     sw = parse_swingup_config(cfg)
+    written = ("swingup.json", "states.png", "input.png", "solve_time.png")
+    file_stems([(Path(rc.file).name, f"{cfg.path}: runs[{i}].file") for i, rc in enumerate(cfg.runs)],
+               clean=False, reserved=written)
     setup = setup_swingup(cfg, sw)
     model, plant = setup.model, setup.plant
-    results = {}
-    summary: dict = {
-        "model": model.name,
-        "controller_model": {
-            "preset": cfg.preset or model.default_preset,
-            "effects": list(model.effects),
-            "result": sw.controller_model.result,
-            "scale": dict(sw.controller_model.scale),
-            "fast_states": list(sw.controller_model.fast_states),
-            "parameters": dict(zip(model.parameter_names, setup.p.tolist())),
-        },
-        "plant": {
-            "preset": sw.plant.preset or cfg.preset or model.default_preset,
-            "effects": list(plant.model.effects),
-            "parameters": dict(zip(plant.model.parameter_names, plant.p.tolist())),
-            "dt": sw.dt,
-            "integration": sw.plant.integration.model_dump(),
-            "sensors": {k: v.model_dump() for k, v in sw.plant.sensors.items()},
-            "input_delay_samples": plant.delay_samples,
-        },
-        "observer": sw.observer.model_dump(),
-        "initial_state": dict(zip(model.state_names, setup.x0.tolist())),
-        "target": sw.target,
-        "angles": list(sw.angles),
-        "input_limit": dict(zip(model.input_names, setup.u_limits)),
-        "state_bounds": {k: list(v) for k, v in sw.state_bounds.items()},
-        "duration": sw.duration,
-        "controllers": {},
-    }
-    for run_cfg in cfg.runs:
-        name = run_cfg.display_name
-        res, metrics = run_controller(setup, name)
-        results[name] = (run_cfg, res)
-        section = getattr(sw.controllers, name)
-        summary["controllers"][name] = {"settings": section.model_dump(), "metrics": metrics}
-    if sw.reference == "seed002":
-        summary["seed002"] = {
-            **SEED002_SWINGUP,
-            "pendid": {name: seed002_row(entry["metrics"]) for name, entry in summary["controllers"].items()},
+    # the runs' files are what this command writes, not inputs that --overwrite must keep
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, run_files=False)) as tmp:
+        results = {}
+        summary: dict = {
+            "model": model.name,
+            "controller_model": {
+                "preset": cfg.preset or model.default_preset,
+                "effects": list(model.effects),
+                "result": sw.controller_model.result,
+                "scale": dict(sw.controller_model.scale),
+                "fast_states": list(sw.controller_model.fast_states),
+                "parameters": dict(zip(model.parameter_names, setup.p.tolist())),
+            },
+            "plant": {
+                "preset": sw.plant.preset or cfg.preset or model.default_preset,
+                "effects": list(plant.model.effects),
+                "parameters": dict(zip(plant.model.parameter_names, plant.p.tolist())),
+                "dt": sw.dt,
+                "integration": sw.plant.integration.model_dump(),
+                "sensors": {k: v.model_dump() for k, v in sw.plant.sensors.items()},
+                "input_delay_samples": plant.delay_samples,
+            },
+            "observer": sw.observer.model_dump(),
+            "initial_state": dict(zip(model.state_names, setup.x0.tolist())),
+            "target": sw.target,
+            "angles": list(sw.angles),
+            "input_limit": dict(zip(model.input_names, setup.u_limits)),
+            "state_bounds": {k: list(v) for k, v in sw.state_bounds.items()},
+            "duration": sw.duration,
+            "controllers": {},
         }
-    summary.update(provenance(cfg))
+        for run_cfg in cfg.runs:
+            name = run_cfg.display_name
+            res, metrics = run_controller(setup, name)
+            results[name] = (run_cfg, res)
+            section = getattr(sw.controllers, name)
+            summary["controllers"][name] = {"settings": section.model_dump(), "metrics": metrics}
+        if sw.reference == "seed002":
+            summary["seed002"] = {
+                **SEED002_SWINGUP,
+                "pendid": {name: seed002_row(entry["metrics"]) for name, entry in summary["controllers"].items()},
+            }
+        summary.update(provenance(cfg))
 
-    with output_dir(out, overwrite=overwrite) as tmp:
         for name, (run_cfg, res) in results.items():
             columns, table = _trajectory_table(model, res)
             stem = Path(run_cfg.file).name
