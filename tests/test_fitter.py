@@ -19,7 +19,7 @@ import pytest
 from pendid.config import ParameterConfig
 from pendid.diagnose import DiagnoseConfig
 from pendid.diagnose.diagnosis import make_context
-from pendid.diagnose.lab import furuta_spec, virtual_experiment
+from tests.diagnose.lab import furuta_spec, virtual_experiment
 from pendid.diagnose.refit import fit_from_result, refit
 from pendid.effects import apply_effects
 from pendid.identify import Identifier, identify
