@@ -338,7 +338,7 @@ def config_model(cfg: ExperimentConfig, runs=None):
     from pendid.effects import apply_effects
     from pendid.effects.scale import with_scale
 
-    return apply_effects(with_scale(config_base_model(cfg), runs), cfg.extensions)
+    return apply_effects(with_scale(config_base_model(cfg), runs, cfg.preset), cfg.extensions)
 
 
 def config_model_source(cfg: ExperimentConfig) -> dict:

@@ -19,11 +19,13 @@ import textwrap
 from importlib import metadata
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 
 from pendid.cli import main
 from pendid.config import config_model, load_config
+from pendid.data import load_runs
 from pendid.effects import effect_info
 from pendid.errors import ConfigError
 from pendid.models import resolve_model
@@ -73,6 +75,15 @@ def test_user_rig_recorded_identified_and_its_friction_diagnosed(crane, capsys):
 
     # 60 N of dry friction on the trolley: named, and recovered inside its interval
     assert main(["record", str(crane / "crane_friction.yaml"), "--out", str(crane / "friction")]) == 0
+    # the data's scale reaches the bounds: the training run's largest |u|, and the trolley's viscous bound
+    # 2 F / v from its recorded speed v (1 m/s is assumed without data)
+    cfg = load_config(crane / "crane_friction.yaml")
+    scaled = config_model(cfg, load_runs(cfg, config_model(cfg)))
+    u_max = float(pd.read_csv(crane / "friction" / "train.csv", skipinitialspace=True)["u"].abs().max())
+    assert scaled.scale.from_data and scaled.scale.inputs["u"] == pytest.approx(u_max)
+    v = scaled.scale.joints["trolley"].velocity
+    assert v > 0.1 and v != 1.0
+    assert effect_info("viscous_friction:trolley", scaled).parameters[0].upper == pytest.approx(2 * 100 * 9.81 / v)
     assert main(["diagnose", str(crane / "crane_friction.yaml"), "--out", str(crane / "diag")]) == 0
     dg = json.loads((crane / "diag" / "diagnosis.json").read_text())
     assert dg["cause"] == ["coulomb_friction:trolley"], dg["verdict"]

@@ -24,6 +24,11 @@ mapping ``{name: coulomb_friction:arm, values: {Fc_arm: 0.004}}``, whose
 ``values`` are the effect's parameter values in a virtual lab's true plant
 (see :func:`effect_values`).  At the neutral values the extended model is
 exactly the base model.
+
+Bounds follow the rig: the force, speed and travel scales of each joint and
+the ranges of the inputs and outputs (:mod:`pendid.effects.scale`, from the
+model's AD and, in ``identify`` and ``diagnose``, the training runs) widen the
+bench-top bounds listed in each effect's module.
 """
 
 from __future__ import annotations

@@ -178,7 +178,7 @@ def _joint_motion(runs, index: int, factor: float) -> tuple[float, float]:
         lows.append(q.min())
         highs.append(q.max())
     v = float(np.percentile(np.concatenate(speeds), 99)) if speeds else math.nan
-    d = 0.5 * (max(highs) - min(lows)) if lows else math.nan
+    d = 0.5 * float(max(highs) - min(lows)) if lows else math.nan
     return v, d
 
 
@@ -249,12 +249,12 @@ def rig_scale(model: PlantModel, runs: Sequence | None = None, p: np.ndarray | N
     )
 
 
-def with_scale(model: PlantModel, runs: Sequence | None = None) -> PlantModel:
-    """``model`` carrying the scale of the training runs among ``runs`` (no runs: the model unchanged)."""
+def with_scale(model: PlantModel, runs: Sequence | None = None, preset: str | None = None) -> PlantModel:
+    """``model`` carrying the scale of the training runs among ``runs`` at ``preset`` (no runs: ``model``)."""
     if not runs:
         return model
     train = [r for r in runs if getattr(r, "role", "train") == "train"] or list(runs)
-    return model.with_changes(scale=rig_scale(model, train))
+    return model.with_changes(scale=rig_scale(model, train, model.parameter_vector(preset)))
 
 
 def scale_of(model: PlantModel) -> RigScale:

@@ -208,6 +208,7 @@ def _call_build(obj, where: str) -> PlantModel:
         if not callable(getattr(obj, "build", None)):
             raise ConfigError(f"{where}: defines no build() function returning a PlantModel")
         obj = obj.build
+    func = f"{getattr(obj, '__name__', 'build')}()"
     if not isinstance(obj, PlantModel):
         if not callable(obj):
             raise ConfigError(f"{where}: expected a function returning a PlantModel, found {type(obj).__name__}")
@@ -216,10 +217,10 @@ def _call_build(obj, where: str) -> PlantModel:
         except BaseException as exc:  # noqa: BLE001
             if isinstance(exc, KeyboardInterrupt):
                 raise
-            raise ConfigError(f"{where}: build() raised {_exc_line(exc)}") from None
+            raise ConfigError(f"{where}: {func} raised {_exc_line(exc)}") from None
     if not isinstance(obj, PlantModel):
         raise ConfigError(
-            f"{where}: build() returned {type(obj).__name__}, expected a pendid PlantModel (ModelBuilder(...).build())"
+            f"{where}: {func} returned {type(obj).__name__}, expected a pendid PlantModel (ModelBuilder(...).build())"
         )
     check_model(obj, where)
     return obj
@@ -238,6 +239,7 @@ def _resolve(spec: str, base_dir: Path | None) -> tuple[PlantModel, ModelSource]
     if kind == "built-in":
         module = importlib.import_module(target)
         model, file = module.build(), _code_file(module)
+        check_model(model, file or target)
     elif kind == "file":
         model, file = _call_build(_load_file(path, digest), str(path)), str(path)
     else:
@@ -357,7 +359,7 @@ def check_model(model: PlantModel, where: str) -> None:
     if stray:
         fail(f"an output uses {stray[0]!r}, which is no declared state or parameter")
     states = set(model.state_names)
-    for j, v in zip(model.joints, model.joint_velocities or ()):
+    for j in model.joints:
         if j.position not in states:
             fail(f"joint {j.name} names position state {j.position!r}, which is not declared")
     if len(model.joint_velocities) != len(model.joints):
