@@ -161,7 +161,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except PendidError as exc:
-        print(f"pendid {args.command}: error: {exc}", file=sys.stderr)
+        # one line whatever the message quotes (a key or a name from a file may hold a line break)
+        text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
+        print(f"pendid {args.command}: error: {text}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
         if exc.name and exc.name.startswith("pendid.commands"):

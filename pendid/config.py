@@ -213,12 +213,13 @@ class ExperimentConfig(_Strict):
 
 
 def _loc(loc: tuple) -> str:
+    """A key path as text, ``runs[0].outputs.theta``; control characters in keys shown escaped."""
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            out += ("." if out else "") + "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(part))
     return out
 
 
