@@ -423,6 +423,7 @@ def nlp_solve(
             "print_iteration": verbose,
             "print_status": verbose,
             "print_time": False,
+            "show_eval_warnings": verbose,  # a NaN trial point is expected and rejected by the solver
             "tol_pr": FEASIBILITY_TOLERANCE,
             "tol_du": max(tolerance, 1e-14),
             "min_step_size": 1e-14,
@@ -434,6 +435,7 @@ def nlp_solve(
         opts = {
             "hess_lag": hess,
             "print_time": False,
+            "show_eval_warnings": verbose,  # IPOPT cuts the step back from a NaN trial point (invalid number)
             "error_on_fail": False,
             "ipopt.print_level": 5 if verbose else 0,
             "ipopt.sb": "yes",
