@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import textwrap
 from pathlib import Path
 
@@ -44,18 +45,32 @@ runs:
 """
 
 
-@pytest.fixture()
-def experiment(tmp_path):
-    record(tmp_path / "a.csv", 0)
-    record(tmp_path / "b.csv", 1)
-    cfg = tmp_path / "exp.yaml"
+def write_experiment(folder: Path) -> Path:
+    """The two runs (train a, validation b) and the config, written into ``folder``; returns the config."""
+    record(folder / "a.csv", 0)
+    record(folder / "b.csv", 1)
+    cfg = folder / "exp.yaml"
     cfg.write_text(CONFIG)
     return cfg
 
 
-def test_identify_writes_result_report_and_figures(experiment, tmp_path, capsys):
+@pytest.fixture()
+def experiment(tmp_path):
+    return write_experiment(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory):
+    """One `pendid identify` of the experiment, run once for the tests that read it: (config, result directory)."""
+    folder = tmp_path_factory.mktemp("identified")
+    cfg = write_experiment(folder)
+    assert main(["identify", str(cfg), "--out", str(folder / "out")]) == 0
+    return cfg, folder / "out"
+
+
+def test_identify_writes_result_report_and_figures(identified, tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["identify", str(experiment), "--out", str(out)]) == 0
+    shutil.copytree(identified[1], out)  # a copy: this test deletes and re-renders the report
     data = json.loads((out / "result.json").read_text())
     J = data["parameters"]["J"]
     assert J["free"] and J["ci95"][0] <= TRUE_J <= J["ci95"][1]
@@ -75,11 +90,11 @@ def test_identify_writes_result_report_and_figures(experiment, tmp_path, capsys)
     assert (out / "report.md").read_text() == md
 
 
-def test_identify_same_config_same_numbers(experiment, tmp_path):
+def test_identify_same_config_same_numbers(identified, tmp_path):
     """Reproducible: the same config and data give the same numbers."""
-    assert main(["identify", str(experiment), "--out", str(tmp_path / "r1")]) == 0
+    experiment, first = identified
     assert main(["identify", str(experiment), "--out", str(tmp_path / "r2")]) == 0
-    a = json.loads((tmp_path / "r1" / "result.json").read_text())
+    a = json.loads((first / "result.json").read_text())
     b = json.loads((tmp_path / "r2" / "result.json").read_text())
     for key in ("parameters", "fit", "cost", "iterations", "status"):
         assert a[key] == b[key], key

@@ -52,6 +52,19 @@ def _run(path: Path, controller: str):
     return run_controller(setup_swingup(cfg, sw), controller)
 
 
+@pytest.fixture(scope="module")
+def qube_online(tmp_path_factory):
+    """The shipped QUBE config shortened to 2 s (no animation) and its NMPC closed loop, planned at run time.
+
+    Run once for the tests that read it: the swing-up on the identified plant and the offline plan that
+    must reproduce it.  Returns ``(config path, result, metrics)``.
+    """
+    path = _config(tmp_path_factory.mktemp("qube"), "swingup_furuta_qube.yaml",
+                   swingup={"duration": 2.0, "animation": False})
+    res, m = _run(path, "nmpc")
+    return path, res, m
+
+
 # ------------------------------------------------------------------ metrics
 def test_metrics_on_a_synthetic_trajectory():
     """Every metric against values worked out by hand for a made-up run (dt = 2 ms, 3 s)."""
@@ -299,7 +312,7 @@ def test_rti_swings_up_the_double_pendulum_in_real_time(tmp_path):
     assert sv["statuses"] == {"RTI_Step": sv["solves"]} and sv["fallbacks"] == 0
 
 
-def test_qube_identified_swings_up_inside_the_limit_time_spec(tmp_path):
+def test_qube_identified_swings_up_inside_the_limit_time_spec(qube_online):
     """QUBE-Servo 2 with the values identified on the real rig: at most 0.1 s at 10 V (seed 002's spec).
 
     Measured (this session): swing-up time 0.75 s, caught (0.3 rad) after 0.39 s, 0 s at the limit,
@@ -307,21 +320,21 @@ def test_qube_identified_swings_up_inside_the_limit_time_spec(tmp_path):
     On the maker's preset (qube_servo2, Dp nine times the identified Bp) the same NMPC needed 2.2 s at
     the limit.
     """
-    _, m = _run(_config(tmp_path, "swingup_furuta_qube.yaml", swingup={"duration": 2.0, "animation": False}), "nmpc")
+    _, _, m = qube_online
     assert m["success"], m
     assert m["swingup_time"] == pytest.approx(0.75, abs=0.15)
     assert m["limit_time_spec_met"] and m["time_at_input_limit"]["V"] <= 0.1
     assert m["peak_input"]["V"] < 10.0 and m["peak_positions"]["theta"] < 2.0
 
 
-def test_offline_plan_tracked_as_the_plan_solved_at_run_time(tmp_path):
+def test_offline_plan_tracked_as_the_plan_solved_at_run_time(tmp_path, qube_online):
     """scripts/plan_swingup.py writes the plan a config would solve at the start; tracking that file
     (plan.reference) gives the same closed loop as planning at run time."""
     import subprocess
     import sys
 
     script = SCRIPTS / "plan_swingup.py"
-    online = _config(tmp_path, "swingup_furuta_qube.yaml", swingup={"duration": 2.0, "animation": False})
+    online, res_on, m_on = qube_online
     csv = tmp_path / "plan.csv"
     done = subprocess.run([sys.executable, str(script), str(online), "--out", str(csv)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -330,7 +343,6 @@ def test_offline_plan_tracked_as_the_plan_solved_at_run_time(tmp_path):
     raw["swingup"]["controllers"]["nmpc"]["plan"]["reference"] = str(csv)
     offline = tmp_path / "offline.yaml"
     offline.write_text(yaml.safe_dump(raw, sort_keys=False))
-    res_on, m_on = _run(online, "nmpc")
     res_off, m_off = _run(offline, "nmpc")
     assert m_on["planner"]["plans"] == 1 and "planner" not in m_off
     assert m_off["plan_reference"]["max_gap"] < 1e-6
