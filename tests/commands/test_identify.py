@@ -68,6 +68,7 @@ def identified(tmp_path_factory):
     return cfg, folder / "out"
 
 
+@pytest.mark.xdist_group("identified")
 def test_identify_writes_result_report_and_figures(identified, tmp_path, capsys):
     out = tmp_path / "out"
     shutil.copytree(identified[1], out)  # a copy: this test deletes and re-renders the report
@@ -90,6 +91,7 @@ def test_identify_writes_result_report_and_figures(identified, tmp_path, capsys)
     assert (out / "report.md").read_text() == md
 
 
+@pytest.mark.xdist_group("identified")
 def test_identify_same_config_same_numbers(identified, tmp_path):
     """Reproducible: the same config and data give the same numbers."""
     experiment, first = identified

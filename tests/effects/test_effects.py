@@ -504,6 +504,7 @@ def sensitivities():
     return ext, J_ad, J_fd
 
 
+@pytest.mark.xdist_group("sensitivities")
 @pytest.mark.parametrize("pname", list(GENERIC))
 def test_jacobian_of_each_effect_parameter_is_finite_nonzero_and_correct(sensitivities, pname):
     ext, J_ad, J_fd = sensitivities

@@ -179,6 +179,7 @@ def test_derivative_lowpass_is_the_seed002_transfer_function():
 
 
 # ------------------------------------------------------------- known truth
+@pytest.mark.xdist_group("swing_estimates")
 def test_ekf_velocities_beat_differentiate_and_lowpass(swing_run, swing_estimates):
     """Seed 002 section 4.1's s/(1+s/125) (Tustin) against the EKF on the same 2048-count encoders.
 
@@ -191,6 +192,7 @@ def test_ekf_velocities_beat_differentiate_and_lowpass(swing_run, swing_estimate
     assert np.all(ratio >= 3.0), ratio
 
 
+@pytest.mark.xdist_group("swing_estimates")
 def test_ekf_is_consistent(swing_run, swing_estimates):
     """NIS inside its two-sided 95 % chi-square band (2 dof) about 95 % of the time (measured 94.9 %:
     2.7 % below, 2.3 % above), and the state errors normalised by the filter's own standard
@@ -205,6 +207,7 @@ def test_ekf_is_consistent(swing_run, swing_estimates):
     assert np.all(np.abs(np.std(z, axis=0) - 1.0) < 0.15), np.std(z, axis=0)
 
 
+@pytest.mark.xdist_group("swing_estimates")
 def test_ekf_beats_linear_kf_far_from_equilibrium(swing_run, swing_estimates):
     """On the large swing (alpha from 0.3 to beyond 3.5 rad) the linear KF at 'down' is wrong and
     inconsistent.  Measured: alpha from 0.3 to 3.78 rad, velocity RMSE ratio 84 (theta_dot) and
@@ -217,6 +220,7 @@ def test_ekf_beats_linear_kf_far_from_equilibrium(swing_run, swing_estimates):
     assert lkf.nis_fraction(0.95) < 0.8
 
 
+@pytest.mark.xdist_group("swing_estimates")
 def test_result_plots(swing_estimates):
     ekf, _ = swing_estimates
     fig = ekf.plot("nis")

@@ -312,6 +312,7 @@ def test_rti_swings_up_the_double_pendulum_in_real_time(tmp_path):
     assert sv["statuses"] == {"RTI_Step": sv["solves"]} and sv["fallbacks"] == 0
 
 
+@pytest.mark.xdist_group("qube_online")
 def test_qube_identified_swings_up_inside_the_limit_time_spec(qube_online):
     """QUBE-Servo 2 with the values identified on the real rig: at most 0.1 s at 10 V (seed 002's spec).
 
@@ -327,6 +328,7 @@ def test_qube_identified_swings_up_inside_the_limit_time_spec(qube_online):
     assert m["peak_input"]["V"] < 10.0 and m["peak_positions"]["theta"] < 2.0
 
 
+@pytest.mark.xdist_group("qube_online")
 def test_offline_plan_tracked_as_the_plan_solved_at_run_time(tmp_path, qube_online):
     """scripts/plan_swingup.py writes the plan a config would solve at the start; tracking that file
     (plan.reference) gives the same closed loop as planning at run time."""
