@@ -323,13 +323,11 @@ def test_long_run_covariance_equals_the_toeplitz_formula():
 
 
 # ------------------------------------------------------------------ the shipped dataset
-def test_shipped_furuta_srv02_dataset_gives_its_truth(tmp_path):
+def test_shipped_furuta_srv02_dataset_gives_its_truth(shipped_experiment):
     """datasets/furuta_srv02: truth.yaml holds coulomb_friction:arm with Fc_arm = 0.02 N m."""
     truth = yaml.safe_load((REPO / "datasets/furuta_srv02/truth.yaml").read_text())
     planted = {e["name"]: e["values"] for e in truth["effects"]}
-    cfg = load_config(REPO / "configs/diagnose_furuta_srv02.yaml")
-    model = config_model(cfg)
-    runs = load_runs(cfg, model)
+    cfg, model, runs = shipped_experiment("diagnose_furuta_srv02.yaml")
     dg = diagnose(cfg, model, runs, parse_diagnose_config(cfg).model_copy(update={"jit": False}))
     assert dg.cause == list(planted), dg.verdict
     est = dg.parameter_estimate("coulomb_friction:arm")["Fc_arm"]

@@ -477,7 +477,7 @@ def test_shipped_estimate_configs_are_valid(name):
 # ----------------------------------------------------------------- real data
 @pytest.mark.shared
 @needs_shared
-def test_dfki_ekf_velocity_from_position_against_the_rig_velocity():
+def test_dfki_ekf_velocity_from_position_against_the_rig_velocity(shipped_experiment):
     """configs/estimate_dfki_simple_pendulum.yaml: the EKF's velocity from the position alone against
     the rig's own velocity column, RMSE after 0.1 s (rad/s).
 
@@ -488,17 +488,14 @@ def test_dfki_ekf_velocity_from_position_against_the_rig_velocity():
     under 17 N m torque spikes in pd_system_identification), motion a rigid-body model cannot
     follow and the filter smooths away."""
     from pendid.commands.estimate import reference_signals
-    from pendid.config import config_model
     from pendid.commands.simulate import config_parameters
-    from pendid.data import load_runs
     from pendid.estimate.config import build_filter, initial_variances, parse_estimate_config
 
-    cfg = load_config(CONFIGS / "estimate_dfki_simple_pendulum.yaml")
+    cfg, model, runs = shipped_experiment("estimate_dfki_simple_pendulum.yaml")
     est = parse_estimate_config(cfg)
-    model = config_model(cfg)
     p = config_parameters(cfg, model)
     rmse = {}
-    for i, run in enumerate(load_runs(cfg, model)):
+    for i, run in enumerate(runs):
         kf = build_filter(cfg, est, model, p, run.dt, run.measured)
         res = kf.filter(run.y, run.u, x0=run.x0, P0=kf.initial_covariance(initial_variances(est)))
         ref = reference_signals(cfg, est, i, run, model)["q_dot"]
@@ -518,23 +515,19 @@ def test_dfki_ekf_velocity_from_position_against_the_rig_velocity():
 
 @pytest.mark.shared
 @needs_shared
-def test_qube_filter_runs_and_stays_consistent():
+def test_qube_filter_runs_and_stays_consistent(shipped_experiment):
     """configs/estimate_qube_servo2.yaml on the 8 real QUBE runs (balanced upright, nominal maker's
     parameters).  Measured per run: NIS inside its 95 % band 79-82 %, above it 1.3-3.1 % (2.5 % for a
     consistent filter), below it 15-20 %, mean NIS 1.1-1.5, innovation RMS about half a count.
     The excess below the band is the 2048-count encoders on a pendulum held still: in 47 % of the
     samples of the first run neither encoder changes, and then the NIS is below the band 42 % of the
     time (1.8 % otherwise); quantisation error is not white noise there."""
-    from pendid.config import config_model
     from pendid.commands.simulate import config_parameters
-    from pendid.data import load_runs
     from pendid.estimate.config import build_filter, initial_variances, parse_estimate_config
 
-    cfg = load_config(CONFIGS / "estimate_qube_servo2.yaml")
+    cfg, model, runs = shipped_experiment("estimate_qube_servo2.yaml")
     est = parse_estimate_config(cfg)
-    model = config_model(cfg)
     p = config_parameters(cfg, model)
-    runs = load_runs(cfg, model)
     assert len(runs) == 8
     kf = build_filter(cfg, est, model, p, runs[0].dt, runs[0].measured)
     for run in runs:
