@@ -439,7 +439,7 @@ def _data_available(cfg) -> bool:
 
 
 # swing-up configs name in `runs:` the trajectory files they write, not recorded data;
-# tests/test_swingup.py loads and checks them
+# tests/nmpc/test_swingup.py loads and checks them
 CONFIGS = sorted(p for p in (REPO / "configs").glob("*.yaml") if not p.name.startswith("swingup_"))
 SHARED = REPO.parent / "shared"
 
