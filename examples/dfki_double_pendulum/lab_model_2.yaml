@@ -1,12 +1,24 @@
-# The lab's model_2.0 (its friction included), simulated open loop from the recorded
-# commanded torque over every run, cut into pieces of 0.5 s, each from the measured
-# state at its start (no fitting).  Compare with identify.yaml's validation fits.
+# The lab's model_2.0 (lab_identified_model_2.0.yml, its friction included), with
+# no parameter free: open loop from the recorded commanded torque, every run cut
+# into the same
+# 0.5 s pieces as identify.yaml, each from its own fitted initial state (the only
+# thing fitted).  This is the lab's model judged exactly as identify.yaml's
+# validation runs are.
 #
-#   python examples/dfki_double_pendulum/run.py simulate examples/dfki_double_pendulum/simulate_lab.yaml --out results/dfki_dp_lab
+#   python examples/dfki_double_pendulum/run.py identify examples/dfki_double_pendulum/lab_model_2.yaml --out results/dfki_dp_lab_model_2
+#   python examples/dfki_double_pendulum/run.py simulate examples/dfki_double_pendulum/lab_model_2.yaml --out results/dfki_dp_lab_model_2_measured_start
+#   (simulate: every piece from the measured state at its start instead, nothing fitted)
 name: dfki_double_pendulum_lab_model_2
 model: rig.py
 preset: lab_model_2
 simulation: {integrator: rk4, substeps: 2}
+identify:
+  solver: gauss_newton
+  shooting: single
+  weights: auto
+  estimate_initial_state: [q1, q2, q1_dot, q2_dot]
+  max_iterations: 50
+  tolerance: 1.0e-6
 runs:
   - name: trajectory_00
     file: ../../../shared/data/dfki_double_pendulum/trajectory_00.csv
