@@ -65,7 +65,7 @@ def test_rig_hangs_at_rest_and_the_lab_model_follows_a_real_run(tmp_path):
     rig = _module("rig")
     run = _module("run")
     model = rig.build()
-    assert [j.name for j in model.joints] == ["joint1", "joint2"]
+    assert [j.name for j in model.joints] == ["shoulder", "elbow"]
     p = model.parameter_vector("lab_model_2")
     xdot = np.asarray(model.f(np.zeros(4), np.zeros(2), p)).ravel()
     assert np.allclose(xdot, 0.0, atol=1e-12)

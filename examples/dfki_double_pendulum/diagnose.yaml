@@ -7,7 +7,7 @@
 # lab_model_2_frictionless: b1 = b2 = cf1 = cf2 = 0, fixed), the inertial
 # parameters free as in identify.yaml.  The lab assumes viscous plus
 # cf atan(100 q') Coulomb friction on both joints; the diagnosis adds effects
-# from pendid's library through the rig's two joints (joint1, joint2), the two
+# from pendid's library through the rig's two joints (shoulder, elbow), the two
 # inputs and the four outputs, and keeps one only if BIC falls by 10 and the
 # validation runs improve.
 # To stay within minutes, it trains on the first 5 s of two excitation runs and
@@ -30,7 +30,7 @@ identify:
   estimate_initial_state: [q1, q2, q1_dot, q2_dot]
   max_iterations: 50
   tolerance: 1.0e-6
-diagnose: {correction: prewhiten, alpha: 0.01, refit: 4, max_effects: 4, criterion: bic,
+diagnose: {correction: prewhiten, alpha: 0.01, refit: 4, max_refits: 6, max_effects: 4, criterion: bic,
   min_validation_gain: 0.005}
 runs:
   - name: trajectory_00

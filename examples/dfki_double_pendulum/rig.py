@@ -107,7 +107,7 @@ def build() -> PlantModel:
         States ``[q1, q2, q1_dot, q2_dot]`` (rad, rad/s), inputs ``tau1``,
         ``tau2`` (N m), outputs ``q1``, ``q2`` (rad) and ``q1_dot``, ``q2_dot``
         (rad/s), eleven parameters (kg, m, kg m^2, N m s, N m), joints
-        ``joint1`` and ``joint2`` (N m), presets ``lab_model_2`` (default),
+        ``shoulder`` (joint 1) and ``elbow`` (joint 2) (N m), presets ``lab_model_2`` (default),
         ``lab_model_1`` and ``lab_model_2_frictionless``.
     """
     b = ModelBuilder("dfki_double_pendulum", "DFKI double pendulum, design A.0: two links, both joints driven (gr = 6)")
@@ -119,8 +119,8 @@ def build() -> PlantModel:
     tau2 = b.input("tau2", "N m", "motor torque at joint 2 (tau_con2)")
     p = {name: b.parameter(name, LAB_MODEL_2[name], lo, hi, unit, f"{_M2}: {name} = {LAB_MODEL_2[name]:.6g}", text)
          for name, lo, hi, unit, text in _TABLE}
-    ext1 = b.joint("joint1", position="q1", velocity="q1_dot", unit="N m", description="base joint (motor 1)")
-    ext2 = b.joint("joint2", position="q2", velocity="q2_dot", unit="N m", description="elbow joint (motor 2)")
+    ext1 = b.joint("shoulder", position="q1", velocity="q1_dot", unit="N m", description="joint 1, at the base (motor 1)")
+    ext2 = b.joint("elbow", position="q2", velocity="q2_dot", unit="N m", description="joint 2, between the links (motor 2)")
 
     g, gr, l1 = GRAVITY, GEAR_RATIO, L1
     m1, m2, I1, I2, r1, r2, Ir = (p[k] for k in ("m1", "m2", "I1", "I2", "r1", "r2", "Ir"))

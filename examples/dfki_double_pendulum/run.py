@@ -9,7 +9,8 @@ looked up by name; nothing in pendid is patched::
     python examples/dfki_double_pendulum/run.py simulate examples/dfki_double_pendulum/simulate_lab.yaml --out results/dfki_dp_lab
     python examples/dfki_double_pendulum/run.py identify examples/dfki_double_pendulum/identify.yaml --out results/dfki_dp_identify
     python examples/dfki_double_pendulum/run.py diagnose examples/dfki_double_pendulum/diagnose.yaml --out results/dfki_dp_diagnose
-    python examples/dfki_double_pendulum/run.py compare results/dfki_dp_identify/result.json
+    python examples/dfki_double_pendulum/run.py compare results/dfki_dp_identify/result.json \
+        --lab results/dfki_dp_lab_model_1 results/dfki_dp_lab_model_2
 
 Every command writes into a new ``--out`` directory (``--overwrite`` to
 replace one), as the ``pendid`` commands do.
@@ -133,25 +134,47 @@ def _diagnose(args) -> int:
     return 0
 
 
+def _fit_rows(results: list[dict]) -> list[str]:
+    """Markdown rows: run, role, then q1 / q2 / q1_dot / q2_dot fit % of each result."""
+    rows = []
+    first = results[0]["fit"]
+    for role in ("train", "validation"):
+        for run_name in first.get(role, {}):
+            cells = []
+            for data in results:
+                fits = data["fit"].get(role, {}).get(run_name, {})
+                cells.append(" / ".join(f"{fits[k]:.1f}" if fits.get(k) is not None else "–" for k in fits))
+            rows.append(f"| {run_name} | {role} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def _compare(args) -> int:
+    """Print the parameter table, the five combinations and (given the lab results) the fit table."""
     rig = load_rig(HERE / "rig.py")
     data = json.loads(Path(args.result).read_text())
     pars = data["parameters"]
     ours = {k: v["value"] for k, v in pars.items()}
-    names = [n for n in rig.LAB_MODEL_2]
     print("| parameter | unit | lab model_1.0 | lab model_2.0 | pendid | pendid 95 % interval |")
     print("|---|---|---:|---:|---:|---|")
-    for n in names:
+    for n in rig.LAB_MODEL_2:
         ci = pars[n].get("ci95") if pars[n]["free"] else None
         ci_text = f"[{ci[0]:.4g}, {ci[1]:.4g}]" if ci else "fixed"
         print(f"| {n} | {pars[n].get('unit', '')} | {rig.LAB_MODEL_1[n]:.4g} | {rig.LAB_MODEL_2[n]:.4g} | "
               f"{ours[n]:.4g} | {ci_text} |")
-    b1, b2, b3 = (rig.base_parameters(v) for v in (rig.LAB_MODEL_1, rig.LAB_MODEL_2, ours))
+    combos = [rig.base_parameters(v) for v in (rig.LAB_MODEL_1, rig.LAB_MODEL_2, ours)]
     print()
-    print("| combination | lab model_1.0 | lab model_2.0 | pendid |")
-    print("|---|---:|---:|---:|")
-    for k in b1:
-        print(f"| {k} | {b1[k]:.5g} | {b2[k]:.5g} | {b3[k]:.5g} |")
+    print("| combination | lab model_1.0 | lab model_2.0 | pendid | pendid / model_2.0 |")
+    print("|---|---:|---:|---:|---:|")
+    for k in combos[0]:
+        print(f"| {k} | {combos[0][k]:.5g} | {combos[1][k]:.5g} | {combos[2][k]:.5g} | "
+              f"{combos[2][k] / combos[1][k]:.3f} |")
+    if args.lab:
+        labs = [json.loads((Path(d) / "result.json").read_text()) for d in args.lab]
+        print()
+        print("| run | role | " + " | ".join(lab.get("name", "") for lab in labs) + " | pendid |")
+        print("|---|---|" + "---|" * (len(labs) + 1))
+        for row in _fit_rows(labs + [data]):
+            print(row)
     return 0
 
 
@@ -164,7 +187,8 @@ def main(argv=None) -> int:
         s.add_argument("--out", required=True)
         s.add_argument("--overwrite", action="store_true")
     c = sub.add_parser("compare")
-    c.add_argument("result")
+    c.add_argument("result", help="result.json of identify.yaml")
+    c.add_argument("--lab", nargs="*", default=[], help="result directories of lab_model_1.yaml, lab_model_2.yaml")
     args = parser.parse_args(argv)
     try:
         return {"simulate": _simulate, "identify": _identify, "diagnose": _diagnose, "compare": _compare}[
