@@ -34,6 +34,7 @@ from pendid.data import load_runs
 from pendid.effects import apply_effects
 from pendid.errors import ConfigError, PendidError
 from pendid.io import output_dir, provenance, write_json
+from pendid.models import PlantModel
 
 HERE = Path(__file__).resolve().parent
 
@@ -47,7 +48,12 @@ def load_rig(path: str | Path):
         raise ConfigError(f"{path}: rig file not found")
     spec = importlib.util.spec_from_file_location(f"_rig_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # a user's file: any error becomes one line naming it
+        raise ConfigError(f"{path}: rig file does not import: {type(exc).__name__}: {exc}") from None
+    if not callable(getattr(module, "build", None)):
+        raise ConfigError(f"{path}: rig file has no build() function")
     return module
 
 
@@ -69,7 +75,16 @@ def load(config: str | Path):
     cfg = cfg.model_copy(update={"path": path.resolve(), "sha256": file_sha256(path)})
     if not cfg.model.endswith(".py"):
         raise ConfigError(f"{path}: model: expected a rig file (rig.py), found {cfg.model!r}")
-    model = apply_effects(load_rig(cfg.resolve(cfg.model)).build(), cfg.extensions)
+    rig = cfg.resolve(cfg.model)
+    try:
+        base = load_rig(rig).build()
+    except PendidError:
+        raise
+    except Exception as exc:
+        raise ConfigError(f"{rig}: build() raised {type(exc).__name__}: {exc}") from None
+    if not isinstance(base, PlantModel):
+        raise ConfigError(f"{rig}: build() returned {type(base).__name__}, expected a PlantModel")
+    model = apply_effects(base, cfg.extensions)
     return cfg, model, load_runs(cfg, model)
 
 
