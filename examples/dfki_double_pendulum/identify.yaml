@@ -12,7 +12,7 @@
 # on the swing-up run trajectory_11.
 #
 # Free: the inertial parameters the runs can tell apart and the lab's friction.
-# m2 and r1 stay at the lab's values: the dynamics depend on m1, r1, m2, I1 only
+# m2 and r1 stay at the lab's values: the dynamics depend on m1, r1, m2, r2, I1 only
 # through I1 + m2 l1^2, m1 r1 + m2 l1 and m2 r2 (rig.py), so with m2 and r1
 # fixed, I1, m1 and r2 carry those three combinations.
 name: dfki_double_pendulum_identify

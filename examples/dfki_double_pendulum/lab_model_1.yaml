@@ -1,9 +1,8 @@
 # The lab's model_1.0 (the earlier identification in ../shared/data/README.md, its
 # friction included), with no parameter free: open loop from the recorded commanded
-# torque, every run cut into the same
-# 0.5 s pieces as identify.yaml, each from its own fitted initial state (the only
-# thing fitted).  This is the lab's model judged exactly as identify.yaml's
-# validation runs are.
+# torque, every run cut into the same 0.5 s pieces as identify.yaml, each from its
+# own fitted initial state (the only thing fitted).  This is the lab's model judged
+# exactly as identify.yaml's validation runs are.
 #
 #   python examples/dfki_double_pendulum/run.py identify examples/dfki_double_pendulum/lab_model_1.yaml --out results/dfki_dp_lab_model_1
 #   python examples/dfki_double_pendulum/run.py simulate examples/dfki_double_pendulum/lab_model_1.yaml --out results/dfki_dp_lab_model_1_measured_start

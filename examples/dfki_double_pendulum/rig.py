@@ -43,8 +43,8 @@ Which parameters the runs can tell apart: the equations depend on the
 inertial parameters only through five combinations,
 ``I1 + I2 + m2 l1^2 + (gr^2 + 1) Ir``, ``I2 + gr^2 Ir``, ``I2 - gr Ir``,
 ``m2 r2`` and ``m1 r1 + m2 l1`` (see :func:`base_parameters`); ``m1`` and
-``r1`` only as their product, and ``m1``, ``m2``, ``I1`` share one direction
-that changes no trajectory.
+``r1`` only as their product, and a change of ``m2`` that ``m1``, ``I1`` and
+``r2`` compensate changes no trajectory.
 """
 
 from __future__ import annotations
