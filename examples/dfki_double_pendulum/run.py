@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from pendid.commands.diagnose import write_diagnosis
-from pendid.commands.identify import _print_summary, write_identification
+from pendid.commands.identify import write_identification
 from pendid.commands.simulate import config_parameters, fit_percent, simulate_run
 from pendid.config import ExperimentConfig, file_sha256, format_validation_error, read_yaml
 from pendid.data import load_runs
@@ -124,7 +124,20 @@ def _identify(args) -> int:
     with output_dir(args.out, overwrite=args.overwrite) as tmp:
         result = identify(cfg, model, runs, log=lambda m: print(m, file=sys.stderr, flush=True))
         data = write_identification(tmp, cfg, model, runs, result)
-    _print_summary(data, args.out)
+    print(f"{data['model']}: {data['solver']}, {data['status']} after {data['iterations']} iterations, "
+          f"cost {data['cost']:.6g}")
+    for name, par in data["parameters"].items():
+        if par["free"]:
+            ci = par["ci95"] or [float("nan")] * 2
+            flag = "  AT BOUND" if par["at_bound"] else ""
+            print(f"  {name:<6} {par['value']:<12.6g} 95 % [{ci[0]:.4g}, {ci[1]:.4g}] {par.get('unit', '')}{flag}")
+    for role in ("train", "validation"):
+        for run_name, fits in data["fit"].get(role, {}).items():
+            print(f"  fit {role:<10} {run_name}: " + ", ".join(
+                f"{k} {v:.1f} %" if v is not None else f"{k} -" for k, v in fits.items()))
+    for warning in data.get("warnings", []):
+        print(f"  warning: {warning}")
+    print(f"wrote {args.out}")
     return 0
 
 
