@@ -50,9 +50,9 @@ One filter step is one CasADi ``Function`` of
 :meth:`KalmanFilter.run_function` rolls it over a run with ``fold`` (CasADi's
 ``mapaccum`` keeping the last accumulator), so a run is one CasADi call, or
 one per :data:`CHUNK` samples for longer runs; no Python call per sample.
-The call reads and writes numpy arrays in place (:func:`evaluate`).  With
+The call reads and writes numpy arrays in place (:func:`pendid.compile.evaluate`).  With
 ``jit=True`` the step is compiled to machine code first
-(:func:`compile_function`).
+(:func:`pendid.compile.compile_copy`).
 
 Linear filter
 -------------
@@ -74,6 +74,7 @@ import numpy as np
 import scipy.linalg
 import scipy.stats
 
+from pendid.compile import compile_copy, evaluate
 from pendid.errors import ConfigError, DataError
 from pendid.models.base import PlantModel
 from pendid.delay import delayed_inputs
@@ -81,8 +82,6 @@ from pendid.discretization import Discretization, fixed_step
 
 __all__ = [
     "CHUNK",
-    "evaluate",
-    "compile_function",
     "AugmentedParameter",
     "InputDisturbance",
     "KalmanFilter",
@@ -101,74 +100,6 @@ __all__ = [
 #: (measured: 0.4 s for 99 999 steps of the Furuta filter, 4.9 s for 100 000),
 #: below that a fraction of a second.
 CHUNK = 50_000
-
-
-def compile_function(fun: ca.Function) -> ca.Function:
-    """``fun`` generated as C, compiled with the system's C compiler and loaded back.
-
-    Code generation, compilation and loading happen in a temporary directory
-    that is removed afterwards (the loaded library stays mapped).
-
-    Raises
-    ------
-    ConfigError
-        No C compiler (``gcc``, ``cc`` or ``clang``) on the ``PATH``, or the
-        compilation failed.
-    """
-    import shutil
-    import subprocess
-    import tempfile
-    from pathlib import Path
-
-    cc = shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
-    if cc is None:
-        raise ConfigError("jit: no C compiler (gcc, cc or clang) found on PATH; set jit: false")
-    tmp = Path(tempfile.mkdtemp(prefix="pendid-jit-"))
-    try:
-        name = fun.name()
-        try:
-            gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            gen.add(fun)
-            gen.generate(str(tmp) + "/")
-        except RuntimeError as exc:  # e.g. a CVODES step has no C code
-            raise ConfigError(f"jit: the filter step cannot be generated as C code: {str(exc).splitlines()[-1]}") from None
-        lib = tmp / f"{name}.so"
-        proc = subprocess.run(
-            [cc, "-O2", "-fPIC", "-shared", str(tmp / f"{name}.c"), "-o", str(lib), "-lm"],
-            capture_output=True,
-            text=True,
-        )
-        if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["no message"])[0]
-            raise ConfigError(f"jit: compiling the filter step with {cc} failed: {first}")
-        return ca.external(name, str(lib))
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def evaluate(fun: ca.Function, args: Sequence[np.ndarray]) -> list[np.ndarray]:
-    """Evaluate a CasADi function on dense numpy arrays, without DM conversions.
-
-    Uses CasADi's zero-copy :meth:`casadi.Function.buffer` (the arguments and
-    results are read and written in place, column-major), which saves about
-    0.1 s per 50 000 filter samples over the ordinary call; falls back to the
-    ordinary call for sparse signatures.
-    """
-    dense = all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in())) and all(
-        fun.sparsity_out(i).is_dense() for i in range(fun.n_out())
-    )
-    if not dense or not hasattr(fun, "buffer"):
-        return [np.array(r, dtype=float) for r in fun.call([ca.DM(np.asarray(a, dtype=float)) for a in args])]
-    buf, run = fun.buffer()
-    # column-major (rows, cols) storage = C-order storage of the (cols, rows) transpose
-    ins = [np.ascontiguousarray(np.asarray(a, dtype=float).reshape(fun.size_in(i), order="F").T) for i, a in enumerate(args)]
-    outs = [np.zeros((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
-    for i, a in enumerate(ins):
-        buf.set_arg(i, memoryview(a))
-    for i, o in enumerate(outs):
-        buf.set_res(i, memoryview(o))
-    run()
-    return [o.T for o in outs]
 
 
 def encoder_variance(counts_per_rev: int) -> float:
@@ -403,7 +334,7 @@ class KalmanFilter:
         Integrator steps per sample.
     jit : bool
         Compile the filter step to machine code with the system's C compiler
-        (:func:`compile_function`); 5 to 8 times faster per sample on the
+        (:func:`pendid.compile.compile_copy`); 5 to 8 times faster per sample on the
         Furuta filter (``scripts/bench_ekf.py``), at a compile time of 0.2 to
         1 s.
 
@@ -614,7 +545,7 @@ class KalmanFilter:
     def compiled_step(self) -> ca.Function:
         """:attr:`step_function`, compiled to machine code when the filter was built with ``jit=True``."""
         if "compiled" not in self._functions:
-            self._functions["compiled"] = compile_function(self.step_function) if self.jit else self.step_function
+            self._functions["compiled"] = compile_copy(self.step_function) if self.jit else self.step_function
         return self._functions["compiled"]
 
     def direct_states(self) -> dict[str, str]:

@@ -45,15 +45,13 @@ its window starts with the controller running), starting from
 
 from __future__ import annotations
 
-import os
-import tempfile
-import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Sequence
 
 import casadi as ca
 import numpy as np
 
+from pendid.compile import ZeroCopy, compile_function
 from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
@@ -80,19 +78,6 @@ __all__ = [
 CHUNK_SAMPLES = 1024
 #: JIT compile when (instructions per sample step) x (training samples) exceeds this
 JIT_WORK_THRESHOLD = 5e7
-
-def _jit_options() -> dict:
-    """CasADi JIT options: gcc -O2 through the shell compiler, temporary files in the temp directory."""
-    tmp = tempfile.gettempdir()
-    return {
-        "jit": True,
-        "compiler": "shell",
-        "jit_name": "pendid_jit",
-        "jit_temp_suffix": True,
-        "jit_cleanup": True,
-        "jit_options": {"flags": ["-O2"], "verbose": False, "directory": tmp + os.sep},
-    }
-
 
 # ----------------------------------------------------------------- data-side helpers
 def output_state_map(model: PlantModel) -> dict[int, int]:
@@ -194,42 +179,6 @@ def _step_expressions(model: PlantModel, dt: float, disc: Discretization, contro
     return sym, z, v, p, z_next, y
 
 
-def _finalize(name: str, ins, outs, jit: bool, notes: list[str]) -> tuple[ca.Function, float]:
-    """A CasADi function, JIT-compiled when asked (VM fallback); returns it and the compile time."""
-    if jit:
-        t0 = time.perf_counter()
-        try:
-            fun = ca.Function(name, ins, outs, _jit_options())
-            return fun, time.perf_counter() - t0
-        except Exception as exc:  # compiler missing or failing: fall back to the VM
-            notes.append(f"JIT compilation of {name} failed ({str(exc).splitlines()[0][:120]}); using CasADi's VM")
-    return ca.Function(name, ins, outs), 0.0
-
-
-class _Caller:
-    """Zero-copy calls of a CasADi function with dense inputs and outputs (``Function.buffer``).
-
-    Arguments are numpy arrays whose C-order memory is the column-major
-    (CasADi) layout of the input, e.g. an ``(L, nv)`` array for an ``nv x L``
-    input; outputs come back flat, column-major.
-    """
-
-    def __init__(self, fun: ca.Function):
-        self.fun = fun
-        self.buf, self.trigger = fun.buffer()
-        self.sizes = [fun.nnz_out(i) for i in range(fun.n_out())]
-
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        keep = [np.ascontiguousarray(a, dtype=float) for a in args]
-        for i, a in enumerate(keep):
-            self.buf.set_arg(i, memoryview(a.reshape(-1)))
-        outs = [np.empty(n) for n in self.sizes]
-        for i, o in enumerate(outs):
-            self.buf.set_res(i, memoryview(o))
-        self.trigger()
-        return outs
-
-
 @dataclass
 class _ChunkFunctions:
     """Residual-only and residual+Jacobian chunk functions for one problem structure."""
@@ -245,12 +194,12 @@ class _ChunkFunctions:
 
     def call_residual(self, *args):
         if "res" not in self._callers:
-            self._callers["res"] = _Caller(self.residual)
+            self._callers["res"] = ZeroCopy(self.residual)
         return self._callers["res"](*args)
 
     def call_jacobian(self, *args):
         if "jac" not in self._callers:
-            self._callers["jac"] = _Caller(self.jacobian)
+            self._callers["jac"] = ZeroCopy(self.jacobian)
         return self._callers["jac"](*args)
 
 
@@ -337,8 +286,9 @@ def _chunk_functions(
     acc_r = G_res.mapaccum("res_acc", L, [0], [0])
     Zh, R, Ys = acc_r(Z0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L))
     total_compile = 0.0
-    res_fun, ct = _finalize(
-        f"pendid_res_{L}", [Z0, V, Ym, Wt, Pb, Q], [ca.densify(Zh), ca.densify(R), ca.densify(Ys)], jit, notes
+    res_fun, ct = compile_function(
+        f"pendid_res_{L}", [Z0, V, Ym, Wt, Pb, Q], [ca.densify(Zh), ca.densify(R), ca.densify(Ys)],
+        jit=jit, notes=notes,
     )
     total_compile += ct
     acc_j = G_jac.mapaccum("jac_acc", L, [0, 1], [0, 1])
@@ -349,12 +299,12 @@ def _chunk_functions(
         ins.append(dV)
         args.append(dV)
     Zj, Sj, Rj, Jj = acc_j(*args)
-    jac_fun, ct = _finalize(
+    jac_fun, ct = compile_function(
         f"pendid_jac_{L}",
         ins,
         [ca.densify(Zj[:, -1]), ca.densify(Sj[:, -1]), ca.densify(Rj), ca.densify(Jj)],
-        jit,
-        notes,
+        jit=jit,
+        notes=notes,
     )
     total_compile += ct
     out = _ChunkFunctions(

@@ -567,12 +567,12 @@ def test_jit_compiled_functions_give_the_same_fit(pendulum_run, tmp_path, monkey
 
 
 def test_a_failing_jit_compiler_falls_back_to_the_vm(pendulum_run, monkeypatch):
-    import pendid.identify.problem as problem
+    import pendid.compile as compile_
 
     def broken():
         return {"jit": True, "compiler": "shell", "jit_options": {"compiler": "/nonexistent/cc", "verbose": False}}
 
-    monkeypatch.setattr(problem, "_jit_options", broken)
+    monkeypatch.setattr(compile_, "jit_options", broken)
     model = pendulum_model()  # a fresh model: no compiled functions cached
     res = Identifier(model, parameters=start(model, {"J": 0.8}), jit=True).fit(
         [make_run(model, truth(model, TRUE), [0.3, 0.0], steps(300, 50, 0.05, 1), 0.01)]).result_
