@@ -39,7 +39,7 @@ from typing import Callable
 import casadi as ca
 
 from pendid.errors import ConfigError
-from pendid.models.base import PlantModel
+from pendid.models.base import Derived, PlantModel
 
 __all__ = [
     "INTEGRATORS",
@@ -165,10 +165,7 @@ def ode_step(f: ca.Function, disc: Discretization, nx: int, nu: int, n_p: int, d
 def step_function(model: PlantModel, disc: Discretization, *, reference: bool = False) -> ca.Function:
     """``F(x, u, p, h) -> x_next``: the model over ``h`` s under the held input ``u`` (cached on the model)."""
     disc = disc.resolved(model, reference=reference)
-    key = ("discretization", "step", disc)
-    if key not in model._cache:
-        model._cache[key] = ode_step(model.f, disc, model.nx, model.nu, model.np_)
-    return model._cache[key]
+    return model.cached(Derived.STEP, disc, lambda: ode_step(model.f, disc, model.nx, model.nu, model.np_))
 
 
 def fixed_step(model: PlantModel, disc: Discretization, dt: float, *, reference: bool = False) -> ca.Function:
@@ -176,7 +173,6 @@ def fixed_step(model: PlantModel, disc: Discretization, dt: float, *, reference:
     disc = disc.resolved(model, reference=reference)
     if not dt > 0:
         raise ConfigError(f"dt: expected a positive sampling period, found {dt!r}")
-    key = ("discretization", "fixed", disc, float(dt))
-    if key not in model._cache:
-        model._cache[key] = ode_step(model.f, disc, model.nx, model.nu, model.np_, float(dt))
-    return model._cache[key]
+    return model.cached(
+        Derived.FIXED_STEP, (disc, float(dt)), lambda: ode_step(model.f, disc, model.nx, model.nu, model.np_, float(dt))
+    )

@@ -15,7 +15,7 @@ import scipy.linalg
 import scipy.signal
 
 from pendid.errors import ConfigError
-from pendid.models.base import PlantModel
+from pendid.models.base import Derived, PlantModel
 
 __all__ = ["LinearModel", "linearize", "lqr", "place_poles"]
 
@@ -76,23 +76,24 @@ def linearize(
         raise ConfigError("linearize: give an equilibrium name or both x0 and u0")
     x0 = np.asarray(x0, dtype=float).reshape(-1)
     u0 = np.asarray(u0, dtype=float).reshape(-1)
-    key = "linearize"
-    fun = model._cache.get(key)
-    if fun is None:
-        xdot = ca.substitute(model.xdot, model.tau, ca.DM.zeros(model.tau.shape))
-        fun = ca.Function(
-            "lin",
-            [model.x, model.u, model.p],
-            [
-                ca.jacobian(xdot, model.x),
-                ca.jacobian(xdot, model.u),
-                ca.jacobian(model.y, model.x),
-                ca.jacobian(model.y, model.u),
-            ],
-        )
-        model._cache[key] = fun
+    fun = model.cached(Derived.LINEARIZATION, None, lambda: _linearization_function(model))
     A, B, C, D = (np.array(m, dtype=float) for m in fun(x0, u0, np.asarray(p, dtype=float)))
     return LinearModel(A=A, B=B, C=C, D=D, x0=x0, u0=u0)
+
+
+def _linearization_function(model: PlantModel) -> ca.Function:
+    """``lin(x, u, p) -> (df/dx, df/du, dh/dx, dh/du)`` at zero joint forces."""
+    xdot = ca.substitute(model.xdot, model.tau, ca.DM.zeros(model.tau.shape))
+    return ca.Function(
+        "lin",
+        [model.x, model.u, model.p],
+        [
+            ca.jacobian(xdot, model.x),
+            ca.jacobian(xdot, model.u),
+            ca.jacobian(model.y, model.x),
+            ca.jacobian(model.y, model.u),
+        ],
+    )
 
 
 def lqr(lin: LinearModel, Q: Sequence[float] | np.ndarray, R: Sequence[float] | np.ndarray | float) -> np.ndarray:

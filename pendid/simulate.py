@@ -25,7 +25,7 @@ import numpy as np
 from pendid.delay import buffered_delayed_input, delay_window, delayed_inputs, sample_intervals
 from pendid.discretization import INTEGRATORS, Discretization, fixed_step, step_function
 from pendid.errors import ConfigError
-from pendid.models.base import PlantModel
+from pendid.models.base import Derived, PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.controllers import Controller
@@ -71,9 +71,12 @@ def plant_step(model: PlantModel, disc: Discretization, window: int) -> ca.Funct
     the current one, newest first; ``h`` is the current interval, s.
     Without an input delay ``window`` is 1 and ``hbuf`` empty.
     """
-    key = ("simulate", "plant_step", disc.resolved(model), int(window))
-    if key in model._cache:
-        return model._cache[key]
+    return model.cached(
+        Derived.PLANT_STEP, (disc.resolved(model), int(window)), lambda: _build_plant_step(model, disc, window)
+    )
+
+
+def _build_plant_step(model: PlantModel, disc: Discretization, window: int) -> ca.Function:
     F = step_function(model, disc)
     sym = ca.SX if F.class_name() == "SXFunction" else ca.MX
     x, ub = sym.sym("x", model.nx), sym.sym("ubuf", model.nu * window)
@@ -83,9 +86,7 @@ def plant_step(model: PlantModel, disc: Discretization, window: int) -> ca.Funct
         u = buffered_delayed_input(ca.reshape(ub, model.nu, window), hb, h, delay)
     else:
         u = ub
-    fun = ca.Function("G", [x, ub, hb, h, p], [F(x, u, p, h)], ["x", "ubuf", "hbuf", "h", "p"], ["x_next"])
-    model._cache[key] = fun
-    return fun
+    return ca.Function("G", [x, ub, hb, h, p], [F(x, u, p, h)], ["x", "ubuf", "hbuf", "h", "p"], ["x_next"])
 
 
 def _history(M: ca.MX, window: int, first) -> ca.MX:
@@ -113,9 +114,12 @@ def interval_rollout_function(
     if n_samples < 2:
         raise ConfigError(f"run length: expected at least 2 samples, found {n_samples}")
     W = _window_size(model, min_interval)
-    key = ("simulate", "rollout", disc.resolved(model), int(n_samples), W)
-    if key in model._cache:
-        return model._cache[key]
+    return model.cached(
+        Derived.ROLLOUT, (disc.resolved(model), int(n_samples), W), lambda: _build_rollout(model, n_samples, disc, W)
+    )
+
+
+def _build_rollout(model: PlantModel, n_samples: int, disc: Discretization, W: int) -> ca.Function:
     G = plant_step(model, disc, W)
     m = n_samples - 1
     x0 = ca.MX.sym("x0", model.nx)
@@ -127,9 +131,7 @@ def interval_rollout_function(
     Xn = G.mapaccum("acc", m)(x0, Ub, Hb, H[:, :m], ca.repmat(p, 1, m))
     X = ca.horzcat(x0, Xn)
     Y = model.h.map(n_samples)(X, ca.repmat(p, 1, n_samples))
-    fun = ca.Function("sim", [x0, U, p, H], [X, Y], ["x0", "U", "p", "H"], ["X", "Y"])
-    model._cache[key] = fun
-    return fun
+    return ca.Function("sim", [x0, U, p, H], [X, Y], ["x0", "U", "p", "H"], ["X", "Y"])
 
 
 def rollout_function(
@@ -147,15 +149,18 @@ def rollout_function(
     disc = Discretization(method, substeps)
     if not dt > 0:
         raise ConfigError(f"dt: expected a positive sampling period, found {dt!r}")
-    key = ("simulate", "rollout_dt", disc.resolved(model), float(dt), int(n_samples))
-    if key in model._cache:
-        return model._cache[key]
+    return model.cached(
+        Derived.FIXED_ROLLOUT,
+        (disc.resolved(model), float(dt), int(n_samples)),
+        lambda: _build_fixed_rollout(model, dt, n_samples, disc),
+    )
+
+
+def _build_fixed_rollout(model: PlantModel, dt: float, n_samples: int, disc: Discretization) -> ca.Function:
     sim = interval_rollout_function(model, n_samples, disc, dt)
     x0, U, p = ca.MX.sym("x0", model.nx), ca.MX.sym("U", model.nu, n_samples), ca.MX.sym("p", model.np_)
     X, Y = sim(x0, U, p, ca.DM.ones(1, n_samples) * float(dt))
-    fun = ca.Function("sim", [x0, U, p], [X, Y], ["x0", "U", "p"], ["X", "Y"])
-    model._cache[key] = fun
-    return fun
+    return ca.Function("sim", [x0, U, p], [X, Y], ["x0", "U", "p"], ["X", "Y"])
 
 
 def closed_loop_step(
@@ -170,10 +175,17 @@ def closed_loop_step(
     to the next sample (s).  ``u`` is the controller's saturated output at
     the sample.  SX when the plant's step is SX.
     """
-    key = ("simulate", "closed_loop_step", disc.resolved(model), float(dt), int(window), id(controller),
-           repr(controller.describe()))
-    if key in model._cache:
-        return model._cache[key][1]
+    key = (disc.resolved(model), float(dt), int(window), id(controller), repr(controller.describe()))
+    # the controller is kept beside the function, alive, so that its id stays its own
+    def build():
+        return controller, _build_closed_loop_step(model, controller, dt, disc, window)
+
+    return model.cached(Derived.CLOSED_LOOP_STEP, key, build)[1]
+
+
+def _build_closed_loop_step(
+    model: PlantModel, controller: "Controller", dt: float, disc: Discretization, window: int
+) -> ca.Function:
     G = plant_step(model, disc, window)
     sym = ca.SX if G.class_name() == "SXFunction" else ca.MX
     ctrl = controller.step_function(model, dt)
@@ -186,9 +198,7 @@ def closed_loop_step(
     x_next = G(x, ubuf, hb, h, p)
     buf_next = ca.vertcat(ubuf[: nu * (W - 1), 0], ca.vertcat(h, hb)[: W - 1, 0]) if W > 1 else sym(0, 1)
     z_next = ca.vertcat(x_next, c_next, buf_next)
-    fun = ca.Function("cl_step", [ca.vertcat(x, c, ub, hb), ca.vertcat(r, uff, h), p], [z_next, u])
-    model._cache[key] = (controller, fun)  # the controller is kept alive, so its id stays its own
-    return fun
+    return ca.Function("cl_step", [ca.vertcat(x, c, ub, hb), ca.vertcat(r, uff, h), p], [z_next, u])
 
 
 def closed_loop_initial_buffer(model: PlantModel, window: int, u_first: np.ndarray, h_first: float) -> np.ndarray:

@@ -34,7 +34,7 @@ import numpy as np
 
 from pendid.config import SimulationConfig
 from pendid.data import Run
-from pendid.models.base import PlantModel
+from pendid.models.base import Derived, PlantModel
 from pendid.simulate import closed_loop_function, delayed_inputs, discretize, rollout_function
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -88,9 +88,11 @@ def _open_loop_step(model: PlantModel, dt: float, nd: int, n: int, sim: Simulati
     sample (oldest first); ``p`` and ``Dp`` (np, nd) repeated per sample.
     Outputs ``(Z, [y; vec(dy)])`` per sample.
     """
-    key = ("diagnose", "open_step", float(dt), int(nd), int(n), sim.integrator, int(sim.substeps))
-    if key in model._cache:
-        return model._cache[key]
+    key = (float(dt), int(nd), int(n), sim.integrator, int(sim.substeps))
+    return model.cached(Derived.DIAGNOSE_STEP, key, lambda: _build_open_loop_step(model, dt, nd, n, sim))
+
+
+def _build_open_loop_step(model: PlantModel, dt: float, nd: int, n: int, sim: SimulationConfig) -> ca.Function:
     F = discretize(model, dt, method=sim.integrator, substeps=sim.substeps)
     jmax = _delay_window(model, dt)
     sym = ca.SX if F.class_name() == "SXFunction" else ca.MX
@@ -114,9 +116,7 @@ def _open_loop_step(model: PlantModel, dt: float, nd: int, n: int, sim: Simulati
     else:
         z, z_next, out = x, x_next, y
     step = ca.Function("diagnose_step", [z, W, p, ca.vec(Dp)], [z_next, out])
-    fun = step.mapaccum("diagnose_acc", n)
-    model._cache[key] = fun
-    return fun
+    return step.mapaccum("diagnose_acc", n)
 
 
 def _input_windows(u: np.ndarray, jmax: int) -> np.ndarray:
@@ -128,10 +128,15 @@ def _input_windows(u: np.ndarray, jmax: int) -> np.ndarray:
 
 
 def _sensitivity_function(model: PlantModel, dt: float, n: int, nd: int, controller, sim: SimulationConfig) -> ca.Function:
-    key = ("diagnose", "sensitivity", float(dt), int(n), int(nd), sim.integrator, int(sim.substeps),
-           None if controller is None else id(controller))
-    if key in model._cache:
-        return model._cache[key]
+    key = (float(dt), int(n), int(nd), sim.integrator, int(sim.substeps), None if controller is None else id(controller))
+    return model.cached(
+        Derived.DIAGNOSE_SENSITIVITY, key, lambda: _build_sensitivity_function(model, dt, n, nd, controller, sim)
+    )
+
+
+def _build_sensitivity_function(
+    model: PlantModel, dt: float, n: int, nd: int, controller, sim: SimulationConfig
+) -> ca.Function:
     x0 = ca.MX.sym("x0", model.nx)
     p = ca.MX.sym("p", model.np_)
     D = ca.MX.sym("D", model.nx + model.np_, nd)
@@ -150,9 +155,7 @@ def _sensitivity_function(model: PlantModel, dt: float, n: int, nd: int, control
         X, Y, Uout = fun(x0, c0, R, Uff, p)
         ins = [x0, c0, R, Uff, p, D]
     dY = ca.jtimes(ca.vec(Y), ca.vertcat(x0, p), D) if nd else ca.MX(model.ny * n, 0)
-    out = ca.Function("diagnose_sens", ins, [X, Y, Uout, dY])
-    model._cache[key] = out
-    return out
+    return ca.Function("diagnose_sens", ins, [X, Y, Uout, dY])
 
 
 def run_sensitivities(

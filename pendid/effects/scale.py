@@ -48,7 +48,7 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from pendid.models.base import PlantModel
+from pendid.models.base import Derived, PlantModel
 
 __all__ = [
     "GRAVITY",
@@ -261,9 +261,7 @@ def scale_of(model: PlantModel) -> RigScale:
     """The model's scale: the one attached by :func:`with_scale`, else the model's own (cached)."""
     if getattr(model, "scale", None) is not None:
         return model.scale
-    if "rig_scale" not in model._cache:
-        model._cache["rig_scale"] = rig_scale(model)
-    return model._cache["rig_scale"]
+    return model.cached(Derived.RIG_SCALE, None, lambda: rig_scale(model))
 
 
 def scaled_upper(floor: float, value: float) -> float:

@@ -55,7 +55,7 @@ from pendid.compile import ZeroCopy, compile_function
 from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
-from pendid.models.base import PlantModel
+from pendid.models.base import Derived, PlantModel
 from pendid.delay import delayed_input_and_derivative, delayed_inputs
 from pendid.discretization import Discretization, step_function
 from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
@@ -82,9 +82,10 @@ JIT_WORK_THRESHOLD = 5e7
 # ----------------------------------------------------------------- data-side helpers
 def output_state_map(model: PlantModel) -> dict[int, int]:
     """``{state index: output index}`` for outputs that are exactly one state (``y_i = x_j``)."""
-    key = ("identify", "output_state_map")
-    if key in model._cache:
-        return model._cache[key]
+    return model.cached(Derived.OUTPUT_STATE_MAP, None, lambda: _build_output_state_map(model))
+
+
+def _build_output_state_map(model: PlantModel) -> dict[int, int]:
     jac = ca.Function("jh", [model.x, model.p], [ca.jacobian(model.y, model.x), model.y])
     rng = np.random.default_rng(0)
     xr = rng.normal(size=model.nx)
@@ -94,7 +95,6 @@ def output_state_map(model: PlantModel) -> dict[int, int]:
         nz = np.flatnonzero(np.abs(J[i]) > 1e-12)
         if nz.size == 1 and abs(J[i, nz[0]] - 1.0) < 1e-12 and abs(yr[i, 0] - xr[nz[0]]) < 1e-9:
             found.setdefault(int(nz[0]), i)
-    model._cache[key] = found
     return found
 
 
@@ -227,8 +227,6 @@ def _chunk_functions(
     adds ``F_v dV`` to the sensitivity in that column.
     """
     key = (
-        "identify",
-        "chunk",
         delay_column,
         float(dt),
         int(length),
@@ -241,8 +239,20 @@ def _chunk_functions(
         None if controller is None else (id(controller), repr(controller.describe())),
         bool(jit),
     )
-    if key in model._cache:
-        return model._cache[key]
+    return model.cached(
+        Derived.IDENTIFY_CHUNKS,
+        key,
+        lambda: _build_chunk_functions(
+            model, dt, length, meas, T, n_state_dirs, disc=disc, controller=controller, jit=jit, notes=notes,
+            delay_column=delay_column, window=window,
+        ),
+    )
+
+
+def _build_chunk_functions(
+    model: PlantModel, dt: float, length: int, meas: tuple[int, ...], T: np.ndarray, n_state_dirs: int, *,
+    disc: Discretization, controller, jit: bool, notes: list[str], delay_column: int | None, window: int,
+) -> _ChunkFunctions:
     sym, z, v, p, z_next, y = _step_expressions(model, dt, disc, controller, window)
     nz, nv, nq, nm = z.numel(), v.numel(), T.shape[1], len(meas)
     nd = n_state_dirs + nq
@@ -316,7 +326,6 @@ def _chunk_functions(
         compile_time=total_compile,
         jit=jit and total_compile > 0.0,
     )
-    model._cache[key] = out
     return out
 
 

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
+from enum import Enum
+from typing import Callable, Hashable, Mapping, Sequence, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -34,9 +35,35 @@ __all__ = [
     "Preset",
     "Equilibrium",
     "PlantModel",
+    "Derived",
     "ModelBuilder",
     "PARAMETER_KINDS",
 ]
+
+_T = TypeVar("_T")
+
+
+class Derived(Enum):
+    """Kinds of objects built from a model and kept on it (:meth:`PlantModel.cached`).
+
+    One kind per builder; the key beside it says which variant (step size,
+    horizon, discretisation, ...), so two builders never share a key.
+    """
+
+    MODEL_FUNCTION = "model function"  # f, f_tau, h, energy (pendid.models.base)
+    LINEARIZATION = "linearization"  # Jacobians of f and h (pendid.linear)
+    OUTPUT_STATE_MAP = "output state map"  # outputs that are one state (pendid.identify.problem)
+    STEP = "step"  # F(x, u, p, h) (pendid.discretization.step_function)
+    FIXED_STEP = "fixed step"  # F(x, u, p) over dt (pendid.discretization.fixed_step)
+    PLANT_STEP = "plant step"  # step with the input-delay buffer (pendid.simulate.plant_step)
+    ROLLOUT = "rollout"  # per-interval rollout (pendid.simulate.interval_rollout_function)
+    FIXED_ROLLOUT = "fixed rollout"  # rollout at a fixed dt (pendid.simulate.rollout_function)
+    CLOSED_LOOP_STEP = "closed loop step"  # plant and controller (pendid.simulate.closed_loop_step)
+    IDENTIFY_CHUNKS = "identify chunks"  # residual/Jacobian chunk functions (pendid.identify.chunks)
+    DIAGNOSE_STEP = "diagnose step"  # open-loop sensitivity step (pendid.diagnose.sensitivity)
+    DIAGNOSE_SENSITIVITY = "diagnose sensitivity"  # rollout sensitivities (pendid.diagnose.sensitivity)
+    RIG_SCALE = "rig scale"  # the model's own scale (pendid.effects.scale)
+
 
 #: kind -> default hard limits (low, high, low_open, high_open) of a :class:`Parameter`
 PARAMETER_KINDS: dict[str, tuple[float, float, bool, bool]] = {
@@ -405,10 +432,27 @@ class PlantModel:
         return self.equilibria[name]
 
     # ------------------------------------------------------ CasADi functions
+    def cached(self, kind: Derived, key: Hashable, build: Callable[[], _T]) -> _T:
+        """The object of ``kind`` and ``key`` built from this model: built once by ``build()``, then kept.
+
+        Parameters
+        ----------
+        kind : Derived
+            What is built (one member per builder).
+        key : hashable
+            Which variant of it (e.g. ``(discretization, dt)``).
+        build : callable
+            Builds the object when it is not kept yet.
+        """
+        if not isinstance(kind, Derived):
+            raise TypeError(f"cached: expected a Derived kind, found {kind!r}")
+        full = (kind, key)
+        if full not in self._cache:
+            self._cache[full] = build()
+        return self._cache[full]
+
     def _function(self, key: str, build: Callable[[], ca.Function]) -> ca.Function:
-        if key not in self._cache:
-            self._cache[key] = build()
-        return self._cache[key]
+        return self.cached(Derived.MODEL_FUNCTION, key, build)
 
     @property
     def f(self) -> ca.Function:
