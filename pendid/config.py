@@ -24,6 +24,7 @@ from pendid.errors import ConfigError
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, substeps_problem
 
 __all__ = [
+    "StrictModel",
     "Column",
     "RunConfig",
     "ParameterConfig",
@@ -44,12 +45,17 @@ __all__ = [
 ]
 
 
-class _Strict(BaseModel):
-    # allow_inf_nan=False: a number in a config is finite (NaN or inf given as text is refused too)
+class StrictModel(BaseModel):
+    """Base of every config section: unknown keys refused, frozen, defaults validated, numbers finite.
+
+    ``allow_inf_nan=False``: a number in a config is finite (NaN or inf given
+    as text is refused too).
+    """
+
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
-class Column(_Strict):
+class Column(StrictModel):
     """How one CSV column maps to a model signal: ``value = sign * scale * column + offset``."""
 
     column: str = Field(description="CSV column name")
@@ -66,7 +72,7 @@ def _column(value: Any) -> Any:
 ColumnSpec = Annotated[Column, Field(description="column name or full mapping")]
 
 
-class RunConfig(_Strict):
+class RunConfig(StrictModel):
     """One recorded run: a CSV file and how its columns map to the model."""
 
     name: str | None = Field(None, description="name in reports (default: file stem)")
@@ -109,7 +115,7 @@ class RunConfig(_Strict):
         return self.name or Path(self.file).stem
 
 
-class ParameterConfig(_Strict):
+class ParameterConfig(StrictModel):
     """Override a parameter's value or bounds; make it free, fixed or tied."""
 
     value: float | None = Field(None, description="initial / fixed value (default: the preset's)")
@@ -127,7 +133,7 @@ class ParameterConfig(_Strict):
         return self
 
 
-class ControllerConfig(_Strict):
+class ControllerConfig(StrictModel):
     """The controller in the loop (closed-loop simulation and identification)."""
 
     type: Literal["state_feedback", "filtered_pd"]
@@ -152,7 +158,7 @@ class ControllerConfig(_Strict):
         return self
 
 
-class SimulationConfig(_Strict):
+class SimulationConfig(StrictModel):
     """How runs are simulated."""
 
     integrator: Literal["rk4", "collocation", "cvodes"] | None = Field(
@@ -170,7 +176,7 @@ class SimulationConfig(_Strict):
         return v
 
 
-class IdentifyConfig(_Strict):
+class IdentifyConfig(StrictModel):
     """Options of ``pendid identify``."""
 
     solver: Literal["gauss_newton", "sqp", "ipopt"] = Field("gauss_newton")
@@ -187,7 +193,7 @@ class IdentifyConfig(_Strict):
     seed: int = Field(0, description="random seed (multi-start)")
 
 
-class ExperimentConfig(_Strict):
+class ExperimentConfig(StrictModel):
     """A whole experiment: model, parameters, effects, runs and command options."""
 
     name: str | None = None

@@ -26,17 +26,16 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
+from pendid.config import StrictModel
 from pendid.errors import ConfigError
 
 __all__ = ["DiagnoseConfig", "parse_diagnose_config"]
 
 
-class DiagnoseConfig(BaseModel):
+class DiagnoseConfig(StrictModel):
     """Options of ``pendid diagnose`` (the config's ``diagnose:`` section)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
     base_result: str | None = Field(
         None, description="path (relative to the config) of an earlier result.json to start from instead of identifying"

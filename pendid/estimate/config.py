@@ -41,9 +41,9 @@ import math
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
-from pendid.config import Column
+from pendid.config import Column, StrictModel
 from pendid.config import format_validation_error as _format_error
 from pendid.errors import ConfigError
 from pendid.estimate.baseline import DERIVATIVE_CUTOFF
@@ -71,11 +71,7 @@ __all__ = [
 ]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
-
-
-class MeasurementNoiseConfig(_Strict):
+class MeasurementNoiseConfig(StrictModel):
     """Variance of one measured output: from its quantisation step and noise, or given."""
 
     counts_per_rev: int | None = Field(
@@ -106,7 +102,7 @@ class MeasurementNoiseConfig(_Strict):
         return quantisation + (self.noise_std or 0.0) ** 2
 
 
-class VarianceConfig(_Strict):
+class VarianceConfig(StrictModel):
     """A variance given as a standard deviation or as the variance itself."""
 
     std: float | None = Field(None, ge=0, description="standard deviation, unit")
@@ -137,7 +133,7 @@ class ProcessNoiseConfig(VarianceConfig):
         return super().value(dt)
 
 
-class AugmentedParameterConfig(_Strict):
+class AugmentedParameterConfig(StrictModel):
     """A parameter estimated alongside the states."""
 
     std: float = Field(gt=0, description="initial standard deviation, parameter unit")
@@ -145,7 +141,7 @@ class AugmentedParameterConfig(_Strict):
     random_walk: float = Field(0.0, ge=0, description="random walk, parameter unit / sqrt(s); 0: constant")
 
 
-class InputDisturbanceConfig(_Strict):
+class InputDisturbanceConfig(StrictModel):
     """An additive disturbance on one input, estimated alongside the states."""
 
     std: float = Field(gt=0, description="initial standard deviation, input unit")
@@ -153,7 +149,7 @@ class InputDisturbanceConfig(_Strict):
     random_walk: float = Field(0.0, ge=0, description="random walk, input unit / sqrt(s)")
 
 
-class LinearKFConfig(_Strict):
+class LinearKFConfig(StrictModel):
     """The linear Kalman filter run for comparison."""
 
     equilibrium: str = Field(description="equilibrium of the model at which the step is linearised")
@@ -163,7 +159,7 @@ def _column(value: Any) -> Any:
     return {"column": value} if isinstance(value, str) else value
 
 
-class EstimateConfig(_Strict):
+class EstimateConfig(StrictModel):
     """Options of ``pendid estimate`` (see the module docstring)."""
 
     parameters_from: str | None = Field(None, description="result.json of pendid identify, relative to the config")
@@ -191,7 +187,7 @@ class EstimateConfig(_Strict):
     )
 
 
-class _Section(_Strict):
+class _Section(StrictModel):
     estimate: EstimateConfig
 
 

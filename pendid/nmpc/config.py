@@ -40,9 +40,9 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-from pendid.config import format_validation_error
+from pendid.config import StrictModel, format_validation_error
 from pendid.errors import ConfigError
 from pendid.record import IntegrationConfig, SensorConfig
 
@@ -70,11 +70,7 @@ CONTROLLER_NAMES = ("nmpc", "energy")
 QP_SOLVERS = ("qrqp", "osqp", "qpoases", "proxqp")
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
-
-
-class PlantConfig(_Strict):
+class PlantConfig(StrictModel):
     """The true plant: the rig's base model with effects, its values, integration and sensors."""
 
     preset: str | None = Field(None, description="parameter preset (default: the config's preset)")
@@ -91,7 +87,7 @@ class PlantConfig(_Strict):
     )
 
 
-class ControllerModelConfig(_Strict):
+class ControllerModelConfig(StrictModel):
     """Where the controller's parameter values come from, beyond the config's preset and parameters."""
 
     result: str | None = Field(
@@ -106,7 +102,7 @@ class ControllerModelConfig(_Strict):
     )
 
 
-class EKFConfig(_Strict):
+class EKFConfig(StrictModel):
     """The extended Kalman filter of :mod:`pendid.estimate` as the controllers' observer.
 
     Measurement variances come from ``plant.sensors`` (the lab knows its
@@ -123,7 +119,7 @@ class EKFConfig(_Strict):
     jit: bool = Field(False, description="compile the filter step with the C compiler")
 
 
-class ObserverConfig(_Strict):
+class ObserverConfig(StrictModel):
     """What the controllers see of the plant."""
 
     type: Literal["true_state", "encoder", "ekf"] = Field(
@@ -137,7 +133,7 @@ class ObserverConfig(_Strict):
     ekf: EKFConfig = Field(default_factory=EKFConfig, description="ekf: the filter's noise model")
 
 
-class BalanceConfig(_Strict):
+class BalanceConfig(StrictModel):
     """Balancing near the target: by the swing-up controller itself, or by an LQR it hands over to."""
 
     type: Literal["none", "lqr"] = Field("none", description="none: the swing-up controller balances too")
@@ -160,7 +156,7 @@ class BalanceConfig(_Strict):
         return self
 
 
-class SolverConfig(_Strict):
+class SolverConfig(StrictModel):
     """The NLP solver behind the NMPC (CasADi nlpsol)."""
 
     type: Literal["ipopt", "sqp", "rti"] = Field(
@@ -185,7 +181,7 @@ class SolverConfig(_Strict):
         return self
 
 
-class TerminalConfig(_Strict):
+class TerminalConfig(StrictModel):
     """Terminal cost: the LQR cost-to-go at the target, diagonal weights, or none."""
 
     type: Literal["lqr", "weights", "none"] = Field("lqr")
@@ -193,7 +189,7 @@ class TerminalConfig(_Strict):
     weights: dict[str, float] = Field(default_factory=dict, description="type weights: state -> weight")
 
 
-class InitialGuessConfig(_Strict):
+class InitialGuessConfig(StrictModel):
     """Guess for the first (cold) solve."""
 
     type: Literal["sine", "energy", "zero"] = Field(
@@ -203,7 +199,7 @@ class InitialGuessConfig(_Strict):
     frequency: float | None = Field(None, gt=0, description="Hz (default: the model's linearised 'start' frequency)")
 
 
-class PlanConfig(_Strict):
+class PlanConfig(StrictModel):
     """Tracking mode: a long-horizon swing-up planned once at the start, then tracked by the NMPC."""
 
     duration: float = Field(gt=0, description="planning horizon, s (a whole number of NMPC intervals)")
@@ -238,7 +234,7 @@ class PlanConfig(_Strict):
         return self
 
 
-class NMPCConfig(_Strict):
+class NMPCConfig(StrictModel):
     """Nonlinear MPC: multiple shooting over a horizon of RK4 intervals."""
 
     dt: float = Field(gt=0, description="control period, s (a multiple of the plant's dt)")
@@ -257,7 +253,7 @@ class NMPCConfig(_Strict):
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
 
 
-class EnergyConfig(_Strict):
+class EnergyConfig(StrictModel):
     """Seed 002's energy swing-up with partial feedback linearisation (§5.1-5.3, eqs. 5.4-5.6)."""
 
     gain: float = Field(400.0, description="energy gain k_E of eq. 5.4-5.5 (1/(J s))")
@@ -276,7 +272,7 @@ class EnergyConfig(_Strict):
     )
 
 
-class ControllersConfig(_Strict):
+class ControllersConfig(StrictModel):
     """The swing-up controllers to run on the same plant."""
 
     nmpc: NMPCConfig | None = None
@@ -289,7 +285,7 @@ class ControllersConfig(_Strict):
         return self
 
 
-class SwingupConfig(_Strict):
+class SwingupConfig(StrictModel):
     """The ``swingup:`` section of an experiment config."""
 
     duration: float = Field(gt=0, description="closed-loop run length, s")
@@ -352,7 +348,7 @@ def _multiple(value: float, step: float) -> bool:
 
 
 # ------------------------------------------------------------ validation
-class _Section(_Strict):
+class _Section(StrictModel):
     swingup: SwingupConfig
 
 
