@@ -363,7 +363,7 @@ def consistent_runs(ctx: Context, model: PlantModel, p: np.ndarray) -> list[Run]
     """
     import casadi as ca
 
-    from pendid.identify.problem import output_state_map
+    from pendid.identify.runs import output_state_map
 
     base_model = ctx_base_model(ctx, model)
     smap = output_state_map(base_model)

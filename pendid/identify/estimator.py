@@ -11,7 +11,8 @@ from pendid.config import IdentifyConfig, SimulationConfig
 from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
-from pendid.identify.problem import Problem, controller_initial_state, run_reference
+from pendid.identify.problem import Problem
+from pendid.identify.runs import controller_initial_state, run_reference
 from pendid.identify.result import IdentificationResult, RunFit
 from pendid.identify.solvers import gauss_newton, nlp_solve
 from pendid.identify.uncertainty import covariance_factor, parameter_uncertainty
