@@ -56,6 +56,13 @@ from pendid.delay import delayed_input_and_derivative, delayed_inputs
 from pendid.discretization import Discretization
 from pendid.errors import ConfigError
 from pendid.identify.chunks import ChunkFunctions, chunk_functions
+from pendid.identify.linearization import (
+    Evaluation,
+    Linearization,
+    dense_jacobian,
+    segment_columns,
+    sparse_system,
+)
 from pendid.identify.parameters import ParameterSet
 from pendid.identify.runs import (
     RunSetup,
@@ -86,33 +93,6 @@ __all__ = [
 CHUNK_SAMPLES = 1024
 #: JIT compile when (instructions per sample step) x (training samples) exceeds this
 JIT_WORK_THRESHOLD = 5e7
-
-
-@dataclass
-class Linearization:
-    """Linearised residuals and continuity of one segment (scaled units)."""
-
-    rows: slice
-    Jq: np.ndarray  # (n_rows, nq)
-    Js: np.ndarray  # (n_rows, ns) w.r.t. the segment's free start state
-    e: np.ndarray | None  # (n_loop_states,) end loop state (scaled), None for a run's last segment
-    As: np.ndarray | None  # (n_loop_states, ns)
-    Aq: np.ndarray | None  # (n_loop_states, nq)
-
-
-@dataclass
-class Evaluation:
-    """Residuals (and optionally linearisations) at one decision vector."""
-
-    r: np.ndarray
-    defects: np.ndarray  # scaled continuity defects, all runs (empty in single shooting)
-    lin: list[list[Linearization]] | None = None
-    simulated: list[np.ndarray] | None = None  # per run (N, nm) segment-wise simulated outputs
-
-    @property
-    def cost(self) -> float:
-        with np.errstate(over="ignore", invalid="ignore"):
-            return float(np.einsum("i,i->", self.r, self.r))  # no BLAS call: see solvers._dot
 
 
 @dataclass
@@ -189,12 +169,6 @@ class Problem:
         setups: list[RunSetup] = []
         for run in runs:
             setups.append(setup_run(model, run, weights, controller, n_loop, shooting, segment_length, params, window))
-        # state scales from the reconstructed states
-        scale = np.ones(n_loop)
-        for j in range(n_loop):
-            spans = [np.nanmax(s.guess[:, j]) - np.nanmin(s.guess[:, j]) for s in setups if np.any(np.isfinite(s.guess[:, j]))]
-            if spans:
-                scale[j] = max(0.5 * max(spans), 1e-2)
         problem = cls(
             model=model,
             params=params,
@@ -204,45 +178,50 @@ class Problem:
             shooting=shooting,
             controller=controller,
             n_loop_states=n_loop,
-            state_scale=scale,
+            state_scale=_loop_state_scale(setups, n_loop),
             notes=notes,
             disc=disc,
             delay_column=delay_column,
             window=window,
         )
-        # chunk lengths
+        problem._compile_chunks(int(chunk_samples), jit)
+        problem._layout()
+        return problem
+
+    def _compile_chunks(self, chunk_samples: int, jit: bool | str) -> None:
+        """One set of chunk functions per (dt, measured outputs, chunk length); JIT by work when ``"auto"``."""
+        model, params, setups, shooting = self.model, self.params, self.runs, self.shooting
+        disc, controller, notes, window = self.disc, self.controller, self.notes, self.window
+        delay_column = self.delay_column
         total = sum(s.run.n_samples for s in setups)
         if shooting == "single":
             length = min(int(chunk_samples), max(s.run.n_samples for s in setups))
             lengths = {length}
-            n_dirs = len(x0_free)
+            n_dirs = len(self.x0_free)
         else:
             lengths = {max(ln for _, ln in s.segments) for s in setups}
-            n_dirs = n_loop
+            n_dirs = self.n_loop_states
         # group runs by (dt, measured outputs): one function set each
-        want_jit = jit
         for s in setups:
             L = max(lengths) if shooting == "single" else max(ln for _, ln in s.segments)
             key = (float(s.run.dt), s.meas, L)
-            if key in problem.functions:
+            if key in self.functions:
                 continue
-            if want_jit == "auto":
+            if jit == "auto":
                 probe = chunk_functions(
                     model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
                     controller=controller, jit=False, notes=notes, window=window,
                 )
                 use_jit = probe.instructions * total > JIT_WORK_THRESHOLD
             else:
-                use_jit = bool(want_jit)
+                use_jit = bool(jit)
             funs = chunk_functions(
                 model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
                 controller=controller, jit=use_jit, notes=notes, delay_column=delay_column, window=window,
             )
-            problem.functions[key] = funs
-            problem.compile_time += funs.compile_time
-            problem.jit = problem.jit or funs.jit
-        problem._layout()
-        return problem
+            self.functions[key] = funs
+            self.compile_time += funs.compile_time
+            self.jit = self.jit or funs.jit
 
     def _layout(self) -> None:
         """Place every run's segment states in ``z``; group residual rows by (run, output)."""
@@ -419,7 +398,6 @@ class Problem:
         self._apply_delay(q)
         pb = self.params.p_fixed
         nq = self.params.n_free
-        qs = self.params.scale
         sig = self.state_scale
         res: list[np.ndarray] = []
         defects: list[np.ndarray] = []
@@ -429,65 +407,22 @@ class Problem:
         with np.errstate(all="ignore"):
             for r, s in enumerate(self.runs):
                 funs = self._funs(s)
-                L = funs.length
                 run_lins: list[Linearization] = []
                 ysim = np.full((s.run.n_samples, len(s.meas)), np.nan) if keep_outputs else None
-                first_dirs = list(self.x0_free)
                 for k, (a, ln) in enumerate(s.segments):
-                    state = seg_states[r][k]
                     last = k == len(s.segments) - 1
-                    if self.shooting == "single":
-                        dirs = first_dirs
-                    else:
-                        dirs = list(range(self.n_loop_states))
-                    seg_rows: list[np.ndarray] = []
-                    seg_J: list[np.ndarray] = []
+                    dirs = list(self.x0_free) if self.shooting == "single" else list(range(self.n_loop_states))
                     S = None
                     if jacobian:
                         S = np.zeros((self.n_loop_states, funs.n_state_dirs + nq))
                         S[dirs, np.arange(len(dirs))] = 1.0
-                    pos = a
-                    xl = state
-                    nm = len(s.meas)
-                    while pos < a + ln:
-                        take = min(L, a + ln - pos)
-                        V, Ym, Wt = self._chunk_data(s, pos, take, L)
-                        valid = (Wt[:take] > 0).ravel()
-                        if jacobian:
-                            # S is carried as S^T (nd x n_loop_states, C order) = S column-major
-                            extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
-                            xl_end, Se, R, Jv = funs.call_jacobian(xl, S.T, V, Ym, Wt, pb, q, *extra)
-                            xl = xl_end
-                            nd = S.shape[1]
-                            S = Se.reshape(nd, self.n_loop_states).T
-                            # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
-                            Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
-                            seg_J.append(Jk[valid])
-                            Rk = R.reshape(L, nm)[:take]
-                        else:
-                            XLh, R, Ys = funs.call_residual(xl, V, Ym, Wt, pb, q)
-                            xl = XLh.reshape(L, self.n_loop_states)[take - 1]
-                            Rk = R.reshape(L, nm)[:take]
-                            if keep_outputs:
-                                ysim[pos : pos + take] = Ys.reshape(L, nm)[:take]
-                        seg_rows.append(Rk.ravel()[valid])
-                        pos += take
-                    rk = np.concatenate(seg_rows)
+                    xl, S, rk, seg_J = self._segment(funs, s, a, ln, seg_states[r][k], S, pb, q, ysim)
                     res.append(rk)
                     if not last:
-                        nxt = seg_states[r][k + 1]
-                        defects.append((xl - nxt) / sig)
+                        defects.append((xl - seg_states[r][k + 1]) / sig)
                     if jacobian:
-                        J = np.vstack(seg_J)
-                        Js = J[:, : len(dirs)] * sig[dirs]
-                        Jq = J[:, funs.n_state_dirs :] * qs
-                        if last:
-                            e = As = Aq = None
-                        else:
-                            e = xl / sig
-                            As = S[:, : len(dirs)] * sig[dirs] / sig[:, None]
-                            Aq = S[:, funs.n_state_dirs :] * qs / sig[:, None]
-                        run_lins.append(Linearization(slice(row, row + rk.size), Jq, Js, e, As, Aq))
+                        rows = slice(row, row + rk.size)
+                        run_lins.append(self._linearization(funs, dirs, seg_J, None if last else (xl, S), rows))
                     row += rk.size
                 if jacobian:
                     lins.append(run_lins)
@@ -496,6 +431,61 @@ class Problem:
         r_all = np.concatenate(res) if res else np.zeros(0)
         d_all = np.concatenate(defects) if defects else np.zeros(0)
         return Evaluation(r=r_all, defects=d_all, lin=lins, simulated=sims)
+
+    def _segment(self, funs: ChunkFunctions, s: RunSetup, a: int, ln: int, xl: np.ndarray, S: np.ndarray | None,
+                 pb: np.ndarray, q: np.ndarray, ysim: np.ndarray | None):
+        """Samples ``a .. a+ln-1`` of one run simulated from loop state ``xl``, chunk by chunk.
+
+        Returns the end loop state, the end sensitivity (``S`` given: the
+        residual+Jacobian functions) or None, the weighted residuals of the
+        measured samples, and their Jacobian rows per chunk.  Without ``S``
+        the simulated outputs are written into ``ysim`` when given.
+        """
+        L = funs.length
+        nm = len(s.meas)
+        seg_rows: list[np.ndarray] = []
+        seg_J: list[np.ndarray] = []
+        pos = a
+        while pos < a + ln:
+            take = min(L, a + ln - pos)
+            V, Ym, Wt = self._chunk_data(s, pos, take, L)
+            valid = (Wt[:take] > 0).ravel()
+            if S is not None:
+                # S is carried as S^T (nd x n_loop_states, C order) = S column-major
+                extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
+                xl_end, Se, R, Jv = funs.call_jacobian(xl, S.T, V, Ym, Wt, pb, q, *extra)
+                xl = xl_end
+                nd = S.shape[1]
+                S = Se.reshape(nd, self.n_loop_states).T
+                # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
+                Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
+                seg_J.append(Jk[valid])
+                Rk = R.reshape(L, nm)[:take]
+            else:
+                XLh, R, Ys = funs.call_residual(xl, V, Ym, Wt, pb, q)
+                xl = XLh.reshape(L, self.n_loop_states)[take - 1]
+                Rk = R.reshape(L, nm)[:take]
+                if ysim is not None:
+                    ysim[pos : pos + take] = Ys.reshape(L, nm)[:take]
+            seg_rows.append(Rk.ravel()[valid])
+            pos += take
+        return xl, S, np.concatenate(seg_rows), seg_J
+
+    def _linearization(self, funs: ChunkFunctions, dirs: list[int], seg_J: list[np.ndarray], end, rows: slice):
+        """One segment's :class:`Linearization` in scaled units; ``end`` is ``(xl_end, S_end)``, None for the last."""
+        sig = self.state_scale
+        qs = self.params.scale
+        J = np.vstack(seg_J)
+        Js = J[:, : len(dirs)] * sig[dirs]
+        Jq = J[:, funs.n_state_dirs :] * qs
+        if end is None:
+            e = As = Aq = None
+        else:
+            xl, S = end
+            e = xl / sig
+            As = S[:, : len(dirs)] * sig[dirs] / sig[:, None]
+            Aq = S[:, funs.n_state_dirs :] * qs / sig[:, None]
+        return Linearization(rows, Jq, Js, e, As, Aq)
 
     def symbolic(self, w: ca.MX) -> tuple[ca.MX, ca.MX]:
         """Residuals ``r(w)`` and scaled continuity defects ``g(w)`` as CasADi MX expressions.
@@ -560,63 +550,23 @@ class Problem:
     # ------------------------------------------------------------ Jacobians
     def dense_jacobian(self, ev: Evaluation) -> np.ndarray:
         """Single shooting: Jacobian ``(n_res, n_z)`` of the residuals w.r.t. the scaled ``z``."""
-        if self.shooting != "single":
-            raise ValueError("dense_jacobian is for single shooting; use sparse_system")
-        nq = self.params.n_free
-        n0 = len(self.x0_free)
-        J = np.zeros((ev.r.size, self.n_z))
-        for r, lins in enumerate(ev.lin):
-            lin = lins[0]
-            J[lin.rows, :nq] = lin.Jq
-            J[lin.rows, nq + r * n0 : nq + (r + 1) * n0] = lin.Js
-        return J
+        return dense_jacobian(self, ev)
 
     def segment_columns(self, r: int, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Columns of ``z`` holding segment ``k`` of run ``r``'s start state, and which states they are."""
-        s = self.runs[r]
-        if k == 0:
-            n0 = len(self.x0_free)
-            cols = self.params.n_free + r * n0 + np.arange(n0)
-            return cols, np.array(self.x0_free, dtype=int)
-        j0 = s.z_offset + (k - 1) * self.n_loop_states
-        return np.arange(j0, j0 + self.n_loop_states), np.arange(self.n_loop_states)
+        return segment_columns(self, r, k)
 
     def sparse_system(self, ev: Evaluation):
-        """Multiple shooting: sparse Jacobians of the residuals ``J (n_res, n_z)`` and defects ``G (n_def, n_z)``.
+        """Multiple shooting: sparse Jacobians ``J (n_res, n_z)`` and ``G (n_def, n_z)`` (:func:`sparse_system`)."""
+        return sparse_system(self, ev)
 
-        Scaled units; the defect of segment ``k`` is ``(z_end,k - s_{k+1}) / sigma``.
-        """
-        from scipy import sparse
 
-        nq = self.params.n_free
-        jr, jc, jv = [], [], []
-        gr, gc, gv = [], [], []
-        drow = 0
-        qcols = np.arange(nq)
-        for r, lins in enumerate(ev.lin):
-            for k, lin in enumerate(lins):
-                cols, states = self.segment_columns(r, k)
-                rows = np.arange(lin.rows.start, lin.rows.stop)
-                block = np.hstack([lin.Jq, lin.Js[:, states] if lin.Js.shape[1] == self.n_loop_states else lin.Js])
-                allc = np.concatenate([qcols, cols])
-                jr.append(np.repeat(rows, allc.size))
-                jc.append(np.tile(allc, rows.size))
-                jv.append(block.ravel())
-                if lin.e is None:
-                    continue
-                grow_ = drow + np.arange(self.n_loop_states)
-                gblock = np.hstack([lin.Aq, lin.As[:, states] if lin.As.shape[1] == self.n_loop_states else lin.As])
-                gr.append(np.repeat(grow_, allc.size))
-                gc.append(np.tile(allc, self.n_loop_states))
-                gv.append(gblock.ravel())
-                ncols, _ = self.segment_columns(r, k + 1)
-                gr.append(grow_)
-                gc.append(ncols)
-                gv.append(-np.ones(self.n_loop_states))
-                drow += self.n_loop_states
-        cat = lambda parts, dtype=float: np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype)
-        J = sparse.csr_matrix((cat(jv), (cat(jr, int), cat(jc, int))), shape=(ev.r.size, self.n_z))
-        G = sparse.csr_matrix((cat(gv), (cat(gr, int), cat(gc, int))), shape=(drow, self.n_z))
-        return J, G
-
+def _loop_state_scale(setups: Sequence[RunSetup], n_loop: int) -> np.ndarray:
+    """Scale of each loop state: half the widest range of its reconstruction over the runs (at least 1e-2), or 1."""
+    scale = np.ones(n_loop)
+    for j in range(n_loop):
+        spans = [np.nanmax(s.guess[:, j]) - np.nanmin(s.guess[:, j]) for s in setups if np.any(np.isfinite(s.guess[:, j]))]
+        if spans:
+            scale[j] = max(0.5 * max(spans), 1e-2)
+    return scale
 
