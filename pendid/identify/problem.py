@@ -41,6 +41,12 @@ Initial states: each run starts from its ``x0``; the states named in
 also the controller's states (filter memories: unknown when a recording or
 its window starts with the controller running), starting from
 :func:`controller_initial_state`.
+
+Where the pieces live: :mod:`pendid.identify.runs` turns each run into its
+signals, guesses and initial loop state; :mod:`pendid.identify.chunks`
+builds and compiles the chunk functions; :mod:`pendid.identify.linearization`
+assembles the Jacobians; :mod:`pendid.identify.symbolic` writes the problem
+as MX expressions for ``nlpsol``; this module holds the :class:`Problem`.
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ import casadi as ca
 import numpy as np
 
 from pendid.data import Run
-from pendid.delay import delayed_input_and_derivative, delayed_inputs
+from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization
 from pendid.errors import ConfigError
 from pendid.identify.chunks import ChunkFunctions, chunk_functions
@@ -72,6 +78,7 @@ from pendid.identify.runs import (
     setup_run,
     state_guess,
 )
+from pendid.identify.symbolic import symbolic_residuals
 from pendid.models.base import PlantModel
 from pendid.simulate import _window_size
 
@@ -488,64 +495,8 @@ class Problem:
         return Linearization(rows, Jq, Js, e, As, Aq)
 
     def symbolic(self, w: ca.MX) -> tuple[ca.MX, ca.MX]:
-        """Residuals ``r(w)`` and scaled continuity defects ``g(w)`` as CasADi MX expressions.
-
-        Uses the (non-JIT) residual chunk functions, so that CasADi can
-        differentiate through them (for ``nlpsol``).
-        """
-        nq = self.params.n_free
-        q = w[:nq] * ca.DM(self.params.scale) if nq else ca.MX(0, 1)
-        pb = ca.DM(self.params.p_fixed)
-        sig = self.state_scale
-        res, defs = [], []
-        n0 = len(self.x0_free)
-        for r, s in enumerate(self.runs):
-            key = next(k for k, v in self.functions.items() if v is self._funs(s))
-            funs = chunk_functions(
-                self.model, key[0], key[2], s.meas, self.params.T, self._funs(s).n_state_dirs,
-                disc=self.disc, controller=self.controller, jit=False, notes=[],
-                delay_column=self.delay_column, window=self.window,
-            )
-            i0 = nq + r * n0
-            entries = []
-            for j in range(self.n_loop_states):
-                if j in self.x0_free:
-                    entries.append(w[i0 + self.x0_free.index(j)] * sig[j])
-                else:
-                    entries.append(ca.MX(float(s.loop0[j])))
-            starts = [ca.vertcat(*entries)]
-            for k in range(len(s.segments) - 1):
-                j0 = s.z_offset + k * self.n_loop_states
-                starts.append(w[j0 : j0 + self.n_loop_states] * ca.DM(sig))
-            L = funs.length
-            V_sym = None
-            if self.delay_column is not None:  # the delayed input depends on the free delay
-                par = self.model.parameter(self.model.input_delay)
-                V_sym = ca.vertcat(
-                    delayed_inputs(ca.DM(s.U_raw.T), q[self.delay_column], s.run.timing, par.upper),
-                    ca.DM(s.run.intervals).T,
-                )
-            for k, (a, ln) in enumerate(s.segments):
-                xl = starts[k]
-                pos = a
-                while pos < a + ln:
-                    take = min(L, a + ln - pos)
-                    V, Ym, Wt = self._chunk_data(s, pos, take, L)
-                    valid = np.flatnonzero((Wt[:take] > 0).ravel())
-                    Vc = ca.DM(V.T)
-                    if V_sym is not None:
-                        Vc = V_sym[:, pos : pos + take]
-                        if take < L:
-                            Vc = ca.horzcat(Vc, ca.repmat(Vc[:, -1], 1, L - take))
-                    XLh, R, _ = funs.residual(xl, Vc, ca.DM(Ym.T), ca.DM(Wt.T), pb, q)
-                    xl = XLh[:, take - 1]
-                    res.append(ca.vec(R[:, :take])[valid.tolist()])
-                    pos += take
-                if k < len(s.segments) - 1:
-                    defs.append((xl - starts[k + 1]) / ca.DM(sig))
-        r_all = ca.vertcat(*res)
-        g_all = ca.vertcat(*defs) if defs else ca.MX(0, 1)
-        return r_all, g_all
+        """Residuals ``r(w)`` and scaled continuity defects ``g(w)`` as CasADi MX expressions (for ``nlpsol``)."""
+        return symbolic_residuals(self, w)
 
     # ------------------------------------------------------------ Jacobians
     def dense_jacobian(self, ev: Evaluation) -> np.ndarray:
