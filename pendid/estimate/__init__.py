@@ -18,18 +18,10 @@ runs them over a config's runs; :mod:`pendid.estimate.config` holds the
 """
 
 from pendid.estimate.baseline import derivative_lowpass
-from pendid.estimate.ekf import (
-    CHUNK,
-    AugmentedParameter,
-    ExtendedKalmanFilter,
-    FilterResult,
-    InputDisturbance,
-    KalmanFilter,
-    LinearKalmanFilter,
-    continuous_kalman_gain,
-    encoder_variance,
-    nis_band,
-)
+from pendid.estimate.ekf import CHUNK, AugmentedParameter, ExtendedKalmanFilter, InputDisturbance, KalmanFilter
+from pendid.estimate.linear_kf import LinearKalmanFilter
+from pendid.estimate.noise import continuous_kalman_gain, encoder_variance, nis_band
+from pendid.estimate.result import FilterResult
 
 __all__ = [
     "CHUNK",

@@ -47,13 +47,8 @@ from pendid.config import Column, StrictModel
 from pendid.config import format_validation_error as _format_error
 from pendid.errors import ConfigError
 from pendid.estimate.baseline import DERIVATIVE_CUTOFF
-from pendid.estimate.ekf import (
-    AugmentedParameter,
-    ExtendedKalmanFilter,
-    InputDisturbance,
-    KalmanFilter,
-    LinearKalmanFilter,
-)
+from pendid.estimate.ekf import AugmentedParameter, ExtendedKalmanFilter, InputDisturbance, KalmanFilter
+from pendid.estimate.linear_kf import LinearKalmanFilter
 from pendid.models.base import PlantModel
 
 __all__ = [

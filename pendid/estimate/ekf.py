@@ -36,7 +36,7 @@ Noise
 ``R = diag(measurement variances)``.  From an encoder of ``counts`` counts per
 revolution, seed 004 section 2 takes the variance ``(0.5 * 2 pi / counts)^2``
 (half a count is the largest error; its eq. 27 gives ``9.4124e-6 rad^2`` for
-1024 counts); :func:`encoder_variance`.
+1024 counts); :func:`pendid.estimate.noise.encoder_variance`.
 ``Q = diag(process variances)`` per sample on the model states, plus
 ``G Sigma_u G'`` for white zero-order-hold noise on the inputs (variance per
 sample ``Sigma_u``; ``G = dF/du`` at the current estimate, from AD), plus
@@ -56,7 +56,7 @@ The call reads and writes numpy arrays in place (:func:`pendid.compile.evaluate`
 
 Linear filter
 -------------
-:class:`LinearKalmanFilter` is the same filter with ``F`` and ``h`` replaced by
+:class:`~pendid.estimate.linear_kf.LinearKalmanFilter` is the same filter with ``F`` and ``h`` replaced by
 their first-order expansion at an equilibrium (``A_d = dF/dx``, ``B_d = dF/du``,
 ``C = dh/dx`` there, again from AD of the same step): the textbook linear
 Kalman filter of seeds 002 (section 4.3.2) and 004 (section 2), with a
@@ -65,20 +65,19 @@ time-varying covariance that converges to the steady-state gain.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
-import scipy.stats
 
 from pendid.compile import compile_copy, evaluate
-from pendid.errors import ConfigError, DataError
-from pendid.models.base import PlantModel
 from pendid.delay import delayed_inputs
 from pendid.discretization import Discretization, fixed_step
+from pendid.errors import ConfigError, DataError
+from pendid.estimate.noise import nonnegative_variance, positive_variances
+from pendid.estimate.result import FilterResult
+from pendid.models.base import PlantModel
 
 __all__ = [
     "CHUNK",
@@ -86,11 +85,7 @@ __all__ = [
     "InputDisturbance",
     "KalmanFilter",
     "ExtendedKalmanFilter",
-    "LinearKalmanFilter",
     "FilterResult",
-    "encoder_variance",
-    "nis_band",
-    "continuous_kalman_gain",
 ]
 
 
@@ -100,42 +95,6 @@ __all__ = [
 #: (measured: 0.4 s for 99 999 steps of the Furuta filter, 4.9 s for 100 000),
 #: below that a fraction of a second.
 CHUNK = 50_000
-
-
-def encoder_variance(counts_per_rev: int) -> float:
-    """Measurement variance of an encoder angle, rad^2 (seed 004 section 2).
-
-    Half a count ``0.5 * 2 pi / counts`` is the largest quantisation error;
-    seed 004 takes its square as the variance (eq. 27: ``9.4124e-6 rad^2`` for
-    1024 counts per revolution).
-    """
-    if int(counts_per_rev) != counts_per_rev or counts_per_rev < 1:
-        raise ConfigError(f"counts_per_rev: expected a positive integer, found {counts_per_rev!r}")
-    return (0.5 * 2.0 * math.pi / counts_per_rev) ** 2
-
-
-def nis_band(dof: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Two-sided ``confidence`` interval of a chi-square variable with ``dof`` degrees of freedom.
-
-    A consistent filter's per-sample NIS falls inside it a fraction
-    ``confidence`` of the time.
-    """
-    if not 0.0 < confidence < 1.0:
-        raise ConfigError(f"nis confidence: expected a number in (0, 1), found {confidence!r}")
-    tail = (1.0 - confidence) / 2.0
-    return float(scipy.stats.chi2.ppf(tail, dof)), float(scipy.stats.chi2.ppf(1.0 - tail, dof))
-
-
-def continuous_kalman_gain(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Steady-state gain ``L = P C' R^-1`` of the continuous-time Kalman filter.
-
-    ``P`` solves ``A P + P A' - P C' R^-1 C P + Q = 0``; seed 002 section 4.3.2
-    designs its filter so (eqs. 4.8-4.10).
-    """
-    A, C = np.atleast_2d(A), np.atleast_2d(C)
-    Q, R = np.atleast_2d(Q), np.atleast_2d(R)
-    P = scipy.linalg.solve_continuous_are(A.T, C.T, Q, R)
-    return P @ C.T @ np.linalg.inv(R)
 
 
 @dataclass(frozen=True)
@@ -183,128 +142,6 @@ class InputDisturbance:
     random_walk: float = 0.0
 
 
-@dataclass(frozen=True)
-class FilterResult:
-    """Estimates of one run.
-
-    Attributes
-    ----------
-    t : ndarray, shape (N,)
-        Time in s.
-    names, units : tuple of str
-        Filtered state names (model states, then ``d_<input>`` disturbances,
-        then augmented parameters) and their units.
-    x : ndarray, shape (N, nz)
-        Filtered estimates ``z[k|k]``.
-    std : ndarray, shape (N, nz)
-        Their standard deviations ``sqrt(diag P[k|k])``.
-    output_names, output_units : tuple of str
-        Measured outputs used by the filter.
-    y : ndarray, shape (N, m)
-        Measured outputs.
-    y_pred : ndarray, shape (N, m)
-        Predicted outputs ``h(z[k|k-1])``.
-    y_est : ndarray, shape (N, m)
-        Filtered outputs ``h(z[k|k])``.
-    innovation : ndarray, shape (N, m)
-        ``y - y_pred``.
-    innovation_std : ndarray, shape (N, m)
-        ``sqrt(diag S)``.
-    nis : ndarray, shape (N,)
-        Normalised innovation squared ``e' S^-1 e``.
-    P_final : ndarray, shape (nz, nz)
-        Covariance of the prediction after the last sample.
-    kind : str
-        ``"ekf"`` or ``"linear_kf"``.
-    """
-
-    t: np.ndarray
-    names: tuple[str, ...]
-    units: tuple[str, ...]
-    x: np.ndarray
-    std: np.ndarray
-    output_names: tuple[str, ...]
-    output_units: tuple[str, ...]
-    y: np.ndarray
-    y_pred: np.ndarray
-    y_est: np.ndarray
-    innovation: np.ndarray
-    innovation_std: np.ndarray
-    nis: np.ndarray
-    P_final: np.ndarray
-    kind: str = "ekf"
-
-    @property
-    def dof(self) -> int:
-        """Degrees of freedom of the NIS: the number of measured outputs."""
-        return len(self.output_names)
-
-    @property
-    def diverged(self) -> bool:
-        return not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.std)))
-
-    def index(self, name: str) -> int:
-        try:
-            return self.names.index(name)
-        except ValueError:
-            raise ConfigError(f"filter result: no state named {name!r} (have: {', '.join(self.names)})") from None
-
-    def estimate(self, name: str) -> np.ndarray:
-        """Filtered estimate of one state, shape (N,)."""
-        return self.x[:, self.index(name)]
-
-    def std_of(self, name: str) -> np.ndarray:
-        """Standard deviation of one state's estimate, shape (N,)."""
-        return self.std[:, self.index(name)]
-
-    def nis_band(self, confidence: float = 0.95) -> tuple[float, float]:
-        return nis_band(self.dof, confidence)
-
-    def nis_fraction(self, confidence: float = 0.95, *, start: float = 0.0) -> float:
-        """Fraction of samples (from time ``start`` on) whose NIS lies inside the two-sided band."""
-        lo, hi = self.nis_band(confidence)
-        keep = self.t >= self.t[0] + start
-        nis = self.nis[keep]
-        return float(np.mean((nis >= lo) & (nis <= hi))) if nis.size else float("nan")
-
-    def nis_outside(self, confidence: float = 0.95, *, start: float = 0.0) -> tuple[float, float]:
-        """Fractions of samples below and above the band (each ``(1 - confidence) / 2`` when consistent).
-
-        Many samples below the band and few above say the filter is
-        pessimistic (or, with a coarse encoder on a still rig, that the
-        quantisation error is not white); many above, that it is overconfident.
-        """
-        lo, hi = self.nis_band(confidence)
-        nis = self.nis[self.t >= self.t[0] + start]
-        if not nis.size:
-            return float("nan"), float("nan")
-        return float(np.mean(nis < lo)), float(np.mean(nis > hi))
-
-    def plot(self, which: str = "states", *, confidence: float = 0.95, title: str | None = None):
-        """Figure of the estimates with ±2σ bands (``"states"``) or of the NIS (``"nis"``).
-
-        Calls :mod:`pendid.plotting` (matplotlib is imported only then).
-        """
-        from pendid import plotting
-
-        if which == "states":
-            return plotting.plot_estimates_with_bands(
-                self.t, self.x, self.std, self.names, self.units, title=title or f"{self.kind}: estimates, ±2σ",
-                label=self.kind,
-            )
-        if which == "nis":
-            return plotting.plot_nis(
-                self.t, {self.kind: self.nis}, self.nis_band(confidence), title=title or f"{self.kind}: NIS",
-                confidence=confidence, fractions={self.kind: self.nis_fraction(confidence)},
-            )
-        raise ConfigError(f"plot: expected 'states' or 'nis', found {which!r}")
-
-    def mean_nis(self, *, start: float = 0.0) -> float:
-        """Average NIS from time ``start`` on (``dof`` for a consistent filter)."""
-        keep = self.t >= self.t[0] + start
-        return float(np.mean(self.nis[keep]))
-
-
 class KalmanFilter:
     """A Kalman filter on a plant model's discretised step; base of the EKF and the linear KF.
 
@@ -318,7 +155,7 @@ class KalmanFilter:
     measurement_variance : mapping output name -> float
         Variance of each measured output, in the output's unit squared; the
         outputs named are the ones the filter uses, in the model's output
-        order (:func:`encoder_variance`).
+        order (:func:`pendid.estimate.noise.encoder_variance`).
     process_variance : mapping state name -> float, optional
         Per-sample variance added to the model state's prediction (unit^2).
     input_variance : mapping input name -> float, optional
@@ -390,27 +227,11 @@ class KalmanFilter:
         self.measured = tuple(n for n in model.output_names if n in measurement_variance)
         self.output_rows = [model.output_index(n) for n in self.measured]
         self.R = np.diag(
-            _positive({n: measurement_variance[n] for n in self.measured}, "measurement_variance", allow_zero=False)
+            positive_variances({n: measurement_variance[n] for n in self.measured}, "measurement_variance", allow_zero=False)
         )
         self.parameters = tuple(parameters)
         self.disturbances = tuple(disturbances)
-        seen: set[str] = set()
-        for ap in self.parameters:
-            model.parameter_index(ap.name)
-            if ap.name in seen:
-                raise ConfigError(f"parameters: {ap.name} augmented twice")
-            seen.add(ap.name)
-            if not ap.std > 0 or ap.random_walk < 0:
-                raise ConfigError(f"parameters.{ap.name}: expected std > 0 and random_walk >= 0")
-            if model.input_delay is not None and ap.name == model.input_delay:
-                raise ConfigError(f"parameters.{ap.name}: the input delay cannot be an augmented state")
-        for dist in self.disturbances:
-            model.input_index(dist.input)
-            if f"d_{dist.input}" in seen:
-                raise ConfigError(f"disturbances: input {dist.input} given twice")
-            seen.add(f"d_{dist.input}")
-            if not dist.std > 0 or dist.random_walk < 0:
-                raise ConfigError(f"disturbances.{dist.input}: expected std > 0 and random_walk >= 0")
+        _check_augmentation(model, self.parameters, self.disturbances)
 
         nx = model.nx
         self.names = tuple(model.state_names) + tuple(f"d_{d.input}" for d in self.disturbances) + tuple(
@@ -424,7 +245,7 @@ class KalmanFilter:
         self.nz = len(self.names)
         q = np.zeros(self.nz)
         for name, var in (process_variance or {}).items():
-            q[model.state_index(name)] = _nonnegative(var, f"process_variance.{name}")
+            q[model.state_index(name)] = nonnegative_variance(var, f"process_variance.{name}")
         for j, dist in enumerate(self.disturbances):
             q[nx + j] = dist.random_walk**2 * self.dt
         for j, ap in enumerate(self.parameters):
@@ -432,7 +253,7 @@ class KalmanFilter:
         self.Q = np.diag(q)
         self.input_variance = np.zeros(model.nu)
         for name, var in (input_variance or {}).items():
-            self.input_variance[model.input_index(name)] = _nonnegative(var, f"input_variance.{name}")
+            self.input_variance[model.input_index(name)] = nonnegative_variance(var, f"input_variance.{name}")
         self._functions: dict = {}
         self._aug = self._augmented_functions()
 
@@ -560,9 +381,9 @@ class KalmanFilter:
         y_r, J = (np.array(v, dtype=float) for v in fun(x_r, self.p))
         out = {}
         for name, row in zip(self.measured, self.output_rows):
-            nz = np.flatnonzero(np.abs(J[row]) > 1e-12)
-            if nz.size == 1 and abs(J[row, nz[0]] - 1.0) < 1e-12 and abs(y_r[row, 0] - x_r[nz[0]]) < 1e-9:
-                out[name] = model.state_names[nz[0]]
+            nonzero = np.flatnonzero(np.abs(J[row]) > 1e-12)
+            if nonzero.size == 1 and abs(J[row, nonzero[0]] - 1.0) < 1e-12 and abs(y_r[row, 0] - x_r[nonzero[0]]) < 1e-9:
+                out[name] = model.state_names[nonzero[0]]
         return out
 
     # -------------------------------------------------------- initial prior
@@ -599,7 +420,7 @@ class KalmanFilter:
         for name, value in (overrides or {}).items():
             if name not in self.names:
                 raise ConfigError(f"initial_covariance.{name}: no filtered state {name!r} (have: {', '.join(self.names)})")
-            var[self.names.index(name)] = _nonnegative(value, f"initial_covariance.{name}")
+            var[self.names.index(name)] = nonnegative_variance(value, f"initial_covariance.{name}")
         return np.diag(var)
 
     # ----------------------------------------------------------------- run
@@ -703,68 +524,24 @@ class ExtendedKalmanFilter(KalmanFilter):
     kind = "ekf"
 
 
-class LinearKalmanFilter(KalmanFilter):
-    """Linear Kalman filter on the model's step linearised at an equilibrium.
-
-    ``x[k+1] = x_eq + A_d (x - x_eq) + B_d (u - u_eq)``,
-    ``y = h(x_eq) + C (x - x_eq)``, with ``A_d = dF/dx``, ``B_d = dF/du`` of
-    the same discretised step at the equilibrium and ``C = dh/dx`` (seeds 002
-    section 4.3.2 and 004 section 2 design their filters on this model).
-    Augmented parameters are refused (they would need the nonlinear step);
-    input disturbances are allowed.
-
-    Parameters
-    ----------
-    at : str
-        Name of one of the model's equilibria.
-    **kwargs
-        As :class:`KalmanFilter`.
-    """
-
-    kind = "linear_kf"
-
-    def __init__(self, model: PlantModel, p: Sequence[float], dt: float, *, at: str, **kwargs):
-        self.at = at
-        self.equilibrium = model.equilibrium(at)
-        if kwargs.get("parameters"):
-            raise ConfigError("linear Kalman filter: augmented parameters need the nonlinear step (use the EKF)")
-        super().__init__(model, p, dt, **kwargs)
-
-    def _transition(self) -> tuple[ca.Function, ca.Function]:
-        model = self.model
-        F = fixed_step(model, Discretization(self.method, self.substeps), self.dt)
-        x_eq = np.array(self.equilibrium.x, dtype=float)
-        u_eq = np.array(self.equilibrium.u, dtype=float)
-        xs, us, ps = ca.MX.sym("x", model.nx), ca.MX.sym("u", model.nu), ca.MX.sym("p", model.np_)
-        xn = F(xs, us, ps)
-        jac = ca.Function("F_jacobians", [xs, us, ps], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)])
-        F_eq, Ad, Bd = (np.array(v, dtype=float) for v in jac(x_eq, u_eq, self.p))
-        hx = ca.Function("jh", [model.x, model.p], [model.y, ca.jacobian(model.y, model.x)])
-        y_eq, C = (np.array(v, dtype=float) for v in hx(x_eq, self.p))
-        self.Ad, self.Bd, self.C = Ad, Bd, C
-        x = ca.SX.sym("x", model.nx)
-        u = ca.SX.sym("u", model.nu)
-        p = ca.SX.sym("p", model.np_)
-        x_next = ca.DM(F_eq[:, 0]) + ca.DM(Ad) @ (x - ca.DM(x_eq)) + ca.DM(Bd) @ (u - ca.DM(u_eq))
-        y = ca.DM(y_eq[:, 0]) + ca.DM(C) @ (x - ca.DM(x_eq))
-        return (
-            ca.Function("F_lin", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"]),
-            ca.Function("h_lin", [x, p], [y], ["x", "p"], ["y"]),
-        )
-
-
-def _nonnegative(value: float, key: str) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigError(f"{key}: expected a finite variance >= 0, found {value!r}")
-    return value
-
-
-def _positive(values: Mapping[str, float], key: str, *, allow_zero: bool) -> np.ndarray:
-    out = []
-    for name, value in values.items():
-        value = _nonnegative(value, f"{key}.{name}")
-        if not allow_zero and value == 0:
-            raise ConfigError(f"{key}.{name}: expected a variance > 0, found 0")
-        out.append(value)
-    return np.array(out)
+def _check_augmentation(
+    model: PlantModel, parameters: Sequence[AugmentedParameter], disturbances: Sequence[InputDisturbance]
+) -> None:
+    """Refuse unknown or repeated augmented parameters and disturbances, and non-positive spreads."""
+    seen: set[str] = set()
+    for ap in parameters:
+        model.parameter_index(ap.name)
+        if ap.name in seen:
+            raise ConfigError(f"parameters: {ap.name} augmented twice")
+        seen.add(ap.name)
+        if not ap.std > 0 or ap.random_walk < 0:
+            raise ConfigError(f"parameters.{ap.name}: expected std > 0 and random_walk >= 0")
+        if model.input_delay is not None and ap.name == model.input_delay:
+            raise ConfigError(f"parameters.{ap.name}: the input delay cannot be an augmented state")
+    for dist in disturbances:
+        model.input_index(dist.input)
+        if f"d_{dist.input}" in seen:
+            raise ConfigError(f"disturbances: input {dist.input} given twice")
+        seen.add(f"d_{dist.input}")
+        if not dist.std > 0 or dist.random_walk < 0:
+            raise ConfigError(f"disturbances.{dist.input}: expected std > 0 and random_walk >= 0")
