@@ -370,17 +370,17 @@ class Problem:
             s.dVr = np.ascontiguousarray(np.hstack([dV, np.zeros_like(h)]))
 
     def _simulate_segment(self, funs, s, state, a, ln, pb, q) -> np.ndarray:
-        """State at sample ``a + ln`` simulated from ``state`` at ``a`` (residual-only function)."""
+        """Loop state at sample ``a + ln`` simulated from ``state`` at ``a`` (residual-only function)."""
         L = funs.length
         pos = a
-        z = state
+        xl = state
         while pos < a + ln:
             take = min(L, a + ln - pos)
             V, Ym, Wt = self._chunk_data(s, pos, take, L)
-            XLh, _, _ = funs.call_residual(z, V, Ym, Wt, pb, q)
-            z = XLh.reshape(L, -1)[take - 1]
+            XLh, _, _ = funs.call_residual(xl, V, Ym, Wt, pb, q)
+            xl = XLh.reshape(L, -1)[take - 1]
             pos += take
-        return z
+        return xl
 
     def evaluate(self, z: np.ndarray, *, jacobian: bool = False, keep_outputs: bool = False) -> Evaluation:
         """Weighted residuals (and linearisations) at scaled decision vector ``z``.

@@ -72,179 +72,14 @@ from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 
-from pendid.discretization import Discretization, ode_step
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
+from pendid.nmpc.dynamics import ReducedDynamics, wrap_angle
+from pendid.nmpc.solvers import RealTimeIteration, nlp_solver
+from pendid.nmpc.transcription import gauss_newton_hessians, transcribe
 
 __all__ = ["ReducedDynamics", "NMPC", "NMPCStep", "RealTimeIteration", "wrap_angle"]
-
-
-def wrap_angle(a):
-    """Angle(s) wrapped into ``[-pi, pi)`` (rad)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-class ReducedDynamics:
-    """A model's dynamics with some states held at their quasi-steady value.
-
-    Parameters
-    ----------
-    model : PlantModel
-    fast_states : sequence of str
-        States ``z`` replaced by ``z*(x, u)`` solving ``f_z = 0`` (one Newton
-        step from ``z = 0``: exact for dynamics affine in ``z``).
-
-    Attributes
-    ----------
-    slow : list of int
-        Indices of the kept states in the model's state order.
-    f : casadi.Function
-        ``f(x_slow, u, p) -> dx_slow/dt``.
-    fast_value : casadi.Function
-        ``z*(x_slow, u, p)``, the quasi-steady fast states.
-    """
-
-    def __init__(self, model: PlantModel, fast_states: Sequence[str] = ()):
-        self.model = model
-        fast = [model.state_index(n) for n in fast_states]
-        self.fast = fast
-        self.slow = [i for i in range(model.nx) if i not in fast]
-        self.names = [model.state_names[i] for i in self.slow]
-        xs = ca.SX.sym("xs", len(self.slow))
-        u = ca.SX.sym("u", model.nu)
-        p = ca.SX.sym("p", model.np_)
-        full = [None] * model.nx
-        for k, i in enumerate(self.slow):
-            full[i] = xs[k]
-        if fast:
-            z = ca.SX.sym("z", len(fast))
-            for k, i in enumerate(fast):
-                full[i] = z[k]
-            xdot = model.f(ca.vertcat(*full), u, p)
-            fz = ca.vertcat(*[xdot[i] for i in fast])
-            jz = ca.jacobian(fz, z)
-            z0 = ca.DM.zeros(len(fast))
-            fz0 = ca.substitute(fz, z, z0)
-            jz0 = ca.substitute(jz, z, z0)
-            z_star = z0 - ca.solve(jz0, fz0)
-            xfull = ca.substitute(ca.vertcat(*full), z, z_star)
-        else:
-            z_star = ca.SX(0, 1)
-            xfull = ca.vertcat(*full)
-        xdot = model.f(xfull, u, p)
-        self.f = ca.Function("f_slow", [xs, u, p], [ca.vertcat(*[xdot[i] for i in self.slow])], ["x", "u", "p"], ["xdot"])
-        self.fast_value = ca.Function("z_star", [xs, u, p], [z_star])
-
-    @property
-    def nx(self) -> int:
-        return len(self.slow)
-
-    def step(self, dt: float, substeps: int) -> ca.Function:
-        """RK4 map ``F(x, u, p)`` over ``dt`` s with ``substeps`` steps (zero-order-hold input).
-
-        The one discretisation (:func:`pendid.discretization.ode_step`) of the reduced ODE.
-        """
-        return ode_step(self.f, Discretization("rk4", substeps), self.nx, self.model.nu, self.model.np_, dt)
-
-    def linearize(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Continuous-time ``A, B`` of the reduced dynamics at ``(x, u)``."""
-        xs = ca.SX.sym("x", self.nx)
-        us = ca.SX.sym("u", self.model.nu)
-        ps = ca.SX.sym("p", self.model.np_)
-        fx = self.f(xs, us, ps)
-        jac = ca.Function("f_jacobians", [xs, us, ps], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
-        A, B = jac(x, u, p)
-        return np.array(A, dtype=float), np.array(B, dtype=float)
-
-
-def _qp_options(qp_solver: str) -> dict:
-    """Quiet options of a CasADi QP solver (``conic``)."""
-    opts: dict = {"error_on_fail": False}
-    if qp_solver == "qrqp":
-        opts.update({"print_iter": False, "print_header": False})
-    elif qp_solver == "osqp":
-        opts.update({"osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}})
-    elif qp_solver == "qpoases":
-        opts.update({"printLevel": "none"})
-    return opts
-
-
-class RealTimeIteration:
-    """Gauss-Newton SQP with full steps: the real-time iteration of Diehl et al. (2002, 2005).
-
-    Each iteration linearises the continuity constraints ``g(w) = 0`` and the
-    least-squares residuals ``r(w)`` of the cost (``J = |r|^2``) at the current
-    iterate and solves one sparse QP::
-
-        min_d  d' J_r' J_r d + 2 r' J_r d    s.t.  g + J_g d = 0,  lbx - w <= d <= ubx - w
-
-    then ``w <- w + d`` (no line search) and the QP's multipliers become the
-    NLP's.  One iteration from the shifted previous solution is the
-    real-time iteration proper: the problem is never solved to convergence,
-    the iterate follows the moving optimum from step to step.  The iterate is
-    always returned (``success`` means the QP was solved); one Jacobian
-    evaluation per iteration, where ``sqpmethod`` evaluates it again at the
-    new point for its convergence test.
-
-    Called like a CasADi ``nlpsol`` (``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0``;
-    ``lbg = ubg = 0``) and with its ``stats()``.
-    """
-
-    def __init__(self, nlp: dict, residual: ca.Function, qp_solver: str, qp_options: dict, max_iter: int = 1):
-        w, p = nlp["x"], nlp["p"]
-        g = nlp["g"]
-        R = residual(w, p)
-        JR = ca.jacobian(R, w)
-        H = 2.0 * ca.mtimes(JR.T, JR)
-        grad = 2.0 * ca.mtimes(JR.T, R)
-        Jg = ca.jacobian(g, w)
-        self._lin = ca.Function("rti_linearisation", [w, p], [H, grad, g, Jg])
-        self._qp = ca.conic("rti_qp", qp_solver, {"h": H.sparsity(), "a": Jg.sparsity()}, qp_options)
-        self.max_iter = int(max_iter)
-        self._stats: dict = {}
-
-    def stats(self) -> dict:
-        return dict(self._stats)
-
-    def __call__(self, *, x0, p, lbx, ubx, lbg=0.0, ubg=0.0, lam_x0=None, lam_g0=None) -> dict:
-        w = np.asarray(x0, dtype=float).copy()
-        lbx = np.asarray(lbx, dtype=float)
-        ubx = np.asarray(ubx, dtype=float)
-        lam_x = np.zeros(w.size) if lam_x0 is None else np.asarray(lam_x0, dtype=float)
-        lam_g = None if lam_g0 is None else np.asarray(lam_g0, dtype=float)
-        ok = True
-        status = "RTI_Step"
-        for _ in range(self.max_iter):
-            H, grad, g, Jg = self._lin(w, p)
-            g = np.array(g, dtype=float).ravel()
-            if not (np.all(np.isfinite(g)) and np.all(np.isfinite(np.array(grad)))
-                    and np.all(np.isfinite(Jg.nonzeros())) and np.all(np.isfinite(H.nonzeros()))):
-                ok = False
-                status = "RTI_Nonfinite"
-                break
-            args = dict(h=H, g=grad, a=Jg, lba=-g, uba=-g, lbx=lbx - w, ubx=ubx - w, x0=np.zeros(w.size),
-                        lam_x0=lam_x)
-            if lam_g is not None:
-                args["lam_a0"] = lam_g
-            sol = self._qp(**args)
-            ok = bool(self._qp.stats().get("success", False))
-            d = np.array(sol["x"], dtype=float).ravel()
-            if not np.all(np.isfinite(d)):
-                ok = False
-                status = "RTI_QP_Failed"
-                break
-            w = w + d
-            lam_x = np.array(sol["lam_x"], dtype=float).ravel()
-            lam_g = np.array(sol["lam_a"], dtype=float).ravel()
-            if not ok:
-                status = "RTI_QP_Failed"
-                break
-        self._stats = {"return_status": status, "success": ok, "iter_count": self.max_iter}
-        if lam_g is None:
-            lam_g = np.zeros(int(self._lin.size1_out(2)))
-        return {"x": w, "lam_x": lam_x, "lam_g": lam_g}
 
 
 @dataclass(frozen=True)
@@ -397,77 +232,13 @@ class NMPC:
                 lo[i], hi[i] = a + constraint_margin, b - constraint_margin
         self.x_lo, self.x_hi = lo, hi
 
-        # the NLP; parameters: model parameters, state references (N+1 nodes), input references (N)
-        X = [ca.SX.sym(f"x{k}", nx) for k in range(self.N + 1)]
-        U = [ca.SX.sym(f"u{k}", nu) for k in range(self.N)]
-        P = ca.SX.sym("p", model.np_)
-        XR = [ca.SX.sym(f"xr{k}", nx) for k in range(self.N + 1)]
-        UR = [ca.SX.sym(f"ur{k}", nu) for k in range(self.N)]
-        ang = ca.DM(self.is_angle.astype(float))
-
-        def err_cost(x, xr, w):
-            e = x - xr
-            periodic = 2.0 * (1.0 - ca.cos(e))
-            return ca.dot(ca.DM(w), ang * periodic + (1 - ang) * e**2)
-
-        def err_residual(x, xr, w):
-            # err_cost = |err_residual|^2: 2 (1 - cos e) = (2 sin(e / 2))^2
-            e = x - xr
-            return ca.sqrt(ca.DM(w)) * (ang * 2.0 * ca.sin(e / 2.0) + (1 - ang) * e)
-
-        energy_cost = self._energy_cost(energy_weight, P)
-        energy_residual = self._energy_residual(energy_weight, P)
-        J = 0
-        g = []
-        res = []  # least-squares residuals: J = |res|^2 (the Gauss-Newton Hessian's)
-        for k in range(self.N):
-            J += self.dt * (err_cost(X[k], XR[k], q) + ca.dot(ca.DM(r), (U[k] - UR[k]) ** 2) + energy_cost(X[k]))
-            res += [np.sqrt(self.dt) * err_residual(X[k], XR[k], q),
-                    np.sqrt(self.dt) * ca.sqrt(ca.DM(r)) * (U[k] - UR[k]),
-                    np.sqrt(self.dt) * energy_residual(X[k])]
-            g.append(self.F(X[k], U[k], P) - X[k + 1])
-        self.P_terminal = None
-        if terminal == "lqr":
-            Pt = self._riccati(q, r)
-            self.P_terminal = Pt
-            e = X[self.N] - XR[self.N]
-            es = ang * ca.sin(e) + (1 - ang) * e
-            J += terminal_scale * (ca.mtimes([es.T, ca.DM(Pt), es]) + ca.dot(ang * ca.DM(np.diag(Pt)), (1 - ca.cos(e)) ** 2))
-            lam, vec = np.linalg.eigh(Pt)  # e' P e = |diag(sqrt(lam)) V' e|^2
-            root = np.diag(np.sqrt(np.maximum(lam, 0.0))) @ vec.T
-            res += [np.sqrt(terminal_scale) * ca.mtimes(ca.DM(root), es),
-                    np.sqrt(terminal_scale) * ang * ca.sqrt(ca.DM(np.diag(Pt))) * (1 - ca.cos(e))]
-        elif terminal == "weights":
-            tw = np.array([float((terminal_weights or {}).get(n, 0.0)) for n in names])
-            J += terminal_scale * err_cost(X[self.N], XR[self.N], tw)
-            res.append(np.sqrt(terminal_scale) * err_residual(X[self.N], XR[self.N], tw))
-        elif terminal != "none":
-            raise ConfigError(f"nmpc.terminal.type: expected lqr, weights or none, found {terminal!r}")
-        w = []
-        for k in range(self.N):
-            w += [X[k], U[k]]
-        w.append(X[self.N])
-        params = ca.vertcat(P, *XR, *UR)
-        nlp = {"x": ca.vertcat(*w), "f": J, "g": ca.vertcat(*g), "p": params}
+        nlp, R, self.P_terminal = transcribe(self, energy_weight, terminal, terminal_scale, terminal_weights)
+        params = nlp["p"]
         self._nw = nlp["x"].shape[0]
         self._ng = nlp["g"].shape[0]
-        R = ca.vertcat(*res)
         self._residual = ca.Function("residuals", [nlp["x"], params], [R])
-        self._gn_hessian = None
-        if hessian == "gauss-newton":
-            # Hessian of the Lagrangian without second derivatives: 2 lam_f J_R' J_R (constraint
-            # curvature dropped); positive semidefinite, so no convexification is needed
-            lam_f = ca.SX.sym("lam_f")
-            lam_g = ca.SX.sym("lam_g", self._ng)
-            JR = ca.jacobian(R, nlp["x"])
-            H = 2.0 * lam_f * ca.mtimes(JR.T, JR)
-            # sqpmethod takes the whole symmetric matrix, IPOPT its upper triangle
-            self._gn_hessian = {
-                kind: ca.Function("nlp_hess_l", [nlp["x"], params, lam_f, lam_g], [h],
-                                  ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-                for kind, h in (("sqp", H), ("ipopt", ca.triu(H)))
-            }
-        elif hessian not in ("exact", "limited-memory"):
+        self._gn_hessian = gauss_newton_hessians(nlp, R) if hessian == "gauss-newton" else None
+        if hessian not in ("exact", "limited-memory", "gauss-newton"):
             raise ConfigError(f"nmpc.solver.hessian: expected exact, limited-memory or gauss-newton, found {hessian!r}")
         if solver not in ("ipopt", "sqp", "rti"):
             raise ConfigError(f"nmpc.solver.type: expected ipopt, sqp or rti, found {solver!r}")
@@ -481,93 +252,13 @@ class NMPC:
         self._g_fun = ca.Function("g", [nlp["x"], params], [nlp["g"]])
         self.reset()
 
-    # ------------------------------------------------------------- set-up
-    def _energy_cost(self, weight: float, P: ca.SX):
-        """``w ((E(x) - E_ref) / E_ref)^2`` with the model's total energy, or zero."""
-        if weight == 0.0:
-            return lambda x: 0.0
-        E = self.model.energy_function
-        if E is None:
-            raise ConfigError(f"nmpc.energy_weight: model {self.model.name} defines no energy")
-        if self.dyn.fast:
-            raise ConfigError("nmpc.energy_weight: not available together with fast_states")
-        E_ref = float(E(self.x_ref_full, self.p))
-        scale = abs(E_ref) if abs(E_ref) > 0 else 1.0
-        return lambda x: weight * ((E(x, P) - E_ref) / scale) ** 2
-
-    def _energy_residual(self, weight: float, P: ca.SX):
-        """``sqrt(w) (E(x) - E_ref) / E_ref``, whose square is :meth:`_energy_cost`'s term."""
-        if weight == 0.0:
-            return lambda x: ca.SX(0, 1)
-        E = self.model.energy_function
-        E_ref = float(E(self.x_ref_full, self.p))
-        scale = abs(E_ref) if abs(E_ref) > 0 else 1.0
-        return lambda x: np.sqrt(weight) * (E(x, P) - E_ref) / scale
-
-    def _riccati(self, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """``P`` of the discrete LQR at the target with weights ``dt q``, ``dt r``."""
-        x = ca.SX.sym("x", self.nx)
-        u = ca.SX.sym("u", self.nu)
-        Fx = self.F(x, u, self.p)
-        jac = ca.Function("step_jacobians", [x, u], [ca.jacobian(Fx, x), ca.jacobian(Fx, u)])
-        A, B = (np.array(m, dtype=float) for m in jac(self.x_ref, self.u_ref))
-        Q = np.diag(self.dt * q)
-        R = np.diag(self.dt * np.maximum(r, 1e-12))
-        try:
-            P = scipy.linalg.solve_discrete_are(A, B, Q, R)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise ConfigError(
-                f"nmpc.terminal: no LQR cost-to-go at the target ({exc}); give every state a weight or use "
-                "terminal type weights"
-            ) from None
-        return 0.5 * (P + P.T)
-
-    def _make_solver(self, nlp: dict, kind: str, qp_solver: str, max_iter: int, tol: float, *, warm: bool):
-        if kind == "ipopt":
-            gn = self._gn_hessian is not None
-            ipopt = {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": tol, "acceptable_tol": 1e-4,
-                     "hessian_approximation": "exact" if gn else self.hessian}
-            if warm:
-                ipopt.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
-                              "warm_start_mult_bound_push": 1e-6})
-            opts = {"expand": True, "print_time": False, "ipopt": ipopt}
-            if gn:
-                opts["hess_lag"] = self._gn_hessian["ipopt"]
-            return ca.nlpsol("nmpc_ipopt", "ipopt", nlp, opts)
-        if kind == "rti":
-            if self._gn_hessian is None:
-                raise ConfigError("nmpc.solver: type rti needs hessian gauss-newton")
-            return RealTimeIteration(nlp, self._residual, qp_solver, _qp_options(qp_solver), max_iter)
-        if kind == "sqp":
-            qp_opts = _qp_options(qp_solver)
-            opts = {
-                "expand": True,
-                "print_time": False,
-                "qpsol": qp_solver,
-                "qpsol_options": qp_opts,
-                "max_iter": int(max_iter),
-                "tol_pr": tol,
-                "tol_du": max(tol, 1e-4),
-                "print_header": False,
-                "print_iteration": False,
-                "print_status": False,
-                "error_on_fail": False,
-            }
-            if self._gn_hessian is not None:
-                opts["hess_lag"] = self._gn_hessian["sqp"]
-            elif self.hessian == "limited-memory":
-                opts["hessian_approximation"] = "limited-memory"
-            else:
-                opts["convexify_strategy"] = "eigen-clip"
-            if int(max_iter) == 1:
-                opts["max_iter_ls"] = 0
-            return ca.nlpsol("nmpc_sqp", "sqpmethod", nlp, opts)
-        raise ConfigError(f"nmpc.solver.type: expected ipopt, sqp or rti, found {kind!r}")
-
     def _solver(self, which: str):
         if which not in self._solvers:
             kind, qp_solver, max_iter, tol, warm = self._solver_args[which]
-            self._solvers[which] = self._make_solver(self._nlp, kind, qp_solver, max_iter, tol, warm=warm)
+            self._solvers[which] = nlp_solver(
+                self._nlp, kind, qp_solver, max_iter, tol, warm=warm, hessian=self.hessian,
+                gn_hessian=self._gn_hessian, residual=self._residual,
+            )
         return self._solvers[which]
 
     @property
