@@ -266,89 +266,18 @@ class Identifier:
         q, x0s, _ = problem.unpack(z)
         p = params.full(q)
         ev = outcome.evaluation
-        nf = params.n_free
-        free_idx = params.free_index
-        std = np.full(model.np_, np.nan)
-        ci95 = np.full((model.np_, 2), np.nan)
-        at_bound = np.zeros(model.np_, dtype=bool)
-        cov = np.full((nf, nf), np.nan)
-        corr = np.full((nf, nf), np.nan)
-        s2, dof, group_var = float("nan"), 0, {}
-        intervals: dict = {}
         units = [par.unit for par in model.parameters]
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
-        if finite and problem.n_reduced > 0:
-            try:
-                B, blind, null = covariance_factor(problem, ev)
-            except (RuntimeError, np.linalg.LinAlgError) as exc:  # singular KKT matrix
-                B, blind, null = None, None, None
-                warnings.append(f"parameter covariance not computed: {exc}")
-            if B is not None and np.all(np.isfinite(B)):
-                unc = parameter_uncertainty(
-                    B, blind, null, ev.r, problem.row_groups, problem.group_names,
-                    n_free=nf, scale=params.scale, values=q,
-                    lower=params.q_lower, upper=params.q_upper,
-                    names=list(params.free), units=[units[i] for i in free_idx],
-                    row_samples=problem.row_samples(),
-                )
-                std[free_idx] = unc.std
-                ci95[free_idx] = unc.ci95
-                intervals = _interval_arrays(model.np_, free_idx, unc, [s.run.name for s in problem.runs])
-                at_bound[free_idx] = unc.at_bound
-                cov, corr = unc.covariance, unc.correlation
-                s2, dof, group_var = unc.residual_variance, unc.dof, unc.group_variance
-                warnings.extend(unc.warnings)
-        # tied parameters share the value (and uncertainty) of their target
-        for name, target in params.tied.items():
-            i, j = model.parameter_index(name), model.parameter_index(target)
-            at_bound[i] = at_bound[j]
+        unc = _uncertainty(model, problem, params, q, ev if finite else None, units, warnings)
+        std, ci95, at_bound, cov, corr = unc["std"], unc["ci95"], unc["at_bound"], unc["cov"], unc["corr"]
+        s2, dof, group_var, intervals = unc["s2"], unc["dof"], unc["group_var"], unc["intervals"]
         if outcome.status != "converged":
             warnings.append(f"the solver did not converge: {outcome.status} ({outcome.message})")
         if outcome.diverged_trials:
             warnings.append(
                 f"{outcome.diverged_trials} trial step(s) were rejected because the simulation diverged"
             )
-        # simulate every run with the estimate
-        train = [r for r in runs if r.role == "train"]
-        val = [r for r in runs if r.role != "train"]
-        nx = model.nx
-        x0_map = {s.run.name: x0s[k][:nx] for k, s in enumerate(problem.runs)}
-        c0_map = {s.run.name: x0s[k][nx:] for k, s in enumerate(problem.runs)}
-        if opts.estimate_initial_state and val:
-            for name, z0 in self._validation_initial_states(params, p, val, weights, warnings).items():
-                x0_map[name], c0_map[name] = z0[:nx], z0[nx:]
-        sims = simulate_runs(model, p, runs, controller=self.controller, simulation=self.simulation,
-                             x0=x0_map, c0=c0_map if self.controller is not None else None)
-        seg_outputs: dict[str, np.ndarray] = {}
-        if problem.shooting == "multiple" and finite:
-            evo = problem.evaluate(z, keep_outputs=True)
-            for s, ys in zip(problem.runs, evo.simulated):
-                full = np.full((s.run.n_samples, model.ny), np.nan)
-                full[:, list(s.meas)] = ys
-                seg_outputs[s.run.name] = full
-        fits: list[RunFit] = []
-        for run in runs:
-            sim = sims[run.name]
-            f, e = _fits(model, run, sim.y)
-            fseg = None
-            if run.name in seg_outputs:
-                fseg, _ = _fits(model, run, seg_outputs[run.name])
-            if not np.all(np.isfinite(sim.y)):
-                warnings.append(
-                    f"run {run.name}: simulating the whole run with the identified parameters diverges"
-                    + (" (open loop: is the plant unstable? try shooting: multiple)" if self.controller is None else "")
-                )
-            fits.append(
-                RunFit(
-                    name=run.name, role=run.role, t=run.t, y=run.y, y_sim=sim.y, u=sim.u,
-                    x0=np.asarray(x0_map.get(run.name, run.x0), dtype=float),
-                    controller_state=None if self.controller is None else (
-                        np.asarray(c0_map[run.name], dtype=float) if run.name in c0_map
-                        else controller_initial_state(model, self.controller, run)),
-                    measured=tuple(run.measured), output_names=tuple(model.output_names),
-                    fit=f, nrmse=e, y_segments=seg_outputs.get(run.name), fit_segments=fseg, series=run.series,
-                )
-            )
+        fits = self._run_fits(problem, params, p, runs, weights, z, x0s, finite, warnings)
         cost = ev.cost if ev is not None else float("nan")
         return IdentificationResult(
             model=model.name,
@@ -391,6 +320,50 @@ class Identifier:
             cost_history=list(outcome.history),
             **intervals,
         )
+
+    def _run_fits(self, problem: Problem, params: ParameterSet, p, runs, weights, z, x0s, finite, warnings) -> list:
+        """Every run simulated with the estimate ``p`` (and, in multiple shooting, segment by segment): its fits."""
+        model = self.model
+        val = [r for r in runs if r.role != "train"]
+        nx = model.nx
+        x0_map = {s.run.name: x0s[k][:nx] for k, s in enumerate(problem.runs)}
+        c0_map = {s.run.name: x0s[k][nx:] for k, s in enumerate(problem.runs)}
+        if self.options.estimate_initial_state and val:
+            for name, loop0 in self._validation_initial_states(params, p, val, weights, warnings).items():
+                x0_map[name], c0_map[name] = loop0[:nx], loop0[nx:]
+        sims = simulate_runs(model, p, runs, controller=self.controller, simulation=self.simulation,
+                             x0=x0_map, c0=c0_map if self.controller is not None else None)
+        seg_outputs: dict[str, np.ndarray] = {}
+        if problem.shooting == "multiple" and finite:
+            evo = problem.evaluate(z, keep_outputs=True)
+            for s, ys in zip(problem.runs, evo.simulated):
+                full = np.full((s.run.n_samples, model.ny), np.nan)
+                full[:, list(s.meas)] = ys
+                seg_outputs[s.run.name] = full
+        fits: list[RunFit] = []
+        for run in runs:
+            sim = sims[run.name]
+            f, e = _fits(model, run, sim.y)
+            fseg = None
+            if run.name in seg_outputs:
+                fseg, _ = _fits(model, run, seg_outputs[run.name])
+            if not np.all(np.isfinite(sim.y)):
+                warnings.append(
+                    f"run {run.name}: simulating the whole run with the identified parameters diverges"
+                    + (" (open loop: is the plant unstable? try shooting: multiple)" if self.controller is None else "")
+                )
+            fits.append(
+                RunFit(
+                    name=run.name, role=run.role, t=run.t, y=run.y, y_sim=sim.y, u=sim.u,
+                    x0=np.asarray(x0_map.get(run.name, run.x0), dtype=float),
+                    controller_state=None if self.controller is None else (
+                        np.asarray(c0_map[run.name], dtype=float) if run.name in c0_map
+                        else controller_initial_state(model, self.controller, run)),
+                    measured=tuple(run.measured), output_names=tuple(model.output_names),
+                    fit=f, nrmse=e, y_segments=seg_outputs.get(run.name), fit_segments=fseg, series=run.series,
+                )
+            )
+        return fits
 
     def _validation_initial_states(self, params: ParameterSet, p, runs, weights, warnings) -> dict:
         """Initial states of validation runs, estimated with the parameters fixed at ``p``."""
@@ -457,3 +430,45 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
         **kwargs,
     )
     return est.fit(runs).result_
+
+
+def _uncertainty(model, problem: Problem, params: ParameterSet, q, ev, units, warnings: list[str]) -> dict:
+    """Standard deviations, intervals, covariance and residual variances of the estimate (NaN when not computed).
+
+    ``ev`` is the evaluation at the estimate with its linearisation, or None
+    when it is not finite; problems are appended to ``warnings``.  Tied
+    parameters take the at-bound flag of their target.
+    """
+    nf = params.n_free
+    free_idx = params.free_index
+    out = {
+        "std": np.full(model.np_, np.nan), "ci95": np.full((model.np_, 2), np.nan),
+        "at_bound": np.zeros(model.np_, dtype=bool), "cov": np.full((nf, nf), np.nan),
+        "corr": np.full((nf, nf), np.nan), "s2": float("nan"), "dof": 0, "group_var": {}, "intervals": {},
+    }
+    if ev is not None and problem.n_reduced > 0:
+        try:
+            B, blind, null = covariance_factor(problem, ev)
+        except (RuntimeError, np.linalg.LinAlgError) as exc:  # singular KKT matrix
+            B, blind, null = None, None, None
+            warnings.append(f"parameter covariance not computed: {exc}")
+        if B is not None and np.all(np.isfinite(B)):
+            unc = parameter_uncertainty(
+                B, blind, null, ev.r, problem.row_groups, problem.group_names,
+                n_free=nf, scale=params.scale, values=q,
+                lower=params.q_lower, upper=params.q_upper,
+                names=list(params.free), units=[units[i] for i in free_idx],
+                row_samples=problem.row_samples(),
+            )
+            out["std"][free_idx] = unc.std
+            out["ci95"][free_idx] = unc.ci95
+            out["intervals"] = _interval_arrays(model.np_, free_idx, unc, [s.run.name for s in problem.runs])
+            out["at_bound"][free_idx] = unc.at_bound
+            out["cov"], out["corr"] = unc.covariance, unc.correlation
+            out["s2"], out["dof"], out["group_var"] = unc.residual_variance, unc.dof, unc.group_variance
+            warnings.extend(unc.warnings)
+    # tied parameters share the value (and uncertainty) of their target
+    for name, target in params.tied.items():
+        i, j = model.parameter_index(name), model.parameter_index(target)
+        out["at_bound"][i] = out["at_bound"][j]
+    return out
