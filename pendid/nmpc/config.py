@@ -371,8 +371,6 @@ def parse_swingup_config(cfg) -> SwingupConfig:
         lacks, a run per controller missing.
     """
     from pendid.config import config_model
-    from pendid.effects import apply_effects
-    from pendid.config import config_base_model
 
     where = str(cfg.path) if cfg.path is not None else "<config>"
     if cfg.swingup is None:
@@ -386,6 +384,14 @@ def parse_swingup_config(cfg) -> SwingupConfig:
         raise ConfigError(f"{where}: swingup.{key}: {msg}")
 
     model = config_model(cfg)
+    _check_model_names(cfg, sw, model, fail)
+    _check_plant(cfg, sw, fail)
+    _check_controllers(cfg, sw, model, fail, where)
+    return sw
+
+
+def _check_model_names(cfg, sw: SwingupConfig, model, fail) -> None:
+    """Equilibria, states, input bounds, scaled parameters and result file the section names exist."""
     states = model.state_names
     for key in ("start", "target"):
         name = getattr(sw, key)
@@ -408,7 +414,12 @@ def parse_swingup_config(cfg) -> SwingupConfig:
     if sw.controller_model.result is not None and not cfg.resolve(sw.controller_model.result).is_file():
         fail("controller_model.result", f"file not found: {sw.controller_model.result}")
 
-    # the true plant
+
+def _check_plant(cfg, sw: SwingupConfig, fail) -> None:
+    """The true plant: its effects, preset, parameters and sensors exist on the config's model."""
+    from pendid.config import config_base_model
+    from pendid.effects import apply_effects
+
     base = config_base_model(cfg)
     try:
         plant = apply_effects(base, sw.plant.effects)
@@ -424,7 +435,10 @@ def parse_swingup_config(cfg) -> SwingupConfig:
         if name not in plant.output_names:
             fail(f"plant.sensors.{name}", f"model {cfg.model} has no output {name!r} (have: {', '.join(plant.output_names)})")
 
-    # controllers and their balance sections
+
+def _check_controllers(cfg, sw: SwingupConfig, model, fail, where: str) -> None:
+    """Controllers and their balance sections name states and inputs of the model; one run per controller."""
+    states = model.state_names
     used = [name for name in CONTROLLER_NAMES if getattr(sw.controllers, name) is not None]
     if sw.controllers.energy is not None and cfg.model != "furuta":
         fail("controllers.energy", f"seed 002's energy swing-up is for the furuta model, not {cfg.model}")
@@ -456,4 +470,3 @@ def parse_swingup_config(cfg) -> SwingupConfig:
     stems = [Path(r.file).name for r in cfg.runs]
     if len(set(stems)) != len(stems):
         raise ConfigError(f"{where}: runs: two runs write the same file name")
-    return sw
