@@ -18,19 +18,10 @@ runs them over a config's runs; :mod:`pendid.estimate.config` holds the
 """
 
 from pendid.estimate.baseline import derivative_lowpass
-from pendid.estimate.ekf import (
-    CHUNK,
-    AugmentedParameter,
-    ExtendedKalmanFilter,
-    FilterResult,
-    InputDisturbance,
-    KalmanFilter,
-    LinearKalmanFilter,
-    compile_function,
-    continuous_kalman_gain,
-    encoder_variance,
-    nis_band,
-)
+from pendid.estimate.ekf import CHUNK, AugmentedParameter, ExtendedKalmanFilter, InputDisturbance, KalmanFilter
+from pendid.estimate.linear_kf import LinearKalmanFilter
+from pendid.estimate.noise import continuous_kalman_gain, encoder_variance, nis_band
+from pendid.estimate.result import FilterResult
 
 __all__ = [
     "CHUNK",
@@ -40,7 +31,6 @@ __all__ = [
     "InputDisturbance",
     "KalmanFilter",
     "LinearKalmanFilter",
-    "compile_function",
     "continuous_kalman_gain",
     "derivative_lowpass",
     "encoder_variance",
