@@ -22,6 +22,7 @@ from pendid.controllers import build_controller
 from pendid.data import Run, load_runs
 from pendid.io import config_inputs, output_dir, provenance, run_file_stems, write_json, write_text
 from pendid.models.base import PlantModel
+from pendid.parameters import config_parameter_values
 from pendid.simulate import SimulationResult, simulate, simulate_closed_loop
 
 __all__ = ["run", "run_simulate", "simulate_run", "config_parameters", "fit_percent"]
@@ -38,14 +39,8 @@ def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
 
 
 def config_parameters(cfg, model: PlantModel) -> np.ndarray:
-    """Parameter vector of a config: preset, then effect values, then ``parameters.*.value``."""
-    overrides: dict[str, float] = {}
-    if cfg.extensions:
-        from pendid.effects import effect_values
-
-        overrides.update(effect_values(cfg.extensions))
-    overrides.update({k: v.value for k, v in cfg.parameters.items() if v.value is not None})
-    return model.parameter_vector(cfg.preset, overrides)
+    """Parameter vector of a config (:func:`pendid.parameters.config_parameter_values`)."""
+    return config_parameter_values(cfg, model)
 
 
 def simulate_run(cfg, model: PlantModel, p: np.ndarray, run_: Run) -> SimulationResult:

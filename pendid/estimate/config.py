@@ -276,29 +276,13 @@ def read_parameters_from(cfg, est: EstimateConfig, model: PlantModel, p: np.ndar
     """
     if est.parameters_from is None:
         return p, None
-    key = "estimate.parameters_from"
-    where = cfg.path or "<config>"
+    from pendid.parameters import result_values
+
     path = cfg.resolve(est.parameters_from)
-    if not path.is_file():
-        raise ConfigError(f"{where}: {key}: file not found: {path}")
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: {key}: {path} is not valid JSON: {exc}") from None
-    params = doc.get("parameters") if isinstance(doc, dict) else None
-    if not isinstance(params, dict):
-        raise ConfigError(f"{where}: {key}: {path} has no 'parameters' mapping")
+    values = result_values(path, model, key="estimate.parameters_from", where=str(cfg.path or "<config>"))
     p = np.array(p, dtype=float)
-    for name, entry in params.items():
-        value = entry.get("value") if isinstance(entry, dict) else entry
-        if name not in model.parameter_names:
-            raise ConfigError(
-                f"{where}: {key}: {path}: parameters.{name}: model {model.name} has no such parameter "
-                f"(have: {', '.join(model.parameter_names)})"
-            )
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where}: {key}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
-        p[model.parameter_index(name)] = float(value)
+    for name, value in values.items():
+        p[model.parameter_index(name)] = value
     return p, str(path)
 
 

@@ -152,6 +152,8 @@ class Identifier:
         bounds, ``free`` and ``tie`` (see :class:`pendid.config.ParameterConfig`).
     preset : str, optional
         Preset giving the start values (default: the model's default preset).
+    effects : sequence, optional
+        The config's ``extensions``; their ``values`` override the preset.
     options : IdentifyConfig
         Solver, shooting, segment length, weights, initial states estimated
         per run, iteration limit and tolerance.
@@ -186,6 +188,7 @@ class Identifier:
         free: Sequence[str] | None = None,
         parameters: Mapping[str, Any] | None = None,
         preset: str | None = None,
+        effects: Sequence = (),
         options: IdentifyConfig | None = None,
         controller: "Controller | None" = None,
         simulation: SimulationConfig | None = None,
@@ -196,6 +199,7 @@ class Identifier:
         self.free = list(free or [])
         self.parameters = dict(parameters or {})
         self.preset = preset
+        self.effects = list(effects)
         self.options = options or IdentifyConfig()
         self.controller = controller
         self.simulation = simulation or SimulationConfig()
@@ -225,7 +229,8 @@ class Identifier:
             model.state_index(name)  # raises ConfigError naming the states
         if opts.solver not in ("gauss_newton", "sqp", "ipopt"):
             raise ConfigError(f"identify.solver: expected gauss_newton, sqp or ipopt, found {opts.solver!r}")
-        params = ParameterSet.build(model, free=self.free, parameters=self.parameters, preset=self.preset)
+        params = ParameterSet.build(model, free=self.free, parameters=self.parameters, preset=self.preset,
+                                    effects=self.effects)
         weights = output_weights(model, train, opts.weights)
         t_build = time.perf_counter()
         problem = Problem.build(
@@ -434,7 +439,7 @@ def config_controller(cfg: "ExperimentConfig", model: PlantModel):
         raise ConfigError("simulation.closed_loop: true needs a controller section")
     from pendid.controllers import build_controller
 
-    p_start = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset).values
+    p_start = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset, effects=cfg.extensions).values
     return build_controller(cfg.controller, model, p_start)
 
 
@@ -450,6 +455,7 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
         model,
         parameters=cfg.parameters,
         preset=cfg.preset,
+        effects=cfg.extensions,
         options=cfg.identify,
         controller=controller,
         simulation=cfg.simulation,

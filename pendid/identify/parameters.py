@@ -26,6 +26,7 @@ import numpy as np
 from pendid.config import ParameterConfig
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
+from pendid.parameters import parameter_values
 
 __all__ = ["ParameterSet"]
 
@@ -81,6 +82,7 @@ class ParameterSet:
         free: Sequence[str] | None = None,
         parameters: Mapping[str, Any] | None = None,
         preset: str | None = None,
+        effects: Sequence = (),
     ) -> "ParameterSet":
         """Resolve values, bounds and the free/fixed/tied role of every parameter.
 
@@ -94,6 +96,9 @@ class ParameterSet:
             Per-parameter value, bounds, ``free`` and ``tie``.
         preset : str, optional
             Preset giving the initial values (default: the model's default).
+        effects : sequence, optional
+            The config's ``extensions``: their ``values`` override the preset
+            (:func:`pendid.parameters.parameter_values`, the one rule).
         """
         names = model.parameter_names
         specs = {k: _as_config(k, v) for k, v in (parameters or {}).items()}
@@ -102,10 +107,10 @@ class ParameterSet:
                 raise ConfigError(
                     f"parameters.{name}: model {model.name} has no such parameter (have: {', '.join(names)})"
                 )
-        values = model.parameter_vector(preset)
+        values = parameter_values(model, preset=preset, effects=effects)
         lower = model.lower_bounds()
         upper = model.upper_bounds()
-        # "nominal" in reports: the preset's value (the source's), before config overrides
+        # "nominal" in reports: the preset's value (the source's, with the effects'), before config overrides
         nominal = values.copy()
         is_free = np.zeros(len(names), dtype=bool)
         for name in free or []:

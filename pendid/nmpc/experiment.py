@@ -17,7 +17,6 @@ its continuity gap under the NMPC's own step is reported
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,29 +84,20 @@ class SwingupSetup:
         return [j.position for j in self.model.joints if j.position not in self.sw.angles]
 
 
-def _result_values(cfg, path: str, model: PlantModel) -> dict[str, float]:
-    """``{name: value}`` of the model's parameters in an identification ``result.json``."""
-    where = cfg.resolve(path)
-    try:
-        doc = json.loads(where.read_text())
-        params = doc["parameters"]
-        values = {name: float(entry["value"]) for name, entry in params.items()}
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(
-            f"swingup.controller_model.result: {where}: expected a result.json with parameters.<name>.value ({exc})"
-        ) from None
-    return {k: v for k, v in values.items() if k in model.parameter_names}
-
-
 def controller_parameters(cfg, sw, model: PlantModel, scale: Mapping[str, float] | None = None) -> np.ndarray:
-    """The controller's parameter vector (module docstring); ``scale`` replaces the config's factors."""
-    from pendid.commands.simulate import config_parameters
+    """The controller's parameter vector (module docstring); ``scale`` replaces the config's factors.
 
-    p = config_parameters(cfg, model)
+    The config's values (:func:`pendid.parameters.config_parameter_values`), with those of
+    ``controller_model.result`` (the parameters the controller model has) put in.
+    """
+    from pendid.parameters import config_parameter_values, result_values
+
     cm = sw.controller_model
+    result = None
     if cm.result is not None:
-        for name, value in _result_values(cfg, cm.result, model).items():
-            p[model.parameter_index(name)] = value
+        result = result_values(cfg.resolve(cm.result), model, key="swingup.controller_model.result",
+                               where=str(cfg.path or "<config>"), unknown="ignore")
+    p = config_parameter_values(cfg, model, result=result)
     for name, factor in (cm.scale if scale is None else scale).items():
         p[model.parameter_index(name)] *= float(factor)
     return p

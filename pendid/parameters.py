@@ -1,0 +1,152 @@
+"""Config -> parameter vector: the one place a config's parameter values are resolved.
+
+Every command turns a config into a model's full parameter vector the same
+way, in this order (later wins):
+
+1. the preset (``preset:``, else the model's default preset);
+2. the values of the effects added to the model (``extensions:`` entries
+   ``{name, values}``, or a true plant's ``effects:``);
+3. explicit values (``parameters.<name>.value``, or a true plant's
+   ``parameters: {name: value}``);
+4. ties: a parameter ``tie``-d to another takes that one's value;
+5. a result file (``parameters_from``: the ``result.json`` of ``pendid
+   identify``), whose values replace those of the same names.
+
+:func:`parameter_values` is the rule; :func:`config_parameter_values` applies
+it to an experiment config's top-level sections; :func:`result_values` reads
+a result file.  :class:`pendid.identify.parameters.ParameterSet` starts from
+the same values.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from pendid.errors import ConfigError
+from pendid.models.base import PlantModel
+
+__all__ = ["parameter_values", "config_parameter_values", "config_overrides", "result_values"]
+
+
+def _spec_value(spec: Any) -> float | None:
+    """``value`` of a ``parameters.<name>`` entry (a ParameterConfig, a mapping or a number)."""
+    if spec is None or isinstance(spec, bool):
+        return None
+    if isinstance(spec, (int, float)):
+        return float(spec)
+    if isinstance(spec, Mapping):
+        return spec.get("value")
+    return getattr(spec, "value", None)
+
+
+def _spec_tie(spec: Any) -> str | None:
+    if isinstance(spec, Mapping):
+        return spec.get("tie")
+    return getattr(spec, "tie", None)
+
+
+def config_overrides(effects: Sequence = (), parameters: Mapping[str, Any] | None = None) -> dict[str, float]:
+    """Values over the preset: the effects' values, then the explicit ones (steps 2-3 of the module docstring).
+
+    ``parameters`` maps a name to a number or to a ``parameters.<name>``
+    entry (its ``value``; entries without one are skipped).
+    """
+    overrides: dict[str, float] = {}
+    if effects:
+        from pendid.effects import effect_values
+
+        overrides.update(effect_values(list(effects)))
+    for name, spec in (parameters or {}).items():
+        value = _spec_value(spec)
+        if value is not None:
+            overrides[name] = float(value)
+    return overrides
+
+
+def parameter_values(
+    model: PlantModel,
+    *,
+    preset: str | None = None,
+    effects: Sequence = (),
+    parameters: Mapping[str, Any] | None = None,
+    result: Mapping[str, float] | None = None,
+) -> np.ndarray:
+    """The full parameter vector, physical units, model order (module docstring, steps 1-5).
+
+    Parameters
+    ----------
+    model : PlantModel
+        The model with its effects applied (so effect parameters exist).
+    preset : str, optional
+        Preset name (default: the model's default preset).
+    effects : sequence
+        Effect specs whose ``values`` override the preset (``extensions:``).
+    parameters : mapping, optional
+        Name -> number or ``parameters.<name>`` entry (``value``, ``tie``).
+    result : mapping, optional
+        Name -> value read from a result file (:func:`result_values`).
+    """
+    p = model.parameter_vector(preset, config_overrides(effects, parameters))
+    for name, spec in (parameters or {}).items():
+        target = _spec_tie(spec)
+        if target is not None and target in model.parameter_names and name in model.parameter_names:
+            p[model.parameter_index(name)] = p[model.parameter_index(target)]
+    for name, value in (result or {}).items():
+        p[model.parameter_index(name)] = float(value)
+    return p
+
+
+def config_parameter_values(cfg, model: PlantModel, *, result: Mapping[str, float] | None = None) -> np.ndarray:
+    """An experiment config's parameter vector: ``preset``, ``extensions`` values, ``parameters``, ties, ``result``."""
+    return parameter_values(model, preset=cfg.preset, effects=cfg.extensions, parameters=cfg.parameters, result=result)
+
+
+def result_values(path: Path, model: PlantModel, *, key: str, where: str, unknown: str = "error") -> dict[str, float]:
+    """``{name: value}`` from a result file: ``{"parameters": {name: {"value": v}}}`` or ``{name: v}``.
+
+    Parameters
+    ----------
+    path : Path
+        The resolved file.
+    key : str
+        Config key naming the file, for messages (``estimate.parameters_from``).
+    where : str
+        The config file, for messages.
+    unknown : {"error", "ignore"}
+        What a parameter the model lacks does: a ConfigError, or it is left out.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the config, the key and the file: missing file,
+        invalid JSON, no ``parameters`` mapping, a non-finite value.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{where}: {key}: file not found: {path}")
+    try:
+        doc = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: {key}: {path} is not valid JSON: {exc}") from None
+    params = doc.get("parameters") if isinstance(doc, dict) else None
+    if not isinstance(params, dict):
+        raise ConfigError(f"{where}: {key}: {path} has no 'parameters' mapping")
+    out: dict[str, float] = {}
+    for name, entry in params.items():
+        value = entry.get("value") if isinstance(entry, dict) else entry
+        if name not in model.parameter_names:
+            if unknown == "ignore":
+                continue
+            raise ConfigError(
+                f"{where}: {key}: {path}: parameters.{name}: model {model.name} has no such parameter "
+                f"(have: {', '.join(model.parameter_names)})"
+            )
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where}: {key}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
+        out[name] = float(value)
+    return out
