@@ -1,17 +1,32 @@
-"""Discrete-time controllers for closed-loop simulation and identification.
+"""Discrete-time controllers for closed-loop simulation and identification, and their one protocol.
 
-A controller is a CasADi step ``(c, y, x, r, uff) -> (c_next, u)`` with its own
-state ``c`` (filters, previous errors), seeing the plant's outputs ``y``, its
-state ``x`` (for full state feedback), a reference ``r`` and a feedforward
-``uff``; ``u`` is saturated at the actuator limit.  The same step is used to
-simulate a recorded closed-loop run (identification with the known controller
-in the loop) and by the virtual lab.
+The controller protocol
+-----------------------
+Every controller in a numeric closed loop (the virtual lab's
+:func:`pendid.lab.loop.closed_loop`: ``pendid record`` and the swing-up
+harness) is a :class:`Policy`: ``reset()`` before a run, then once per
+sample ``step(k, t, y, x) -> u`` with the sample index ``k``, its time ``t``
+(s), the measured outputs ``y`` (model order and units) and the state
+estimate ``x``; ``u`` is held until the next sample.  The filtered PD and
+state feedback here (through :meth:`Controller.policy`), seed 002's energy
+swing-up, the NMPC and the switching swing-up controller
+(:mod:`pendid.nmpc.policies`) all implement it.
+
+Symbolic controllers
+--------------------
+A :class:`Controller` is also a CasADi step ``(c, y, x, r, uff) -> (c_next, u)``
+(:meth:`Controller.step_function`) with its own state ``c`` (filters,
+previous errors), seeing the plant's outputs ``y``, its state ``x`` (for full
+state feedback), a reference ``r`` and a feedforward ``uff``; ``u`` is
+saturated at the actuator limit.  The in-graph closed loops (simulating and
+identifying a recorded closed-loop run, :mod:`pendid.simulate`) use that
+step; :class:`ControllerPolicy` evaluates the same step numerically.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Protocol, Sequence, runtime_checkable
 
 import casadi as ca
 import numpy as np
@@ -19,7 +34,20 @@ import numpy as np
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
-__all__ = ["Controller", "StateFeedback", "FilteredPD", "build_controller"]
+__all__ = ["Policy", "Controller", "ControllerPolicy", "StateFeedback", "FilteredPD", "build_controller"]
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """The one controller protocol of a numeric closed loop (module docstring)."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Start a run afresh (controller state, plans, modes)."""
+
+    def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Input to hold from sample ``k`` at ``t`` s, from measured outputs ``y`` and state estimate ``x``."""
 
 
 def _saturate(u, limit):
@@ -49,6 +77,53 @@ class Controller:
 
     def describe(self) -> dict:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def policy(self, model: PlantModel, dt: float, reference=None, feedforward=None, c0=None) -> "ControllerPolicy":
+        """This controller as a :class:`Policy` on ``model`` at period ``dt`` s.
+
+        ``reference`` (N, nr) and ``feedforward`` (N, nu) are the run's
+        exogenous signals by sample (default: zero); ``c0`` the controller
+        state at the first sample (default: zero).
+        """
+        return ControllerPolicy(self, model, dt, reference, feedforward, c0)
+
+
+class ControllerPolicy:
+    """A symbolic :class:`Controller`'s step evaluated sample by sample: the :class:`Policy` form.
+
+    Parameters
+    ----------
+    controller : Controller
+    model : PlantModel
+        The model whose outputs and state the controller sees.
+    dt : float
+        Controller period, s.
+    reference, feedforward : ndarray, optional
+        Shapes (N, nr) and (N, nu); row ``k`` is used at sample ``k``.
+    c0 : array, optional
+        Controller state at the first sample (default: zero).
+    """
+
+    def __init__(self, controller: Controller, model: PlantModel, dt: float, reference=None, feedforward=None,
+                 c0=None):
+        self.controller = controller
+        self.name = controller.describe()["type"]
+        self.function = controller.step_function(model, dt)
+        self.reference = None if reference is None else np.asarray(reference, dtype=float)
+        self.feedforward = None if feedforward is None else np.asarray(feedforward, dtype=float)
+        self._nr, self._nu = controller.n_reference(model), model.nu
+        self.c0 = np.zeros(controller.n_states) if c0 is None else np.asarray(c0, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.c = self.c0.copy()
+
+    def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        r = np.zeros(self._nr) if self.reference is None else self.reference[k]
+        uff = np.zeros(self._nu) if self.feedforward is None else self.feedforward[k]
+        c_next, u = self.function(self.c, y, x, r, uff)
+        self.c = np.array(c_next).reshape(-1)
+        return np.array(u).reshape(-1)
 
 
 @dataclass

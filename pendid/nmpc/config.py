@@ -44,7 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from pendid.config import format_validation_error
 from pendid.errors import ConfigError
-from pendid.record import IntegrationConfig, SensorConfig
+from pendid.lab.schema import IntegrationConfig, SensorConfig
 
 __all__ = [
     "SwingupConfig",

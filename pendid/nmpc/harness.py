@@ -1,11 +1,10 @@
 """The closed-loop harness and the swing-up metrics.
 
-:func:`closed_loop` runs a controller against a :class:`~pendid.nmpc.plant.TruePlant`
-sample by sample: measure (quantised, noisy), estimate, decide, hold the
-input over the sample (zero-order hold, delayed by the plant's input delay),
-integrate the plant.  The NMPC needs each measurement before its next input,
-so the loop is in Python; the plant step and the controller laws are CasADi
-functions.
+:func:`closed_loop` runs a swing-up controller against the virtual lab's
+:class:`~pendid.lab.plant.TruePlant` through the lab's one closed loop
+(:func:`pendid.lab.loop.closed_loop`): measure (quantised, noisy), estimate,
+decide, hold the input over the sample (zero-order hold, delayed by the
+plant's input delay), integrate the plant.
 
 :func:`swingup_metrics` computes what the issue asks for, from the
 trajectory alone (so it can be checked on a synthetic one):
@@ -32,6 +31,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from pendid.lab.loop import closed_loop as lab_closed_loop
 from pendid.nmpc.ocp import wrap_angle
 from pendid.nmpc.policies import SolveRecord
 
@@ -90,13 +90,14 @@ class ClosedLoopResult:
 
 
 def closed_loop(plant, observer, controller, x0: Sequence[float], duration: float, *, seed: int = 0) -> ClosedLoopResult:
-    """Run ``controller`` against ``plant`` from ``x0`` for ``duration`` s.
+    """Run ``controller`` against ``plant`` from ``x0`` for ``duration`` s (the lab's :func:`pendid.lab.loop.closed_loop`).
 
     Parameters
     ----------
-    plant : TruePlant
-    observer : TrueStateObserver or EncoderObserver
+    plant : pendid.lab.plant.TruePlant
+    observer : TrueStateObserver, EncoderObserver or EKFObserver
     controller : SwingupController
+        A :class:`pendid.controllers.Policy`.
     x0 : array, shape (nx,)
         True initial state.
     duration : float
@@ -105,53 +106,23 @@ def closed_loop(plant, observer, controller, x0: Sequence[float], duration: floa
         Seed of the measurement-noise draws.
     """
     model = plant.model
-    dt = plant.dt
-    n = int(round(duration / dt)) + 1
-    t = np.arange(n) * dt
-    rng = np.random.default_rng(seed)
-    noise = rng.standard_normal(size=(n, model.ny))
-    X = np.full((n, model.nx), np.nan)
-    Y = np.full((n, model.ny), np.nan)
-    Xh = np.full((n, model.nx), np.nan)
-    U = np.full((n, model.nu), np.nan)
-    mode = np.array(["swing"] * n, dtype=object)
-    controller.reset()
-    x = np.asarray(x0, dtype=float).copy()
-    plant.reset()
-    diverged = False
-    u_prev = np.zeros(model.nu)
-    for k in range(n):
-        X[k] = x
-        y = plant.measure(x, noise[k])
-        Y[k] = y
-        xh = observer.reset(y, x) if k == 0 else observer.update(y, u_prev, x)
-        Xh[k] = xh
-        u = np.asarray(controller(k, t[k], xh), dtype=float).reshape(model.nu)
-        U[k] = u
-        mode[k] = controller.mode
-        observer.predict(u)
-        u_prev = u
-        if k == n - 1:
-            break
-        x = plant.advance(x, u)
-        if not np.all(np.isfinite(x)):
-            diverged = True
-            break
-    solves = list(getattr(controller.swing, "solves", []))
-    plans = list(getattr(controller.swing, "plans", []))
+    n = int(round(duration / plant.dt)) + 1
+    t = np.arange(n) * plant.dt
+    noise = np.random.default_rng(seed).standard_normal(size=(n, model.ny))
+    run = lab_closed_loop(plant, controller, x0, t, noise, observer=observer)
     return ClosedLoopResult(
         controller=controller.name,
         t=t,
-        x=X,
-        y=Y,
-        x_hat=Xh,
-        u=U,
-        mode=mode,
-        solves=solves,
-        plans=plans,
+        x=run.x,
+        y=run.y,
+        x_hat=run.x_hat,
+        u=run.u,
+        mode=run.mode,
+        solves=list(getattr(controller.swing, "solves", [])),
+        plans=list(getattr(controller.swing, "plans", [])),
         switch_times=list(controller.switch_times),
         release_times=list(controller.release_times),
-        diverged=diverged,
+        diverged=run.diverged,
     )
 
 

@@ -1,6 +1,6 @@
 """The true plant of a closed-loop run, and what the controller sees of it.
 
-:class:`TruePlant` is the virtual lab's plant (:mod:`pendid.record`): the rig's
+:class:`TruePlant` is the virtual lab's plant (:mod:`pendid.lab.plant`): the rig's
 base model with effects (friction, delay, ...) at their true values,
 integrated between samples with a step much finer than the sampling period
 (RK4 sub-steps, or an implicit integrator for a stiff rig), sampled with
@@ -24,17 +24,15 @@ acts on:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
 from pendid.errors import ConfigError
+from pendid.lab.loop import TrueStateObserver
+from pendid.lab.plant import TruePlant, build_true_plant
 from pendid.models.base import PlantModel
-from pendid.delay import delay_window
-from pendid.discretization import Discretization
-from pendid.simulate import plant_step
 
 __all__ = [
     "TruePlant",
@@ -47,111 +45,26 @@ __all__ = [
 ]
 
 
-@dataclass
-class TruePlant:
-    """The plant a closed loop drives.
-
-    Attributes
-    ----------
-    model : PlantModel
-        Base model with the plant's effects.
-    p : ndarray
-        True parameter values.
-    dt : float
-        Sampling period, s.
-    step : casadi.Function
-        ``G(x, ubuf, hbuf, h, p) -> x_next`` over one sampling period with
-        the input delay (:func:`pendid.simulate.plant_step`).
-    steps : list of float or None
-        Quantisation step of each output (None: not quantised).
-    noise_std : ndarray, shape (ny,)
-        Standard deviation of additive output noise (before quantisation).
-    window : int
-        Inputs kept for the input delay (1: no delay).
-    delay : float
-        Input delay of the ``input_delay`` effect, s, applied as
-        :mod:`pendid.delay` defines it (the mean over each sample of the
-        delayed held input); before the run the input is zero (the rig at rest).
-    """
-
-    model: PlantModel
-    p: np.ndarray
-    dt: float
-    step: ca.Function
-    steps: list
-    noise_std: np.ndarray
-    window: int = 1
-    delay: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.reset()
-
-    @property
-    def delay_samples(self) -> float:
-        """The input delay in sampling periods (may be fractional)."""
-        return self.delay / self.dt
-
-    def reset(self) -> None:
-        """Forget the inputs of an earlier run: zero input before the next one starts."""
-        self._inputs = np.zeros(self.model.nu * max(self.window - 1, 0))
-
-    def measure(self, x: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """Sensor readings at state ``x`` with standard-normal draws ``noise`` (ny,)."""
-        y = np.array(self.model.h(x, self.p), dtype=float).ravel() + self.noise_std * noise
-        for i, step in enumerate(self.steps):
-            if step is not None:
-                y[i] = step * np.floor(y[i] / step + 0.5)
-        return y
-
-    def advance(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """State one sampling period later; ``u`` is the input commanded at this sample (delayed by the plant)."""
-        ubuf = np.concatenate([np.asarray(u, dtype=float).reshape(-1), self._inputs])
-        hbuf = np.full(self.window - 1, self.dt)
-        x_next = np.array(self.step(x, ubuf, hbuf, self.dt, self.p), dtype=float).ravel()
-        self._inputs = ubuf[: self._inputs.size]
-        return x_next
-
-
 def true_plant(cfg, sw) -> TruePlant:
     """The true plant of a swing-up config (``swingup.plant``, defaults from the config).
+
+    The virtual lab's plant (:func:`pendid.lab.plant.build_true_plant`), with the
+    input delay as the interval mean over the period ``swingup.dt`` (the rig at
+    rest, zero input, before the run).
 
     Parameters
     ----------
     cfg : pendid.config.ExperimentConfig
     sw : pendid.nmpc.config.SwingupConfig
     """
-    from pendid.effects import apply_effects, effect_values
     from pendid.config import config_base_model
 
     plant = sw.plant
-    model = apply_effects(config_base_model(cfg), plant.effects)
-    overrides = dict(effect_values(plant.effects)) if plant.effects else {}
-    overrides.update(plant.parameters)
-    p = model.parameter_vector(plant.preset or cfg.preset, overrides)
-    disc = Discretization(plant.integration.method, plant.integration.substeps)
-    delay, window = 0.0, 1
-    if model.input_delay is not None:
-        delay = float(p[model.parameter_index(model.input_delay)])
-        window = delay_window(delay, sw.dt)
-    step = plant_step(model, disc, window)
-    steps = [plant.sensors[n].step if n in plant.sensors else None for n in model.output_names]
-    noise = np.array([plant.sensors[n].noise_std if n in plant.sensors else 0.0 for n in model.output_names])
-    return TruePlant(model=model, p=p, dt=sw.dt, step=step, steps=steps, noise_std=noise, window=window, delay=delay)
-
-
-class TrueStateObserver:
-    """The plant's own state: a perfect observer."""
-
-    name = "true_state"
-
-    def reset(self, y: np.ndarray, x_true: np.ndarray) -> np.ndarray:
-        return np.asarray(x_true, dtype=float).copy()
-
-    def update(self, y: np.ndarray, u_prev: np.ndarray, x_true: np.ndarray) -> np.ndarray:
-        return np.asarray(x_true, dtype=float).copy()
-
-    def predict(self, u: np.ndarray) -> None:
-        pass
+    return build_true_plant(
+        config_base_model(cfg), preset=plant.preset or cfg.preset, effects=plant.effects,
+        parameters=plant.parameters, integration=plant.integration, sensors=plant.sensors, dt=sw.dt,
+        delay="sample_mean",
+    )
 
 
 class EncoderObserver:

@@ -1,7 +1,9 @@
 """Swing-up policies: the NMPC, seed 002's energy controller, the LQR catch and the switch between them.
 
-Every policy is called once per plant sample with the sample index ``k``,
-its time ``t`` (s) and the state estimate ``x`` (model order), and returns
+Every policy implements the one controller protocol
+(:class:`pendid.controllers.Policy`): ``reset()``, then ``step(k, t, y, x)``
+once per plant sample with the sample index ``k``, its time ``t`` (s), the
+measured outputs ``y`` and the state estimate ``x`` (model order); it returns
 the input to hold until the next sample.  The NMPC solves only every
 ``period`` s and holds its input in between; the energy controller and the
 LQR act at every sample.
@@ -148,7 +150,8 @@ class NMPCPolicy:
         Ur[:nu_] = Ug[j : j + nu_]
         return Xr, Ur
 
-    def __call__(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
+    def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The NMPC's input: a new solve every ``period`` s, held in between."""
         if self._k0 is None:
             self._k0 = k
             if self.planner is not None:
@@ -261,7 +264,8 @@ class EnergySwingup:
         """The pendulum's energy ``E_p`` (J, eq. 5.3) at state ``x``."""
         return float(self.law(x)[1])
 
-    def __call__(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
+    def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The kick, then eq. 5.5-5.6's voltage at state ``x``, saturated."""
         if t < self.kick_duration - 1e-12:
             return np.array([self.kick_voltage])
         V = float(self.law(x)[0])
@@ -358,7 +362,8 @@ class SwingupController:
         idx = self.angle_index
         return float(np.max(np.abs(wrap_angle(x[idx] - self.target[idx]))))
 
-    def __call__(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
+    def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The catch's input once engaged (module docstring), else the swing-up policy's."""
         if self.catch is not None:
             err = self._angle_error(x)
             if self.mode == "swing" and err <= self.switch_angle:
@@ -371,4 +376,4 @@ class SwingupController:
                 self.swing.reset()
         if self.mode == "balance":
             return self.catch(x)
-        return self.swing(k, t, x)
+        return self.swing.step(k, t, y, x)
