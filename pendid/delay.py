@@ -22,7 +22,7 @@ with respect to ``d`` is taken from the right at the kinks (so a delay that
 starts at 0 has a gradient).  The delay's upper bound ``max_delay`` sets how
 many past samples are kept; a delay beyond it holds the oldest kept input.
 
-The virtual lab (:mod:`pendid.record`) integrates finer than one sample and
+The virtual lab (:mod:`pendid.lab.plant`) integrates finer than one sample and
 applies the delay exactly within the zero-order hold
 (:func:`delayed_pieces`: each interval split where the delayed input
 switches).  The interval means of those pieces are :func:`delayed_inputs`;

@@ -60,7 +60,7 @@ Sampling model
   the *measured* (noisy, quantised) outputs (a state-feedback controller
   sees the true state, as with a perfect observer); a linear-quadratic or
   pole-placement gain is designed on the config's nominal model
-  (``preset`` and ``parameters.*.value``), as a lab designs on its own model.
+  (:func:`pendid.parameters.config_parameter_values`), as a lab designs on its own model.
 
 The code lives in the virtual lab's package :mod:`pendid.lab` (programmes,
 schema, true plant, sampler, closed loop, recorder, writer); this module
