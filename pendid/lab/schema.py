@@ -163,7 +163,7 @@ def parse_record_config(cfg) -> RecordConfig:
         the caps of :mod:`pendid.limits` (samples per run, integrator steps).
     """
     from pendid.config import config_base_model
-    from pendid.limits import check_integrator_steps, check_samples
+    from pendid.limits import check_integrator_steps
 
     where = str(cfg.path) if cfg.path is not None else "<config>"
     if cfg.record is None:
@@ -177,6 +177,16 @@ def parse_record_config(cfg) -> RecordConfig:
         model = truth_model(config_base_model(cfg), rec.truth)
     except ConfigError as exc:
         raise ConfigError(f"{where}: record.truth.effects: {exc}") from None
+    _check_truth(where, cfg, rec, model)
+    _check_runs(where, cfg, rec, model)
+    samples = sum(spec.duration / rec.dt + 1 for spec in rec.runs.values())
+    check_integrator_steps(samples * rec.integration.substeps, where=f"{where}: record.integration.substeps",
+                           what=f"{len(rec.runs)} run(s), {samples:.0f} samples x {rec.integration.substeps} substeps")
+    return rec
+
+
+def _check_truth(where: str, cfg, rec: RecordConfig, model: PlantModel) -> None:
+    """The true plant's preset and values, the sensors and the jitter against the true model."""
     preset = rec.truth.preset or cfg.preset
     if preset is not None and preset not in model.presets:
         raise ConfigError(
@@ -202,6 +212,11 @@ def parse_record_config(cfg) -> RecordConfig:
             )
     if not rec.time_jitter < rec.dt:
         raise ConfigError(f"{where}: record.time_jitter: expected below dt = {rec.dt:g} s, found {rec.time_jitter:g}")
+
+
+def _check_runs(where: str, cfg, rec: RecordConfig, model: PlantModel) -> None:
+    """Every recorded run against the config's runs, the model's names and the controller."""
+    from pendid.limits import check_samples
 
     run_names = [r.display_name for r in cfg.runs]
     stems = [Path(r.file).name for r in cfg.runs]
@@ -256,10 +271,6 @@ def parse_record_config(cfg) -> RecordConfig:
             raise ConfigError(
                 f"{where}: runs[{run_names.index(name)}].inputs: a recorded run needs a column for input(s) {', '.join(missing)}"
             )
-    samples = sum(spec.duration / rec.dt + 1 for spec in rec.runs.values())
-    check_integrator_steps(samples * rec.integration.substeps, where=f"{where}: record.integration.substeps",
-                           what=f"{len(rec.runs)} run(s), {samples:.0f} samples x {rec.integration.substeps} substeps")
-    return rec
 
 
 def _reference_names(cfg, model: PlantModel) -> list[str]:
