@@ -44,7 +44,7 @@ from pydantic import Field, ValidationError, model_validator
 
 from pendid.config import StrictModel, format_validation_error
 from pendid.errors import ConfigError
-from pendid.record import IntegrationConfig, SensorConfig
+from pendid.lab.schema import IntegrationConfig, SensorConfig
 
 __all__ = [
     "SwingupConfig",
