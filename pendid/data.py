@@ -218,7 +218,7 @@ def _initial_state(model: PlantModel, run_cfg: "RunConfig", y: np.ndarray, dt: f
     jac = ca.Function("jh", [model.x, model.p], [ca.jacobian(model.y, model.x), model.y])
     rng = np.random.default_rng(0)
     xr = rng.normal(size=model.nx)
-    J, yr = (np.array(v) for v in jac(xr, model.nominal()))
+    J, yr = (np.array(v) for v in jac(xr, model.nominal))
     position_of: dict[int, int] = {}
     for i, name in enumerate(model.output_names):
         if name not in run_cfg.outputs:

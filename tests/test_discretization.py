@@ -79,7 +79,7 @@ def test_the_stiff_default_is_decided_once():
 def test_rk4_step_is_the_textbook_formula():
     """One RK4 sample of furuta with 3 sub-steps against the formula written out in numpy."""
     model = pendid.get_model("furuta")
-    p = model.nominal()
+    p = model.nominal
     x = np.array([0.1, 3.0, -0.4, 0.7])
     u = np.array([1.5])
     dt, m = 0.004, 3
@@ -102,7 +102,7 @@ def test_rk4_step_is_the_textbook_formula():
 def test_implicit_steps_scale_time_and_agree_with_fine_rk4(method):
     """``F(x, u, p, h)`` integrates ``h f`` over [0, 1]: for any h it agrees with RK4 at 50 sub-steps."""
     model = pendid.get_model("furuta")
-    p = model.nominal()
+    p = model.nominal
     x = np.array([0.1, 3.0, -0.4, 0.7])
     u = np.array([1.5])
     ref = step_function(model, Discretization("rk4", 50))
@@ -121,7 +121,7 @@ def test_record_and_nmpc_prediction_step_with_the_one_discretisation():
     from pendid.record import _step_function
 
     model = pendid.get_model("furuta")
-    p = model.nominal()
+    p = model.nominal
     x, u = np.array([0.2, 2.9, 0.3, -0.5]), np.array([-2.0])
     G = _step_function(model, "rk4", 20)
     want = np.array(step_function(model, Discretization("rk4", 20))(x, u, p, 0.003)).ravel()

@@ -177,7 +177,7 @@ def test_closed_loop_identification_on_jittered_time_stamps():
     b.output("q", q, "rad")
     b.equilibrium("rest", [0.0, 0.0], [0.0])
     model = b.build()
-    p = model.nominal()
+    p = model.nominal
     ctrl = StateFeedback(K=np.array([[1.2, 0.12]]), x_ref=np.zeros(2), u_ref=np.zeros(1), u_limit=1.0)
     n, dt = 1500, 0.005
     rng = np.random.default_rng(21)

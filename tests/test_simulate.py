@@ -41,7 +41,7 @@ def test_rk4_measured_order_is_four():
     Measured: orders 3.92, 3.96 (dt = 0.04, 0.02, 0.01 s; reference with 32 sub-steps).
     """
     model = pendulum()
-    p = model.nominal()
+    p = model.nominal
     x0 = [1.0, 0.0]
     T = 2.0
     ref = simulate(model, p, x0, np.zeros(801), T / 800, substeps=32).x
@@ -55,7 +55,7 @@ def test_rk4_measured_order_is_four():
 
 def test_substeps_equal_finer_sampling():
     model = pendulum(0.05)
-    p = model.nominal()
+    p = model.nominal
     u = np.sin(np.arange(100) * 0.1)
     a = simulate(model, p, [0.3, 0], np.repeat(u, 4), 0.005, substeps=1).x[::4]
     b = simulate(model, p, [0.3, 0], u, 0.02, substeps=4).x
@@ -65,7 +65,7 @@ def test_substeps_equal_finer_sampling():
 def test_rollout_equals_step_by_step():
     """mapaccum over the run gives the same states as calling the step map in a loop."""
     model = pendulum(0.05)
-    p = model.nominal()
+    p = model.nominal
     u = np.cos(np.arange(50) * 0.3)
     res = simulate(model, p, [0.1, 0.2], u, 0.01)
     F = discretize(model, 0.01)
@@ -78,7 +78,7 @@ def test_rollout_equals_step_by_step():
 def test_energy_conserved_and_damping_dissipates():
     model = pendulum()
     E = model.energy_function
-    p = model.nominal()
+    p = model.nominal
     res = simulate(model, p, [1.0, 0.0], np.zeros(10001), 0.001, substeps=2)
     e = np.array([float(E(x, p)) for x in res.x[::100]])
     assert np.max(np.abs(e - e[0])) / e[0] < 1e-6
@@ -89,7 +89,7 @@ def test_energy_conserved_and_damping_dissipates():
 
 def test_implicit_integrators_agree_with_rk4():
     model = pendulum(0.05)
-    p = model.nominal()
+    p = model.nominal
     u = 0.05 * np.sin(np.arange(200) * 0.05)
     ref = simulate(model, p, [0.5, 0], u, 0.01, substeps=10).x
     # Radau collocation is 5th order per element; CVODES runs at reltol 1e-8
@@ -100,7 +100,7 @@ def test_implicit_integrators_agree_with_rk4():
 
 def test_nonlinear_matches_linearisation_near_down():
     model = pendulum(0.02)
-    p = model.nominal()
+    p = model.nominal
     lin = linearize(model, p, at="down")
     from scipy.linalg import expm
 
@@ -121,7 +121,7 @@ def test_delayed_inputs_fractional_shift():
 
 def test_lqr_state_feedback_balances_upright_and_saturates():
     model = pendulum(0.0)
-    p = model.nominal()
+    p = model.nominal
     lin = linearize(model, p, at="upright")
     K = lqr(lin, [10.0, 1.0], 1.0)
     ctrl = StateFeedback(K=K, x_ref=np.array([np.pi, 0.0]), u_ref=np.zeros(1), u_limit=0.5)
@@ -167,7 +167,7 @@ def test_closed_loop_applies_input_delay():
     ctrl = StateFeedback(K=np.array([[0.5, 0.1]]), x_ref=np.zeros(2), u_ref=np.zeros(1))
     res = simulate_closed_loop(model, ctrl, p, [0.3, 0.0], 0.01, 200)
     u_delayed = np.concatenate([np.full(3, res.u[0, 0]), res.u[:-3, 0]])
-    open_loop = simulate(base, base.nominal(), [0.3, 0.0], u_delayed, 0.01)
+    open_loop = simulate(base, base.nominal, [0.3, 0.0], u_delayed, 0.01)
     assert np.max(np.abs(open_loop.x - res.x)) < 1e-12
     # and the delay changed the response
     undelayed = simulate_closed_loop(model, ctrl, model.parameter_vector(), [0.3, 0.0], 0.01, 200)

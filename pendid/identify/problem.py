@@ -103,7 +103,7 @@ def output_state_map(model: PlantModel) -> dict[int, int]:
     jac = ca.Function("jh", [model.x, model.p], [ca.jacobian(model.y, model.x), model.y])
     rng = np.random.default_rng(0)
     xr = rng.normal(size=model.nx)
-    J, yr = (np.array(v) for v in jac(xr, model.nominal()))
+    J, yr = (np.array(v) for v in jac(xr, model.nominal))
     found: dict[int, int] = {}
     for i in range(model.ny):
         nz = np.flatnonzero(np.abs(J[i]) > 1e-12)

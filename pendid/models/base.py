@@ -358,8 +358,9 @@ class PlantModel:
         return self.x[self.state_index(self.joint(name).position)]
 
     # ------------------------------------------------------------ parameters
+    @property
     def nominal(self) -> np.ndarray:
-        """Nominal parameter vector, in the order of :attr:`parameters`."""
+        """Nominal parameter vector, in the order of :attr:`parameters` (a fresh copy each time)."""
         return np.array([q.nominal for q in self.parameters], dtype=float)
 
     def parameter_vector(
@@ -377,7 +378,7 @@ class PlantModel:
             When an override crosses its parameter's hard limits
             (:meth:`Parameter.limit_problem`).
         """
-        values = self.nominal()
+        values = self.nominal
         name = preset or self.default_preset
         if name not in self.presets:
             raise ConfigError(

@@ -174,7 +174,7 @@ def test_quasi_steady_current_zeroes_its_derivative():
 def test_encoder_observer_differentiates_a_ramp():
     """Quantised ramp q = 2 t: the filtered derivative s / (1 + s / 125) settles at 2 rad/s."""
     model = get_model("simple_pendulum")
-    obs = EncoderObserver(model, model.nominal(), 0.002, 125.0)
+    obs = EncoderObserver(model, model.nominal, 0.002, 125.0)
     step = 2 * np.pi / 4096
     t = np.arange(500) * 0.002
     q = step * np.floor(2.0 * t / step + 0.5)
