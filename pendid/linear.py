@@ -1,5 +1,10 @@
 """Linearisation of a plant model at an equilibrium, LQR and pole placement.
 
+A :class:`LinearModel` becomes a python-control system with
+:meth:`LinearModel.to_control` (the optional extra ``control``); its
+zero-order-hold discretisation (:meth:`LinearModel.discretize`) gives the
+discrete LQR of :func:`lqr` with ``dt``.
+
 The matrices come from CasADi's automatic differentiation of the model's own
 ``f`` and ``h``; nothing is differentiated by hand or by finite differences.
 """
@@ -30,10 +35,51 @@ class LinearModel:
     D: np.ndarray
     x0: np.ndarray
     u0: np.ndarray
+    state_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    output_names: tuple[str, ...] = ()
 
     @property
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
+
+    def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Zero-order-hold discretisation ``dx[k+1] = Ad dx[k] + Bd du[k]`` at period ``dt`` (s).
+
+        Exact for an input held over each period: ``[[Ad, Bd], [0, I]] = expm([[A, B], [0, 0]] dt)``.
+        """
+        dt = _period(dt)
+        n, m = self.B.shape
+        block = np.zeros((n + m, n + m))
+        block[:n, :n] = self.A
+        block[:n, n:] = self.B
+        E = scipy.linalg.expm(block * dt)
+        return E[:n, :n], E[:n, n:]
+
+    def to_control(self, dt: float | None = None):
+        """The python-control state-space system (``control.StateSpace``), named after the model's signals.
+
+        Parameters
+        ----------
+        dt : float, optional
+            Sampling period in s: the zero-order-hold discretisation
+            (:meth:`discretize`); continuous time when not given.
+        """
+        try:
+            import control
+        except ImportError:
+            raise ImportError(
+                "LinearModel.to_control needs python-control: pip install 'pendid[control]'"
+            ) from None
+        names = {}
+        for key, value in (("states", self.state_names), ("inputs", self.input_names),
+                           ("outputs", self.output_names)):
+            if value:
+                names[key] = list(value)
+        if dt is None:
+            return control.ss(self.A, self.B, self.C, self.D, **names)
+        Ad, Bd = self.discretize(dt)
+        return control.ss(Ad, Bd, self.C, self.D, float(dt), **names)
 
     def to_json(self) -> dict:
         eig = sorted(self.eigenvalues, key=lambda z: (round(z.real, 9), round(z.imag, 9)))
@@ -92,11 +138,31 @@ def linearize(
         )
         model._cache[key] = fun
     A, B, C, D = (np.array(m, dtype=float) for m in fun(x0, u0, np.asarray(p, dtype=float)))
-    return LinearModel(A=A, B=B, C=C, D=D, x0=x0, u0=u0)
+    return LinearModel(A=A, B=B, C=C, D=D, x0=x0, u0=u0, state_names=tuple(model.state_names),
+                       input_names=tuple(model.input_names), output_names=tuple(model.output_names))
 
 
-def lqr(lin: LinearModel, Q: Sequence[float] | np.ndarray, R: Sequence[float] | np.ndarray | float) -> np.ndarray:
-    """Continuous-time LQR gain ``K`` for ``u = -K x`` (``Q``, ``R`` diagonals or matrices)."""
+def _period(dt: float) -> float:
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ConfigError(f"dt: expected a sampling period > 0 s, found {dt:g}")
+    return dt
+
+
+def lqr(
+    lin: LinearModel,
+    Q: Sequence[float] | np.ndarray,
+    R: Sequence[float] | np.ndarray | float,
+    *,
+    dt: float | None = None,
+) -> np.ndarray:
+    """LQR gain ``K`` for ``u = -K x`` (``Q``, ``R`` diagonals or matrices).
+
+    Continuous time by default; with ``dt`` (s), the discrete LQR of the
+    zero-order-hold discretisation (:meth:`LinearModel.discretize`), for a
+    controller that holds its input over each sampling period:
+    ``K = (R + Bd' P Bd)^-1 Bd' P Ad`` with ``P`` from the discrete Riccati equation.
+    """
     Q = np.atleast_1d(np.asarray(Q, dtype=float))
     R = np.atleast_1d(np.asarray(R, dtype=float))
     Q = np.diag(Q) if Q.ndim == 1 else Q
@@ -106,6 +172,10 @@ def lqr(lin: LinearModel, Q: Sequence[float] | np.ndarray, R: Sequence[float] | 
         raise ConfigError(f"lqr: Q must have {n} diagonal entries, found {Q.shape[0]}")
     if R.shape != (m, m):
         raise ConfigError(f"lqr: R must have {m} diagonal entries, found {R.shape[0]}")
+    if dt is not None:
+        Ad, Bd = lin.discretize(dt)
+        P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+        return np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
     P = scipy.linalg.solve_continuous_are(lin.A, lin.B, Q, R)
     return np.linalg.solve(R, lin.B.T @ P)
 
