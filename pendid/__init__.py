@@ -1,28 +1,45 @@
 """pendid: recorded pendulum runs to validated physical models.
 
-The public face; everything else lives in the modules named here.
+The public face; everything else lives in the modules named here.  A
+notebook session (``docs/python_api.md``)::
+
+    import pendid
+    model = pendid.resolve_model("simple_pendulum")        # a built-in, "rig.py", "pkg.mod:build", or ModelBuilder
+    run = pendid.Run.from_arrays(t, u=u, y=y, model=model, name="swing")
+    result = pendid.identify(model, [run], free=["m", "b"])
+    result.compare(); result.to_dataframe()
+    pendid.write_report(result, "out")
+
+``pendid.identify`` is the subpackage, callable as :func:`pendid.api.identify`.
 """
 
 from pendid._version import __version__
 from pendid.errors import ConfigError, DataError, IdentificationError, PendidError
+from pendid.models import get_model, model_names, resolve_model
+from pendid.models.base import ModelBuilder, PlantModel
+from pendid.effects import apply_effects
+from pendid.config import IdentifyConfig, SimulationConfig, load_config
+from pendid.data import Run
 from pendid.linear import LinearModel, linearize, lqr, place_poles
-from pendid.models import get_model, model_names
 from pendid.simulate import discretize, rollout_function, simulate, simulate_closed_loop
+import pendid.identify as identify
+from pendid.identify import Identifier, IdentificationResult
+from pendid.api import Experiment, load_experiment, write_report
+from pendid import api as _api
+
+_api.callable_package(identify, _api.identify)
 
 __all__ = [
     "__version__",
-    "ConfigError",
-    "DataError",
-    "IdentificationError",
-    "PendidError",
-    "LinearModel",
-    "linearize",
-    "lqr",
-    "place_poles",
-    "get_model",
-    "model_names",
-    "discretize",
-    "rollout_function",
-    "simulate",
-    "simulate_closed_loop",
+    # errors
+    "PendidError", "ConfigError", "DataError", "IdentificationError",
+    # models
+    "ModelBuilder", "PlantModel", "resolve_model", "get_model", "model_names", "apply_effects",
+    # runs and configs
+    "Run", "Experiment", "load_experiment", "load_config", "IdentifyConfig", "SimulationConfig",
+    # identification
+    "identify", "Identifier", "IdentificationResult", "write_report",
+    # simulation and control
+    "simulate", "simulate_closed_loop", "discretize", "rollout_function",
+    "LinearModel", "linearize", "lqr", "place_poles",
 ]

@@ -40,6 +40,7 @@ def plot_measured_vs_simulated(
     input_names: Sequence[str] = (),
     input_units: Sequence[str] = (),
     role: str | None = None,
+    fits: Mapping[str, Mapping[str, float]] | None = None,
 ):
     """One panel per output (measured and one or more simulations) and one for the inputs.
 
@@ -49,6 +50,8 @@ def plot_measured_vs_simulated(
     measured : ndarray, shape (N, ny)
         NaN columns (outputs the run does not measure) are skipped.
     simulated : dict label -> ndarray, shape (N, ny)
+    fits : dict label -> (output name -> fit %), optional
+        Shown in the legend after each simulation's label.
     """
     ny = len(names)
     rows = ny + (1 if u is not None else 0)
@@ -59,7 +62,9 @@ def plot_measured_vs_simulated(
         if np.any(np.isfinite(measured[:, i])):
             ax.plot(t, measured[:, i], color="0.2", lw=1.0, label="measured")
         for k, (label, sim) in enumerate(simulated.items()):
-            ax.plot(t, sim[:, i], lw=1.2, ls="-" if k == 0 else "--", label=label)
+            pct = (fits or {}).get(label, {}).get(names[i])
+            shown = label if pct is None or not np.isfinite(pct) else f"{label}, fit {pct:.1f} %"
+            ax.plot(t, sim[:, i], lw=1.2, ls="-" if k == 0 else "--", label=shown)
         ax.set_ylabel(f"{names[i]} [{units[i]}]")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)

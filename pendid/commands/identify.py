@@ -177,11 +177,17 @@ def _chirp_summary(result, model) -> dict:
 
 
 def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
-    """Write result.json, figures and reports of an identification into ``tmp``."""
+    """Write result.json, figures and reports of an identification into ``tmp``.
+
+    ``cfg`` may be None (an identification made in Python, :func:`pendid.api.write_report`):
+    no config name or hash then, and figure names from the run names.
+    """
+    from pendid.io import file_stems
+
     data = result.to_dict()
     data.update({
-        "name": cfg.name,
-        "preset": cfg.preset or model.default_preset,
+        "name": cfg.name if cfg is not None else None,
+        "preset": (cfg.preset if cfg is not None else None) or model.default_preset,
         "effects": list(model.effects),
         "runs": {r.name: {"role": r.role, "file": str(r.file), "samples": int(r.n_samples), "dt": r.dt,
                           "notes": list(r.notes)} for r in runs},
@@ -189,7 +195,9 @@ def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
         "frequency_mismatch_db": _chirp_summary(result, model),
         **provenance(cfg, runs),
     })
-    data["figures"] = _figures(result, model, tmp, run_file_stems(cfg, runs, series=True))
+    stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
+             file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
+    data["figures"] = _figures(result, model, tmp, stems)
     write_json(tmp / "result.json", data)
     write_reports(tmp, to_jsonable(data))
     return data

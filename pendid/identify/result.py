@@ -149,6 +149,10 @@ class IdentificationResult:
     ci95_robust: np.ndarray | None = None
     interval_lead: str = "gauss_newton"
     bandwidth: dict[str, int] = field(default_factory=dict)
+    #: the identified PlantModel (set by :func:`pendid.api.identify`): units in figures, reports without a config
+    plant: Any = field(default=None, repr=False, compare=False)
+    #: the runs it was fitted and validated on (set by :func:`pendid.api.identify`), for :func:`pendid.write_report`
+    fitted_runs: list = field(default_factory=list, repr=False, compare=False)
 
     # --------------------------------------------------------------- access
     @property
@@ -234,6 +238,52 @@ class IdentificationResult:
     def nrmse(self) -> dict[str, dict[str, dict[str, float]]]:
         """Like :attr:`fit`, with the NRMSE."""
         return self._per_series(nrmse)
+
+    # ------------------------------------------------------------ notebook
+    def to_dataframe(self):
+        """The parameter table as a pandas DataFrame, one row per model parameter.
+
+        Columns: ``value``, ``unit``, ``free``, ``std``, ``ci95_low``, ``ci95_high``
+        (NaN where not estimated), ``nominal``, ``initial``, ``lower``, ``upper``, ``at_bound``.
+        """
+        import pandas as pd
+
+        ci = np.asarray(self.ci95, dtype=float).reshape(len(self.parameter_names), 2)
+        return pd.DataFrame(
+            {
+                "value": np.asarray(self.values, dtype=float),
+                "unit": list(self.units),
+                "free": np.asarray(self.free, dtype=bool),
+                "std": np.asarray(self.std, dtype=float),
+                "ci95_low": ci[:, 0],
+                "ci95_high": ci[:, 1],
+                "nominal": np.asarray(self.nominal, dtype=float),
+                "initial": np.asarray(self.initial, dtype=float),
+                "lower": np.asarray(self.lower, dtype=float),
+                "upper": np.asarray(self.upper, dtype=float),
+                "at_bound": np.asarray(self.at_bound, dtype=bool),
+            },
+            index=pd.Index(list(self.parameter_names), name="parameter"),
+        )
+
+    def compare(self, run: str | None = None):
+        """Measured against simulated outputs of one run (default: the first), fit % in the legend.
+
+        Returns the matplotlib figure (:func:`pendid.plotting.plot_measured_vs_simulated`).
+        """
+        from pendid import plotting
+
+        rf = self.runs[0] if run is None else self.run(run)
+        names = list(rf.output_names)
+        plant = self.plant
+        units = [s.unit for s in plant.outputs] if plant is not None else [""] * len(names)
+        label = "simulated (identified)"
+        return plotting.plot_measured_vs_simulated(
+            rf.t, rf.y, {label: rf.y_sim}, names, units, title=f"{self.model}: {rf.name}", u=rf.u,
+            input_names=list(plant.input_names) if plant is not None else [f"u{j}" for j in range(rf.u.shape[1])],
+            input_units=[s.unit for s in plant.inputs] if plant is not None else [""] * rf.u.shape[1],
+            role="training" if rf.role == "train" else "validation", fits={label: rf.fit},
+        )
 
     # ----------------------------------------------------------------- JSON
     def to_dict(self) -> dict:

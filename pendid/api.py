@@ -1,0 +1,141 @@
+"""The Python face of the commands: the same work on objects instead of a config file.
+
+A notebook builds or loads a model, makes runs from arrays, a DataFrame or a
+config, identifies, compares and writes a report::
+
+    model = pendid.resolve_model("cartpole")              # or ModelBuilder(...).build(), or "rig.py"
+    run = pendid.Run.from_arrays(t, u=u, y=y, model=model, name="step")
+    result = pendid.identify(model, [run], free=["Jp", "Bp"])
+    result.compare()                                      # measured against simulated, fit % in the legend
+    pendid.write_report(result, "out/")                   # result.json, report.md, report.html, figures
+
+Everything here calls what the commands call (:class:`pendid.identify.Identifier`,
+:func:`pendid.commands.identify.write_identification`); nothing is fitted or
+written a second way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from pendid.config import ExperimentConfig, IdentifyConfig, SimulationConfig
+from pendid.data import Run
+from pendid.errors import ConfigError
+from pendid.models.base import PlantModel
+
+__all__ = ["Experiment", "load_experiment", "identify", "write_report", "callable_package"]
+
+
+def callable_package(module, function: Callable) -> None:
+    """Make the package ``module`` callable as ``function`` (``pendid.identify(model, runs, ...)``).
+
+    The package stays a package (``pendid.identify.Identifier``, ``import pendid.identify.problem``
+    and ``monkeypatch.setattr("pendid.identify....")`` keep working); a function of the same name
+    in ``pendid`` would be replaced by the package the first time it is imported.
+    """
+    import types
+
+    cls = type(f"CallablePackage_{module.__name__.replace('.', '_')}", (types.ModuleType,),
+               {"__call__": lambda self, *args, **kwargs: function(*args, **kwargs),
+                "__doc__": function.__doc__})
+    module.__class__ = cls
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A config file loaded: the config, its model (extensions applied, effect bounds at the data's scale) and its runs."""
+
+    config: ExperimentConfig
+    model: PlantModel
+    runs: list[Run]
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Load a config file as every command does: its model and its runs (``runs:``)."""
+    from pendid.config import config_model, load_config
+    from pendid.data import load_runs
+
+    cfg = load_config(path)
+    runs = load_runs(cfg, config_model(cfg))
+    model = config_model(cfg, runs)
+    return Experiment(cfg, model, runs)
+
+
+def identify(
+    model: PlantModel,
+    runs: Sequence[Run],
+    *,
+    free: Sequence[str] = (),
+    parameters: Mapping[str, Any] | None = None,
+    preset: str | None = None,
+    controller=None,
+    simulation: SimulationConfig | Mapping[str, Any] | None = None,
+    log: Callable[[str], None] | None = None,
+    **options: Any,
+):
+    """Fit the ``free`` parameters of ``model`` to the ``train`` runs; validate on the others.
+
+    Parameters
+    ----------
+    model : PlantModel
+    runs : sequence of Run
+        :meth:`Run.from_arrays`, :meth:`Run.from_dataframe` or :func:`load_experiment`'s.
+    free : sequence of str
+        Parameters to estimate.
+    parameters : mapping name -> dict, optional
+        Per-parameter ``value``, ``lower``, ``upper``, ``free``, ``tie`` (a config's ``parameters:``).
+    preset : str, optional
+        Start values (default: the model's default preset).
+    controller : Controller, optional
+        The controller the runs were recorded under (closed-loop identification).
+    simulation : SimulationConfig or dict, optional
+        ``integrator``, ``substeps``.
+    log : callable, optional
+        Called with one line per solver step.
+    **options
+        A config's ``identify:`` keys: ``solver``, ``shooting``, ``segment_length``, ``weights``,
+        ``estimate_initial_state``, ``max_iterations``, ``tolerance``.
+
+    Returns
+    -------
+    IdentificationResult
+        With ``.compare()``, ``.to_dataframe()``, ``.value(name)``; :func:`write_report` writes it.
+    """
+    from pydantic import ValidationError
+
+    from pendid.config import format_validation_error
+    from pendid.identify.estimator import Identifier
+
+    try:
+        opts = IdentifyConfig(**options)
+        sim = simulation if isinstance(simulation, SimulationConfig) else SimulationConfig(**dict(simulation or {}))
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(Path("identify"), err)) from None
+    est = Identifier(model, free=list(free), parameters=parameters, preset=preset, options=opts,
+                     controller=controller, simulation=sim, log=log)
+    result = est.fit(runs).result_
+    result.plant = model
+    result.fitted_runs = list(runs)
+    return result
+
+
+def write_report(result, directory: str | Path, *, model: PlantModel | None = None,
+                 runs: Sequence[Run] | None = None, overwrite: bool = False) -> Path:
+    """Write ``result.json``, ``report.md``, ``report.html`` and the figures of ``result`` into ``directory``.
+
+    The same files as ``pendid identify`` writes, without a config.  ``directory``
+    is written atomically and an existing one is refused unless ``overwrite``.
+    ``model`` and ``runs`` default to those :func:`identify` was given.
+    """
+    from pendid.commands.identify import write_identification
+    from pendid.io import output_dir
+
+    model = model if model is not None else getattr(result, "plant", None)
+    runs = runs if runs is not None else (getattr(result, "fitted_runs", None) or None)
+    if model is None or runs is None:
+        raise ConfigError("write_report: give model= and runs= (the result was not made by pendid.identify)")
+    with output_dir(directory, overwrite=overwrite) as tmp:
+        write_identification(tmp, None, model, list(runs), result)
+    return Path(directory)

@@ -1,0 +1,107 @@
+"""The public Python API: ``import pendid`` is enough, and the documented examples run.
+
+Every ```python block of docs/python_api.md and README.md runs here, in order, in
+one namespace per file, in a temporary folder: the assertions inside them
+(identified values within their 95 % intervals around the values the data
+were simulated with, a stable discrete LQR) hold or the test fails.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pendid
+from pendid.errors import ConfigError, DataError
+
+ROOT = Path(__file__).resolve().parents[1]
+_BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
+
+
+def python_blocks(path: Path) -> list[str]:
+    return _BLOCK.findall(path.read_text(encoding="utf-8"))
+
+
+def test_the_api_page_has_examples():
+    assert len(python_blocks(ROOT / "docs" / "python_api.md")) >= 3
+
+
+@pytest.mark.parametrize("doc", ["docs/python_api.md", "README.md"])
+def test_documented_python_examples_run(doc, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {"__name__": "__doc_example__"}
+    for k, block in enumerate(python_blocks(ROOT / doc)):
+        exec(compile(block, f"{doc} python block {k + 1}", "exec"), namespace)
+
+
+def test_public_face_is_exported():
+    for name in pendid.__all__:
+        assert hasattr(pendid, name), name
+    for name in ("ModelBuilder", "PlantModel", "Run", "Identifier", "IdentifyConfig", "apply_effects",
+                 "resolve_model", "identify", "write_report"):
+        assert name in pendid.__all__
+    # pendid.identify is both the subpackage and the function
+    assert callable(pendid.identify)
+    assert pendid.identify.Identifier is pendid.Identifier
+
+
+def test_nominal_is_a_value_linearize_takes_it():
+    model = pendid.get_model("simple_pendulum")
+    assert np.array_equal(model.nominal, [q.nominal for q in model.parameters])
+    lin = pendid.linearize(model, model.nominal, at="down")
+    assert lin.A.shape == (model.nx, model.nx)
+
+
+def test_run_from_arrays_bad_input_is_one_line():
+    model = pendid.get_model("simple_pendulum")
+    t = np.arange(0, 1, 0.01)
+    with pytest.raises(DataError, match=r"run 'a': y: q: expected 100 samples \(as t\), found 99"):
+        pendid.Run.from_arrays(t, u=np.zeros(t.size), y={"q": np.zeros(99)}, model=model, name="a")
+    with pytest.raises(ConfigError, match="run 'a': y: no signal 'theta'"):
+        pendid.Run.from_arrays(t, u=np.zeros(t.size), y={"theta": np.zeros(100)}, model=model, name="a")
+    with pytest.raises(DataError, match="strictly increasing"):
+        pendid.Run.from_arrays(t[::-1], u=np.zeros(t.size), y=np.zeros(t.size), model=model, name="a")
+
+
+def test_discrete_lqr_matches_the_riccati_recursion():
+    """K from solve_discrete_are equals the limit of the finite-horizon Riccati recursion on (Ad, Bd)."""
+    model = pendid.get_model("cartpole")
+    lin = pendid.linearize(model, model.nominal, at="upright")
+    Q, R = np.diag([1.0, 1.0, 1.0, 1.0]), np.array([[1.0]])
+    K = pendid.lqr(lin, np.diag(Q), 1.0, dt=0.01)
+    Ad, Bd = lin.discretize(0.01)
+    P = Q.copy()
+    for _ in range(20000):
+        Kk = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        P = Q + Ad.T @ P @ (Ad - Bd @ Kk)
+    np.testing.assert_allclose(K, Kk, rtol=1e-6)
+    assert np.all(np.abs(np.linalg.eigvals(Ad - Bd @ K)) < 1)
+    with pytest.raises(ConfigError, match="dt: expected a sampling period > 0 s"):
+        pendid.lqr(lin, np.diag(Q), 1.0, dt=0.0)
+
+
+def test_to_control_gives_the_same_system_or_one_line():
+    model = pendid.get_model("cartpole")
+    lin = pendid.linearize(model, model.nominal, at="upright")
+    try:
+        import control
+    except ImportError:
+        with pytest.raises(ImportError, match=r"pip install 'pendid\[control\]'"):
+            lin.to_control()
+        return
+    sys_c = lin.to_control()
+    np.testing.assert_array_equal(sys_c.A, lin.A)
+    sys_d = lin.to_control(0.01)
+    K, _, _ = control.dlqr(sys_d, np.eye(model.nx), np.eye(1))
+    np.testing.assert_allclose(K, pendid.lqr(lin, np.ones(model.nx), 1.0, dt=0.01), rtol=1e-6)
+
+
+def test_to_control_without_python_control(monkeypatch):
+    lin = pendid.linearize(pendid.get_model("cartpole"), pendid.get_model("cartpole").nominal, at="upright")
+    monkeypatch.setitem(sys.modules, "control", None)
+    with pytest.raises(ImportError, match=r"pip install 'pendid\[control\]'"):
+        lin.to_control()
