@@ -67,11 +67,14 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     from pendid.linear import linearize, lqr, place_poles
     from pendid.models import model_source, resolve_model
 
+    from pendid.config import result_values
+
     model = resolve_model(args.model)
-    p = model.parameter_vector(args.preset)
+    p = model.parameter_vector(args.preset, result_values(args.params, model, "--params") if args.params else None)
     lin = linearize(model, p, at=args.at)
     out = lin.to_json()
     out.update({"model": model.name, "preset": args.preset or model.default_preset, "equilibrium": args.at,
+                "parameters_from": str(Path(args.params).resolve()) if args.params else None,
                 "states": model.state_names, "inputs": model.input_names, "outputs": model.output_names,
                 "model_source": model_source(args.model).to_json()})
     K = None
@@ -109,6 +112,9 @@ def _lazy(module: str, func: str) -> Callable[[argparse.Namespace], int]:
 
 
 # ------------------------------------------------------------------- parser
+PARAMS_HELP = "result.json of `pendid identify` whose parameter values replace the preset's"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pendid",
@@ -127,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("linearize", help="A, B, C, D at an equilibrium, eigenvalues, LQR or pole placement gain")
     p.add_argument("model", help="model name (see `pendid models`), Python file or package.module:function")
     p.add_argument("--preset", help="parameter preset (default: the model's default)")
+    p.add_argument("--params", metavar="RESULT_JSON", help=PARAMS_HELP)
     p.add_argument("--at", required=True, help="equilibrium name (e.g. down, upright)")
     p.add_argument("--lqr-q", type=_floats, help="LQR state weights Q1,Q2,... (diagonal)")
     p.add_argument("--lqr-r", type=_floats, default=[1.0], help="LQR input weight(s) R (default 1)")
@@ -139,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("config", help="YAML experiment config")
         q.add_argument("--out", required=True, help="output directory (must not exist unless --overwrite)")
         q.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
+        if name != "identify":
+            q.add_argument("--params", metavar="RESULT_JSON",
+                           help=PARAMS_HELP + " (replaces the config's parameters_from)")
         q.set_defaults(func=func)
         return q
 

@@ -32,6 +32,8 @@ __all__ = [
     "IdentifyConfig",
     "ExperimentConfig",
     "load_config",
+    "result_values",
+    "config_result_values",
     "config_model",
     "config_model_source",
     "config_base_model",
@@ -196,6 +198,10 @@ class ExperimentConfig(_Strict):
     preset: str | None = None
     extensions: list[str | dict[str, Any]] = Field(default_factory=list, description="effects added to the model")
     parameters: dict[str, ParameterConfig] = Field(default_factory=dict)
+    parameters_from: str | None = Field(
+        None, description="result.json of pendid identify (relative to the config): its values replace the "
+        "preset's and parameters.*.value on every command (the CLI's --params)",
+    )
     runs: list[RunConfig] = Field(min_length=1)
     controller: ControllerConfig | None = None
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
@@ -378,8 +384,59 @@ def file_sha256(path: Path | str) -> str:
     return h.hexdigest()
 
 
-def load_config(path: str | Path) -> ExperimentConfig:
-    """Read and validate a YAML experiment config; every problem is one ConfigError line."""
+def result_values(path: str | Path, model, key: str, *, strict: bool = True) -> dict[str, float]:
+    """``{name: value}`` of the parameters in a ``result.json`` (``pendid identify``'s, or ``{"parameters": {name: v}}``).
+
+    The one reader of identified values behind ``--params``, ``parameters_from``
+    and its older aliases.  ``key`` names the option in errors; ``strict``:
+    a parameter the model does not have is refused (else left out).
+
+    Raises
+    ------
+    ConfigError
+        One line naming ``key``, the file and what is wrong.
+    """
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{key}: file not found: {path}")
+    text = read_text(path, "JSON file")
+    try:
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ConfigError(f"{key}: {path} is not valid JSON: {getattr(exc, 'msg', exc)}") from None
+    params = doc.get("parameters") if isinstance(doc, dict) else None
+    if not isinstance(params, dict):
+        raise ConfigError(f"{key}: {path}: expected a 'parameters' mapping of name -> {{value: ...}}")
+    out: dict[str, float] = {}
+    for name, entry in params.items():
+        value = entry.get("value") if isinstance(entry, dict) else entry
+        if name not in model.parameter_names:
+            if not strict:
+                continue
+            raise ConfigError(f"{key}: {path}: parameters.{name}: model {model.name} has no such parameter "
+                              f"(have: {', '.join(model.parameter_names)})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{key}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
+        model.parameter(name).check_limits(float(value), key=f"{key}: {path}: parameters.{name}.value")
+        out[name] = float(value)
+    return out
+
+
+def config_result_values(cfg: "ExperimentConfig", model) -> dict[str, float]:
+    """The values of the config's ``parameters_from`` (the CLI's ``--params``), ``{}`` without one."""
+    if cfg.parameters_from is None:
+        return {}
+    return result_values(cfg.resolve(cfg.parameters_from), model, f"{cfg.path or '<config>'}: parameters_from")
+
+
+def load_config(path: str | Path, *, params: str | Path | None = None) -> ExperimentConfig:
+    """Read and validate a YAML experiment config; every problem is one ConfigError line.
+
+    ``params``: a ``result.json`` (relative to the working directory) whose
+    values every command uses, replacing the config's ``parameters_from``.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
@@ -394,6 +451,10 @@ def load_config(path: str | Path) -> ExperimentConfig:
     except ValidationError as err:
         raise ConfigError(format_validation_error(path, err)) from None
     cfg = cfg.model_copy(update={"path": path.resolve(), "sha256": file_sha256(path)})
+    if params is not None:
+        if not Path(params).is_file():
+            raise ConfigError(f"--params: file not found: {params}")
+        cfg = cfg.model_copy(update={"parameters_from": str(Path(params).resolve())})
     _check_against_model(cfg)
     return cfg
 
@@ -477,6 +538,7 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"{path}: runs[{i}].inputs: missing model input(s) {', '.join(missing)}")
         if not run.outputs:
             raise ConfigError(f"{path}: runs[{i}].outputs: expected at least one output")
+    config_result_values(cfg, model)  # a parameters_from that cannot be read is refused before any work
     if cfg.simulation.closed_loop and cfg.controller is None:
         raise ConfigError(f"{path}: simulation.closed_loop: true needs a controller section")
     if isinstance(cfg.identify.weights, dict):

@@ -386,12 +386,18 @@ def truth_model(base: PlantModel, truth: TruthConfig) -> PlantModel:
 
 
 def truth_parameters(cfg, model: PlantModel, rec: RecordConfig) -> np.ndarray:
-    """True parameter vector: preset, then the effects' values, then ``truth.parameters``."""
+    """True parameter vector: preset, then the effects' values, then the identified values of the
+    config's ``parameters_from`` (``--params``; those the true plant has), then ``truth.parameters``."""
+    from pendid.config import result_values
+
     overrides: dict[str, float] = {}
     if rec.truth.effects:
         from pendid.effects import effect_values
 
         overrides.update(effect_values(rec.truth.effects))
+    if cfg.parameters_from is not None:
+        overrides.update(result_values(cfg.resolve(cfg.parameters_from), model,
+                                       f"{cfg.path or '<config>'}: parameters_from", strict=False))
     overrides.update(rec.truth.parameters)
     return model.parameter_vector(rec.truth.preset or cfg.preset, overrides)
 
@@ -945,17 +951,12 @@ def record(cfg, rec: RecordConfig | None = None) -> Recording:
 
 def _controller(cfg, model: PlantModel, dt: float):
     """The config's controller, designed on the nominal model, and its step function on the true one."""
+    from pendid.commands.simulate import config_parameters
     from pendid.config import config_model
     from pendid.controllers import build_controller
 
     nominal_model = config_model(cfg)
-    overrides: dict[str, float] = {}
-    if cfg.extensions:
-        from pendid.effects import effect_values
-
-        overrides.update(effect_values(cfg.extensions))
-    overrides.update({k: v.value for k, v in cfg.parameters.items() if v.value is not None})
-    p_nominal = nominal_model.parameter_vector(cfg.preset, overrides)
+    p_nominal = config_parameters(cfg, nominal_model)
     controller = build_controller(cfg.controller, nominal_model, p_nominal)
     return controller, controller.step_function(model, dt)
 

@@ -52,11 +52,11 @@ def write_diagnosis(directory: Path, cfg, runs, diagnosis) -> dict:
     return data
 
 
-def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None) -> dict:
+def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None, params=None) -> dict:
     """Load the config and its runs, diagnose, write ``out``; returns the diagnosis.json dict."""
     from pendid.diagnose import diagnose, parse_diagnose_config
 
-    cfg = load_config(config)
+    cfg = load_config(config, params=params)  # params: --params result.json
     options = parse_diagnose_config(cfg)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    data = run_diagnose(args.config, args.out, overwrite=args.overwrite, log=log)
+    data = run_diagnose(args.config, args.out, overwrite=args.overwrite, params=args.params, log=log)
     print(data["verdict"])
     for rung in data["ladder"]:
         fits = ", ".join(f"{k} {v:.1f} %" if v is not None else f"{k} –" for k, v in rung["mean_validation_fit"].items())

@@ -97,9 +97,9 @@ def _filter_run(kf: KalmanFilter, run_: Run, est: EstimateConfig) -> FilterResul
     return kf.filter(run_.y, run_.u, x0=run_.x0, P0=P0, t=run_.t)
 
 
-def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False) -> dict:
+def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
     """Filter every run of ``config`` and write the result directory ``out`` (see the module docstring)."""
-    cfg = load_config(config)
+    cfg = load_config(config, params=params)  # params: --params result.json
     est = parse_estimate_config(cfg)
     model = config_model(cfg)
     p = config_parameters(cfg, model)
@@ -282,7 +282,7 @@ def _figures(plotting, stem: Path, model, run_: Run, est, res: FilterResult, res
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_estimate(args.config, args.out, overwrite=args.overwrite)
+    summary = run_estimate(args.config, args.out, overwrite=args.overwrite, params=args.params)
     for name, info in summary["runs"].items():
         nis = info["nis"]
         text = (

@@ -17,9 +17,9 @@ from pendid.record import Recording, parse_record_config, record, write_recordin
 __all__ = ["run", "run_record"]
 
 
-def run_record(config: str | Path, out: str | Path, *, overwrite: bool = False) -> Recording:
+def run_record(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> Recording:
     """Record every run of ``config`` into the directory ``out``; returns the recording."""
-    cfg = load_config(config)
+    cfg = load_config(config, params=params)  # params: --params result.json
     rec = parse_record_config(cfg)
     # each run's CSV is named by the file name of its ``file:`` (directories dropped), written as it is
     file_stems([(Path(rc.file).name, f"{cfg.path}: runs[{i}].file") for i, rc in enumerate(cfg.runs)],
@@ -32,7 +32,7 @@ def run_record(config: str | Path, out: str | Path, *, overwrite: bool = False) 
 
 
 def run(args: argparse.Namespace) -> int:
-    recording = run_record(args.config, args.out, overwrite=args.overwrite)
+    recording = run_record(args.config, args.out, overwrite=args.overwrite, params=args.params)
     truth = recording.truth
     effects = ", ".join(e["name"] for e in truth["effects"]) or "no effects"
     print(f"{truth['model']} true plant: preset {truth['preset']}, {effects}; seed {truth['seed']}, "

@@ -38,13 +38,17 @@ def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
 
 
 def config_parameters(cfg, model: PlantModel) -> np.ndarray:
-    """Parameter vector of a config: preset, then effect values, then ``parameters.*.value``."""
+    """Parameter vector of a config: preset, then effect values, then ``parameters.*.value``, then the
+    identified values of ``parameters_from`` (the CLI's ``--params``)."""
+    from pendid.config import config_result_values
+
     overrides: dict[str, float] = {}
     if cfg.extensions:
         from pendid.effects import effect_values
 
         overrides.update(effect_values(cfg.extensions))
     overrides.update({k: v.value for k, v in cfg.parameters.items() if v.value is not None})
+    overrides.update(config_result_values(cfg, model))
     return model.parameter_vector(cfg.preset, overrides)
 
 
@@ -62,8 +66,8 @@ def simulate_run(cfg, model: PlantModel, p: np.ndarray, run_: Run) -> Simulation
     return simulate(model, p, run_.x0, run_.u, run_.dt, method=sim.integrator, substeps=sim.substeps, intervals=h)
 
 
-def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False) -> dict:
-    cfg = load_config(config)
+def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
+    cfg = load_config(config, params=params)
     model = config_model(cfg)
     p = config_parameters(cfg, model)
     runs = load_runs(cfg, model)
@@ -112,7 +116,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_simulate(args.config, args.out, overwrite=args.overwrite)
+    summary = run_simulate(args.config, args.out, overwrite=args.overwrite, params=args.params)
     for name, info in summary["runs"].items():
         fits = ", ".join(f"{k} {v:.1f} %" for k, v in info["fit_percent"].items())
         flag = " DIVERGED" if info["diverged"] else ""

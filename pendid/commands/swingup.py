@@ -46,12 +46,12 @@ def _solves_table(res) -> tuple[list[str], np.ndarray]:
     return columns, np.array(rows, dtype=float).reshape(-1, len(columns))
 
 
-def run_swingup(config: str | Path, out: str | Path, *, overwrite: bool = False) -> dict:
+def run_swingup(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
     """Run every controller of ``config`` and write the results into ``out``; returns swingup.json's content."""
     from pendid import plotting
     from pendid.nmpc.geometry import rig_drawing
 
-    cfg = load_config(config)
+    cfg = load_config(config, params=params)  # params: --params result.json
     sw = parse_swingup_config(cfg)
     written = ("swingup.json", "states.png", "input.png", "solve_time.png")
     file_stems([(Path(rc.file).name, f"{cfg.path}: runs[{i}].file") for i, rc in enumerate(cfg.runs)],
@@ -146,7 +146,7 @@ def _fmt(value, unit: str = "", digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_swingup(args.config, args.out, overwrite=args.overwrite)
+    summary = run_swingup(args.config, args.out, overwrite=args.overwrite, params=args.params)
     print(f"{summary['model']} swing-up on the {summary['plant']['preset']} plant "
           f"({', '.join(summary['plant']['effects']) or 'no effects'}), observer {summary['observer']['type']}")
     for name, entry in summary["controllers"].items():

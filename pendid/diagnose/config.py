@@ -39,7 +39,8 @@ class DiagnoseConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
     base_result: str | None = Field(
-        None, description="path (relative to the config) of an earlier result.json to start from instead of identifying"
+        None, description="path (relative to the config) of an earlier result.json to start from instead of identifying; "
+        "alias of the top-level parameters_from (--params), which wins when both are given"
     )
     candidates: list[str] | None = Field(None, description="effects to consider (default: every applicable effect)")
     exclude: list[str] = Field(default_factory=list, description="effects never considered")

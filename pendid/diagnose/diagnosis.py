@@ -267,9 +267,11 @@ def diagnose(
         raise ConfigError("diagnose: no validation runs (a kept effect must improve them)")
     ctx = make_context(cfg, model, runs, opts)
     tb = time.perf_counter()
-    if opts.base_result is not None:
-        base = base_fit_from_json(ctx, model, cfg.resolve(opts.base_result))
-        source = f"read from {opts.base_result}"
+    # the top-level parameters_from (--params) wins over diagnose.base_result, its older alias
+    base_result = cfg.parameters_from if cfg.parameters_from is not None else opts.base_result
+    if base_result is not None:
+        base = base_fit_from_json(ctx, model, cfg.resolve(base_result))
+        source = f"read from {base_result}"
     else:
         if not any(pc.free for pc in cfg.parameters.values()):
             raise ConfigError("parameters: no parameter is free; mark at least one with free: true")

@@ -36,7 +36,6 @@ file and the key, in the style of :mod:`pendid.config`.
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any, Literal
 
@@ -166,7 +165,9 @@ def _column(value: Any) -> Any:
 class EstimateConfig(_Strict):
     """Options of ``pendid estimate`` (see the module docstring)."""
 
-    parameters_from: str | None = Field(None, description="result.json of pendid identify, relative to the config")
+    parameters_from: str | None = Field(
+        None, description="alias of the top-level parameters_from (which wins when both are given): "
+        "result.json of pendid identify, relative to the config")
     integrator: Literal["rk4", "collocation", "cvodes"] | None = Field(None, description="default: simulation's")
     substeps: int | None = Field(None, ge=1, description="integrator steps per sample; default: simulation's")
     jit: bool = Field(False, description="compile the filter step with the system's C compiler")
@@ -268,37 +269,25 @@ def _check_names(path, est: EstimateConfig, model: PlantModel) -> None:
 
 
 def read_parameters_from(cfg, est: EstimateConfig, model: PlantModel, p: np.ndarray) -> tuple[np.ndarray, str | None]:
-    """``p`` with the values of ``estimate.parameters_from`` (a ``result.json``) put in.
+    """``p`` with the identified values of the config's ``parameters_from`` (``--params``) or of
+    ``estimate.parameters_from``, its older alias (relative to the config), put in.
 
     The file holds ``{"parameters": {name: {"value": v, ...}}}`` (``pendid
-    identify``'s result) or ``{"parameters": {name: v}}``.  Returns the new
-    vector and the file's resolved path (None when no file is named).
+    identify``'s result) or ``{"parameters": {name: v}}``
+    (:func:`pendid.config.result_values`).  Returns the new vector and the
+    file's resolved path (None when no file is named).
     """
-    if est.parameters_from is None:
+    from pendid.config import result_values
+
+    if cfg.parameters_from is not None:  # the top-level key (and --params) wins over the alias
+        key, path = "parameters_from", cfg.resolve(cfg.parameters_from)
+    elif est.parameters_from is not None:
+        key, path = "estimate.parameters_from", cfg.resolve(est.parameters_from)
+    else:
         return p, None
-    key = "estimate.parameters_from"
-    where = cfg.path or "<config>"
-    path = cfg.resolve(est.parameters_from)
-    if not path.is_file():
-        raise ConfigError(f"{where}: {key}: file not found: {path}")
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: {key}: {path} is not valid JSON: {exc}") from None
-    params = doc.get("parameters") if isinstance(doc, dict) else None
-    if not isinstance(params, dict):
-        raise ConfigError(f"{where}: {key}: {path} has no 'parameters' mapping")
     p = np.array(p, dtype=float)
-    for name, entry in params.items():
-        value = entry.get("value") if isinstance(entry, dict) else entry
-        if name not in model.parameter_names:
-            raise ConfigError(
-                f"{where}: {key}: {path}: parameters.{name}: model {model.name} has no such parameter "
-                f"(have: {', '.join(model.parameter_names)})"
-            )
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where}: {key}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
-        p[model.parameter_index(name)] = float(value)
+    for name, value in result_values(path, model, f"{cfg.path or '<config>'}: {key}").items():
+        p[model.parameter_index(name)] = value
     return p, str(path)
 
 

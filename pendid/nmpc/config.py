@@ -95,7 +95,8 @@ class ControllerModelConfig(_Strict):
     """Where the controller's parameter values come from, beyond the config's preset and parameters."""
 
     result: str | None = Field(
-        None, description="identification result.json (its parameters' values override the preset)"
+        None, description="identification result.json for the controller's model alone (its parameters' values "
+        "override the preset and the top-level parameters_from / --params, which sets controller and plant alike)"
     )
     scale: dict[str, float] = Field(
         default_factory=dict, description="parameter -> factor applied last (robustness studies: 0.8, 1.2)"

@@ -17,7 +17,6 @@ its continuity gap under the NMPC's own step is reported
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,17 +85,12 @@ class SwingupSetup:
 
 
 def _result_values(cfg, path: str, model: PlantModel) -> dict[str, float]:
-    """``{name: value}`` of the model's parameters in an identification ``result.json``."""
-    where = cfg.resolve(path)
-    try:
-        doc = json.loads(where.read_text())
-        params = doc["parameters"]
-        values = {name: float(entry["value"]) for name, entry in params.items()}
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(
-            f"swingup.controller_model.result: {where}: expected a result.json with parameters.<name>.value ({exc})"
-        ) from None
-    return {k: v for k, v in values.items() if k in model.parameter_names}
+    """``{name: value}`` of the model's parameters in an identification ``result.json``
+    (``swingup.controller_model.result``: the controller's own values, on top of the config's
+    ``parameters_from`` / ``--params``; :func:`pendid.config.result_values`)."""
+    from pendid.config import result_values
+
+    return result_values(cfg.resolve(path), model, "swingup.controller_model.result", strict=False)
 
 
 def controller_parameters(cfg, sw, model: PlantModel, scale: Mapping[str, float] | None = None) -> np.ndarray:

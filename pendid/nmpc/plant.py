@@ -125,7 +125,12 @@ def true_plant(cfg, sw) -> TruePlant:
 
     plant = sw.plant
     model = apply_effects(config_base_model(cfg), plant.effects)
+    from pendid.config import result_values
+
     overrides = dict(effect_values(plant.effects)) if plant.effects else {}
+    if cfg.parameters_from is not None:  # --params: the identified values, those the plant has
+        overrides.update(result_values(cfg.resolve(cfg.parameters_from), model,
+                                       f"{cfg.path or '<config>'}: parameters_from", strict=False))
     overrides.update(plant.parameters)
     p = model.parameter_vector(plant.preset or cfg.preset, overrides)
     disc = Discretization(plant.integration.method, plant.integration.substeps)
