@@ -10,7 +10,9 @@ notebook session (``docs/python_api.md``)::
     result.compare(); result.to_dataframe()
     pendid.write_report(result, "out")
 
-``pendid.identify`` is the subpackage, callable as :func:`pendid.api.identify`.
+``pendid.identify``, ``pendid.diagnose`` and ``pendid.estimate`` are the
+subpackages, callable as :func:`pendid.api.identify`, :func:`pendid.api.diagnose`
+and :func:`pendid.api.estimate`.
 """
 
 from pendid._version import __version__
@@ -23,11 +25,16 @@ from pendid.data import Run
 from pendid.linear import LinearModel, linearize, lqr, place_poles
 from pendid.simulate import discretize, rollout_function, simulate, simulate_closed_loop
 import pendid.identify as identify
+import pendid.diagnose as diagnose
+import pendid.estimate as estimate
 from pendid.identify import Identifier, IdentificationResult
 from pendid.api import Experiment, load_experiment, write_report
 from pendid import api as _api
 
+# the subpackages stay packages and are callable as the functions of pendid.api
 _api.callable_package(identify, _api.identify)
+_api.callable_package(diagnose, _api.diagnose)
+_api.callable_package(estimate, _api.estimate)
 
 __all__ = [
     "__version__",
@@ -38,7 +45,7 @@ __all__ = [
     # runs and configs
     "Run", "Experiment", "load_experiment", "load_config", "IdentifyConfig", "SimulationConfig",
     # identification
-    "identify", "Identifier", "IdentificationResult", "write_report",
+    "identify", "Identifier", "IdentificationResult", "write_report", "diagnose", "estimate",
     # simulation and control
     "simulate", "simulate_closed_loop", "discretize", "rollout_function",
     "LinearModel", "linearize", "lqr", "place_poles",

@@ -25,7 +25,7 @@ from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
-__all__ = ["Experiment", "load_experiment", "identify", "write_report", "callable_package"]
+__all__ = ["Experiment", "load_experiment", "identify", "diagnose", "estimate", "write_report", "callable_package"]
 
 
 def callable_package(module, function: Callable) -> None:
@@ -103,22 +103,136 @@ def identify(
     IdentificationResult
         With ``.compare()``, ``.to_dataframe()``, ``.value(name)``; :func:`write_report` writes it.
     """
-    from pydantic import ValidationError
-
-    from pendid.config import format_validation_error
     from pendid.identify.estimator import Identifier
 
-    try:
-        opts = IdentifyConfig(**options)
-        sim = simulation if isinstance(simulation, SimulationConfig) else SimulationConfig(**dict(simulation or {}))
-    except ValidationError as err:
-        raise ConfigError(format_validation_error(Path("identify"), err)) from None
+    opts, sim = _options(IdentifyConfig, options, "identify"), _simulation(simulation)
     est = Identifier(model, free=list(free), parameters=parameters, preset=preset, options=opts,
                      controller=controller, simulation=sim, log=log)
     result = est.fit(runs).result_
     result.plant = model
     result.fitted_runs = list(runs)
     return result
+
+
+def _options(schema, values, section: str):
+    """``values`` validated by the pydantic ``schema``; a problem is one ConfigError line naming ``section``."""
+    from pydantic import ValidationError
+
+    from pendid.config import format_validation_error
+
+    if isinstance(values, schema):
+        return values
+    try:
+        return schema.model_validate(dict(values or {}))
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(section, err)) from None
+
+
+def _simulation(simulation) -> SimulationConfig:
+    return _options(SimulationConfig, simulation, "simulation")
+
+
+def _session_config(model: PlantModel, *, free=(), parameters=None, preset=None, simulation=None,
+                    identify_options=None) -> ExperimentConfig:
+    """An in-memory config of the sections the diagnosis reads (no file, no runs: those are given as objects)."""
+    from pendid.config import ParameterConfig
+
+    entries: dict[str, ParameterConfig] = {}
+    for name, entry in dict(parameters or {}).items():
+        model.parameter_index(name)  # refuses an unknown name in one line
+        entries[name] = _options(ParameterConfig, entry, f"parameters.{name}")
+    for name in free:
+        model.parameter_index(name)
+        old = entries.get(name, ParameterConfig())
+        entries[name] = old.model_copy(update={"free": True})
+    if preset is not None and preset not in model.presets:
+        raise ConfigError(f"preset: model {model.name} has no preset {preset!r} (have: {', '.join(model.presets)})")
+    return ExperimentConfig.model_construct(
+        name=None, description=None, model=model.name, preset=preset, extensions=[], parameters=entries,
+        parameters_from=None, runs=[], controller=None, simulation=_simulation(simulation),
+        identify=_options(IdentifyConfig, identify_options, "identify"), record=None, diagnose=None,
+        estimate=None, swingup=None, path=None, sha256=None,
+    )
+
+
+def diagnose(
+    model: PlantModel,
+    runs: Sequence[Run],
+    *,
+    free: Sequence[str] = (),
+    parameters: Mapping[str, Any] | None = None,
+    preset: str | None = None,
+    simulation: SimulationConfig | Mapping[str, Any] | None = None,
+    options: Mapping[str, Any] | None = None,
+    log: Callable[[str], None] | None = None,
+    **identify_options: Any,
+):
+    """Identify ``model``'s ``free`` parameters, then name the effects that explain what it gets wrong.
+
+    As ``pendid diagnose`` (:func:`pendid.diagnose.diagnosis.diagnose`), open loop.
+
+    Parameters
+    ----------
+    model, runs, free, parameters, preset, simulation, log
+        As :func:`identify`; ``runs`` need validation runs (a kept effect must improve them).
+    options : mapping, optional
+        A config's ``diagnose:`` keys (``candidates``, ``exclude``, ``starts``, ...).
+    **identify_options
+        A config's ``identify:`` keys, for the base fit and every refit.
+
+    Returns
+    -------
+    Diagnosis
+        ``.verdict`` (one sentence), ``.cause`` (the effects kept), ``.to_dict()``.
+    """
+    from pendid.diagnose.config import DiagnoseConfig
+    from pendid.diagnose.diagnosis import diagnose as run_diagnosis
+    from pendid.effects import effect_info
+
+    cfg = _session_config(model, free=free, parameters=parameters, preset=preset, simulation=simulation,
+                          identify_options=identify_options)
+    opts = _options(DiagnoseConfig, options, "diagnose")
+    for key in ("candidates", "exclude"):
+        for i, name in enumerate(getattr(opts, key) or []):
+            try:
+                effect_info(name, model)
+            except ConfigError as exc:
+                raise ConfigError(f"diagnose.{key}[{i}]: {str(exc).removeprefix('extensions: ')}") from None
+    return run_diagnosis(cfg, model, list(runs), opts, log=log)
+
+
+def estimate(model: PlantModel, run: Run, p: Sequence[float] | None = None, **options: Any):
+    """Extended Kalman filter over one run, as ``pendid estimate`` does for each of a config's runs.
+
+    Parameters
+    ----------
+    model : PlantModel
+    run : Run
+    p : array, shape (np,), optional
+        Parameter values (default ``model.nominal``; an identification's ``result.values``).
+    **options
+        A config's ``estimate:`` keys; ``measurement_noise`` is required
+        (e.g. ``measurement_noise={"q": {"std": 1e-3}}``).
+
+    Returns
+    -------
+    FilterResult
+        Filtered states, covariances, innovations and NIS (:class:`pendid.estimate.ekf.FilterResult`).
+    """
+    import numpy as np
+
+    from pendid.commands.estimate import _filter_run
+    from pendid.estimate.config import EstimateConfig, build_filter
+
+    est = _options(EstimateConfig, options, "estimate")
+    missing = [n for n in run.measured if n not in est.measurement_noise]
+    if missing:
+        raise ConfigError(f"estimate.measurement_noise: missing output(s) {', '.join(missing)} that run {run.name!r} measures")
+    p = model.nominal if p is None else np.asarray(p, dtype=float)
+    if p.shape != (model.np_,):
+        raise ConfigError(f"estimate: p: expected {model.np_} parameter values, found shape {p.shape}")
+    kf = build_filter(_session_config(model), est, model, p, run.dt, run.measured)
+    return _filter_run(kf, run, est)
 
 
 def write_report(result, directory: str | Path, *, model: PlantModel | None = None,

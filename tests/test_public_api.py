@@ -44,9 +44,22 @@ def test_public_face_is_exported():
     for name in ("ModelBuilder", "PlantModel", "Run", "Identifier", "IdentifyConfig", "apply_effects",
                  "resolve_model", "identify", "write_report"):
         assert name in pendid.__all__
-    # pendid.identify is both the subpackage and the function
-    assert callable(pendid.identify)
+    # pendid.identify, .diagnose and .estimate are both the subpackages and the functions of pendid.api
+    assert callable(pendid.identify) and callable(pendid.diagnose) and callable(pendid.estimate)
     assert pendid.identify.Identifier is pendid.Identifier
+    from pendid.diagnose.diagnosis import Diagnosis
+
+    assert pendid.diagnose.Diagnosis is Diagnosis
+
+
+def test_estimate_and_identify_options_are_checked_in_one_line():
+    model = pendid.get_model("simple_pendulum")
+    t = np.arange(0, 1, 0.01)
+    run = pendid.Run.from_arrays(t, u=np.zeros(t.size), y=np.zeros(t.size), model=model, name="a")
+    with pytest.raises(ConfigError, match=r"estimate.measurement_noise: missing output\(s\) q that run 'a' measures"):
+        pendid.estimate(model, run, measurement_noise={"theta": {"noise_std": 1e-3}})
+    with pytest.raises(ConfigError, match="identify: max_iterations"):
+        pendid.identify(model, [run], free=["J"], max_iterations=0)
 
 
 def test_nominal_is_a_value_linearize_takes_it():
