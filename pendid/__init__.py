@@ -28,7 +28,7 @@ import pendid.identify as identify
 import pendid.diagnose as diagnose
 import pendid.estimate as estimate
 from pendid.identify import Identifier, IdentificationResult
-from pendid.api import Experiment, load_experiment, write_report
+from pendid.api import Experiment, load_experiment, swingup, write_report
 from pendid import api as _api
 
 # the subpackages stay packages and are callable as the functions of pendid.api
@@ -45,7 +45,7 @@ __all__ = [
     # runs and configs
     "Run", "Experiment", "load_experiment", "load_config", "IdentifyConfig", "SimulationConfig",
     # identification
-    "identify", "Identifier", "IdentificationResult", "write_report", "diagnose", "estimate",
+    "identify", "Identifier", "IdentificationResult", "write_report", "diagnose", "estimate", "swingup",
     # simulation and control
     "simulate", "simulate_closed_loop", "discretize", "rollout_function",
     "LinearModel", "linearize", "lqr", "place_poles",

@@ -25,7 +25,8 @@ from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
-__all__ = ["Experiment", "load_experiment", "identify", "diagnose", "estimate", "write_report", "callable_package"]
+__all__ = ["Experiment", "load_experiment", "identify", "diagnose", "estimate", "swingup", "write_report",
+           "callable_package"]
 
 
 def callable_package(module, function: Callable) -> None:
@@ -133,8 +134,9 @@ def _simulation(simulation) -> SimulationConfig:
 
 
 def _session_config(model: PlantModel, *, free=(), parameters=None, preset=None, simulation=None,
-                    identify_options=None) -> ExperimentConfig:
-    """An in-memory config of the sections the diagnosis reads (no file, no runs: those are given as objects)."""
+                    identify_options=None, runs=(), swingup=None) -> ExperimentConfig:
+    """An in-memory config carrying ``model`` itself (no file; runs are given as objects, or
+    ``runs``: RunConfigs of the trajectories a swing-up writes)."""
     from pendid.config import ParameterConfig
 
     entries: dict[str, ParameterConfig] = {}
@@ -147,12 +149,14 @@ def _session_config(model: PlantModel, *, free=(), parameters=None, preset=None,
         entries[name] = old.model_copy(update={"free": True})
     if preset is not None and preset not in model.presets:
         raise ConfigError(f"preset: model {model.name} has no preset {preset!r} (have: {', '.join(model.presets)})")
-    return ExperimentConfig.model_construct(
+    cfg = ExperimentConfig.model_construct(
         name=None, description=None, model=model.name, preset=preset, extensions=[], parameters=entries,
-        parameters_from=None, runs=[], controller=None, simulation=_simulation(simulation),
+        parameters_from=None, runs=list(runs), controller=None, simulation=_simulation(simulation),
         identify=_options(IdentifyConfig, identify_options, "identify"), record=None, diagnose=None,
-        estimate=None, swingup=None, path=None, sha256=None,
+        estimate=None, swingup=swingup, path=None, sha256=None,
     )
+    cfg._plant = model
+    return cfg
 
 
 def diagnose(
@@ -233,6 +237,44 @@ def estimate(model: PlantModel, run: Run, p: Sequence[float] | None = None, **op
         raise ConfigError(f"estimate: p: expected {model.np_} parameter values, found shape {p.shape}")
     kf = build_filter(_session_config(model), est, model, p, run.dt, run.measured)
     return _filter_run(kf, run, est)
+
+
+def swingup(model: PlantModel, *, extensions: Sequence[Any] = (), parameters: Mapping[str, float] | None = None,
+            preset: str | None = None, **options: Any) -> dict:
+    """Swing the model up in closed loop on its virtual lab, as ``pendid swingup`` does.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The rig (without effects). The controller's model is ``model`` with ``extensions``; the true
+        plant is ``model`` with ``plant:``'s preset, parameters and effects.
+    extensions : sequence
+        Effects of the controller's model (a config's ``extensions:``).
+    parameters : mapping name -> value, optional
+        The controller model's values (an identification's: ``dict(zip(result.parameter_names, result.values))``).
+    preset : str, optional
+    **options
+        A config's ``swingup:`` keys (``duration``, ``dt``, ``start``, ``target``, ``angles``,
+        ``input_limit``, ``plant``, ``observer``, ``controllers``, ...).
+
+    Returns
+    -------
+    dict
+        Controller name (``nmpc``, ``energy``) -> ``(ClosedLoopResult, metrics)``;
+        metrics as in ``swingup.json`` (swung up, time to target, peak input, ...).
+    """
+    from pendid.config import RunConfig
+    from pendid.nmpc.config import parse_swingup_config
+    from pendid.nmpc.experiment import run_controller, setup_swingup
+
+    names = [n for n in ("nmpc", "energy") if (options.get("controllers") or {}).get(n) is not None]
+    runs = [RunConfig.model_construct(name=n, file=f"{n}.csv", inputs={}, outputs={}) for n in names]
+    values = {k: {"value": v} for k, v in dict(parameters or {}).items()}
+    cfg = _session_config(model, parameters=values, preset=preset, runs=runs, swingup=dict(options))
+    cfg = cfg.model_copy(update={"extensions": list(extensions)})
+    sw = parse_swingup_config(cfg)
+    setup = setup_swingup(cfg, sw)
+    return {name: run_controller(setup, name) for name in names}
 
 
 def write_report(result, directory: str | Path, *, model: PlantModel | None = None,

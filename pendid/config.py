@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from pendid.errors import ConfigError
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, substeps_problem
@@ -215,6 +215,8 @@ class ExperimentConfig(_Strict):
     # filled by load_config
     path: Path | None = Field(None, exclude=True)
     sha256: str | None = Field(None, exclude=True)
+    #: a PlantModel object standing for ``model:`` (the Python API's in-memory configs, :mod:`pendid.api`)
+    _plant: Any = PrivateAttr(default=None)
 
     def resolve(self, relative: str) -> Path:
         base = self.path.parent if self.path is not None else Path.cwd()
@@ -465,9 +467,12 @@ def config_base_dir(cfg: ExperimentConfig) -> Path:
 
 
 def config_base_model(cfg: ExperimentConfig):
-    """The rig named by the config's ``model:``, without extensions (:func:`pendid.models.resolve_model`)."""
+    """The rig named by the config's ``model:``, without extensions (:func:`pendid.models.resolve_model`);
+    an in-memory config of the Python API carries its model object instead."""
     from pendid.models import resolve_model
 
+    if cfg._plant is not None:
+        return cfg._plant
     return resolve_model(cfg.model, config_base_dir(cfg))
 
 

@@ -118,3 +118,28 @@ def test_to_control_without_python_control(monkeypatch):
     monkeypatch.setitem(sys.modules, "control", None)
     with pytest.raises(ImportError, match=r"pip install 'pendid\[control\]'"):
         lin.to_control()
+
+
+def test_swingup_function_gives_what_the_command_gives(tmp_path):
+    """pendid.swingup on objects and `pendid swingup` on the same config (the shipped SRV02 one, energy
+    controller only): the same closed-loop metrics, solver timings aside."""
+    import json
+
+    import yaml
+
+    from pendid.cli import main
+
+    raw = yaml.safe_load((ROOT / "configs" / "swingup_furuta_srv02.yaml").read_text())
+    raw["runs"] = [r for r in raw["runs"] if r["name"] == "energy"]
+    raw["swingup"]["controllers"] = {"energy": raw["swingup"]["controllers"]["energy"]}
+    (tmp_path / "energy.yaml").write_text(yaml.safe_dump(raw))
+    assert main(["swingup", str(tmp_path / "energy.yaml"), "--out", str(tmp_path / "out")]) == 0
+    expected = json.loads((tmp_path / "out" / "swingup.json").read_text())["controllers"]["energy"]["metrics"]
+    out = pendid.swingup(pendid.get_model(raw["model"]), extensions=raw.get("extensions", []),
+                         preset=raw["preset"], **raw["swingup"])
+    result, metrics = out["energy"]
+    metrics = json.loads(json.dumps(metrics, default=float))
+    for key in ("solver", "planner"):
+        expected.pop(key, None)
+        metrics.pop(key, None)
+    assert metrics == expected
