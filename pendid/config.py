@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from pendid.errors import ConfigError
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, substeps_problem
@@ -33,6 +33,7 @@ __all__ = [
     "IdentifyConfig",
     "ExperimentConfig",
     "load_config",
+    "config_result_values",
     "config_model",
     "config_model_source",
     "config_base_model",
@@ -202,6 +203,10 @@ class ExperimentConfig(StrictModel):
     preset: str | None = None
     extensions: list[str | dict[str, Any]] = Field(default_factory=list, description="effects added to the model")
     parameters: dict[str, ParameterConfig] = Field(default_factory=dict)
+    parameters_from: str | None = Field(
+        None, description="result.json of pendid identify (relative to the config): its values replace the "
+        "preset's and parameters.*.value on every command (the CLI's --params)",
+    )
     runs: list[RunConfig] = Field(min_length=1)
     controller: ControllerConfig | None = None
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
@@ -215,6 +220,8 @@ class ExperimentConfig(StrictModel):
     # filled by load_config
     path: Path | None = Field(None, exclude=True)
     sha256: str | None = Field(None, exclude=True)
+    #: a PlantModel object standing for ``model:`` (the Python API's in-memory configs, :mod:`pendid.api`)
+    _plant: Any = PrivateAttr(default=None)
 
     def resolve(self, relative: str) -> Path:
         base = self.path.parent if self.path is not None else Path.cwd()
@@ -384,8 +391,20 @@ def file_sha256(path: Path | str) -> str:
     return h.hexdigest()
 
 
-def load_config(path: str | Path) -> ExperimentConfig:
-    """Read and validate a YAML experiment config; every problem is one ConfigError line."""
+def config_result_values(cfg: "ExperimentConfig", model) -> dict[str, float]:
+    """The values of the config's ``parameters_from`` (the CLI's ``--params``), ``{}`` without one
+    (:func:`pendid.parameters.config_result`, the one reader)."""
+    from pendid.parameters import config_result
+
+    return config_result(cfg, model)
+
+
+def load_config(path: str | Path, *, params: str | Path | None = None) -> ExperimentConfig:
+    """Read and validate a YAML experiment config; every problem is one ConfigError line.
+
+    ``params``: a ``result.json`` (relative to the working directory) whose
+    values every command uses, replacing the config's ``parameters_from``.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
@@ -400,6 +419,10 @@ def load_config(path: str | Path) -> ExperimentConfig:
     except ValidationError as err:
         raise ConfigError(format_validation_error(path, err)) from None
     cfg = cfg.model_copy(update={"path": path.resolve(), "sha256": file_sha256(path)})
+    if params is not None:
+        if not Path(params).is_file():
+            raise ConfigError(f"--params: file not found: {params}")
+        cfg = cfg.model_copy(update={"parameters_from": str(Path(params).resolve())})
     _check_against_model(cfg)
     return cfg
 
@@ -410,9 +433,12 @@ def config_base_dir(cfg: ExperimentConfig) -> Path:
 
 
 def config_base_model(cfg: ExperimentConfig):
-    """The rig named by the config's ``model:``, without extensions (:func:`pendid.models.resolve_model`)."""
+    """The rig named by the config's ``model:``, without extensions (:func:`pendid.models.resolve_model`);
+    an in-memory config of the Python API carries its model object instead."""
     from pendid.models import resolve_model
 
+    if cfg._plant is not None:
+        return cfg._plant
     return resolve_model(cfg.model, config_base_dir(cfg))
 
 
@@ -483,6 +509,7 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"{path}: runs[{i}].inputs: missing model input(s) {', '.join(missing)}")
         if not run.outputs:
             raise ConfigError(f"{path}: runs[{i}].outputs: expected at least one output")
+    config_result_values(cfg, model)  # a parameters_from that cannot be read is refused before any work
     if cfg.simulation.closed_loop and cfg.controller is None:
         raise ConfigError(f"{path}: simulation.closed_loop: true needs a controller section")
     if isinstance(cfg.identify.weights, dict):

@@ -30,7 +30,7 @@ import numpy as np
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
-__all__ = ["parameter_values", "config_parameter_values", "config_overrides", "result_values"]
+__all__ = ["parameter_values", "config_parameter_values", "config_overrides", "result_values", "config_result"]
 
 
 def _spec_value(spec: Any) -> float | None:
@@ -102,21 +102,29 @@ def parameter_values(
 
 
 def config_parameter_values(cfg, model: PlantModel, *, result: Mapping[str, float] | None = None) -> np.ndarray:
-    """An experiment config's parameter vector: ``preset``, ``extensions`` values, ``parameters``, ties, ``result``."""
-    return parameter_values(model, preset=cfg.preset, effects=cfg.extensions, parameters=cfg.parameters, result=result)
+    """An experiment config's parameter vector: ``preset``, ``extensions`` values, ``parameters``, ties, then
+    the values of ``parameters_from`` (``--params``) and last those of ``result`` (e.g. a controller model's)."""
+    values = {**config_result(cfg, model), **(result or {})}
+    return parameter_values(model, preset=cfg.preset, effects=cfg.extensions, parameters=cfg.parameters,
+                            result=values)
 
 
-def result_values(path: Path, model: PlantModel, *, key: str, where: str, unknown: str = "error") -> dict[str, float]:
+def result_values(path: Path, model: PlantModel, *, key: str, where: str | None = None,
+                  unknown: str = "error") -> dict[str, float]:
     """``{name: value}`` from a result file: ``{"parameters": {name: {"value": v}}}`` or ``{name: v}``.
+
+    The one reader of identified values: ``parameters_from`` (the CLI's
+    ``--params``), ``estimate.parameters_from`` and
+    ``swingup.controller_model.result``.
 
     Parameters
     ----------
     path : Path
         The resolved file.
     key : str
-        Config key naming the file, for messages (``estimate.parameters_from``).
-    where : str
-        The config file, for messages.
+        Config key (or option) naming the file, for messages (``parameters_from``).
+    where : str, optional
+        The config file, for messages (none for a command-line option).
     unknown : {"error", "ignore"}
         What a parameter the model lacks does: a ConfigError, or it is left out.
 
@@ -124,29 +132,41 @@ def result_values(path: Path, model: PlantModel, *, key: str, where: str, unknow
     ------
     ConfigError
         One line naming the config, the key and the file: missing file,
-        invalid JSON, no ``parameters`` mapping, a non-finite value.
+        invalid JSON or UTF-8, no ``parameters`` mapping, a non-finite value,
+        a value outside the parameter's hard limits.
     """
+    from pendid.config import read_text
+
+    label = key if where is None else f"{where}: {key}"
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{where}: {key}: file not found: {path}")
+        raise ConfigError(f"{label}: file not found: {path}")
+    text = read_text(path, "JSON file")
     try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: {key}: {path} is not valid JSON: {exc}") from None
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ConfigError(f"{label}: {path} is not valid JSON: {getattr(exc, 'msg', exc)}") from None
     params = doc.get("parameters") if isinstance(doc, dict) else None
     if not isinstance(params, dict):
-        raise ConfigError(f"{where}: {key}: {path} has no 'parameters' mapping")
+        raise ConfigError(f"{label}: {path}: expected a 'parameters' mapping of name -> {{value: ...}}")
     out: dict[str, float] = {}
     for name, entry in params.items():
         value = entry.get("value") if isinstance(entry, dict) else entry
         if name not in model.parameter_names:
             if unknown == "ignore":
                 continue
-            raise ConfigError(
-                f"{where}: {key}: {path}: parameters.{name}: model {model.name} has no such parameter "
-                f"(have: {', '.join(model.parameter_names)})"
-            )
+            raise ConfigError(f"{label}: {path}: parameters.{name}: model {model.name} has no such parameter "
+                              f"(have: {', '.join(model.parameter_names)})")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where}: {key}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
+            raise ConfigError(f"{label}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
+        model.parameter(name).check_limits(float(value), key=f"{label}: {path}: parameters.{name}.value")
         out[name] = float(value)
     return out
+
+
+def config_result(cfg, model: PlantModel, *, unknown: str = "error") -> dict[str, float]:
+    """The values of the config's ``parameters_from`` (the CLI's ``--params``), ``{}`` without one."""
+    if getattr(cfg, "parameters_from", None) is None:
+        return {}
+    return result_values(cfg.resolve(cfg.parameters_from), model, key="parameters_from",
+                         where=str(cfg.path or "<config>"), unknown=unknown)

@@ -38,7 +38,8 @@ class DiagnoseConfig(StrictModel):
     """Options of ``pendid diagnose`` (the config's ``diagnose:`` section)."""
 
     base_result: str | None = Field(
-        None, description="path (relative to the config) of an earlier result.json to start from instead of identifying"
+        None, description="path (relative to the config) of an earlier result.json to start from instead of identifying; "
+        "alias of the top-level parameters_from (--params), which wins when both are given"
     )
     candidates: list[str] | None = Field(None, description="effects to consider (default: every applicable effect)")
     exclude: list[str] = Field(default_factory=list, description="effects never considered")

@@ -36,7 +36,6 @@ file and the key, in the style of :mod:`pendid.config`.
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any, Literal
 
@@ -157,7 +156,9 @@ def _column(value: Any) -> Any:
 class EstimateConfig(StrictModel):
     """Options of ``pendid estimate`` (see the module docstring)."""
 
-    parameters_from: str | None = Field(None, description="result.json of pendid identify, relative to the config")
+    parameters_from: str | None = Field(
+        None, description="alias of the top-level parameters_from (which wins when both are given): "
+        "result.json of pendid identify, relative to the config")
     integrator: Literal["rk4", "collocation", "cvodes"] | None = Field(None, description="default: simulation's")
     substeps: int | None = Field(None, ge=1, description="integrator steps per sample; default: simulation's")
     jit: bool = Field(False, description="compile the filter step with the system's C compiler")
@@ -259,20 +260,24 @@ def _check_names(path, est: EstimateConfig, model: PlantModel) -> None:
 
 
 def read_parameters_from(cfg, est: EstimateConfig, model: PlantModel, p: np.ndarray) -> tuple[np.ndarray, str | None]:
-    """``p`` with the values of ``estimate.parameters_from`` (a ``result.json``) put in.
+    """``p`` with the identified values of the config's ``parameters_from`` (``--params``) or of
+    ``estimate.parameters_from``, its older alias (relative to the config), put in.
 
     The file holds ``{"parameters": {name: {"value": v, ...}}}`` (``pendid
-    identify``'s result) or ``{"parameters": {name: v}}``.  Returns the new
-    vector and the file's resolved path (None when no file is named).
+    identify``'s result) or ``{"parameters": {name: v}}``
+    (:func:`pendid.parameters.result_values`).  Returns the new vector and the
+    file's resolved path (None when no file is named).
     """
-    if est.parameters_from is None:
-        return p, None
     from pendid.parameters import result_values
 
-    path = cfg.resolve(est.parameters_from)
-    values = result_values(path, model, key="estimate.parameters_from", where=str(cfg.path or "<config>"))
+    if cfg.parameters_from is not None:  # the top-level key (and --params) wins over the alias
+        key, path = "parameters_from", cfg.resolve(cfg.parameters_from)
+    elif est.parameters_from is not None:
+        key, path = "estimate.parameters_from", cfg.resolve(est.parameters_from)
+    else:
+        return p, None
     p = np.array(p, dtype=float)
-    for name, value in values.items():
+    for name, value in result_values(path, model, key=key, where=str(cfg.path or "<config>")).items():
         p[model.parameter_index(name)] = value
     return p, str(path)
 

@@ -199,6 +199,7 @@ def build_true_plant(
     preset: str | None,
     effects: Sequence = (),
     parameters: Mapping[str, float] | None = None,
+    result_file: str | None = None,
     integration=None,
     sensors: Mapping | None = None,
     dt: float,
@@ -213,6 +214,9 @@ def build_true_plant(
     preset, effects, parameters
         True values (:func:`pendid.parameters.parameter_values`); ``effects``
         are also applied to the model.
+    result_file : str, optional
+        A ``result.json`` (the config's ``parameters_from``, ``--params``)
+        whose values of the parameters the true plant has are put in.
     integration : IntegrationConfig, optional
         ``method`` and ``substeps`` (:mod:`pendid.discretization`).
     sensors : mapping, optional
@@ -229,7 +233,12 @@ def build_true_plant(
     if delay not in DELAY_FORMS:
         raise ValueError(f"build_true_plant: delay must be one of {DELAY_FORMS}, found {delay!r}")
     model = apply_effects(base, list(effects))
-    p = parameter_values(model, preset=preset, effects=effects, parameters=parameters)
+    result = None
+    if result_file is not None:
+        from pendid.parameters import result_values
+
+        result = result_values(result_file, model, key="parameters_from", unknown="ignore")
+    p = parameter_values(model, preset=preset, effects=effects, parameters=parameters, result=result)
     method = integration.method if integration is not None else None
     substeps = integration.substeps if integration is not None else 20
     sens = Sensors.of(model.output_names, sensors or {})

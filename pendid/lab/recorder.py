@@ -101,6 +101,7 @@ def record_plant(cfg, rec: RecordConfig) -> TruePlant:
     truth = rec.truth
     return build_true_plant(
         config_base_model(cfg), preset=truth.preset or cfg.preset, effects=truth.effects,
+        result_file=cfg.resolve(cfg.parameters_from) if cfg.parameters_from else None,
         parameters=truth.parameters, integration=rec.integration, sensors=rec.sensors, dt=rec.dt, delay="exact",
     )
 

@@ -62,6 +62,7 @@ def true_plant(cfg, sw) -> TruePlant:
     plant = sw.plant
     return build_true_plant(
         config_base_model(cfg), preset=plant.preset or cfg.preset, effects=plant.effects,
+        result_file=cfg.resolve(cfg.parameters_from) if cfg.parameters_from else None,
         parameters=plant.parameters, integration=plant.integration, sensors=plant.sensors, dt=sw.dt,
         delay="sample_mean",
     )

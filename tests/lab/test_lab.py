@@ -81,7 +81,7 @@ def test_every_controller_implements_the_one_policy_protocol():
 def test_numeric_loop_equals_the_in_graph_closed_loop():
     """The lab's loop with a controller's policy gives the trajectory of simulate's CasADi loop (no sensors)."""
     dt, n = 0.01, 300
-    p = MODEL.nominal()
+    p = MODEL.nominal
     pd = FilteredPD(outputs=["q"], kp=[3.0], kd=[0.2], tau=40.0, sign=-1.0, u_limit=0.8)
     ref = np.where(np.arange(n) * dt > 0.5, 0.4, 0.0)[:, None]
     uff = 0.05 * np.sin(np.arange(n) * 0.07)[:, None]
