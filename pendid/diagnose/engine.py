@@ -278,6 +278,89 @@ def _admissible(t: ScoreTest, alpha: float) -> bool:
     return t.status == "tested" and t.p_adjusted < alpha
 
 
+def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: Step, say: Callable[[str], None]) -> None:
+    """Score-test every candidate effect at the fit ``current``; appends one :class:`Candidate` each to ``step``."""
+    k = step.index
+    lin = base_linearization(
+        current.model, current.values, ctx.train, free=current.free,
+        estimated_states=ctx.identify.estimate_initial_state, x0=current.x0, weights=ctx.weights,
+        at_bound=[n for n in current.free if current.at_bound[current.model.parameter_index(n)]],
+        controller=ctx.controller, simulation=ctx.simulation,
+    )
+    names = _candidate_names(current.model, opts)
+    try:
+        tests = score_tests(names, lin, correction=opts.correction)
+    except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError):
+        tests = {}  # fall back to one at a time, so that one failing candidate does not stop the others
+        for name in names:
+            try:
+                tests[name] = score_test(name, lin, correction=opts.correction)
+            except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
+                tests[name] = ScoreTest(name, status="failed", note=str(exc).splitlines()[0][:200])
+    for name in names:
+        test = tests[name]
+        step.candidates.append(Candidate(step=k, name=name, score=test))
+        say(f"step {k}: score {name}: {test.status} p = {test.p_value:.3g} ({test.note or test.variant})")
+
+
+def _refit_start(ctx: Context, current: Fit, cand: Candidate, opts: DiagnoseConfig) -> tuple[dict, bool]:
+    """Start values of ``cand``'s refit and whether to refit from the config's start values."""
+    starts = _best_start(ctx, current, cand)
+    info = effect_info(cand.name, current.model)
+    if info.kind in SIGN_KINDS:
+        starts = {info.parameter_names[0]: -1.0}  # the discrete alternative: reversed
+    starts.update(opts.starts.get(cand.name, {}))
+    for q in info.parameters:
+        starts.setdefault(q.name, q.nominal)
+    # a base fitted to reversed data is far off (a fit below 50 %): a reversed sign is then refitted
+    # from the config's start values rather than from the current estimates
+    from_start = info.kind in SIGN_KINDS and min(current.mean_fit("train").values(), default=0.0) < 50.0
+    return starts, from_start
+
+
+def _refit_ranked(
+    ctx: Context, current: Fit, opts: DiagnoseConfig, ranked: list[Candidate], k: int, say: Callable[[str], None],
+) -> list[Candidate]:
+    """Refit the ranked candidates in batches until one is kept (or the refit budget is spent); returns the kept."""
+    kept: list[Candidate] = []
+    done = 0
+    while ranked and done < opts.max_refits and not kept:
+        batch = ranked[: min(opts.refit, opts.max_refits - done)]
+        ranked = ranked[len(batch):]
+        for cand in batch:
+            if kept and cand.score.log10_p > opts.evidence_ratio * min(c.score.log10_p for c in kept) \
+                    and cand.score.explained < opts.evidence_ratio * max(c.score.explained for c in kept):
+                cand.reason = (f"not refitted: far less evidence than the kept {kept[0].name} "
+                               f"(log10 p {cand.score.log10_p:.1f} against {kept[0].score.log10_p:.1f}, "
+                               f"explains {100 * cand.score.explained:.0f} % against "
+                               f"{100 * kept[0].score.explained:.0f} %)")
+                continue
+            starts, from_start = _refit_start(ctx, current, cand, opts)
+            try:
+                cand.fit = refit(ctx, current, cand.name, starts, from_start=from_start)
+            except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
+                cand.refit_error = str(exc).splitlines()[0][:200]
+                cand.reason = f"refit failed: {cand.refit_error}"
+                continue
+            _decide(ctx, cand, current, opts)
+            say(f"step {k}: refit {cand.name}: {cand.reason} ({cand.fit.seconds:.1f} s)")
+            done += 1
+            if cand.kept:
+                kept.append(cand)
+    return kept
+
+
+def _no_gain_reason(step: Step, opts: DiagnoseConfig) -> str:
+    """Why a step that kept no candidate ends the search."""
+    tested = [c for c in step.candidates if c.score.status == "tested"]
+    if not any(_admissible(c.score, opts.alpha) for c in step.candidates):
+        return (
+            f"no candidate is significant at the {opts.alpha:g} level (Bonferroni over {len(tested)})"
+            if tested else "no candidate could be tested"
+        )
+    return "no refitted candidate improves the validation runs and the criterion together"
+
+
 def search(
     ctx: Context,
     base: Fit,
@@ -300,26 +383,7 @@ def search(
         if k > opts.max_effects:
             step.stop_reason = f"max_effects = {opts.max_effects} effects added"
             break
-        lin = base_linearization(
-            current.model, current.values, ctx.train, free=current.free,
-            estimated_states=ctx.identify.estimate_initial_state, x0=current.x0, weights=ctx.weights,
-            at_bound=[n for n in current.free if current.at_bound[current.model.parameter_index(n)]],
-            controller=ctx.controller, simulation=ctx.simulation,
-        )
-        names = _candidate_names(current.model, opts)
-        try:
-            tests = score_tests(names, lin, correction=opts.correction)
-        except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError):
-            tests = {}  # fall back to one at a time, so that one failing candidate does not stop the others
-            for name in names:
-                try:
-                    tests[name] = score_test(name, lin, correction=opts.correction)
-                except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
-                    tests[name] = ScoreTest(name, status="failed", note=str(exc).splitlines()[0][:200])
-        for name in names:
-            test = tests[name]
-            step.candidates.append(Candidate(step=k, name=name, score=test))
-            say(f"step {k}: score {name}: {test.status} p = {test.p_value:.3g} ({test.note or test.variant})")
+        _score_candidates(ctx, current, opts, step, say)
         # a reversed sign is a discrete alternative: try it directly (one simulation each)
         flips = _flip_checks(ctx, current, step.candidates)
         # Bonferroni over the candidates tested at this step: family-wise level alpha
@@ -331,50 +395,10 @@ def search(
             (c for c in step.candidates if _admissible(c.score, opts.alpha) or c.name in flips),
             key=lambda c: (c.name not in flips, c.score.log10_p, -c.score.explained),
         )
-        kept: list[Candidate] = []
-        done = 0
-        while ranked and done < opts.max_refits and not kept:
-            batch = ranked[: min(opts.refit, opts.max_refits - done)]
-            ranked = ranked[len(batch):]
-            for cand in batch:
-                if kept and cand.score.log10_p > opts.evidence_ratio * min(c.score.log10_p for c in kept) \
-                        and cand.score.explained < opts.evidence_ratio * max(c.score.explained for c in kept):
-                    cand.reason = (f"not refitted: far less evidence than the kept {kept[0].name} "
-                                   f"(log10 p {cand.score.log10_p:.1f} against {kept[0].score.log10_p:.1f}, "
-                                   f"explains {100 * cand.score.explained:.0f} % against "
-                                   f"{100 * kept[0].score.explained:.0f} %)")
-                    continue
-                starts = _best_start(ctx, current, cand)
-                info = effect_info(cand.name, current.model)
-                if info.kind in SIGN_KINDS:
-                    starts = {info.parameter_names[0]: -1.0}  # the discrete alternative: reversed
-                starts.update(opts.starts.get(cand.name, {}))
-                for q in info.parameters:
-                    starts.setdefault(q.name, q.nominal)
-                # a base fitted to reversed data is far off (a fit below 50 %): a reversed sign is then refitted
-                # from the config's start values rather than from the current estimates
-                from_start = info.kind in SIGN_KINDS and min(current.mean_fit("train").values(), default=0.0) < 50.0
-                try:
-                    cand.fit = refit(ctx, current, cand.name, starts, from_start=from_start)
-                except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
-                    cand.refit_error = str(exc).splitlines()[0][:200]
-                    cand.reason = f"refit failed: {cand.refit_error}"
-                    continue
-                _decide(ctx, cand, current, opts)
-                say(f"step {k}: refit {cand.name}: {cand.reason} ({cand.fit.seconds:.1f} s)")
-                done += 1
-                if cand.kept:
-                    kept.append(cand)
+        kept = _refit_ranked(ctx, current, opts, ranked, k, say)
         step.seconds = time.perf_counter() - t0
         if not kept:
-            tested = [c for c in step.candidates if c.score.status == "tested"]
-            if not any(_admissible(c.score, opts.alpha) for c in step.candidates):
-                step.stop_reason = (
-                    f"no candidate is significant at the {opts.alpha:g} level (Bonferroni over {len(tested)})"
-                    if tested else "no candidate could be tested"
-                )
-            else:
-                step.stop_reason = "no refitted candidate improves the validation runs and the criterion together"
+            step.stop_reason = _no_gain_reason(step, opts)
             break
         best = min(kept, key=lambda c: _criterion(c.fit, opts.criterion))
         best.chosen = True
