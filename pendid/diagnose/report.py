@@ -45,6 +45,18 @@ def _p(v: Any) -> str:
 def render_markdown(data: dict, figures: list[str] | None = None) -> str:
     """The diagnosis report as Markdown, verdict first (every text from ``data`` escaped as text)."""
     figures = list(data.get("figures", [])) if figures is None else figures
+    lines = _summary_lines(data)
+    lines += _ladder_lines(data)
+    lines += _effect_parameter_lines(data)
+    lines += _step_lines(data)
+    lines += _residual_lines(data)
+    lines += figure_lines(figures)
+    lines += _provenance_lines(data)
+    return "\n".join(lines) + "\n"
+
+
+def _summary_lines(data: dict) -> list[str]:
+    """Title, verdict, cause and the model diagnosed."""
     lines = [f"# Diagnosis: {md_text(data.get('name') or data.get('model'))}", "",
              f"**{md_text(data.get('verdict', ''))}**", ""]
     cause = data.get("cause", [])
@@ -56,6 +68,12 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
         + f"; base {md_text(data.get('base', 'identified'))}; diagnosis took {_num((data.get('timing') or {}).get('total_s'), 3)} s.",
         "",
     ]
+    return lines
+
+
+def _ladder_lines(data: dict) -> list[str]:
+    """The ladder table: fit of each model of the search on the training and validation runs."""
+    lines: list[str] = []
     ladder = data.get("ladder", [])
     outputs: list[str] = []
     for rung in ladder:
@@ -76,6 +94,14 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
             f"| {rung.get('n_estimated')} |"
         )
     lines.append("")
+    return lines
+
+
+def _effect_parameter_lines(data: dict) -> list[str]:
+    """Estimates of the effects found, and every value of the final fit (nothing when no cause was found)."""
+    lines: list[str] = []
+    cause = data.get("cause", [])
+    ladder = data.get("ladder", [])
     if cause and ladder:
         final = ladder[-1]
         lines += ["## Parameters of the effects found", "",
@@ -92,6 +118,12 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
         lines += [f"- {md_code(k)} = {_num(v.get('value'))} {md_text(v.get('unit', ''))}" + (
             f" ± {_num(v.get('std'), 2)}" if v.get("std") is not None else "") for k, v in final.get("parameters", {}).items()]
         lines.append("")
+    return lines
+
+
+def _step_lines(data: dict) -> list[str]:
+    """One section per search step: the candidates' score tests and refit decisions."""
+    lines: list[str] = []
     steps = data.get("steps", [])
     for step in steps:
         k = step["step"]
@@ -121,6 +153,13 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
             )
         lines += ["", f"Step result: {'kept ' + md_code(step['chosen']) if step.get('chosen') else 'nothing kept'}"
                   + (f"; stopped: {md_text(step['stop_reason'])}" if step.get("stop_reason") else "") + ".", ""]
+    return lines
+
+
+def _residual_lines(data: dict) -> list[str]:
+    """Residual statistics of the first and the last model of the search."""
+    lines: list[str] = []
+    steps = data.get("steps", [])
     if steps:
         lines += ["## What the simulation gets wrong", ""]
         for step in (steps[0], steps[-1]) if len(steps) > 1 else (steps[0],):
@@ -140,13 +179,18 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
                     f"| {_num(o['white'])} | {_pct(100 * o['excess_power'])} | {top_text} |"
                 )
             lines.append("")
-    lines += figure_lines(figures)
+    return lines
+
+
+def _provenance_lines(data: dict) -> list[str]:
+    """pendid version, config and data files with their hashes."""
+    lines: list[str] = []
     lines += ["## Provenance", "",
               f"- pendid {md_text(data.get('pendid_version'))}, config {md_code(data.get('config'))} "
               f"(sha256 {md_code(str(data.get('config_sha256'))[:12])}…)"]
     for run, d in (data.get("data") or {}).items():
         lines.append(f"- run {md_code(run)}: {md_code(d.get('file'))} (sha256 {md_code(str(d.get('sha256'))[:12])}…)")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def write_reports(directory: Path, data: dict) -> None:
@@ -201,12 +245,22 @@ def _safe(name: str) -> str:
 
 
 def write_figures(diagnosis, directory: Path) -> list[str]:
-    """Figures of a diagnosis into ``directory``; returns the file names."""
-    from pendid import plotting
-    from pendid.metrics import residual_autocorrelation
+    """Figures of a diagnosis into ``directory``; returns the file names.
 
-    ctx = diagnosis.context
-    model = diagnosis.model
+    The drawing is :mod:`pendid.plotting`'s; the functions below choose what each figure shows.
+    """
+    files = _score_figures(diagnosis, directory)
+    files += _signature_figures(diagnosis, directory)
+    files += _validation_figures(diagnosis, directory)
+    files += _residual_figures(diagnosis, directory)
+    files += _spectrum_figures(diagnosis, directory)
+    return files
+
+
+def _score_figures(diagnosis, directory: Path) -> list[str]:
+    """The evidence for each candidate at each step (one figure per step with a tested candidate)."""
+    from pendid import plotting
+
     files: list[str] = []
     # evidence of the candidates at each step
     for step in diagnosis.steps:
@@ -222,6 +276,16 @@ def write_figures(diagnosis, directory: Path) -> list[str]:
             title=f"step {step.index}: evidence for each candidate at {step.start.label}",
         )
         files.append(plotting.save(fig, directory / f"scores_step{step.index}.png").name)
+    return files
+
+
+def _signature_figures(diagnosis, directory: Path) -> list[str]:
+    """Residual against the signature signal of each chosen effect, before and after adding it."""
+    from pendid import plotting
+
+    ctx = diagnosis.context
+    model = diagnosis.model
+    files: list[str] = []
     # residual against the signature of each chosen effect, before and after
     for step in diagnosis.steps:
         if step.chosen is None:
@@ -257,9 +321,19 @@ def write_figures(diagnosis, directory: Path) -> list[str]:
             title=f"{name}: residual of {out} against {sname} ({run.name}, {run.role})",
         )
         files.append(plotting.save(fig, directory / f"signature_{_safe(name)}.png").name)
+    return files
+
+
+def _validation_figures(diagnosis, directory: Path) -> list[str]:
+    """Each validation series simulated by the base and the final model."""
+    from pendid import plotting
+
+    ctx = diagnosis.context
+    model = diagnosis.model
+    files: list[str] = []
+    base, final = diagnosis.ladder[0], diagnosis.final
     # validation runs simulated by the base and the final model
     # (a run split into pieces is drawn as one series, the pieces separated by gaps)
-    base, final = diagnosis.ladder[0], diagnosis.final
     for series, pieces in series_groups(ctx.validation).items():
         t, y, u = (_stack([getattr(r, a) for r in pieces]) for a in ("t", "y", "u"))
         sims = {"base": _stack([base.y_sim[r.name] for r in pieces])}
@@ -271,6 +345,17 @@ def write_figures(diagnosis, directory: Path) -> list[str]:
             input_units=[s.unit for s in model.inputs], role="validation",
         )
         files.append(plotting.save(fig, directory / f"validation_{_safe(series)}.png").name)
+    return files
+
+
+def _residual_figures(diagnosis, directory: Path) -> list[str]:
+    """Residuals over time of the base and the final model, per training series."""
+    from pendid import plotting
+
+    ctx = diagnosis.context
+    model = diagnosis.model
+    files: list[str] = []
+    base, final = diagnosis.ladder[0], diagnosis.final
     # residuals over time of the base and the final model, training runs
     names = model.output_names
     for series, pieces in series_groups(ctx.train).items():
@@ -285,6 +370,18 @@ def write_figures(diagnosis, directory: Path) -> list[str]:
             fig = plotting.plot_residuals(t, resid, [names[i] for i in meas], [model.outputs[i].unit for i in meas],
                                           title=f"residuals of the {label} model ({fit.label}): {series}")
             files.append(plotting.save(fig, directory / f"residuals_{label}_{_safe(series)}.png").name)
+    return files
+
+
+def _spectrum_figures(diagnosis, directory: Path) -> list[str]:
+    """Residual spectra and autocorrelation of the base and the final model, training runs."""
+    from pendid import plotting
+    from pendid.metrics import residual_autocorrelation
+
+    ctx = diagnosis.context
+    model = diagnosis.model
+    files: list[str] = []
+    base, final = diagnosis.ladder[0], diagnosis.final
     # residual spectra and autocorrelation of the base and the final model
     first = diagnosis.steps[0].analysis
     last = diagnosis.steps[-1].analysis
