@@ -256,6 +256,37 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     path = (base / run_cfg.file).resolve()
     where = f"{config_path or '<config>'}: runs[{index}].file"
     frame = read_csv(path, where)
+    t = _time_column(frame, run_cfg, path, index)
+    u, y, reference, ref_names, feedforward = _signal_columns(frame, run_cfg, model, t, path, index)
+    if run_cfg.window is not None:
+        t, u, y, reference, feedforward = _window(run_cfg, t, u, y, reference, feedforward, path, index)
+    t, u, y, reference, feedforward, dt, resampled, irregular, notes = _regular_grid(
+        run_cfg, t, u, y, reference, feedforward, config_path, index)
+    if t.size < 2:
+        raise DataError(f"{path}: runs[{index}]: expected at least 2 samples after resampling, found {t.size}")
+    x0 = _initial_state(model, run_cfg, y, dt)
+    return Run(
+        name=run_cfg.display_name,
+        role=run_cfg.role,
+        file=path,
+        sha256=file_sha256(path),
+        dt=dt,
+        t=t,
+        u=u,
+        y=y,
+        measured=tuple(n for n in model.output_names if n in run_cfg.outputs),
+        x0=x0,
+        reference=reference,
+        feedforward=feedforward,
+        reference_names=tuple(ref_names),
+        resampled=resampled,
+        notes=tuple(notes),
+        irregular=irregular,
+    )
+
+
+def _time_column(frame: pd.DataFrame, run_cfg: "RunConfig", path: Path, index: int) -> np.ndarray:
+    """The run's time stamps in s (``time_scale`` applied), checked finite and increasing."""
     tspec_col = run_cfg.time
     if tspec_col not in frame.columns:
         raise missing_column_error(frame, tspec_col, path, f"runs[{index}].time")
@@ -272,7 +303,11 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
             f"{path}: runs[{index}].time: column {tspec_col!r} is not increasing at data row {k + 2} "
             f"({t[k]:.6g} s then {t[k + 1]:.6g} s)"
         )
+    return t
 
+
+def _signal_columns(frame: pd.DataFrame, run_cfg: "RunConfig", model: PlantModel, t: np.ndarray, path: Path, index: int):
+    """Inputs, outputs (NaN where not measured), reference (with its names) and feed-forward of the run, per sample."""
     def block(mapping: dict, names: list[str], key: str, fill_missing: bool) -> np.ndarray | None:
         if not mapping:
             return None
@@ -297,18 +332,30 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
         else None
     )
     feedforward = block(run_cfg.feedforward, model.input_names, "feedforward", False)
+    return u, y, reference, ref_names, feedforward
 
-    if run_cfg.window is not None:
-        keep = (t >= run_cfg.window[0] - 1e-12) & (t <= run_cfg.window[1] + 1e-12)
-        if keep.sum() < 2:
-            raise DataError(
-                f"{path}: runs[{index}].window: [{run_cfg.window[0]}, {run_cfg.window[1]}] s keeps "
-                f"{int(keep.sum())} samples; the file spans {t[0]:.6g} to {t[-1]:.6g} s"
-            )
-        t, u, y = t[keep], u[keep], y[keep]
-        reference = None if reference is None else reference[keep]
-        feedforward = None if feedforward is None else feedforward[keep]
 
+def _window(run_cfg: "RunConfig", t, u, y, reference, feedforward, path: Path, index: int):
+    """The samples inside ``run_cfg.window`` (s)."""
+    keep = (t >= run_cfg.window[0] - 1e-12) & (t <= run_cfg.window[1] + 1e-12)
+    if keep.sum() < 2:
+        raise DataError(
+            f"{path}: runs[{index}].window: [{run_cfg.window[0]}, {run_cfg.window[1]}] s keeps "
+            f"{int(keep.sum())} samples; the file spans {t[0]:.6g} to {t[-1]:.6g} s"
+        )
+    t, u, y = t[keep], u[keep], y[keep]
+    reference = None if reference is None else reference[keep]
+    feedforward = None if feedforward is None else feedforward[keep]
+    return t, u, y, reference, feedforward
+
+
+def _regular_grid(run_cfg: "RunConfig", t, u, y, reference, feedforward, config_path: Path | None, index: int):
+    """Sample period and, when ``run_cfg.dt`` asks for a grid the stamps do not follow, the run resampled onto it.
+
+    Inputs and feed-forward are held (zero-order hold), outputs and reference
+    interpolated linearly.  Returns the signals, ``dt`` (s), whether the run
+    was resampled, whether its stamps stay irregular, and notes for the report.
+    """
     steps = np.diff(t)
     median = float(np.median(steps))
     dt = float(run_cfg.dt) if run_cfg.dt is not None else median
@@ -335,27 +382,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
             f"irregular time stamps (steps {float(np.min(steps)):.6g} to {float(np.max(steps)):.6g} s, median "
             f"{median:.6g} s): simulated over the recorded intervals"
         )
-    if t.size < 2:
-        raise DataError(f"{path}: runs[{index}]: expected at least 2 samples after resampling, found {t.size}")
-    x0 = _initial_state(model, run_cfg, y, dt)
-    return Run(
-        name=run_cfg.display_name,
-        role=run_cfg.role,
-        file=path,
-        sha256=file_sha256(path),
-        dt=dt,
-        t=t,
-        u=u,
-        y=y,
-        measured=tuple(n for n in model.output_names if n in run_cfg.outputs),
-        x0=x0,
-        reference=reference,
-        feedforward=feedforward,
-        reference_names=tuple(ref_names),
-        resampled=resampled,
-        notes=tuple(notes),
-        irregular=irregular,
-    )
+    return t, u, y, reference, feedforward, dt, resampled, irregular, notes
 
 
 def split_run(run: Run, run_cfg: "RunConfig", model: PlantModel, length: float, where: str) -> list[Run]:
