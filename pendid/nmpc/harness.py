@@ -256,22 +256,7 @@ def swingup_metrics(
     t_up = swingup_time(t, err, tolerance, hold)
     finite = np.all(np.isfinite(x), axis=1)
 
-    u_limits = np.asarray(u_limits, dtype=float)
-    at_limit = np.abs(u) >= (1.0 - LIMIT_FRACTION) * u_limits[None, :]
-    time_at_limit = {n: float(np.sum(at_limit[:, j]) * dt) for j, n in enumerate(input_names)}
-    violations = {}
-    respected = True
-    for name, (lo, hi) in (state_bounds or {}).items():
-        v = x[finite, names.index(name)]
-        excess = np.maximum(v - hi, lo - v)
-        bad = excess > VIOLATION_TOLERANCE * max(1.0, abs(lo), abs(hi))
-        violations[name] = {
-            "bounds": [lo, hi],
-            "samples": int(np.sum(bad)),
-            "time": float(np.sum(bad) * dt),
-            "max_excess": float(max(0.0, np.max(excess))) if v.size else 0.0,
-        }
-        respected &= not np.any(bad)
+    violations, respected = _constraint_violations(x[finite], names, state_bounds, dt)
     xf = x[finite]
     out = {
         "success": bool(t_up is not None and respected and not diverged),
@@ -287,15 +272,7 @@ def swingup_metrics(
         ),
         "switch_time": float(switch_times[0]) if len(switch_times) else None,
         "hand_overs": len(switch_times),
-        "peak_input": {n: float(np.nanmax(np.abs(u[:, j]))) for j, n in enumerate(input_names)},
-        "input_max": {n: float(np.nanmax(u[:, j])) for j, n in enumerate(input_names)},
-        "input_min": {n: float(np.nanmin(u[:, j])) for j, n in enumerate(input_names)},
-        "input_limit": dict(zip(input_names, u_limits.tolist())),
-        "time_at_input_limit": time_at_limit,
-        "limit_time_spec": limit_time_spec,
-        "limit_time_spec_met": (
-            None if limit_time_spec is None else bool(all(v <= limit_time_spec + 1e-12 for v in time_at_limit.values()))
-        ),
+        **_input_metrics(u, input_names, u_limits, dt, limit_time_spec),
         "peak_positions": {n: float(np.max(np.abs(xf[:, names.index(n)]))) for n in positions},
         "state_extremes": {n: [float(np.min(xf[:, i])), float(np.max(xf[:, i]))] for i, n in enumerate(names)},
         "constraint_violations": violations,
@@ -305,12 +282,56 @@ def swingup_metrics(
     if solves:
         out["solver"] = solver_statistics(solves, period if period is not None else dt)
     if plans:
-        times = [p.solve_time for p in plans]
-        out["planner"] = {
-            "plans": len(plans),
-            "first": float(times[0]),
-            "median": float(np.median(times)),
-            "max": float(np.max(times)),
-            "failures": int(sum(not p.success for p in plans)),
-        }
+        out["planner"] = _planner_statistics(plans)
     return out
+
+
+def _input_metrics(u: np.ndarray, input_names: Sequence[str], u_limits: Sequence[float], dt: float,
+                   limit_time_spec: float | None) -> dict:
+    """Peak, extremes and time at the limit of each input (s, samples held for ``dt`` s), in swingup.json's order."""
+    u_limits = np.asarray(u_limits, dtype=float)
+    at_limit = np.abs(u) >= (1.0 - LIMIT_FRACTION) * u_limits[None, :]
+    time_at_limit = {n: float(np.sum(at_limit[:, j]) * dt) for j, n in enumerate(input_names)}
+    return {
+        "peak_input": {n: float(np.nanmax(np.abs(u[:, j]))) for j, n in enumerate(input_names)},
+        "input_max": {n: float(np.nanmax(u[:, j])) for j, n in enumerate(input_names)},
+        "input_min": {n: float(np.nanmin(u[:, j])) for j, n in enumerate(input_names)},
+        "input_limit": dict(zip(input_names, u_limits.tolist())),
+        "time_at_input_limit": time_at_limit,
+        "limit_time_spec": limit_time_spec,
+        "limit_time_spec_met": (
+            None if limit_time_spec is None else bool(all(v <= limit_time_spec + 1e-12 for v in time_at_limit.values()))
+        ),
+    }
+
+
+def _constraint_violations(xf: np.ndarray, names: Sequence[str], state_bounds: Mapping[str, tuple[float, float]] | None,
+                           dt: float) -> tuple[dict, bool]:
+    """Per bounded state of the finite samples ``xf``: samples, time (s) and largest excess outside its bounds."""
+    names = list(names)
+    violations = {}
+    respected = True
+    for name, (lo, hi) in (state_bounds or {}).items():
+        v = xf[:, names.index(name)]
+        excess = np.maximum(v - hi, lo - v)
+        bad = excess > VIOLATION_TOLERANCE * max(1.0, abs(lo), abs(hi))
+        violations[name] = {
+            "bounds": [lo, hi],
+            "samples": int(np.sum(bad)),
+            "time": float(np.sum(bad) * dt),
+            "max_excess": float(max(0.0, np.max(excess))) if v.size else 0.0,
+        }
+        respected &= not np.any(bad)
+    return violations, respected
+
+
+def _planner_statistics(plans: Sequence[SolveRecord]) -> dict:
+    """Solve times (s) of the reference planner's solves."""
+    times = [p.solve_time for p in plans]
+    return {
+        "plans": len(plans),
+        "first": float(times[0]),
+        "median": float(np.median(times)),
+        "max": float(np.max(times)),
+        "failures": int(sum(not p.success for p in plans)),
+    }
