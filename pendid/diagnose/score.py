@@ -71,6 +71,11 @@ residual below :data:`DUPLICATE_TOLERANCE`) duplicates free base parameters
 (``viscous_friction:arm`` and a free ``Br``; ``input_gain`` and a free ``Rm``
 with ``km``) and is not tested; one whose columns are zero is not testable
 from these runs.
+
+The pieces live beside this module: the base residuals and Jacobian in
+:mod:`pendid.diagnose.linearization`, the two corrections in
+:mod:`pendid.diagnose.covariance`, the variants of each effect in
+:mod:`pendid.diagnose.designs`; their names are re-exported here.
 """
 from __future__ import annotations
 
