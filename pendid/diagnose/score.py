@@ -71,27 +71,27 @@ residual below :data:`DUPLICATE_TOLERANCE`) duplicates free base parameters
 (``viscous_friction:arm`` and a free ``Br``; ``input_gain`` and a free ``Rm``
 with ``km``) and is not tested; one whose columns are zero is not testable
 from these runs.
-"""
 
+The pieces live beside this module: the base residuals and Jacobian in
+:mod:`pendid.diagnose.linearization`, the two corrections in
+:mod:`pendid.diagnose.covariance`, the variants of each effect in
+:mod:`pendid.diagnose.designs`; their names are re-exported here.
+"""
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import Sequence
 
 import numpy as np
-from scipy import signal as _signal
 from scipy import stats as _stats
 
-from pendid.config import SimulationConfig
-from pendid.data import Run
-from pendid.diagnose.sensitivity import RunSensitivity, run_sensitivities, weighted_rows
-from pendid.effects import apply_effects, effect_info
-from pendid.identify.uncertainty import bartlett_bandwidth
+from pendid.diagnose.covariance import bartlett_bandwidth, lm_prewhitened, long_run_covariance
+from pendid.diagnose.designs import Variant, designs
+from pendid.diagnose.linearization import BaseLinearization, base_linearization
+from pendid.diagnose.sensitivity import run_sensitivities
+from pendid.effects import apply_effects
 from pendid.models.base import PlantModel
-
-if TYPE_CHECKING:  # pragma: no cover
-    from pendid.controllers import Controller
 
 __all__ = [
     "DUPLICATE_TOLERANCE",
@@ -109,294 +109,6 @@ __all__ = [
 DUPLICATE_TOLERANCE = 1e-6
 #: a column below this fraction of the residual norm (per unit parameter scale) does not act on the outputs
 ZERO_TOLERANCE = 1e-12
-#: delay at which the input-delay derivative is taken, in samples (one-sided derivative at zero)
-DELAY_PROBE = 1e-6
-#: Stribeck velocities (rad/s or m/s) at which the stiction derivative is taken
-STRIBECK_GRID = (0.03, 0.1, 0.3, 1.0)
-#: saturation limits tried, as fractions of the largest input magnitude
-SATURATION_FRACTIONS = (0.5, 0.7, 0.9)
-
-
-# ----------------------------------------------------------------- the base
-@dataclass
-class BaseLinearization:
-    """Residuals and base Jacobian at the base fit, training runs.
-
-    Attributes
-    ----------
-    model : PlantModel
-    p : ndarray, shape (np,)
-    runs : list of Run
-        Training runs.
-    x0 : dict
-        Run name -> initial state used (estimated where asked).
-    weights : ndarray, shape (ny,)
-    r : list of ndarray
-        Weighted residual rows per run.
-    index : list of ndarray, shape (m, 2)
-        (sample, output) of each row.
-    J : ndarray, shape (m_total, n_base)
-        Base columns (free parameters, then estimated initial states per run), scaled to unit norm.
-    labels : list of str
-        Name of each base column.
-    sens : list of RunSensitivity
-    Q : ndarray, shape (m_total, rank)
-        Orthonormal basis of the span of the columns projected out (interior parameters, initial states).
-    Q_all : ndarray, shape (m_total, rank)
-        Orthonormal basis of span(J), bounded parameters included (duplicate test).
-    """
-
-    model: PlantModel
-    p: np.ndarray
-    runs: list[Run]
-    x0: dict
-    weights: np.ndarray
-    r: list[np.ndarray]
-    index: list[np.ndarray]
-    J: np.ndarray
-    labels: list[str]
-    sens: list[RunSensitivity]
-    Q: np.ndarray
-    Q_all: np.ndarray
-    controller: object = None
-    simulation: SimulationConfig = field(default_factory=SimulationConfig)
-
-    @property
-    def r_all(self) -> np.ndarray:
-        return np.concatenate(self.r) if self.r else np.zeros(0)
-
-    def project_out(self, M: np.ndarray) -> np.ndarray:
-        """``(I - P_theta) M``."""
-        if self.Q.shape[1] == 0:
-            return M.copy()
-        return M - self.Q @ (self.Q.T @ M)
-
-
-def base_linearization(
-    model: PlantModel,
-    p: np.ndarray,
-    runs: Sequence[Run],
-    *,
-    free: Sequence[str],
-    estimated_states: Sequence[str],
-    x0: dict,
-    weights: np.ndarray,
-    at_bound: Sequence[str] = (),
-    controller: "Controller | None" = None,
-    simulation: SimulationConfig | None = None,
-) -> BaseLinearization:
-    """Residual rows and base Jacobian of the training ``runs`` at parameters ``p``.
-
-    ``free`` are the base model's free parameters, ``estimated_states`` the
-    states whose initial value was estimated per run (each run gets its own
-    columns for them).  Free parameters in ``at_bound`` stopped at a bound:
-    the base fit could not move them further, so they are not projected out
-    of a candidate's columns (the constrained score test: an active bound is
-    a fixed parameter), but a candidate duplicating one is still a duplicate.
-    """
-    sim = simulation or SimulationConfig()
-    nx = model.nx
-    nz = nx + model.np_
-    pidx = [model.parameter_index(n) for n in free]
-    sidx = [model.state_index(n) for n in estimated_states]
-    nb = len(pidx) + len(sidx)
-    D = np.zeros((len(runs), nz, nb))
-    for k in range(len(runs)):
-        for j, i in enumerate(pidx):
-            D[k, nx + i, j] = 1.0
-        for j, i in enumerate(sidx):
-            D[k, i, len(pidx) + j] = 1.0
-    sens = run_sensitivities(model, p, runs, D, x0=x0, controller=controller, simulation=sim)
-    rs, idxs, blocks = [], [], []
-    for s in sens:
-        r, J, idx = weighted_rows(model, s, weights)
-        rs.append(r)
-        idxs.append(idx)
-        blocks.append(J)
-    # per-run initial-state columns: run k's state columns are zero in the other runs' rows
-    m = sum(r.size for r in rs)
-    ncols = len(pidx) + len(runs) * len(sidx)
-    Jb = np.zeros((m, ncols))
-    labels = list(free)
-    row = 0
-    for k, (run, J) in enumerate(zip(runs, blocks)):
-        n = J.shape[0]
-        Jb[row : row + n, : len(pidx)] = J[:, : len(pidx)]
-        c0 = len(pidx) + k * len(sidx)
-        Jb[row : row + n, c0 : c0 + len(sidx)] = J[:, len(pidx) :]
-        row += n
-    for run in runs:
-        labels += [f"{name}(0) of {run.name}" for name in estimated_states]
-    norms = np.linalg.norm(Jb, axis=0)
-    finite = np.all(np.isfinite(Jb))
-    Js = Jb / np.where(norms > 0, norms, 1.0)
-    interior = np.array([not (j < len(pidx) and free[j] in set(at_bound)) for j in range(ncols)], dtype=bool)
-    Ji = Js[:, interior]
-    if Ji.shape[1] and finite:
-        U, sv, _ = np.linalg.svd(Ji, full_matrices=False)
-        keep = sv > (sv[0] if sv.size else 0.0) * 1e-9
-        Q = U[:, keep]
-    else:
-        Q = np.zeros((m, 0))
-    Q_all = np.zeros((m, 0))
-    if ncols and finite:
-        U, sv, _ = np.linalg.svd(Js, full_matrices=False)
-        Q_all = U[:, sv > (sv[0] if sv.size else 0.0) * 1e-9]
-    return BaseLinearization(
-        model=model, p=np.asarray(p, dtype=float), runs=list(runs), x0=dict(x0), weights=np.asarray(weights, dtype=float),
-        r=rs, index=idxs, J=Js, labels=labels, sens=sens, Q=Q, Q_all=Q_all, controller=controller, simulation=sim,
-    )
-
-
-# ------------------------------------------------------------ long-run variance
-def _cross_cov(a: np.ndarray, b: np.ndarray, L: int) -> np.ndarray:
-    """``gamma(l) = sum_k a[k + l] b[k] / N`` for ``l = -L .. L``."""
-    n = a.size
-    full = _signal.fftconvolve(a, b[::-1], mode="full")  # index n - 1 is lag 0
-    return full[n - 1 - L : n + L] / n
-
-
-def long_run_covariance(E: np.ndarray, G: np.ndarray, L: int | None = None) -> tuple[np.ndarray, int]:
-    """Variance of ``s = sum_{k,o} G[k, o, :] E[k, o]`` under residuals with ``E``'s autocovariance.
-
-    Parameters
-    ----------
-    E : ndarray, shape (N, m)
-        Residuals of one run (one column per output; 0 where missing).
-    G : ndarray, shape (N, m, q)
-        Score directions of one run (0 where missing).
-    L : int, optional
-        Bandwidth in samples (default: :func:`bartlett_bandwidth`).
-
-    Returns
-    -------
-    V : ndarray, shape (q, q)
-    L : int
-    """
-    n, m = E.shape
-    q = G.shape[2]
-    if L is None:
-        L = bartlett_bandwidth(E)
-    L = int(min(L, n - 1))
-    w = 1.0 - np.abs(np.arange(-L, L + 1)) / (L + 1.0)
-    V = np.zeros((q, q))
-    for o in range(m):
-        H = np.zeros((n, q))
-        for o2 in range(m):
-            kernel = w * _cross_cov(E[:, o], E[:, o2], L)  # gamma_{o o2}(l), l = -L..L
-            if not np.any(kernel):
-                continue
-            for b in range(q):
-                # H[k] = sum_l kernel(l) G[k - l, o2, b]
-                full = _signal.fftconvolve(G[:, o2, b], kernel, mode="full")
-                H[:, b] += full[L : L + n]
-        V += G[:, o, :].T @ H
-    V = 0.5 * (V + V.T)
-    return V, L
-
-
-# ------------------------------------------------------------ designs
-@dataclass(frozen=True)
-class Variant:
-    """One way of testing a candidate: its columns at one or two evaluation points.
-
-    Attributes
-    ----------
-    label : str
-        How the point differs from neutral (for reports), e.g. ``vs_arm = 0.1 rad/s``.
-    points : tuple of (dict, tuple of str)
-        Evaluation points: effect parameter values (others neutral) and the
-        parameters differentiated there (one column each).  A point must
-        leave the model at the base model (a Stribeck velocity while
-        ``Fst = 0``, a rest position while ``k = 0``).
-    secants : tuple of (str, float)
-        Secant columns ``(yhat(trial) - yhat(neutral)) / (trial - neutral)``.
-    signs : tuple of int
-        Per column: +1 when the coefficient must be >= 0, -1 when <= 0, 0 free.
-    starts : callable
-        Linearised coefficients (one per column) -> start values of the
-        effect's parameters for the refit.
-    """
-
-    label: str
-    points: tuple = ()
-    secants: tuple = ()
-    signs: tuple = ()
-    starts: Callable[[np.ndarray], dict] | None = None
-
-
-def _max_input(base: BaseLinearization, name: str | None) -> float:
-    model = base.model
-    j = 0 if name is None else model.input_index(name)
-    vals = [np.nanmax(np.abs(s.u[:, j])) for s in base.sens if s.u.size]
-    return float(max(vals)) if vals else 0.0
-
-
-def designs(name: str, base: BaseLinearization) -> list[Variant]:
-    """The variants that test effect ``name`` on the base model (see the module docstring)."""
-    model = base.model
-    info = effect_info(name, model)
-    params = {q.name: q for q in info.parameters}
-    pn = list(info.parameter_names)
-    kind = info.kind
-    neutral = {q.name: q.nominal for q in info.parameters}
-
-    def clip(name_, value):
-        q = params[name_]
-        return float(min(max(value, q.lower), q.upper))
-
-    if kind in ("coulomb_friction", "viscous_friction", "input_deadzone"):
-        p0 = pn[0]
-        return [Variant("at neutral", (({}, (p0,)),), (), (+1,), lambda c, p0=p0: {p0: clip(p0, c[0])})]
-    if kind in ("input_sign", "output_sign"):
-        p0 = pn[0]
-        return [Variant("at neutral", (({}, (p0,)),), (), (-1,), lambda c, p0=p0: {p0: clip(p0, 1.0 + c[0])})]
-    if kind == "stiction":
-        fst, vs = pn
-        out = []
-        for v in STRIBECK_GRID:
-            v = clip(vs, v)
-            out.append(
-                Variant(f"{vs} = {v:g} {params[vs].unit}", (({vs: v}, (fst,)),), (), (+1,),
-                        lambda c, v=v: {fst: clip(fst, c[0]), vs: v})
-            )
-        return out
-    if kind == "spring":
-        k, rest = pn
-        bound = params[rest].upper
-        q1 = min(1.0, bound)
-
-        def spring_start(c, k=k, rest=rest, q1=q1):
-            # columns: d/dk at q_rest = 0 (force -q) and at q_rest = q1 (force -(q - q1)):
-            # a (-q) + b (-(q - q1)) = -(a + b) q + b q1 = -k (q - q_rest)
-            stiff = float(c[0] + c[1])
-            if stiff <= 0:
-                return {k: clip(k, 0.0), rest: 0.0}
-            return {k: clip(k, stiff), rest: clip(rest, c[1] * q1 / stiff)}
-
-        return [Variant(f"d/d{k} at {rest} = 0 and {q1:g} {params[rest].unit}", (({}, (k,)), ({rest: q1}, (k,))),
-                        (), (0, 0), spring_start)]
-    if kind == "input_saturation":
-        c = pn[0]
-        umax = _max_input(base, info.target)
-        if not umax > 0:
-            return []
-        out = []
-        for f in SATURATION_FRACTIONS:
-            trial = clip(c, 1.0 / (f * umax))
-            out.append(
-                Variant(f"u_max = {f:g} max|u| = {1.0 / trial:.4g}", (), ((c, trial),), (+1,),
-                        lambda coef, trial=trial: {c: trial})
-            )
-        return out
-    if kind == "input_delay":
-        tau = pn[0]
-        dt = min(r.dt for r in base.runs)
-        probe = DELAY_PROBE * dt
-        return [Variant("one-sided at 0", (({tau: probe}, (tau,)),), (), (+1,), lambda c: {tau: clip(tau, c[0])})]
-    # input_gain, output_offset and any effect without a special design: tangents at neutral, two-sided
-    return [Variant("at neutral", (({}, tuple(pn)),), (), tuple(0 for _ in pn),
-                    lambda c: {n_: clip(n_, neutral[n_] + c[i]) for i, n_ in enumerate(pn)})]
 
 
 # ------------------------------------------------------------ the test
@@ -530,101 +242,12 @@ def _rows(base: BaseLinearization, cols_runs: list[np.ndarray]) -> np.ndarray:
     return np.vstack(blocks)
 
 
-def ar_fit(e: np.ndarray, max_order: int = 20) -> np.ndarray:
-    """AR coefficients ``a`` (``e[k] ~ sum_i a_i e[k - i]``) by Yule-Walker, order by BIC up to ``max_order``."""
-    from scipy.linalg import solve_toeplitz
-
-    n = e.size
-    x = e - 0.0
-    v0 = float(x @ x) / n
-    if v0 <= 0 or n < 4 * max_order:
-        return np.zeros(0)
-    g = _cross_cov(x, x, max_order)[max_order:]  # lags 0..max_order
-    best = (math.log(v0), np.zeros(0))
-    for p in range(1, max_order + 1):
-        try:
-            a = solve_toeplitz(g[:p], g[1 : p + 1])
-        except np.linalg.LinAlgError:
-            break
-        s2 = float(g[0] - a @ g[1 : p + 1])
-        if s2 <= 0:
-            break
-        bic = math.log(s2) + p * math.log(n) / n
-        if bic < best[0]:
-            best = (bic, a)
-    return best[1]
-
-
-def _whiten(x: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """``x[k] - sum_i a_i x[k - i]`` along axis 0 (first ``len(a)`` samples dropped)."""
-    p = a.size
-    if p == 0:
-        return x
-    out = x[p:].copy()
-    for i in range(1, p + 1):
-        out -= a[i - 1] * x[p - i : x.shape[0] - i]
-    return out
-
-
-def _lm_prewhitened(base: BaseLinearization, Jt: np.ndarray):
-    """Test of the columns ``Jt`` by feasible GLS with an AR model of the residuals.
-
-    For each run and output, an AR model (Yule-Walker, order by BIC, at most
-    20) is fitted to the residual that *remains* after the candidate's
-    linearised step, ``r - Jt c_ols`` (the Cochrane-Orcutt way: under the
-    null it is the residual itself; under the alternative the candidate's
-    own signature is not mistaken for correlated noise, which would whiten it
-    away -- a constant offset, for instance).  Residual and columns are
-    filtered with it and scaled by the filtered remaining residual's standard
-    deviation, and the iid statistic ``s^T (G^T G)^-1 s`` of the filtered data
-    is returned (a Wald statistic: chi-square with ``q`` degrees of freedom
-    under the null).
-    """
-    ny = base.model.ny
-    r = base.r_all
-    coef_ols = np.linalg.lstsq(Jt, r, rcond=None)[0] if Jt.size else np.zeros(0)
-    r_alt = r - Jt @ coef_ols
-    rows_e, rows_g = [], []
-    row = 0
-    order = 0
-    for run, idx, rr in zip(base.runs, base.index, base.r):
-        n = run.n_samples
-        m = rr.size
-        alt = r_alt[row : row + m]
-        for o in range(ny):
-            sel = idx[:, 1] == o
-            if not sel.any():
-                continue
-            e = np.zeros(n)
-            ea = np.zeros(n)
-            G = np.zeros((n, Jt.shape[1]))
-            e[idx[sel, 0]] = rr[sel]
-            ea[idx[sel, 0]] = alt[sel]
-            G[idx[sel, 0]] = Jt[row : row + m][sel]
-            a = ar_fit(ea)
-            order = max(order, a.size)
-            ew = _whiten(e, a)
-            eaw = _whiten(ea, a)
-            Gw = _whiten(G, a)
-            s2 = float(eaw @ eaw) / max(eaw.size, 1)
-            sd = math.sqrt(s2) if s2 > 0 else 1.0
-            rows_e.append(ew / sd)
-            rows_g.append(Gw / sd)
-        row += m
-    ew = np.concatenate(rows_e)
-    Gw = np.vstack(rows_g)
-    s = Gw.T @ ew
-    H = Gw.T @ Gw
-    coef = np.linalg.lstsq(H, s, rcond=None)[0]
-    return float(s @ coef), coef, order
-
-
 def _lm(base: BaseLinearization, Jt: np.ndarray, signs: Sequence[int], correction: str):
     """LM statistic and p-value; returns (stat, p, log10 p, explained, coefficients, bandwidth or AR order)."""
     r = base.r_all
     s = Jt.T @ r
     if correction == "prewhiten":
-        stat_w, coef_w, order = _lm_prewhitened(base, Jt)
+        stat_w, coef_w, order = lm_prewhitened(base, Jt)
     ny = base.model.ny
     V = np.zeros((Jt.shape[1], Jt.shape[1]))
     Lmax = 0
