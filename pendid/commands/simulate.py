@@ -57,8 +57,8 @@ def simulate_run(cfg, model: PlantModel, p: np.ndarray, run_: Run) -> Simulation
     return simulate(model, p, run_.x0, run_.u, run_.dt, method=sim.integrator, substeps=sim.substeps, intervals=h)
 
 
-def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False) -> dict:
-    cfg = load_config(config)
+def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
+    cfg = load_config(config, params=params)  # params: --params result.json
     model = config_model(cfg)
     p = config_parameters(cfg, model)
     runs = load_runs(cfg, model)
@@ -107,7 +107,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_simulate(args.config, args.out, overwrite=args.overwrite)
+    summary = run_simulate(args.config, args.out, overwrite=args.overwrite, params=args.params)
     for name, info in summary["runs"].items():
         fits = ", ".join(f"{k} {v:.1f} %" for k, v in info["fit_percent"].items())
         flag = " DIVERGED" if info["diverged"] else ""
