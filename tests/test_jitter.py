@@ -152,12 +152,17 @@ def test_grid_resampling_of_the_same_runs_is_biased(recorded):
     root, truth = recorded
     model, runs, res = _identify(root, dt="\n    dt: 0.004")
     assert all(r.resampled for r in runs)
-    outside = []
-    for name in FREE:
-        lo, hi = res.ci95[model.parameter_index(name)]
-        if not lo <= truth[name] <= hi:
-            outside.append(name)
-    assert "Jarm" in outside and len(outside) >= 3, outside
+    def outside(ci95):
+        names = []
+        for name in FREE:
+            lo, hi = ci95[model.parameter_index(name)]
+            if not lo <= truth[name] <= hi:
+                names.append(name)
+        return names
+
+    # measured: all five outside the Gauss-Newton intervals; Jarm and Jp outside the wider robust ones
+    assert "Jarm" in outside(res.ci95_gn) and len(outside(res.ci95_gn)) >= 3, outside(res.ci95_gn)
+    assert "Jarm" in outside(res.ci95_robust), outside(res.ci95_robust)
     assert res.values[model.parameter_index("Jarm")] < 0.9 * truth["Jarm"]
 
 
