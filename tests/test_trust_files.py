@@ -336,8 +336,16 @@ def test_report_embeds_only_pngs_pendid_wrote_inside_the_directory(tmp_path, cap
     (out / "fit_a.png").write_bytes(PNG + b"inside")
     (out / "link.png").symlink_to(outside)
     (out / "fake.png").write_text("not a png")
-    figures = [str(outside), "../outside.png", str(secret), "link.png", "fake.png", "fit_a.png"]
     hostile = f"x\n![x]({outside})\n<script>alert(1)</script> **b** | `c`"
+    # a figure entry that is no plain file name is never written by pendid: the result.json is refused
+    for entry in (str(outside), "../outside.png", str(secret)):
+        (out / "result.json").write_text(json.dumps(_result(hostile, [entry, "fit_a.png"])))
+        before = snapshot(tmp_path)
+        assert main(["report", str(out)]) == 2
+        assert "figures[0]: expected the plain name of a figure" in capsys.readouterr().err
+        assert snapshot(tmp_path) == before
+    # plain names: only a real PNG inside the directory, not behind a link, is embedded
+    figures = ["link.png", "fake.png", "fit_a.png"]
     (out / "result.json").write_text(json.dumps(_result(hostile, figures)))
     before = snapshot(tmp_path)
     assert main(["report", str(out)]) == 0
@@ -386,10 +394,12 @@ def test_a_hostile_name_in_a_real_identification(lab, capsys):
     assert PNG + b"elsewhere" not in _embedded(page) and len(_embedded(page)) >= 1
     assert "<h1>Identification report: evil ![x](" in page
     data = json.loads((out / "result.json").read_text())
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0  # pendid re-renders its own result, hostile name and all
+    assert PNG + b"elsewhere" not in _embedded((out / "report.html").read_text())
     data["figures"] = [str(png)] + data["figures"]
     (out / "result.json").write_text(json.dumps(data))
-    capsys.readouterr()
-    assert main(["report", str(out)]) == 0
+    assert main(["report", str(out)]) == 2  # an absolute figure path is not pendid's: refused
     assert PNG + b"elsewhere" not in _embedded((out / "report.html").read_text())
 
 

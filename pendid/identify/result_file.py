@@ -24,14 +24,9 @@ from pendid.errors import ConfigError
 __all__ = ["ResultFile", "read_result"]
 
 
-def _one_line(text: str) -> str:
-    if any(ord(c) < 32 or ord(c) == 127 for c in text):
-        raise ValueError("expected text without line breaks or control characters")
-    return text
-
-
 def _file_name(text: str) -> str:
-    _one_line(text)
+    if any(ord(c) < 32 or ord(c) == 127 for c in text):
+        raise ValueError("expected the plain name of a figure file in the result directory")
     if not text or "/" in text or "\\" in text or text in (".", ".."):
         raise ValueError("expected the plain name of a figure file in the result directory")
     return text
@@ -39,7 +34,8 @@ def _file_name(text: str) -> str:
 
 #: a number or null (``pendid identify`` writes NaN and inf as null)
 Number = float | None
-Text = Annotated[str, AfterValidator(_one_line)]
+#: any text: a config's names may hold anything, and the reports show them escaped, as text
+Text = str
 
 
 class _Entry(BaseModel):
