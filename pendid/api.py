@@ -10,7 +10,7 @@ config, identifies, compares and writes a report::
     pendid.write_report(result, "out/")                   # result.json, report.md, report.html, figures
 
 Everything here calls what the commands call (:class:`pendid.identify.Identifier`,
-:func:`pendid.commands.identify.write_identification`); nothing is fitted or
+:func:`pendid.identify.writer.write_identification`); nothing is fitted or
 written a second way.
 """
 
@@ -225,7 +225,7 @@ def estimate(model: PlantModel, run: Run, p: Sequence[float] | None = None, **op
     """
     import numpy as np
 
-    from pendid.commands.estimate import _filter_run
+    from pendid.estimate.config import filter_run
     from pendid.estimate.config import EstimateConfig, build_filter
 
     est = _options(EstimateConfig, options, "estimate")
@@ -236,7 +236,7 @@ def estimate(model: PlantModel, run: Run, p: Sequence[float] | None = None, **op
     if p.shape != (model.np_,):
         raise ConfigError(f"estimate: p: expected {model.np_} parameter values, found shape {p.shape}")
     kf = build_filter(_session_config(model), est, model, p, run.dt, run.measured)
-    return _filter_run(kf, run, est)
+    return filter_run(kf, run, est)
 
 
 def swingup(model: PlantModel, *, extensions: Sequence[Any] = (), parameters: Mapping[str, float] | None = None,
@@ -285,7 +285,7 @@ def write_report(result, directory: str | Path, *, model: PlantModel | None = No
     is written atomically and an existing one is refused unless ``overwrite``.
     ``model`` and ``runs`` default to those :func:`identify` was given.
     """
-    from pendid.commands.identify import write_identification
+    from pendid.identify.writer import write_identification
     from pendid.io import output_dir
 
     model = model if model is not None else getattr(result, "plant", None)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from pendid.commands.diagnose import write_diagnosis
-from pendid.commands.identify import write_identification
+from pendid.identify.writer import write_identification
 from pendid.commands.simulate import config_parameters, fit_percent, simulate_run
 from pendid.config import ExperimentConfig, file_sha256, format_validation_error, read_yaml
 from pendid.data import load_runs

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pendid.commands.simulate import config_parameters
 from pendid.config import config_model, load_config
+from pendid.parameters import config_parameter_values
 from pendid.data import Run, load_runs, missing_column_error, read_csv
 from pendid.discretization import Discretization
 from pendid.errors import DataError
@@ -36,11 +36,11 @@ from pendid.estimate.baseline import derivative_lowpass
 from pendid.estimate.config import (
     EstimateConfig,
     build_filter,
-    initial_variances,
+    filter_run,
     parse_estimate_config,
     read_parameters_from,
 )
-from pendid.estimate.ekf import FilterResult, KalmanFilter
+from pendid.estimate.ekf import FilterResult
 from pendid.io import config_inputs, output_dir, provenance, run_file_stems, write_json, write_text
 
 __all__ = ["run", "run_estimate", "reference_signals"]
@@ -91,18 +91,12 @@ def _rmse(a: np.ndarray, b: np.ndarray, keep: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a[keep] - b[keep]) ** 2)))
 
 
-def _filter_run(kf: KalmanFilter, run_: Run, est: EstimateConfig) -> FilterResult:
-    overrides = {k: v for k, v in initial_variances(est).items() if k in kf.names}
-    P0 = kf.initial_covariance(overrides)
-    return kf.filter(run_.y, run_.u, x0=run_.x0, P0=P0, t=run_.t)
-
-
 def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
     """Filter every run of ``config`` and write the result directory ``out`` (see the module docstring)."""
     cfg = load_config(config, params=params)  # params: --params result.json
     est = parse_estimate_config(cfg)
     model = config_model(cfg)
-    p = config_parameters(cfg, model)
+    p = config_parameter_values(cfg, model)
     p, parameters_file = read_parameters_from(cfg, est, model, p)
     runs = load_runs(cfg, model)
     stems = run_file_stems(cfg, runs)
@@ -139,9 +133,9 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
                 )
             ekf, lkf = filters[key]
             start = time.perf_counter()
-            res = _filter_run(ekf, run_, est)
+            res = filter_run(ekf, run_, est)
             seconds = time.perf_counter() - start
-            res_lin = _filter_run(lkf, run_, est) if lkf is not None else None
+            res_lin = filter_run(lkf, run_, est) if lkf is not None else None
             refs = reference_signals(cfg, est, index, run_, model)
             direct = ekf.direct_states()
             baseline = {}

@@ -318,3 +318,21 @@ def build_filter(
 def initial_variances(est: EstimateConfig) -> dict[str, float]:
     """``estimate.initial_covariance`` as name -> variance."""
     return {name: spec.value() for name, spec in est.initial_covariance.items()}
+
+
+def filter_run(kf, run_, est: EstimateConfig):
+    """Filter one run with ``kf``, from the run's initial state and the config's initial variances.
+
+    Parameters
+    ----------
+    kf : pendid.estimate.ekf.KalmanFilter
+    run_ : pendid.data.Run
+    est : EstimateConfig
+
+    Returns
+    -------
+    pendid.estimate.result.FilterResult
+    """
+    overrides = {k: v for k, v in initial_variances(est).items() if k in kf.names}
+    P0 = kf.initial_covariance(overrides)
+    return kf.filter(run_.y, run_.u, x0=run_.x0, P0=P0, t=run_.t)
