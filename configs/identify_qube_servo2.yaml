@@ -3,7 +3,7 @@
 #
 # Sign conventions: the data counts alpha opposite to the furuta model
 # (alpha_data = -alpha_model; with the recorded controller only that flip makes the loop
-# stable, see pendid/models/furuta.py and tests/test_model_furuta.py). The alpha column and
+# stable, see pendid/models/furuta.py and tests/models/test_furuta.py). The alpha column and
 # the alpha reference are mapped with sign -1, so in model coordinates the controller's
 # alpha gains change sign: u = -(kp (r - y) + kd D(r - y)) with kp = [6, -30], kd = [1.8, -2.5]
 # reproduces the recorded control_output exactly.

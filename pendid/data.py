@@ -16,7 +16,7 @@ resamples a run onto a fixed grid: inputs and feedforward by zero-order hold
 (Resampling a jittered run is not unbiased: the zero-order-hold input moves
 its switching instants to the grid and interpolation smooths the outputs,
 which biased inertias and the motor resistance beyond their intervals at
-5 % jitter; ``tests/test_jitter.py``.)
+5 % jitter; ``tests/identify/test_jitter.py``.)
 """
 
 from __future__ import annotations

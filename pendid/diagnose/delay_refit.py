@@ -7,7 +7,7 @@ both.  :class:`_DelayProblem` offers the least-squares interface of
 :func:`pendid.identify.uncertainty.covariance_factor` on the forward
 sensitivities of :mod:`pendid.diagnose.sensitivity`, so the refit runs the
 one fitter and the one covariance (Gauss-Newton and robust intervals) of
-identify.  In open loop both paths reach one optimum (tests/test_fitter.py).
+identify.  In open loop both paths reach one optimum (tests/identify/test_fitter.py).
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ Conventions (the lab's, so that a run maps every column with scale 1)
   pushing the cart to the right.
 * Outputs ``x`` and ``theta``.
 
-These conventions were checked on the recordings (``tests/test_model_cartpole.py``):
+These conventions were checked on the recordings (``tests/models/test_cartpole.py``):
 runs start near ``+-pi`` and end balanced at 0; finite-difference cart
 accelerations correlate positively with the model's (so the sign of ``Q``
 is right), and the pole's measured angular acceleration follows the model's

@@ -147,7 +147,7 @@ Only ``Kref Ktacho`` and ``Keta Ktacho`` enter the amplifier, and ``rc3`` and
 ``N`` only through ``N / rc3``; identification must fix one of each group
 (``Kref``, ``N``, e.g.).  ``Kt`` and ``Ke`` are equal in SI units (Table B.4).
 
-Seed numbers this model reproduces (tests/test_model_double_pendulum_cart.py)
+Seed numbers this model reproduces (tests/models/test_double_pendulum_cart.py)
 -----------------------------------------------------------------------------
 * Pendulum eigenvalues about upright ``±6.4``, ``±4.1`` 1/s and one zero
   eigenvalue (eq. 4.1): ``±6.384``, ``±4.083`` here.

@@ -29,8 +29,9 @@ from pendid.data import load_runs
 from pendid.effects import effect_info
 from pendid.errors import ConfigError
 from pendid.models import resolve_model
+from tests.paths import REPO
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "gantry_crane"
+EXAMPLE = REPO / "examples" / "gantry_crane"
 TRUTH = {"M": 118.0, "l": 1.05, "B": 240.0, "Bp": 2.0}  # crane.yaml's record.truth.parameters
 FC_TRUE = 60.0  # crane_friction.yaml's planted Coulomb friction, N
 OLD_PRISMATIC_FC_UPPER = 20.0  # the library's absolute bound before the scale existed, N

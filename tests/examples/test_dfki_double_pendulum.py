@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "dfki_double_pendulum"
-SHARED = ROOT / ".." / "shared" / "data" / "dfki_double_pendulum"
+from tests.paths import REPO, SHARED_DATA
+
+EXAMPLE = REPO / "examples" / "dfki_double_pendulum"
+SHARED = SHARED_DATA / "dfki_double_pendulum"
 
 pytestmark = [
     pytest.mark.shared,
