@@ -50,7 +50,7 @@ from pendid.effects.spring import Spring
 from pendid.effects.stiction import Stiction
 from pendid.effects.viscous_friction import ViscousFriction
 from pendid.errors import ConfigError
-from pendid.models.base import Parameter, PlantModel
+from pendid.models.base import Derived, Parameter, PlantModel
 
 __all__ = [
     "Effect",
@@ -182,7 +182,8 @@ def apply_effects(model: PlantModel, specs: Sequence[str | dict[str, Any]]) -> P
         if key in seen:
             raise ConfigError(f"extensions: effect {name} given twice (already applied as {seen[key]})")
         _check_values(name, values, effect.parameters(model, target))
-        model = effect.apply(model, target)
+        # built once per model and effect, so its compiled functions are kept across refits
+        model = model.cached(Derived.WITH_EFFECT, (effect.kind, target), lambda m=model: effect.apply(m, target))
         seen[key] = name
     return model
 

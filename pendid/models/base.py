@@ -63,6 +63,7 @@ class Derived(Enum):
     DIAGNOSE_STEP = "diagnose step"  # open-loop sensitivity step (pendid.diagnose.sensitivity)
     DIAGNOSE_SENSITIVITY = "diagnose sensitivity"  # rollout sensitivities (pendid.diagnose.sensitivity)
     RIG_SCALE = "rig scale"  # the model's own scale (pendid.effects.scale)
+    WITH_EFFECT = "with effect"  # the model with one more effect (pendid.effects.apply_effects)
 
 
 #: kind -> default hard limits (low, high, low_open, high_open) of a :class:`Parameter`
