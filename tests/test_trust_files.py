@@ -518,21 +518,27 @@ def test_a_signal_mid_run_removes_the_temporary_directory(lab, capsys, monkeypat
 def test_sigterm_of_a_real_process_cleans_up(lab):
     cfg = config(lab, window=(0.0, 8.0))
     raw = yaml.safe_load(cfg.read_text())
-    raw["runs"] = [dict(raw["runs"][0], name=f"run{k}") for k in range(6)]  # long enough to be caught writing
+    raw["runs"] = [dict(raw["runs"][0], name=f"run{k}") for k in range(12)]  # long enough to be caught writing
     cfg.write_text(yaml.safe_dump(raw))
     out = lab / "results" / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "pendid.cli", "simulate", str(cfg), "--out", str(out)],
-                            env={**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not any(p.name.startswith(".r.tmp-") for p in out.parent.iterdir()):
-        assert proc.poll() is None and time.monotonic() < deadline
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 143, err
-    assert err.strip().splitlines() == ["pendid simulate: terminated (SIGTERM); no result written"]
-    assert list(out.parent.iterdir()) == []
+    for attempt in range(3):  # a run that finished before the signal arrived proves nothing: try again
+        proc = subprocess.Popen([sys.executable, "-m", "pendid.cli", "simulate", str(cfg), "--out", str(out)],
+                                env={**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"},
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 300
+        while not any(p.name.startswith(".r.tmp-") for p in out.parent.iterdir()):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=300)
+        if proc.returncode == 0 and out.is_dir():
+            shutil.rmtree(out)
+            continue
+        assert proc.returncode == 143, err
+        assert err.strip().splitlines() == ["pendid simulate: terminated (SIGTERM); no result written"]
+        assert list(out.parent.iterdir()) == []
+        return
+    pytest.fail("every run finished before SIGTERM reached it")
 
 
 def _dead_pid() -> int:

@@ -13,7 +13,6 @@ too narrow.  Runs are recorded with ``pendid record`` and fitted with
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +24,7 @@ from pendid.config import config_model, load_config
 from pendid.data import load_runs
 from pendid.identify import identify
 from pendid.report import render_markdown
+from tests.diagnose.lab import furuta_spec
 
 TRUE_FC = 0.01  # N m, the planted Coulomb level of the arm
 HUMP = {"Fst_arm": 0.003, "vs_arm": 0.1}  # the planted Stribeck excess (30 % of Fc) and velocity
@@ -33,41 +33,20 @@ HUMP = {"Fst_arm": 0.003, "vs_arm": 0.1}  # the planted Stribeck excess (30 % of
 def furuta_config(seed: int, hump: dict | None = HUMP) -> dict:
     """SRV02 at 200 Hz: a 5 s training run (pulses and a PRBS) and a 4 s validation run, 4096-count encoders.
 
-    The true plant is seed 002's nominal preset with ``Bp = 5e-4`` and the
-    arm's friction; the fit frees the base parameters and ``Fc_arm`` (started
-    at half its truth) and estimates each run's first angles.
+    The diagnosis tests' virtual experiment (:func:`tests.diagnose.lab.furuta_spec`):
+    seed 002's nominal preset with ``Bp = 5e-4`` and the arm's friction; the fit
+    frees the base parameters and ``Fc_arm`` (started at half its truth) and
+    estimates each run's first angles.
     """
-    def run(name, role):
-        return {"name": name, "file": f"data/{name}.csv", "role": role, "initial_state": {"theta_dot": 0.0, "alpha_dot": 0.0},
-                "inputs": {"V": "V"}, "outputs": {"theta": "theta", "alpha": "alpha"}}
-
     effects = [{"name": "coulomb_friction:arm", "values": {"Fc_arm": TRUE_FC}}]
     if hump:
         effects.append({"name": "stiction:arm", "values": dict(hump)})
-    sensor = {"counts_per_rev": 4096, "noise_std": 0.001}
-    params = {n: {"free": True} for n in ("Jarm", "Jp", "lp", "Br", "Bp", "Rm", "km")}
-    params["Fc_arm"] = {"free": True, "value": 0.5 * TRUE_FC}
-    return {
-        "model": "furuta", "preset": "srv02_seed002_nominal", "extensions": ["coulomb_friction:arm"],
-        "parameters": params,
-        "simulation": {"integrator": "rk4", "substeps": 4},
-        "identify": {"max_iterations": 60, "estimate_initial_state": ["theta", "alpha"]},
-        "runs": [run("train", "train"), run("validation", "validation")],
-        "record": {
-            "seed": seed, "dt": 0.005,
-            "truth": {"parameters": {"Bp": 5e-4}, "effects": effects},
-            "integration": {"method": "rk4", "substeps": 10},
-            "sensors": {"theta": sensor, "alpha": sensor},
-            "runs": {
-                "train": {"duration": 5.0, "initial_state": {"alpha": math.pi}, "inputs": {"V": [
-                    {"type": "pulses", "times": [0.5, 2.0, 3.5], "amplitudes": [3.0, -4.0, 5.0], "width": 0.15},
-                    {"type": "prbs", "amplitude": 0.5, "clock": 0.05, "order": 7}]}},
-                "validation": {"duration": 4.0, "initial_state": {"alpha": math.pi}, "inputs": {"V": [
-                    {"type": "pulses", "times": [0.5, 2.2], "amplitudes": [-5.0, 4.0], "width": 0.12},
-                    {"type": "prbs", "amplitude": 0.4, "clock": 0.04, "order": 6}]}},
-            },
-        },
-    }
+    spec = furuta_spec(effects, seed=seed, noise=0.001)
+    for run in spec["runs"]:
+        run["file"] = f"data/{run['name']}.csv"
+    spec["extensions"] = ["coulomb_friction:arm"]
+    spec["parameters"]["Fc_arm"] = {"free": True, "value": 0.5 * TRUE_FC}
+    return spec
 
 
 def record(directory: Path, cfg: dict) -> Path:
