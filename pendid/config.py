@@ -21,7 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from pendid.errors import ConfigError
-from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, substeps_problem
+from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, Substeps
 
 __all__ = [
     "StrictModel",
@@ -165,16 +165,8 @@ class SimulationConfig(StrictModel):
     integrator: Literal["rk4", "collocation", "cvodes"] | None = Field(
         None, description="default: collocation for stiff models, rk4 otherwise"
     )
-    substeps: int = Field(4, ge=1, description="integrator steps per sample (at most pendid.limits.MAX_SUBSTEPS)")
+    substeps: Substeps = Field(4, description="integrator steps per sample (at most pendid.limits.MAX_SUBSTEPS)")
     closed_loop: bool = Field(False, description="simulate with the controller in the loop")
-
-    @field_validator("substeps")
-    @classmethod
-    def _substeps_cap(cls, v):
-        problem = substeps_problem(v)
-        if problem:
-            raise ValueError(problem)
-        return v
 
 
 class IdentifyConfig(StrictModel):

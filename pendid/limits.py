@@ -27,6 +27,10 @@ cap                        value        what it bounds
 
 from __future__ import annotations
 
+from typing import Annotated
+
+from pydantic import AfterValidator, Field
+
 from pendid.errors import ConfigError
 
 __all__ = [
@@ -69,6 +73,17 @@ def substeps_problem(substeps: int) -> str | None:
         return (f"expected at most {_count(MAX_SUBSTEPS)} integrator steps per sample (pendid's fixed cap: each "
                 "sample's step is built as one CasADi expression)")
     return None
+
+
+def _substeps_cap(substeps: int) -> int:
+    problem = substeps_problem(substeps)
+    if problem:
+        raise ValueError(problem)
+    return substeps
+
+
+#: a config's ``substeps``: a whole number of integrator steps per sample, 1 to :data:`MAX_SUBSTEPS`
+Substeps = Annotated[int, Field(ge=1), AfterValidator(_substeps_cap)]
 
 
 def check_substeps(substeps: int, *, where: str) -> None:

@@ -410,3 +410,23 @@ def test_property_a_real_result_with_one_value_replaced_renders_or_is_one_line(t
     node[key] = data.draw(JSON)
     rc, err = report_of(tmp_path, capsys, json.dumps(doc).encode())
     report_outcome_is_clean(rc, err, tmp_path / "res")
+
+
+@pytest.mark.parametrize("section", ["estimate", "nmpc_ekf", "nmpc"])
+def test_every_substeps_key_has_the_one_cap(section):
+    """``substeps`` is one type (pendid.limits.Substeps) in every config section: 10^9 is refused, 4 is kept."""
+    import pydantic
+
+    from pendid.estimate.config import EstimateConfig
+    from pendid.limits import MAX_SUBSTEPS
+    from pendid.nmpc.config import EKFConfig, NMPCConfig
+
+    schema = {"estimate": EstimateConfig, "nmpc_ekf": EKFConfig, "nmpc": NMPCConfig}[section]
+    with pytest.raises(pydantic.ValidationError, match="integrator steps per sample"):
+        schema.model_validate({"substeps": 10**9})
+    with pytest.raises(pydantic.ValidationError):
+        schema.model_validate({"substeps": 0})
+    try:  # the cap itself is accepted (other required keys of the section may be missing)
+        schema.model_validate({"substeps": MAX_SUBSTEPS})
+    except pydantic.ValidationError as err:
+        assert all(e["loc"][:1] != ("substeps",) for e in err.errors()), err

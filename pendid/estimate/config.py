@@ -42,6 +42,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
+from pendid.limits import Substeps
 from pendid.config import Column, StrictModel
 from pendid.config import format_validation_error as _format_error
 from pendid.errors import ConfigError
@@ -160,7 +161,7 @@ class EstimateConfig(StrictModel):
         None, description="alias of the top-level parameters_from (which wins when both are given): "
         "result.json of pendid identify, relative to the config")
     integrator: Literal["rk4", "collocation", "cvodes"] | None = Field(None, description="default: simulation's")
-    substeps: int | None = Field(None, ge=1, description="integrator steps per sample; default: simulation's")
+    substeps: Substeps | None = Field(None, description="integrator steps per sample; default: simulation's")
     jit: bool = Field(False, description="compile the filter step with the system's C compiler")
     measurement_noise: dict[str, MeasurementNoiseConfig] = Field(min_length=1)
     process_noise: dict[str, ProcessNoiseConfig] = Field(default_factory=dict)

@@ -14,6 +14,8 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
+from pendid.limits import Substeps
+
 from pendid.errors import ConfigError
 from pendid.lab.programmes import PROGRAMME_TYPES, Programme, _Strict
 from pendid.models.base import PlantModel
@@ -108,19 +110,9 @@ class IntegrationConfig(_Strict):
     method: Literal["rk4", "collocation", "cvodes"] | None = Field(
         None, description="default: cvodes (adaptive BDF, tight tolerances) for stiff models, rk4 otherwise"
     )
-    substeps: int = Field(
-        20, ge=1, description="RK4 steps or collocation elements per sample (at most pendid.limits.MAX_SUBSTEPS)"
+    substeps: Substeps = Field(
+        20, description="RK4 steps or collocation elements per sample (at most pendid.limits.MAX_SUBSTEPS)"
     )
-
-    @field_validator("substeps")
-    @classmethod
-    def _substeps_cap(cls, v):
-        from pendid.limits import substeps_problem
-
-        problem = substeps_problem(v)
-        if problem:
-            raise ValueError(problem)
-        return v
 
 
 class RecordConfig(_Strict):

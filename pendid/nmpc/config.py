@@ -42,6 +42,7 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, model_validator
 
+from pendid.limits import Substeps
 from pendid.config import StrictModel, format_validation_error
 from pendid.errors import ConfigError
 from pendid.lab.schema import IntegrationConfig, SensorConfig
@@ -116,7 +117,7 @@ class EKFConfig(StrictModel):
     process_variance: dict[str, float] = Field(
         default_factory=dict, description="state -> variance added per sample, unit^2"
     )
-    substeps: int = Field(2, ge=1, description="integrator steps of the filter's prediction per sample")
+    substeps: Substeps = Field(2, description="integrator steps of the filter's prediction per sample")
     jit: bool = Field(False, description="compile the filter step with the C compiler")
 
 
@@ -240,7 +241,7 @@ class NMPCConfig(StrictModel):
 
     dt: float = Field(gt=0, description="control period, s (a multiple of the plant's dt)")
     horizon: int = Field(ge=2, description="number of intervals; the horizon is horizon * dt s")
-    substeps: int = Field(2, ge=1, description="integrator steps per interval")
+    substeps: Substeps = Field(2, description="integrator steps per interval")
 
     weights: dict[str, float] = Field(
         description="stage weights: state or input name -> weight (angles: 2 (1 - cos e) instead of e^2)"
