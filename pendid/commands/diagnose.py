@@ -22,7 +22,6 @@ then runs :func:`pendid.diagnose.diagnose` and writes into ``DIR``
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from pendid.config import config_model, load_config
@@ -70,7 +69,8 @@ def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False
 
 def run(args: argparse.Namespace) -> int:
     def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
+        # progress on stdout, as identify's: a failing run ends with its one error line alone on stderr
+        print(msg, flush=True)
 
     data = run_diagnose(args.config, args.out, overwrite=args.overwrite, params=args.params, log=log)
     print(data["verdict"])
