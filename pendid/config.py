@@ -124,6 +124,10 @@ class ParameterConfig(StrictModel):
     upper: float | None = Field(None, description="upper bound (default: the model's)")
     free: bool = Field(False, description="estimated by identify")
     tie: str | None = Field(None, description="name of a free parameter whose value this one shares")
+    per_run: bool = Field(
+        False, description="fitted with one value per training run (an offset, a gain that differs between "
+        "experiments); needs free: true",
+    )
 
     @model_validator(mode="after")
     def _bounds(self):
@@ -131,6 +135,9 @@ class ParameterConfig(StrictModel):
             raise ValueError(f"lower bound {self.lower:g} > upper bound {self.upper:g}")
         if self.tie is not None and self.free:
             raise ValueError("a tied parameter cannot also be free")
+        if self.tie is not None and self.per_run:
+            raise ValueError(f"per_run: a tied parameter follows {self.tie!r} and has no values of its own; "
+                             f"put per_run: true on {self.tie!r}")
         return self
 
 
@@ -455,6 +462,17 @@ def config_model_source(cfg: ExperimentConfig) -> dict:
     return model_source(cfg.model, config_base_dir(cfg)).to_json()
 
 
+def _check_per_run(cfg: ExperimentConfig, name: str, pc: ParameterConfig) -> None:
+    """``parameters.<name>.per_run: true`` needs a free parameter and at least two training runs."""
+    where = f"{cfg.path}: parameters.{name}.per_run"
+    if not pc.free:
+        raise ConfigError(f"{where}: a fixed parameter has one value for every run; per_run: true needs free: true")
+    train = [run.name or Path(run.file).stem for run in cfg.runs if run.role == "train"]
+    if len(train) < 2:
+        raise ConfigError(f"{where}: one value per training run needs at least two training runs, found "
+                          f"{len(train)}{' (' + ', '.join(train) + ')' if train else ''}; make it shared (drop per_run)")
+
+
 def _check_against_model(cfg: ExperimentConfig) -> None:
     """Check names against the model: parameters, inputs, outputs, states, preset."""
     path = cfg.path
@@ -484,6 +502,8 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
             target = cfg.parameters.get(pc.tie)
             if target is None or not target.free:
                 raise ConfigError(f"{path}: parameters.{pname}.tie: expected a free parameter, {pc.tie!r} is not free")
+        if pc.per_run:
+            _check_per_run(cfg, pname, pc)
     for i, run in enumerate(cfg.runs):
         for key, allowed, kind in (
             ("inputs", model.input_names, "input"),

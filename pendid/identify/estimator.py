@@ -11,11 +11,12 @@ from pendid.config import IdentifyConfig, SimulationConfig
 from pendid.data import Run
 from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
+from pendid.identify.per_run import mean_weights, training_entries, validation_refits
 from pendid.identify.problem import Problem
 from pendid.identify.runs import controller_initial_state, run_reference
 from pendid.identify.result import IdentificationResult, RunFit
 from pendid.identify.solvers import gauss_newton, nlp_solve
-from pendid.identify.uncertainty import covariance_factor, parameter_uncertainty
+from pendid.identify.uncertainty import combination_intervals, problem_uncertainty
 from pendid.metrics import fit_percent, noise_variance, nrmse
 from pendid.models.base import PlantModel
 from pendid.simulate import SimulationResult, simulate, simulate_closed_loop
@@ -76,6 +77,7 @@ def simulate_runs(
     simulation: SimulationConfig | None = None,
     x0: Mapping[str, Sequence[float]] | None = None,
     c0: Mapping[str, Sequence[float]] | None = None,
+    run_parameters: Mapping[str, Sequence[float]] | None = None,
 ) -> dict[str, SimulationResult]:
     """Simulate each run with parameters ``p``: open loop on the recorded input, or closed loop.
 
@@ -95,6 +97,8 @@ def simulate_runs(
     c0 : mapping run name -> controller state, optional
         Closed loop: the controller's state at the first sample.  Default:
         :func:`pendid.identify.problem.controller_initial_state`.
+    run_parameters : mapping run name -> parameter vector, optional
+        A run's own full parameter vector (parameters fitted per run); default ``p``.
 
     Returns
     -------
@@ -103,8 +107,9 @@ def simulate_runs(
     """
     sim = simulation or SimulationConfig()
     out: dict[str, SimulationResult] = {}
-    p = np.asarray(p, dtype=float)
+    p_all = np.asarray(p, dtype=float)
     for run in runs:
+        p = np.asarray((run_parameters or {}).get(run.name, p_all), dtype=float)
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
         try:
             with np.errstate(all="ignore"):
@@ -150,7 +155,8 @@ class Identifier:
         Parameters to estimate (besides those marked ``free`` in ``parameters``).
     parameters : mapping name -> ParameterConfig or dict, optional
         Per-parameter ``value`` (start or fixed value), ``lower``/``upper``
-        bounds, ``free`` and ``tie`` (see :class:`pendid.config.ParameterConfig`).
+        bounds, ``free``, ``tie`` and ``per_run`` (one value per training run,
+        :mod:`pendid.identify.per_run`; see :class:`pendid.config.ParameterConfig`).
     preset : str, optional
         Preset giving the start values (default: the model's default preset).
     effects : sequence, optional
@@ -269,20 +275,24 @@ class Identifier:
         warnings = list(params.warnings) + list(problem.notes)
         z = outcome.z
         q, x0s, _ = problem.unpack(z)
-        p = params.full(q)
+        p = params.full(mean_weights(problem) @ q)  # a per-run parameter: the mean over the training runs
         ev = outcome.evaluation
         units = [par.unit for par in model.parameters]
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
         unc = _uncertainty(model, problem, params, q, ev if finite else None, units, warnings)
         std, ci95, at_bound, cov, corr = unc["std"], unc["ci95"], unc["at_bound"], unc["cov"], unc["corr"]
         s2, dof, group_var, intervals = unc["s2"], unc["dof"], unc["group_var"], unc["intervals"]
+        per_run = unc["per_run"]
         if outcome.status != "converged":
             warnings.append(f"the solver did not converge: {outcome.status} ({outcome.message})")
         if outcome.diverged_trials:
             warnings.append(
                 f"{outcome.diverged_trials} trial step(s) were rejected because the simulation diverged"
             )
-        fits = self._run_fits(problem, params, p, runs, weights, z, x0s, finite, warnings)
+        fits = self._run_fits(problem, params, p, runs, weights, z, x0s, finite, warnings, per_run)
+        for name, target in params.tied.items():  # a parameter tied to a per-run one follows it run by run
+            if target in per_run:
+                per_run[name] = per_run[target]
         cost = ev.cost if ev is not None else float("nan")
         return IdentificationResult(
             model=model.name,
@@ -298,7 +308,7 @@ class Identifier:
             std=std,
             ci95=ci95,
             at_bound=at_bound,
-            free_names=list(params.free),
+            free_names=list(problem.q_names),
             covariance=cov,
             correlation=corr,
             cost=cost,
@@ -323,21 +333,33 @@ class Identifier:
             solve_time=outcome.solve_time,
             jit=problem.jit,
             cost_history=list(outcome.history),
+            per_run=per_run,
             **intervals,
         )
 
-    def _run_fits(self, problem: Problem, params: ParameterSet, p, runs, weights, z, x0s, finite, warnings) -> list:
-        """Every run simulated with the estimate ``p`` (and, in multiple shooting, segment by segment): its fits."""
+    def _run_fits(self, problem: Problem, params: ParameterSet, p, runs, weights, z, x0s, finite, warnings,
+                  per_run: dict) -> list:
+        """Every run simulated with the estimate (and, in multiple shooting, segment by segment): its fits.
+
+        A run simulates with its own values of the per-run parameters: a
+        training run's fitted ones, a validation run's re-estimated ones
+        (:func:`pendid.identify.per_run.validation_refits`, added to ``per_run``).
+        """
         model = self.model
         val = [r for r in runs if r.role != "train"]
         nx = model.nx
         x0_map = {s.run.name: x0s[k][:nx] for k, s in enumerate(problem.runs)}
         c0_map = {s.run.name: x0s[k][nx:] for k, s in enumerate(problem.runs)}
-        if self.options.estimate_initial_state and val:
-            for name, loop0 in self._validation_initial_states(params, p, val, weights, warnings).items():
+        run_p = problem.run_parameters(problem.unpack(z)[0])
+        loop0s, val_p, val_entries = validation_refits(self, params, p, val, weights, warnings)
+        for name, loop0 in loop0s.items():
+            if self.options.estimate_initial_state:
                 x0_map[name], c0_map[name] = loop0[:nx], loop0[nx:]
+        run_p.update(val_p)
+        for name, entries in val_entries.items():
+            per_run.setdefault(name, {}).update(entries)
         sims = simulate_runs(model, p, runs, controller=self.controller, simulation=self.simulation,
-                             x0=x0_map, c0=c0_map if self.controller is not None else None)
+                             x0=x0_map, c0=c0_map if self.controller is not None else None, run_parameters=run_p)
         seg_outputs: dict[str, np.ndarray] = {}
         if problem.shooting == "multiple" and finite:
             evo = problem.evaluate(z, keep_outputs=True)
@@ -366,39 +388,17 @@ class Identifier:
                         else controller_initial_state(model, self.controller, run)),
                     measured=tuple(run.measured), output_names=tuple(model.output_names),
                     fit=f, nrmse=e, y_segments=seg_outputs.get(run.name), fit_segments=fseg, series=run.series,
+                    parameters=np.asarray(run_p.get(run.name, p), dtype=float),
                 )
             )
         return fits
 
-    def _validation_initial_states(self, params: ParameterSet, p, runs, weights, warnings) -> dict:
-        """Initial states of validation runs, estimated with the parameters fixed at ``p``."""
-        fixed = ParameterSet(
-            names=params.names, values=np.asarray(p, dtype=float), nominal=params.nominal,
-            lower=params.lower, upper=params.upper, free=(), tied={}, scale=np.zeros(0),
-        )
-        out = {}
-        for run in runs:
-            prob = Problem.build(
-                self.model, fixed, [run], weights=weights,
-                estimate_initial_state=self.options.estimate_initial_state, shooting="single",
-                controller=self.controller, method=self.simulation.integrator,
-                substeps=self.simulation.substeps, jit=self.jit,
-            )
-            res = gauss_newton(prob, prob.initial_z(), max_iterations=self.options.max_iterations,
-                               tolerance=self.options.tolerance)
-            if res.status not in ("converged", "iteration limit", "step too small"):
-                warnings.append(f"run {run.name}: initial state not estimated ({res.status}); using the data's")
-                continue
-            _, x0s, _ = prob.unpack(res.z)
-            out[run.name] = x0s[0]
-        return out
 
-
-def _interval_arrays(n_params: int, free_idx, unc, run_names: list[str]) -> dict:
+def _interval_arrays(n_params: int, free_idx, combined: dict, unc, run_names: list[str]) -> dict:
     """The Gauss-Newton and robust intervals of :class:`IdentificationResult`, per model parameter."""
     out: dict = {"interval_lead": unc.lead, "bandwidth": dict(zip(run_names, unc.bandwidth))}
     for key in ("std_gn", "ci95_gn", "std_robust", "ci95_robust"):
-        part = getattr(unc, key)
+        part = combined[key]
         full = np.full((n_params, 2) if key.startswith("ci95") else n_params, np.nan)
         full[free_idx] = part
         out[key] = full
@@ -441,38 +441,38 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
 def _uncertainty(model, problem: Problem, params: ParameterSet, q, ev, units, warnings: list[str]) -> dict:
     """Standard deviations, intervals, covariance and residual variances of the estimate (NaN when not computed).
 
-    ``ev`` is the evaluation at the estimate with its linearisation, or None
-    when it is not finite; problems are appended to ``warnings``.  Tied
-    parameters take the at-bound flag of their target.
+    ``q`` are the problem's parameter entries (shared, and per-run copies);
+    the per-parameter arrays hold a shared parameter's interval and a per-run
+    parameter's interval of its mean over the training runs, ``per_run`` each
+    copy's (:mod:`pendid.identify.per_run`).  ``ev`` is the evaluation at the
+    estimate with its linearisation, or None when it is not finite; problems
+    are appended to ``warnings``.  Tied parameters take the at-bound flag of
+    their target.
     """
-    nf = params.n_free
+    nq = problem.n_q
     free_idx = params.free_index
     out = {
         "std": np.full(model.np_, np.nan), "ci95": np.full((model.np_, 2), np.nan),
-        "at_bound": np.zeros(model.np_, dtype=bool), "cov": np.full((nf, nf), np.nan),
-        "corr": np.full((nf, nf), np.nan), "s2": float("nan"), "dof": 0, "group_var": {}, "intervals": {},
+        "at_bound": np.zeros(model.np_, dtype=bool), "cov": np.full((nq, nq), np.nan),
+        "corr": np.full((nq, nq), np.nan), "s2": float("nan"), "dof": 0, "group_var": {}, "intervals": {},
     }
+    unc = None
     if ev is not None and problem.n_reduced > 0:
         try:
-            B, blind, null = covariance_factor(problem, ev)
+            unc = problem_uncertainty(problem, ev, q, units)
         except (RuntimeError, np.linalg.LinAlgError) as exc:  # singular KKT matrix
-            B, blind, null = None, None, None
             warnings.append(f"parameter covariance not computed: {exc}")
-        if B is not None and np.all(np.isfinite(B)):
-            unc = parameter_uncertainty(
-                B, blind, null, ev.r, problem.row_groups, problem.group_names,
-                n_free=nf, scale=params.scale, values=q,
-                lower=params.q_lower, upper=params.q_upper,
-                names=list(params.free), units=[units[i] for i in free_idx],
-                row_samples=problem.row_samples(),
-            )
-            out["std"][free_idx] = unc.std
-            out["ci95"][free_idx] = unc.ci95
-            out["intervals"] = _interval_arrays(model.np_, free_idx, unc, [s.run.name for s in problem.runs])
-            out["at_bound"][free_idx] = unc.at_bound
-            out["cov"], out["corr"] = unc.covariance, unc.correlation
-            out["s2"], out["dof"], out["group_var"] = unc.residual_variance, unc.dof, unc.group_variance
-            warnings.extend(unc.warnings)
+    if unc is not None:
+        A = mean_weights(problem)
+        combined = combination_intervals(unc, A, A @ q)
+        out["std"][free_idx] = combined["std"]
+        out["ci95"][free_idx] = combined["ci95"]
+        out["intervals"] = _interval_arrays(model.np_, free_idx, combined, unc, [s.run.name for s in problem.runs])
+        out["at_bound"][free_idx] = (A > 0) @ unc.at_bound > 0  # a per-run parameter: any copy at a bound
+        out["cov"], out["corr"] = unc.covariance, unc.correlation
+        out["s2"], out["dof"], out["group_var"] = unc.residual_variance, unc.dof, unc.group_variance
+        warnings.extend(unc.warnings)
+    out["per_run"] = training_entries(problem, q, unc)
     # tied parameters share the value (and uncertainty) of their target
     for name, target in params.tied.items():
         i, j = model.parameter_index(name), model.parameter_index(target)

@@ -26,11 +26,11 @@ class Linearization:
     """Linearised residuals and continuity of one segment (scaled units)."""
 
     rows: slice
-    Jq: np.ndarray  # (n_rows, nq)
+    Jq: np.ndarray  # (n_rows, n_free): the run's free values, params.free order (z columns: problem.q_columns[r])
     Js: np.ndarray  # (n_rows, ns) w.r.t. the segment's free start state
     e: np.ndarray | None  # (n_loop_states,) end loop state (scaled), None for a run's last segment
     As: np.ndarray | None  # (n_loop_states, ns)
-    Aq: np.ndarray | None  # (n_loop_states, nq)
+    Aq: np.ndarray | None  # (n_loop_states, n_free), as Jq
 
 
 @dataclass
@@ -52,12 +52,12 @@ def dense_jacobian(problem: "Problem", ev: Evaluation) -> np.ndarray:
     """Single shooting: Jacobian ``(n_res, n_z)`` of the residuals w.r.t. the scaled ``z``."""
     if problem.shooting != "single":
         raise ValueError("dense_jacobian is for single shooting; use sparse_system")
-    nq = problem.params.n_free
+    nq = problem.n_q
     n0 = len(problem.x0_free)
     J = np.zeros((ev.r.size, problem.n_z))
     for r, lins in enumerate(ev.lin):
         lin = lins[0]
-        J[lin.rows, :nq] = lin.Jq
+        J[lin.rows, problem.q_columns[r]] = lin.Jq  # a per-run parameter: this run's copy
         J[lin.rows, nq + r * n0 : nq + (r + 1) * n0] = lin.Js
     return J
 
@@ -67,7 +67,7 @@ def segment_columns(problem: "Problem", r: int, k: int) -> tuple[np.ndarray, np.
     s = problem.runs[r]
     if k == 0:
         n0 = len(problem.x0_free)
-        cols = problem.params.n_free + r * n0 + np.arange(n0)
+        cols = problem.n_q + r * n0 + np.arange(n0)
         return cols, np.array(problem.x0_free, dtype=int)
     j0 = s.z_offset + (k - 1) * problem.n_loop_states
     return np.arange(j0, j0 + problem.n_loop_states), np.arange(problem.n_loop_states)
@@ -80,12 +80,11 @@ def sparse_system(problem: "Problem", ev: Evaluation):
     """
     from scipy import sparse
 
-    nq = problem.params.n_free
     jr, jc, jv = [], [], []
     gr, gc, gv = [], [], []
     drow = 0
-    qcols = np.arange(nq)
     for r, lins in enumerate(ev.lin):
+        qcols = problem.q_columns[r]  # the run's free values in z (its own copy of a per-run parameter)
         for k, lin in enumerate(lins):
             cols, states = segment_columns(problem, r, k)
             rows = np.arange(lin.rows.start, lin.rows.stop)

@@ -9,6 +9,12 @@ parameters spanning 1e-4 to 1e2 all have magnitude about one; the scale of a
 parameter is the magnitude of its initial value (else of its nominal value or
 a bound, see :attr:`pendid.models.base.Parameter.scale`).
 
+A free parameter marked ``per_run`` gets one value per training run (an
+input offset or a gain that differs between experiments): the map above
+then holds for each run with its own ``q`` (:class:`pendid.identify.problem.Problem`
+places the copies in the decision vector); every copy has the parameter's
+bounds and scale.
+
 Bounds are the model's, overridden by the config's ``lower``/``upper``; a
 tied parameter's bounds are intersected with those of the parameter it is
 tied to.  No value or bound may cross the parameter's hard limits (a
@@ -40,7 +46,7 @@ def _as_config(name: str, spec: Any) -> ParameterConfig:
         except Exception as exc:  # pydantic ValidationError -> one line
             first = str(exc).splitlines()
             raise ConfigError(f"parameters.{name}: {first[-1] if first else exc}") from None
-    raise ConfigError(f"parameters.{name}: expected a mapping (value, lower, upper, free, tie), found {spec!r}")
+    raise ConfigError(f"parameters.{name}: expected a mapping (value, lower, upper, free, tie, per_run), found {spec!r}")
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,8 @@ class ParameterSet:
         Tied parameter name -> name of the free parameter it follows.
     scale : ndarray, shape (n_free,)
         Scale of each free parameter (physical value = scale * scaled value).
+    per_run : tuple of str
+        Free parameters fitted with one value per training run (``free`` order).
     """
 
     names: tuple[str, ...]
@@ -72,6 +80,7 @@ class ParameterSet:
     tied: Mapping[str, str]
     scale: np.ndarray
     warnings: tuple[str, ...] = ()
+    per_run: tuple[str, ...] = ()
 
     # ---------------------------------------------------------------- build
     @classmethod
@@ -104,8 +113,10 @@ class ParameterSet:
         specs = {k: _as_config(k, v) for k, v in (parameters or {}).items()}
         for name in list(specs) + list(free or []):
             if name not in names:
+                hint = (" (initial states are estimated per run with identify.estimate_initial_state)"
+                        if name in model.state_names else "")
                 raise ConfigError(
-                    f"parameters.{name}: model {model.name} has no such parameter (have: {', '.join(names)})"
+                    f"parameters.{name}: model {model.name} has no such parameter (have: {', '.join(names)}){hint}"
                 )
         values = parameter_values(model, preset=preset, effects=effects)
         lower = model.lower_bounds()
@@ -154,6 +165,10 @@ class ParameterSet:
                 )
             lower[j], upper[j] = lo, hi
         free_names = [n for n, f in zip(names, is_free) if f]
+        for name, spec in specs.items():
+            if getattr(spec, "per_run", False) and name not in free_names:
+                raise ConfigError(f"parameters.{name}.per_run: a fixed parameter has one value for every run; "
+                                  "per_run: true needs free: true")
         for name in free_names:
             i = names.index(name)
             if lower[i] == upper[i]:
@@ -180,6 +195,22 @@ class ParameterSet:
             tied=tied,
             scale=scale,
             warnings=tuple(warnings),
+            per_run=tuple(n for n in free_names if getattr(specs.get(n), "per_run", False)),
+        )
+
+    def refit(self, values: np.ndarray, free: Sequence[str] = ()) -> "ParameterSet":
+        """The same parameters with ``values`` and only ``free`` estimated (shared, not per run); the rest fixed.
+
+        Parameters tied to one of ``free`` stay tied.  For the validation
+        runs: initial states and per-run parameters estimated with the
+        identified ones fixed.
+        """
+        free = tuple(n for n in self.free if n in set(free))
+        values = np.asarray(values, dtype=float).copy()
+        return ParameterSet(
+            names=self.names, values=values, nominal=self.nominal, lower=self.lower, upper=self.upper,
+            free=free, tied={k: v for k, v in self.tied.items() if v in free},
+            scale=np.array([self.scale[self.free.index(n)] for n in free]), warnings=(),
         )
 
     @staticmethod

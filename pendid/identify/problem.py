@@ -36,6 +36,14 @@ over each segment and is numerically single shooting again.
 Scaling: parameters are scaled by :attr:`ParameterSet.scale`; states by the
 half range of their reconstruction from the data (at least 1e-2), or 1.
 
+Parameters per run: a free parameter marked ``per_run`` has one entry of
+``z`` per training series (a run, or the pieces of a ``split`` run
+together), shared parameters one entry.  Run ``r`` simulates with
+``q_r = q_z[q_columns[r]]`` (its own copies and the shared values), so its
+chunk functions still take the full ``q`` and its Jacobian columns, from
+CasADi's AD as for every parameter, are scattered onto ``q_columns[r]``.
+Every copy has the parameter's bounds and scale.
+
 Initial states: each run starts from its ``x0``; the states named in
 ``estimate_initial_state`` are estimated per run, and in closed loop then
 also the controller's states (filter memories: unknown when a recording or
@@ -107,8 +115,10 @@ class Problem:
     """Weighted simulation-error least squares over several runs.
 
     Build with :meth:`Problem.build`; the decision vector ``z`` (scaled) is
-    ``[q_scaled (nq); first-segment free states of every run; states of every
-    later segment of every run]``, of length :attr:`n_z`.  Its first
+    ``[q_scaled (n_q); first-segment free states of every run; states of every
+    later segment of every run]``, of length :attr:`n_z`.  ``q`` holds each
+    shared free parameter once and each per-run one once per training series
+    (:attr:`q_names`, :attr:`q_columns`).  Its first
     :attr:`n_reduced` entries are the *reduced* variables in which
     Gauss-Newton steps are taken.  ``z`` means only this vector; the
     simulated state (plant, controller, input-delay buffers) is the *loop
@@ -134,6 +144,10 @@ class Problem:
     disc: Discretization = field(default_factory=Discretization)
     delay_column: int | None = None  # open loop: free-parameter column of a free input delay
     window: int = 1  # closed loop: inputs kept for the input delay (1: none)
+    q_columns: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # (n_runs, n_free)
+    q_free: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # (n_q,) index into params.free
+    q_names: tuple[str, ...] = ()  # (n_q,) "name" or "name[series]"
+    series: tuple[str, ...] = ()  # training series, in the order of the per-run copies
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -191,9 +205,64 @@ class Problem:
             delay_column=delay_column,
             window=window,
         )
+        problem._parameter_layout()
         problem._compile_chunks(int(chunk_samples), jit)
         problem._layout()
         return problem
+
+    def _parameter_layout(self) -> None:
+        """Decision parameters: each shared free parameter once, each per-run one once per training series."""
+        params = self.params
+        series = tuple(dict.fromkeys(s.run.series or s.run.name for s in self.runs))
+        if params.per_run and len(series) < 2:
+            raise ConfigError(
+                f"parameters.{params.per_run[0]}.per_run: one value per training run needs at least two "
+                f"training runs, found {len(series)} ({', '.join(series)}); make it shared (drop per_run)"
+            )
+        cols = np.zeros((len(self.runs), params.n_free), dtype=int)
+        q_free: list[int] = []
+        names: list[str] = []
+        for j, name in enumerate(params.free):
+            if name in params.per_run:
+                first = len(q_free)
+                for g in series:
+                    q_free.append(j)
+                    names.append(f"{name}[{g}]")
+                for r, s in enumerate(self.runs):
+                    cols[r, j] = first + series.index(s.run.series or s.run.name)
+            else:
+                cols[:, j] = len(q_free)
+                q_free.append(j)
+                names.append(name)
+        self.q_columns, self.q_free, self.q_names = cols, np.array(q_free, dtype=int), tuple(names)
+        self.series = series if params.per_run else ()
+
+    # ------------------------------------------------ decision parameters
+    @property
+    def n_q(self) -> int:
+        """Parameter entries of ``z``: the shared free parameters and every per-run copy."""
+        return int(self.q_free.size)
+
+    @property
+    def q_scale(self) -> np.ndarray:
+        """Scale of each parameter entry of ``z`` (that of its parameter), shape (n_q,)."""
+        return self.params.scale[self.q_free]
+
+    @property
+    def q_lower(self) -> np.ndarray:
+        return self.params.q_lower[self.q_free]
+
+    @property
+    def q_upper(self) -> np.ndarray:
+        return self.params.q_upper[self.q_free]
+
+    def run_q(self, q: np.ndarray, r: int) -> np.ndarray:
+        """Free values run ``r`` simulates with (``params.free`` order), from the parameter entries ``q`` (physical)."""
+        return np.asarray(q, dtype=float)[self.q_columns[r]]
+
+    def run_parameters(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Run name -> full parameter vector (model order) for the parameter entries ``q`` (physical)."""
+        return {s.run.name: self.params.full(self.run_q(q, r)) for r, s in enumerate(self.runs)}
 
     def _compile_chunks(self, chunk_samples: int, jit: bool | str) -> None:
         """One set of chunk functions per (dt, measured outputs, chunk length); JIT by work when ``"auto"``."""
@@ -232,8 +301,7 @@ class Problem:
 
     def _layout(self) -> None:
         """Place every run's segment states in ``z``; group residual rows by (run, output)."""
-        nq = self.params.n_free
-        off = nq + len(self.runs) * len(self.x0_free)
+        off = self.n_q + len(self.runs) * len(self.x0_free)
         groups: list[tuple[str, str]] = []
         row_groups: list[np.ndarray] = []
         for s in self.runs:
@@ -267,7 +335,7 @@ class Problem:
     # ------------------------------------------------------------ variables
     @property
     def n_reduced(self) -> int:
-        return self.params.n_free + len(self.runs) * len(self.x0_free)
+        return self.n_q + len(self.runs) * len(self.x0_free)
 
     @property
     def n_residuals(self) -> int:
@@ -281,20 +349,20 @@ class Problem:
         """Scaled box bounds on ``z`` (infinite for states)."""
         lb = np.full(self.n_z, -np.inf)
         ub = np.full(self.n_z, np.inf)
-        nq = self.params.n_free
-        lb[:nq] = self.params.q_lower / self.params.scale
-        ub[:nq] = self.params.q_upper / self.params.scale
+        nq = self.n_q
+        lb[:nq] = self.q_lower / self.q_scale
+        ub[:nq] = self.q_upper / self.q_scale
         return lb, ub
 
     def initial_z(self) -> np.ndarray:
         """Scaled start: initial parameters, run initial states, segment states from the data."""
         z = np.zeros(self.n_z)
-        nq = self.params.n_free
-        z[:nq] = self.params.q0 / self.params.scale
-        q = self.params.q0
+        nq = self.n_q
+        z[:nq] = self.params.q0[self.q_free] / self.q_scale
         pb = self.params.p_fixed
-        self._apply_delay(q)
+        self._apply_delay(self.params.q0[self.q_free])
         for r, s in enumerate(self.runs):
+            q = self.run_q(self.params.q0[self.q_free], r)
             i0 = nq + r * len(self.x0_free)
             z[i0 : i0 + len(self.x0_free)] = s.loop0[list(self.x0_free)] / self.state_scale[list(self.x0_free)]
             if len(s.segments) == 1:
@@ -319,9 +387,10 @@ class Problem:
         return self.functions[(float(s.run.dt), s.meas, max(ln for _, ln in s.segments))]
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
-        """Physical ``q``, each run's initial state, and each run's segment start states (list of (M, n_loop_states))."""
-        nq = self.params.n_free
-        q = z[:nq] * self.params.scale
+        """Physical parameter entries ``q`` (n_q,: :meth:`run_q` gives a run's), each run's initial state, and
+        each run's segment start states (list of (M, n_loop_states))."""
+        nq = self.n_q
+        q = z[:nq] * self.q_scale
         x0s, seg_states = [], []
         for r, s in enumerate(self.runs):
             loop0 = s.loop0.copy()
@@ -358,12 +427,12 @@ class Problem:
         return dV
 
     def _apply_delay(self, q: np.ndarray) -> None:
-        """Recompute every run's delayed input (and its derivative) for the free delay in ``q``."""
+        """Recompute every run's delayed input (and its derivative) for the free delay in ``q`` (parameter entries)."""
         if self.delay_column is None:
             return
         par = self.model.parameter(self.model.input_delay)
-        delay = float(q[self.delay_column])
-        for s in self.runs:
+        for r, s in enumerate(self.runs):
+            delay = float(self.run_q(q, r)[self.delay_column])
             Vd, dV = delayed_input_and_derivative(s.U_raw, delay, s.run.timing, par.upper)
             h = s.run.intervals[:, None]  # the interval row of V: no dependence on the delay
             s.Vr = np.ascontiguousarray(np.hstack([Vd, h]))
@@ -401,8 +470,8 @@ class Problem:
             )
 
     def _evaluate(self, z: np.ndarray, *, jacobian: bool, keep_outputs: bool) -> Evaluation:
-        q, x0s, seg_states = self.unpack(z)
-        self._apply_delay(q)
+        q_all, x0s, seg_states = self.unpack(z)
+        self._apply_delay(q_all)
         pb = self.params.p_fixed
         nq = self.params.n_free
         sig = self.state_scale
@@ -414,6 +483,7 @@ class Problem:
         with np.errstate(all="ignore"):
             for r, s in enumerate(self.runs):
                 funs = self._funs(s)
+                q = self.run_q(q_all, r)
                 run_lins: list[Linearization] = []
                 ysim = np.full((s.run.n_samples, len(s.meas)), np.nan) if keep_outputs else None
                 for k, (a, ln) in enumerate(s.segments):

@@ -59,6 +59,9 @@ class RunFit:
     series : str
         The recorded run this one is a piece of (config ``split``; its own
         name otherwise): fits are reported per series.
+    parameters : ndarray, shape (np,) or None
+        The full parameter vector this run was simulated with (its own values
+        of the parameters fitted per run).
     """
 
     name: str
@@ -76,6 +79,7 @@ class RunFit:
     y_segments: np.ndarray | None = None
     fit_segments: dict[str, float] | None = None
     series: str = ""
+    parameters: np.ndarray | None = None
 
     @property
     def residual(self) -> np.ndarray:
@@ -103,6 +107,14 @@ class IdentificationResult:
     under misspecification and correlated residuals; ``bandwidth``: its
     Bartlett bandwidth per training run, samples).  ``std`` and ``ci95`` are
     the one named by ``interval_lead`` (``robust`` whenever it was computed).
+
+    Parameters fitted per run (``per_run: true``): ``values`` (and ``std``,
+    ``ci95``) hold the mean over the training runs and its interval;
+    ``per_run`` holds each series' own value, ``{name: {series: {role,
+    value, std, ci95, std_gn, ci95_gn, std_robust, ci95_robust, at_bound}}}``
+    (validation series: re-estimated with the shared parameters fixed,
+    :mod:`pendid.identify.per_run`), and ``free_names`` names every copy
+    ``name[series]``.
     """
 
     model: str
@@ -149,6 +161,7 @@ class IdentificationResult:
     ci95_robust: np.ndarray | None = None
     interval_lead: str = "gauss_newton"
     bandwidth: dict[str, int] = field(default_factory=dict)
+    per_run: dict[str, dict[str, dict]] = field(default_factory=dict)
     #: the identified PlantModel (set by :func:`pendid.api.identify`): units in figures, reports without a config
     plant: Any = field(default=None, repr=False, compare=False)
     #: the runs it was fitted and validated on (set by :func:`pendid.api.identify`), for :func:`pendid.write_report`
@@ -159,9 +172,26 @@ class IdentificationResult:
     def converged(self) -> bool:
         return self.status == "converged"
 
-    def value(self, name: str) -> float:
-        """Identified (or fixed) value of parameter ``name``."""
+    def value(self, name: str, run: str | None = None) -> float:
+        """Identified (or fixed) value of parameter ``name``; with ``run``, that run's own value of a per-run one.
+
+        Without ``run`` a per-run parameter gives its mean over the training runs.
+        """
+        if run is not None and name in self.per_run:
+            rf = self.run(run)
+            return float(self.per_run[name][rf.series or rf.name]["value"])
         return float(self.values[self.parameter_names.index(name)])
+
+    def _per_run_entry(self, name: str) -> dict:
+        """The result.json ``per_run`` entry of a per-run parameter: series -> value and intervals."""
+        out = {}
+        for series, e in self.per_run[name].items():
+            out[series] = {"role": e["role"], "value": _num(e["value"])}
+            for key in ("std", "ci95", "std_gn", "ci95_gn", "std_robust", "ci95_robust"):
+                v = e[key]
+                out[series][key] = [_num(v[0]), _num(v[1])] if key.startswith("ci95") else _num(v)
+            out[series]["at_bound"] = bool(e["at_bound"])
+        return out
 
     def parameter(self, name: str) -> dict:
         """The result.json entry of one parameter."""
@@ -182,6 +212,9 @@ class IdentificationResult:
         }
         if name in self.tied:
             entry["tied_to"] = self.tied[name]
+        if name in self.per_run:
+            entry["value_is"] = "mean over the training runs"
+            entry["per_run"] = self._per_run_entry(name)
         return entry
 
     def _interval_entries(self, i: int, free: bool) -> dict:
@@ -265,6 +298,23 @@ class IdentificationResult:
             },
             index=pd.Index(list(self.parameter_names), name="parameter"),
         )
+
+    def per_run_dataframe(self):
+        """The per-run parameters as a pandas DataFrame, one row per (parameter, run).
+
+        Columns: ``role``, ``value``, ``std``, ``ci95_low``, ``ci95_high``, ``at_bound``
+        (the lead interval, :attr:`interval_lead`).
+        """
+        import pandas as pd
+
+        rows, index = [], []
+        for name, per in self.per_run.items():
+            for series, e in per.items():
+                index.append((name, series))
+                rows.append({"role": e["role"], "value": e["value"], "std": e["std"], "ci95_low": e["ci95"][0],
+                             "ci95_high": e["ci95"][1], "at_bound": e["at_bound"]})
+        return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["parameter", "run"]),
+                            columns=["role", "value", "std", "ci95_low", "ci95_high", "at_bound"])
 
     def compare(self, run: str | None = None):
         """Measured against simulated outputs of one run (default: the first), fit % in the legend.
@@ -351,7 +401,13 @@ class IdentificationResult:
             ci = f"[{self.ci95[i, 0]:.4g}, {self.ci95[i, 1]:.4g}]" if self.free[i] else ""
             sd = f"{self.std[i]:.3g}" if self.free[i] else ""
             flag = ("yes" if self.free[i] else ("tied" if name in self.tied else "")) + (" at bound" if self.at_bound[i] else "")
+            flag += " (per run: mean over the training runs)" if name in self.per_run else ""
             lines.append(f"{name:>12} {self.values[i]:>12.6g} {sd:>10} {ci:>25}  {flag}")
+            for series, e in self.per_run.get(name, {}).items():
+                label = f"[{series}]"
+                ci = f"[{e['ci95'][0]:.4g}, {e['ci95'][1]:.4g}]"
+                lines.append(f"{label:>12} {e['value']:>12.6g} {e['std']:>10.3g} {ci:>25}  {e['role']}"
+                             + (" at bound" if e["at_bound"] else ""))
         for role, table in self.fit.items():
             for name, per in table.items():
                 fits = ", ".join(f"{k} {v:.1f} %" for k, v in per.items())

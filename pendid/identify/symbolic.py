@@ -28,8 +28,8 @@ def symbolic_residuals(problem: "Problem", w: ca.MX) -> tuple[ca.MX, ca.MX]:
     Uses the (non-JIT) residual chunk functions, so that CasADi can
     differentiate through them (for ``nlpsol``).
     """
-    nq = problem.params.n_free
-    q = w[:nq] * ca.DM(problem.params.scale) if nq else ca.MX(0, 1)
+    nq = problem.n_q
+    q_all = w[:nq] * ca.DM(problem.q_scale) if nq else ca.MX(0, 1)
     pb = ca.DM(problem.params.p_fixed)
     sig = problem.state_scale
     res, defs = [], []
@@ -41,6 +41,8 @@ def symbolic_residuals(problem: "Problem", w: ca.MX) -> tuple[ca.MX, ca.MX]:
             disc=problem.disc, controller=problem.controller, jit=False, notes=[],
             delay_column=problem.delay_column, window=problem.window,
         )
+        # the run's free values: its own copy of a per-run parameter (Problem.run_q)
+        q = q_all[problem.q_columns[r].tolist()] if problem.params.n_free else ca.MX(0, 1)
         i0 = nq + r * n0
         entries = []
         for j in range(problem.n_loop_states):

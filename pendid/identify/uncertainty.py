@@ -44,6 +44,13 @@ it comes back to the Gauss-Newton one.  The robust interval *leads*
 Gauss-Newton ones (they ask what the data can determine, not how far the
 residuals are from white).
 
+Parameters fitted per run (``per_run: true``) have one entry per training
+series in ``q`` (:class:`pendid.identify.problem.Problem`); each copy gets its
+own interval from the covariance above, and the parameter's one value (the
+mean of its copies, what a run without its own value uses) the interval of
+that mean, ``var(a^T q) = a^T cov a`` with ``a`` the averaging weights, for
+both covariances (:func:`combination_intervals`).
+
 Flags, in words: parameters at a bound (their interval is not meaningful:
 the data push them past it), pairs with ``|correlation| > 0.95`` (the runs
 cannot tell them apart), and directions in which the outputs do not depend on
@@ -65,6 +72,8 @@ __all__ = [
     "covariance_factor",
     "robust_covariance",
     "bartlett_bandwidth",
+    "problem_uncertainty",
+    "combination_intervals",
     "CORRELATION_LIMIT",
     "LEAD_INTERVAL",
 ]
@@ -405,3 +414,77 @@ def parameter_uncertainty(
         std_gn=std_gn, ci95_gn=ci_gn, std_robust=std_rb, ci95_robust=ci_rb, covariance_robust=cov_rb,
         bandwidth=bandwidth, lead=lead,
     )
+
+
+def problem_uncertainty(problem, ev, values: np.ndarray, units: list[str]) -> Uncertainty | None:
+    """:func:`parameter_uncertainty` of a problem's parameter entries (shared and per-run copies) at ``ev``.
+
+    Parameters
+    ----------
+    problem : Problem
+    ev : Evaluation
+        At the estimate, with its linearisation.
+    values : ndarray, shape (n_q,)
+        The parameter entries, physical units (``Problem.unpack``).
+    units : list of str
+        Unit of every model parameter (model order).
+
+    Returns
+    -------
+    Uncertainty or None
+        None when the covariance factor is not finite.
+
+    Raises
+    ------
+    RuntimeError, numpy.linalg.LinAlgError
+        A singular KKT matrix (multiple shooting).
+    """
+    B, blind, null = covariance_factor(problem, ev)
+    if not np.all(np.isfinite(B)):
+        return None
+    free_idx = problem.params.free_index
+    return parameter_uncertainty(
+        B, blind, null, ev.r, problem.row_groups, problem.group_names,
+        n_free=problem.n_q, scale=problem.q_scale, values=np.asarray(values, dtype=float),
+        lower=problem.q_lower, upper=problem.q_upper, names=list(problem.q_names),
+        units=[units[free_idx[j]] for j in problem.q_free], row_samples=problem.row_samples(),
+    )
+
+
+def combination_intervals(unc: Uncertainty, A: np.ndarray, values: np.ndarray) -> dict[str, np.ndarray]:
+    """Standard deviations and 95 % intervals of the linear combinations ``A q`` of the entries of ``unc``.
+
+    Parameters
+    ----------
+    unc : Uncertainty
+        Of the entries ``q`` (physical units).
+    A : ndarray, shape (m, n)
+        Weights: a unit row picks an entry, a row of ``1/k`` over ``k`` copies their mean.
+    values : ndarray, shape (m,)
+        ``A q``.
+
+    Returns
+    -------
+    dict
+        ``std``, ``ci95`` (the lead interval), ``std_gn``, ``ci95_gn``, ``std_robust``,
+        ``ci95_robust``: arrays of shape (m,) and (m, 2); inf where a weighted entry is
+        undetermined, NaN where the robust covariance was not computed.
+    """
+    values = np.asarray(values, dtype=float)
+    undetermined = (np.abs(A) > 0) @ ~np.isfinite(unc.std_gn) > 0
+
+    def interval(cov):
+        if cov is None:
+            sd = np.full(A.shape[0], np.nan)
+        else:
+            C = np.where(np.isfinite(cov), cov, 0.0)
+            sd = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", A, C, A), 0.0, None))
+            sd[undetermined] = np.inf
+        return sd, np.column_stack([values - unc.t_quantile * sd, values + unc.t_quantile * sd])
+
+    out = {}
+    out["std_gn"], out["ci95_gn"] = interval(unc.covariance)
+    out["std_robust"], out["ci95_robust"] = interval(unc.covariance_robust)
+    kind = "robust" if unc.lead == "robust" else "gn"
+    out["std"], out["ci95"] = out[f"std_{kind}"].copy(), out[f"ci95_{kind}"].copy()
+    return out
