@@ -135,9 +135,6 @@ class ParameterConfig(StrictModel):
             raise ValueError(f"lower bound {self.lower:g} > upper bound {self.upper:g}")
         if self.tie is not None and self.free:
             raise ValueError("a tied parameter cannot also be free")
-        if self.tie is not None and self.per_run:
-            raise ValueError(f"per_run: a tied parameter follows {self.tie!r} and has no values of its own; "
-                             f"put per_run: true on {self.tie!r}")
         return self
 
 
@@ -462,9 +459,17 @@ def config_model_source(cfg: ExperimentConfig) -> dict:
     return model_source(cfg.model, config_base_dir(cfg)).to_json()
 
 
+def per_run_tied(name: str, target: str) -> str:
+    """The message for ``per_run: true`` on a parameter tied to another."""
+    return (f"a tied parameter follows {target!r} and has no values of its own; put per_run: true on {target!r} "
+            f"and {name} follows it run by run")
+
+
 def _check_per_run(cfg: ExperimentConfig, name: str, pc: ParameterConfig) -> None:
     """``parameters.<name>.per_run: true`` needs a free parameter and at least two training runs."""
     where = f"{cfg.path}: parameters.{name}.per_run"
+    if pc.tie is not None:
+        raise ConfigError(f"{where}: {per_run_tied(name, pc.tie)}")
     if not pc.free:
         raise ConfigError(f"{where}: a fixed parameter has one value for every run; per_run: true needs free: true")
     train = [run.name or Path(run.file).stem for run in cfg.runs if run.role == "train"]

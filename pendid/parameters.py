@@ -10,7 +10,13 @@ way, in this order (later wins):
    ``parameters: {name: value}``);
 4. ties: a parameter ``tie``-d to another takes that one's value;
 5. a result file (``parameters_from``: the ``result.json`` of ``pendid
-   identify``), whose values replace those of the same names.
+   identify``), whose values replace those of the same names;
+6. for a command that simulates recorded runs (``simulate``), a parameter
+   the result fitted per run (``per_run: true``) takes, in a run whose data
+   file has the SHA-256 of one the result was fitted or validated on, that
+   run's own value; any other run keeps step 5's value, the mean over the
+   training runs (:func:`run_parameter_values`).  Commands without recorded
+   runs (``linearize``, ``swingup``, ``record``) use the mean.
 
 :func:`parameter_values` is the rule; :func:`config_parameter_values` applies
 it to an experiment config's top-level sections; :func:`result_values` reads
@@ -30,7 +36,14 @@ import numpy as np
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
-__all__ = ["parameter_values", "config_parameter_values", "config_overrides", "result_values", "config_result"]
+__all__ = [
+    "parameter_values",
+    "config_parameter_values",
+    "config_overrides",
+    "result_values",
+    "config_result",
+    "run_parameter_values",
+]
 
 
 def _spec_value(spec: Any) -> float | None:
@@ -135,20 +148,9 @@ def result_values(path: Path, model: PlantModel, *, key: str, where: str | None 
         invalid JSON or UTF-8, no ``parameters`` mapping, a non-finite value,
         a value outside the parameter's hard limits.
     """
-    from pendid.config import read_text
-
     label = key if where is None else f"{where}: {key}"
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{label}: file not found: {path}")
-    text = read_text(path, "JSON file")
-    try:
-        doc = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise ConfigError(f"{label}: {path} is not valid JSON: {getattr(exc, 'msg', exc)}") from None
-    params = doc.get("parameters") if isinstance(doc, dict) else None
-    if not isinstance(params, dict):
-        raise ConfigError(f"{label}: {path}: expected a 'parameters' mapping of name -> {{value: ...}}")
+    params = _result_parameters(path, label)
     out: dict[str, float] = {}
     for name, entry in params.items():
         value = entry.get("value") if isinstance(entry, dict) else entry
@@ -162,6 +164,77 @@ def result_values(path: Path, model: PlantModel, *, key: str, where: str | None 
         model.parameter(name).check_limits(float(value), key=f"{label}: {path}: parameters.{name}.value")
         out[name] = float(value)
     return out
+
+
+def _result_parameters(path: Path, label: str) -> dict:
+    """The ``parameters`` mapping of a result file; a missing file, bad JSON or no mapping is one ConfigError."""
+    from pendid.config import read_text
+
+    if not path.is_file():
+        raise ConfigError(f"{label}: file not found: {path}")
+    text = read_text(path, "JSON file")
+    try:
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ConfigError(f"{label}: {path} is not valid JSON: {getattr(exc, 'msg', exc)}") from None
+    params = doc.get("parameters") if isinstance(doc, dict) else None
+    if not isinstance(params, dict):
+        raise ConfigError(f"{label}: {path}: expected a 'parameters' mapping of name -> {{value: ...}}")
+    return params
+
+
+def run_parameter_values(cfg, model: PlantModel, run, p: np.ndarray) -> tuple[np.ndarray, dict[str, dict]]:
+    """``p`` for one recorded run: the run's own values of the parameters ``parameters_from`` fitted per run.
+
+    A result entry ``parameters.<name>.per_run.<series>`` (written by
+    ``pendid identify`` for ``per_run: true``) carries the SHA-256 of the
+    series' data file.  The run takes the value of the entry whose data file
+    has the same SHA-256 as its own (the same recording, whatever its name
+    or window now); when several entries share it (one file fitted as
+    several runs), the one of the same name.  No such entry: the run keeps
+    ``p``'s value, the mean over the training runs (step 6 of the module
+    docstring).
+
+    Parameters
+    ----------
+    cfg : ExperimentConfig
+    model : PlantModel
+    run : Run
+    p : ndarray, shape (np,)
+        The config's vector (:func:`config_parameter_values`).
+
+    Returns
+    -------
+    p_run : ndarray, shape (np,)
+    used : dict
+        Per-run parameter -> ``{"value": v, "from": text}`` (which run's value, or the mean).
+    """
+    p_run = np.array(p, dtype=float)
+    used: dict[str, dict] = {}
+    if getattr(cfg, "parameters_from", None) is None:
+        return p_run, used
+    path = cfg.resolve(cfg.parameters_from)
+    label = f"{cfg.path or '<config>'}: parameters_from"
+    for name, entry in _result_parameters(path, label).items():
+        per = entry.get("per_run") if isinstance(entry, dict) else None
+        if not isinstance(per, dict) or not per or name not in model.parameter_names:
+            continue
+        same_file = [s for s, e in per.items() if isinstance(e, dict) and e.get("sha256") == run.sha256]
+        if len(same_file) > 1:
+            same_file = [s for s in same_file if s in (run.series, run.name)]
+        i = model.parameter_index(name)
+        if len(same_file) != 1:
+            used[name] = {"value": float(p_run[i]), "from": "mean over the training runs ("
+                          f"{path.name} has no run recorded in {Path(str(run.file)).name})"}
+            continue
+        value = per[same_file[0]].get("value")
+        where = f"{label}: {path}: parameters.{name}.per_run.{same_file[0]}.value"
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, found {value!r}")
+        model.parameter(name).check_limits(float(value), key=where)
+        p_run[i] = float(value)
+        used[name] = {"value": float(value), "from": f"run {same_file[0]} of {path.name} (same data file)"}
+    return p_run, used
 
 
 def config_result(cfg, model: PlantModel, *, unknown: str = "error") -> dict[str, float]:

@@ -170,6 +170,18 @@ def _parameter_table(params: dict, result: dict) -> list[str]:
             f"| {lead} | {other} | [{_num(p.get('lower'))}, {_num(p.get('upper'))}] "
             f"| {_num(p.get('free'))} | {_num(p.get('at_bound')) if p.get('free') else '–'} |"
         )
+        for run, e in p.get("per_run", {}).items():  # fitted per run: the row above is the training mean
+            gn, rb = _interval(e.get("ci95_gn", e.get("ci95"))), _interval(e.get("ci95_robust"))
+            lead, other = (rb, gn) if robust_leads else (gn, rb)
+            lines.append(
+                f"| {md_text(name)} [{md_text(run)}] | {md_text(p.get('unit', ''))} | | {_num(e.get('value'))} "
+                f"| {_num(e.get('std'), 2)} | {lead} | {other} | | {md_text(e.get('role', ''))} run "
+                f"| {_num(e.get('at_bound'))} |"
+            )
+    if any(p.get("per_run") for p in params.values()):
+        lines += ["", "A parameter fitted per run shows the mean over the training runs (with the interval of "
+                  "that mean), then each run's own value; a validation run's own value is re-estimated on that "
+                  "run with the shared parameters fixed."]
     return lines
 
 

@@ -74,7 +74,12 @@ def _print_summary(data: dict, out: str) -> None:
             flag = "  AT BOUND" if p["at_bound"] else ""
             interval = (f" 95 % [{_num(ci[0], '.4g')}, {_num(ci[1], '.4g')}] {p.get('unit', '')}"
                         if ci[0] is not None and ci[1] is not None else "")
-            print(f"  {name:<12} {_num(p['value'], '<12.6g')}{interval}{flag}")
+            print(f"  {name:<12} {_num(p['value'], '<12.6g')}{interval}{flag}"
+                  + ("  (mean over the training runs)" if p.get("per_run") else ""))
+            for run_name, e in p.get("per_run", {}).items():  # fitted per run: each run's own value
+                ci = e.get("ci95") or [None, None]
+                print(f"    [{run_name}] {_num(e['value'], '.6g')} 95 % [{_num(ci[0], '.4g')}, {_num(ci[1], '.4g')}]"
+                      f" {p.get('unit', '')} ({e.get('role')})")
     for role in ("train", "validation"):
         for run_name, fits in data["fit"].get(role, {}).items():
             text = ", ".join(f"{k} {_num(v, '.1f')} %" for k, v in fits.items())

@@ -7,7 +7,10 @@ run's reference and feedforward columns.  Writes (``<run>``: the run's name
 as a file name, :func:`pendid.io.safe_file_name`) ``<run>.csv`` (time,
 simulated outputs, the input that drove the model), ``<run>.png``
 (measured against simulated) and ``simulate.json`` (fit per output, whether
-the simulation diverged, provenance).
+the simulation diverged, provenance).  With ``--params`` a parameter the
+result fitted per run takes that run's own value when the run's data file
+is one the result saw, else the mean (:func:`pendid.parameters.run_parameter_values`;
+``simulate.json`` says which, per run).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from pendid.controllers import build_controller
 from pendid.data import Run, load_runs
 from pendid.io import config_inputs, output_dir, provenance, run_file_stems, write_json, write_text
 from pendid.models.base import PlantModel
-from pendid.parameters import config_parameter_values
+from pendid.parameters import config_parameter_values, run_parameter_values
 from pendid.simulate import SimulationResult, simulate, simulate_closed_loop
 
 __all__ = ["run", "run_simulate", "simulate_run", "config_parameters", "fit_percent"]
@@ -76,7 +79,9 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
     }
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         for run_ in runs:
-            res = simulate_run(cfg, model, p, run_)
+            # a parameter --params fitted per run: this run's own value when the result saw its data file
+            p_run, per_run = run_parameter_values(cfg, model, run_, p)
+            res = simulate_run(cfg, model, p_run, run_)
             t = run_.t
             header = ["t"] + [f"{n}_sim" for n in model.output_names] + [f"{n}_applied" for n in model.input_names]
             table = np.column_stack([t, res.y, res.u])
@@ -94,6 +99,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
                 "diverged": res.diverged,
                 "fit_percent": fits,
                 "notes": list(run_.notes),
+                **({"per_run_parameters": per_run} if per_run else {}),
             }
             y_plot = np.where(np.isfinite(res.y), res.y, np.nan)
             fig = plotting.plot_measured_vs_simulated(

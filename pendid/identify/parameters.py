@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from pendid.config import ParameterConfig
+from pendid.config import ParameterConfig, per_run_tied
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 from pendid.parameters import parameter_values
@@ -166,6 +166,8 @@ class ParameterSet:
             lower[j], upper[j] = lo, hi
         free_names = [n for n, f in zip(names, is_free) if f]
         for name, spec in specs.items():
+            if getattr(spec, "per_run", False) and spec.tie is not None:
+                raise ConfigError(f"parameters.{name}.per_run: {per_run_tied(name, spec.tie)}")
             if getattr(spec, "per_run", False) and name not in free_names:
                 raise ConfigError(f"parameters.{name}.per_run: a fixed parameter has one value for every run; "
                                   "per_run: true needs free: true")

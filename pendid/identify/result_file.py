@@ -43,6 +43,18 @@ class _Entry(BaseModel):
     model_config = ConfigDict(strict=True, extra="allow", frozen=True)
 
 
+class PerRunEntry(_Entry):
+    """``parameters.<name>.per_run.<run>``: a per-run parameter's value for one run."""
+
+    role: Text | None = None
+    value: Number = None
+    std: Number = None
+    ci95: list[Number] | None = Field(None, min_length=2, max_length=2)
+    ci95_gn: list[Number] | None = Field(None, min_length=2, max_length=2)
+    ci95_robust: list[Number] | None = Field(None, min_length=2, max_length=2)
+    at_bound: bool | None = None
+
+
 class ParameterEntry(_Entry):
     """``parameters.<name>``: one model parameter."""
 
@@ -55,6 +67,7 @@ class ParameterEntry(_Entry):
     free: bool = False
     at_bound: bool | None = None
     unit: Text = ""
+    per_run: dict[Text, PerRunEntry] = Field(default_factory=dict)
 
 
 class RunEntry(_Entry):

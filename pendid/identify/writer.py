@@ -159,6 +159,20 @@ def _chirp_summary(result, model) -> dict:
     return out
 
 
+def _per_run_files(data: dict, runs) -> None:
+    """Name the data file (path and SHA-256) of every series a per-run value belongs to, in ``data`` (result.json).
+
+    A later command given this result (``--params``) uses a run's own value
+    when its data file has the same SHA-256 (:func:`pendid.parameters.run_result_values`).
+    """
+    files = {}
+    for run in runs:
+        files.setdefault(run.series or run.name, {"file": str(run.file), "sha256": run.sha256})
+    for entry in data.get("parameters", {}).values():
+        for series, per in entry.get("per_run", {}).items():
+            per.update(files.get(series, {}))
+
+
 def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
     """Write result.json, figures and reports of an identification into ``tmp``.
 
@@ -168,6 +182,7 @@ def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
     from pendid.io import file_stems
 
     data = result.to_dict()
+    _per_run_files(data, runs)
     data.update({
         "name": cfg.name if cfg is not None else None,
         "preset": (cfg.preset if cfg is not None else None) or model.default_preset,
