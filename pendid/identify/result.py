@@ -99,7 +99,8 @@ class IdentificationResult:
     ``upper``, ``std``, ``ci95``, ``at_bound``, ``free``) have one entry per
     model parameter, model order; ``std`` and ``ci95`` are NaN for parameters
     that were not estimated.  ``covariance`` and ``correlation`` are over the
-    free parameters (``free_names`` order), Gauss-Newton.
+    parameter entries the fit estimated (``covariance_names`` order: the free
+    parameters, ``free_names``, each per-run one once per training run), Gauss-Newton.
 
     Two intervals (:mod:`pendid.identify.uncertainty`): ``std_gn`` /
     ``ci95_gn`` from the Gauss-Newton covariance (white residuals, right
@@ -113,7 +114,7 @@ class IdentificationResult:
     ``per_run`` holds each series' own value, ``{name: {series: {role,
     value, std, ci95, std_gn, ci95_gn, std_robust, ci95_robust, at_bound}}}``
     (validation series: re-estimated with the shared parameters fixed,
-    :mod:`pendid.identify.per_run`), and ``free_names`` names every copy
+    :mod:`pendid.identify.per_run`), and ``covariance_names`` names every copy
     ``name[series]``.
     """
 
@@ -162,6 +163,7 @@ class IdentificationResult:
     interval_lead: str = "gauss_newton"
     bandwidth: dict[str, int] = field(default_factory=dict)
     per_run: dict[str, dict[str, dict]] = field(default_factory=dict)
+    covariance_names: list[str] | None = None  # rows of covariance/correlation (default: free_names)
     #: the identified PlantModel (set by :func:`pendid.api.identify`): units in figures, reports without a config
     plant: Any = field(default=None, repr=False, compare=False)
     #: the runs it was fitted and validated on (set by :func:`pendid.api.identify`), for :func:`pendid.write_report`
@@ -171,6 +173,11 @@ class IdentificationResult:
     @property
     def converged(self) -> bool:
         return self.status == "converged"
+
+    @property
+    def entry_names(self) -> list[str]:
+        """Names of the rows of ``covariance`` and ``correlation``: ``free_names``, a per-run one as ``name[run]``."""
+        return list(self.free_names if self.covariance_names is None else self.covariance_names)
 
     def value(self, name: str, run: str | None = None) -> float:
         """Identified (or fixed) value of parameter ``name``; with ``run``, that run's own value of a per-run one.
@@ -358,7 +365,7 @@ class IdentificationResult:
             "weights": {k: _num(v) for k, v in self.weights.items()},
             "intervals": self.intervals(),
             "correlation": {
-                "parameters": list(self.free_names),
+                "parameters": self.entry_names,
                 "matrix": [[_num(v) for v in row] for row in np.atleast_2d(self.correlation)] if self.free_names else [],
             },
             "warnings": list(self.warnings),

@@ -140,7 +140,7 @@ def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
             )
             files.append(plotting.save(fig, tmp / f"frequency_{stem}.png").name)
     if result.free_names:
-        fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.free_names)
+        fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.entry_names)
         files.append(plotting.save(fig, tmp / "parameter_correlation.png").name)
     return files
 
