@@ -223,6 +223,51 @@ class ParameterSet:
         return 1.0
 
     # ------------------------------------------------------------ mapping
+    def entries(self, run_series: Sequence[str]) -> tuple[np.ndarray, np.ndarray, tuple[str, ...], tuple[str, ...]]:
+        """The estimated entries for runs of the given series: a shared parameter once, a per-run one per series.
+
+        Parameters
+        ----------
+        run_series : sequence of str
+            The series (a run's name, or the run a ``split`` piece belongs to) of every run.
+
+        Returns
+        -------
+        columns : ndarray of int, shape (n_runs, n_free)
+            The entry holding run ``r``'s value of free parameter ``j``.
+        entry_free : ndarray of int, shape (n_entries,)
+            The free parameter (index into :attr:`free`) of every entry.
+        names : tuple of str
+            ``name``, or ``name[series]`` for a per-run copy.
+        series : tuple of str
+            The series, in the order of the copies (empty without per-run parameters).
+
+        Raises
+        ------
+        ConfigError
+            A per-run parameter with fewer than two series.
+        """
+        series = tuple(dict.fromkeys(run_series))
+        if self.per_run and len(series) < 2:
+            raise ConfigError(
+                f"parameters.{self.per_run[0]}.per_run: one value per training run needs at least two "
+                f"training runs, found {len(series)} ({', '.join(series)}); make it shared (drop per_run)"
+            )
+        cols = np.zeros((len(run_series), self.n_free), dtype=int)
+        entry_free: list[int] = []
+        names: list[str] = []
+        for j, name in enumerate(self.free):
+            if name in self.per_run:
+                first = len(entry_free)
+                entry_free.extend([j] * len(series))
+                names.extend(f"{name}[{g}]" for g in series)
+                cols[:, j] = [first + series.index(g) for g in run_series]
+            else:
+                cols[:, j] = len(entry_free)
+                entry_free.append(j)
+                names.append(name)
+        return cols, np.array(entry_free, dtype=int), tuple(names), series if self.per_run else ()
+
     @property
     def n_free(self) -> int:
         return len(self.free)

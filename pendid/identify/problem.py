@@ -212,30 +212,8 @@ class Problem:
 
     def _parameter_layout(self) -> None:
         """Decision parameters: each shared free parameter once, each per-run one once per training series."""
-        params = self.params
-        series = tuple(dict.fromkeys(s.run.series or s.run.name for s in self.runs))
-        if params.per_run and len(series) < 2:
-            raise ConfigError(
-                f"parameters.{params.per_run[0]}.per_run: one value per training run needs at least two "
-                f"training runs, found {len(series)} ({', '.join(series)}); make it shared (drop per_run)"
-            )
-        cols = np.zeros((len(self.runs), params.n_free), dtype=int)
-        q_free: list[int] = []
-        names: list[str] = []
-        for j, name in enumerate(params.free):
-            if name in params.per_run:
-                first = len(q_free)
-                for g in series:
-                    q_free.append(j)
-                    names.append(f"{name}[{g}]")
-                for r, s in enumerate(self.runs):
-                    cols[r, j] = first + series.index(s.run.series or s.run.name)
-            else:
-                cols[:, j] = len(q_free)
-                q_free.append(j)
-                names.append(name)
-        self.q_columns, self.q_free, self.q_names = cols, np.array(q_free, dtype=int), tuple(names)
-        self.series = series if params.per_run else ()
+        layout = self.params.entries([s.run.series or s.run.name for s in self.runs])
+        self.q_columns, self.q_free, self.q_names, self.series = layout
 
     # ------------------------------------------------ decision parameters
     @property
@@ -275,11 +253,11 @@ class Problem:
             lengths = {length}
             n_dirs = len(self.x0_free)
         else:
-            lengths = {max(ln for _, ln in s.segments) for s in setups}
+            lengths = {_segment_chunk_length(s) for s in setups}
             n_dirs = self.n_loop_states
         # group runs by (dt, measured outputs): one function set each
         for s in setups:
-            L = max(lengths) if shooting == "single" else max(ln for _, ln in s.segments)
+            L = max(lengths) if shooting == "single" else _segment_chunk_length(s)
             key = (float(s.run.dt), s.meas, L)
             if key in self.functions:
                 continue
@@ -384,7 +362,7 @@ class Problem:
         if self.shooting == "single":
             L = next(iter({k[2] for k in self.functions}))
             return self.functions[(float(s.run.dt), s.meas, L)]
-        return self.functions[(float(s.run.dt), s.meas, max(ln for _, ln in s.segments))]
+        return self.functions[(float(s.run.dt), s.meas, _segment_chunk_length(s))]
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
         """Physical parameter entries ``q`` (n_q,: :meth:`run_q` gives a run's), each run's initial state, and
@@ -580,6 +558,20 @@ class Problem:
     def sparse_system(self, ev: Evaluation):
         """Multiple shooting: sparse Jacobians ``J (n_res, n_z)`` and ``G (n_def, n_z)`` (:func:`sparse_system`)."""
         return sparse_system(self, ev)
+
+
+def _segment_chunk_length(s: RunSetup) -> int:
+    """Multiple shooting: samples per chunk of a run, the length of its segments before the last.
+
+    The Jacobian chunk function returns the loop state and sensitivity after
+    all its samples, padding included, so a segment whose end enters a
+    continuity defect must fill its chunk exactly; only the last segment
+    (one sample longer when the remainder is a single sample) may span a
+    padded chunk.  With the longest segment as the chunk length every other
+    segment's end state and sensitivity came one sample late.
+    """
+    inner = {ln for _, ln in s.segments[:-1]}
+    return max(inner) if inner else s.segments[-1][1]
 
 
 def _loop_state_scale(setups: Sequence[RunSetup], n_loop: int) -> np.ndarray:

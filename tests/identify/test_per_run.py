@@ -225,3 +225,74 @@ def test_python_api_refuses_the_same(lab):
         pendid.identify(model, runs, parameters={"q": {"free": True, "per_run": True}})
     assert math.isfinite(pendid.identify(model, runs, free=["u_offset"], parameters={
         "u_offset": {"per_run": True}}).value("u_offset", run="c"))
+
+
+def _problem(lab: Path, **options):
+    """The per-run problem of these runs (:class:`pendid.identify.Problem`) and its estimate."""
+    from pendid.identify import Identifier
+
+    spec = identify_config(per_run=True)
+    spec["identify"].update(options)
+    cfg = load_config(write_config(lab, spec, "problem.yaml"))
+    model = config_model(cfg)
+    runs = load_runs(cfg, model)
+    est = Identifier(config_model(cfg, runs), parameters=cfg.parameters, preset=cfg.preset, effects=cfg.extensions,
+                     options=cfg.identify, simulation=cfg.simulation)
+    return est.fit(runs)
+
+
+def _central_difference(prob, z, k: int, step: float = 1e-6):
+    dz = np.zeros(prob.n_z)
+    dz[k] = step
+    hi, lo = prob.evaluate(z + dz), prob.evaluate(z - dz)
+    return (hi.r - lo.r) / (2 * step), (hi.defects - lo.defects) / (2 * step)
+
+
+def test_a_copys_jacobian_column_is_its_runs_alone(lab):
+    """Each copy of ``u_offset`` moves only its own run's residuals: the AD column is zero on the other
+    runs' rows, and it equals a central difference of the residuals (step 1e-6, scaled units)."""
+    est = _problem(lab)
+    prob = est.problem_
+    z = est.outcome_.z
+    J = prob.dense_jacobian(prob.evaluate(z, jacobian=True))
+    runs, _ = prob.row_samples()
+    assert prob.q_names == ("J", "m_cx", "Fv", "u_offset[a]", "u_offset[b]", "u_offset[c]")
+    for k, name in enumerate("abc"):
+        col = J[:, 3 + k]
+        assert np.all(col[runs != k] == 0.0) and np.abs(col[runs == k]).max() > 0, name
+        fd, _ = _central_difference(prob, z, 3 + k)
+        assert np.allclose(col, fd, rtol=1e-4, atol=1e-6 * np.abs(col).max()), name
+    # the shared parameters' columns reach every run
+    assert all(np.abs(J[runs == k, 0]).max() > 0 for k in range(3))
+
+
+def test_multiple_shooting_scatters_the_copies_into_residuals_and_continuity(lab):
+    """Multiple shooting (1 s segments): a copy's columns of the sparse residual and continuity Jacobians
+    are its run's alone, and equal central differences of the residuals and defects."""
+    est = _problem(lab, shooting="multiple", segment_length=1.0)
+    prob = est.problem_
+    z = est.outcome_.z
+    J, G = prob.sparse_system(prob.evaluate(z, jacobian=True))
+    J, G = J.toarray(), G.toarray()
+    runs, _ = prob.row_samples()
+    defect_runs = np.repeat(np.arange(3), [(len(s.segments) - 1) * prob.n_loop_states for s in prob.runs])
+    for k, name in enumerate("abc"):
+        fd_r, fd_d = _central_difference(prob, z, 3 + k)
+        assert np.all(J[runs != k, 3 + k] == 0.0) and np.all(G[defect_runs != k, 3 + k] == 0.0), name
+        assert np.allclose(J[:, 3 + k], fd_r, rtol=1e-4, atol=1e-6 * np.abs(J[:, 3 + k]).max()), name
+        assert np.allclose(G[:, 3 + k], fd_d, rtol=1e-4, atol=1e-6 * np.abs(G[:, 3 + k]).max()), name
+
+
+@pytest.mark.parametrize("options", [{"solver": "sqp"}, {"shooting": "multiple", "segment_length": 1.0}])
+def test_sqp_and_multiple_shooting_find_the_same_per_run_values(lab, fitted, options):
+    """nlpsol's MX expressions (each run's copy taken from ``w``) and the constrained Gauss-Newton steps of
+    multiple shooting reach the single-shooting Gauss-Newton solution."""
+    spec = identify_config(per_run=True)
+    spec["identify"].update(options)
+    cfg = load_config(write_config(lab, spec, "options.yaml"))
+    model = config_model(cfg)
+    runs = load_runs(cfg, model)
+    result = identify(cfg, config_model(cfg, runs), runs)
+    assert result.status == "converged", result.status
+    for name, entry in fitted["parameters"]["u_offset"]["per_run"].items():
+        assert abs(result.value("u_offset", run=name) - entry["value"]) < 0.1 * entry["std"], name
