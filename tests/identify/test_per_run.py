@@ -296,3 +296,21 @@ def test_sqp_and_multiple_shooting_find_the_same_per_run_values(lab, fitted, opt
     assert result.status == "converged", result.status
     for name, entry in fitted["parameters"]["u_offset"]["per_run"].items():
         assert abs(result.value("u_offset", run=name) - entry["value"]) < 0.1 * entry["std"], name
+
+
+def test_a_split_runs_pieces_share_one_value(lab):
+    """``split``: the pieces of one recording are one experiment, so they share its per-run value."""
+    spec = identify_config(per_run=True)
+    spec["runs"][0]["split"] = 1.0
+    spec["runs"][0]["initial_state"] = {}  # each piece starts moving: its velocity is estimated
+    spec["identify"]["estimate_initial_state"] = ["q", "q_dot"]
+    cfg = load_config(write_config(lab, spec, "split.yaml"))
+    model = config_model(cfg)
+    runs = load_runs(cfg, model)
+    result = identify(cfg, config_model(cfg, runs), runs)
+    pieces = [r.name for r in runs if r.series == "a"]
+    assert len(pieces) == 4
+    assert result.entry_names[3:] == ["u_offset[a]", "u_offset[b]", "u_offset[c]"]
+    assert {result.value("u_offset", run=p) for p in pieces} == {result.per_run["u_offset"]["a"]["value"]}
+    low, high = result.per_run["u_offset"]["a"]["ci95"]
+    assert low <= OFFSETS["a"] <= high
