@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal, Union
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, did_you_mean, have, known_keys, shown
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, Substeps
 
 __all__ = [
@@ -262,20 +262,33 @@ def format_validation_error(
     kind = first["type"]
     found = first.get("input")
     if kind == "extra_forbidden":
-        msg = "unknown key"
+        root = _model_class(err.title)
+        hint = did_you_mean(loc_parts[-1], known_keys(root, loc_parts)) if root is not None and loc_parts else ""
+        msg = "unknown key" + (f" ({hint})" if hint else "")
     elif kind == "missing":
         msg = "required key missing"
     elif kind == "finite_number":
-        msg = f"expected a finite number, found {found!r}"
+        msg = f"expected a finite number, found {shown(found)}"
     elif kind == "union_tag_invalid" and union_tags:
         msg = f"unknown {union_name} {found.get('type')!r}" if isinstance(found, dict) else first["msg"]
         msg += " (have: " + ", ".join(union_tags) + ")"
     else:
         msg = first["msg"].removeprefix("Value error, ")
         if found is not None and not isinstance(found, (dict, list)):
-            msg += f" (found {found!r})"
+            msg += f" (found {shown(found)})"
     more = f" (and {err.error_count() - 1} more problems)" if err.error_count() > 1 else ""
     return f"{path}: {loc or '<top>'}: {msg}{more}"
+
+
+def _model_class(title: str) -> type[BaseModel] | None:
+    """The config model class a ValidationError's ``title`` names, when exactly one has that name."""
+    found, todo = [], [BaseModel]
+    while todo:
+        for sub in todo.pop().__subclasses__():
+            todo.append(sub)
+            if sub.__name__ == title and sub not in found:
+                found.append(sub)
+    return found[0] if len(found) == 1 else None
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -365,7 +378,10 @@ def read_yaml(path: Path) -> object:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        # inside {...} or [...] YAML ends a name at [ ] { } or a comma; on its own line it does not
+        hint = ("; a column name with brackets or commas inside {...} needs quotes ({q: \"angle [rad]\"}), "
+                "or write the mapping one key per line (q: angle [rad])") if "flow" in str(getattr(exc, "context", "")) else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}{hint}") from None
     except RecursionError:
         raise ConfigError(
             f"{path}: not valid YAML: nested deeper than {MAX_CONFIG_DEPTH} levels (pendid's fixed cap)"
@@ -463,11 +479,11 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     if cfg.preset is not None and cfg.preset not in model.presets:
-        raise ConfigError(f"{path}: preset: model {cfg.model} has no preset {cfg.preset!r} (have: {', '.join(model.presets)})")
+        raise ConfigError(f"{path}: preset: model {cfg.model} has no preset {cfg.preset!r} {have(cfg.preset, model.presets)}")
     names = model.parameter_names
     for pname, pc in cfg.parameters.items():
         if pname not in names:
-            raise ConfigError(f"{path}: parameters.{pname}: model {model.name} has no such parameter (have: {', '.join(names)})")
+            raise ConfigError(f"{path}: parameters.{pname}: model {model.name} has no such parameter {have(pname, names)}")
         par = model.parameter(pname)
         for key in ("value", "lower", "upper"):
             if getattr(pc, key) is not None:
@@ -480,7 +496,7 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"{path}: parameters.{pname}.value: expected within [{lo:g}, {hi:g}], found {pc.value:g}")
         if pc.tie is not None:
             if pc.tie not in names:
-                raise ConfigError(f"{path}: parameters.{pname}.tie: no parameter {pc.tie!r}")
+                raise ConfigError(f"{path}: parameters.{pname}.tie: no parameter {pc.tie!r} {have(pc.tie, names)}")
             target = cfg.parameters.get(pc.tie)
             if target is None or not target.free:
                 raise ConfigError(f"{path}: parameters.{pname}.tie: expected a free parameter, {pc.tie!r} is not free")
@@ -494,7 +510,7 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
             for name in getattr(run, key):
                 if name not in allowed:
                     raise ConfigError(
-                        f"{path}: runs[{i}].{key}.{name}: model {model.name} has no {kind} {name!r} (have: {', '.join(allowed)})"
+                        f"{path}: runs[{i}].{key}.{name}: model {model.name} has no {kind} {name!r} {have(name, allowed)}"
                     )
         missing = [n for n in model.input_names if n not in run.inputs]
         if missing and not cfg.simulation.closed_loop:

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Mapping
 import numpy as np
 import pandas as pd
 
-from pendid.errors import ConfigError, DataError
+from pendid.errors import ConfigError, DataError, did_you_mean, have, shown
 from pendid.limits import check_integrator_steps, check_samples
 from pendid.models.base import PlantModel
 
@@ -212,7 +212,7 @@ class Run:
             t = frame["t"].to_numpy(dtype=float) if "t" in frame.columns else frame.index.to_numpy(dtype=float)
         else:
             if time not in frame.columns:
-                raise DataError(f"{where}: time: no column {time!r} (have: {', '.join(map(str, frame.columns))})")
+                raise DataError(f"{where}: time: no column {time!r} {have(time, map(str, frame.columns))}")
             t = frame[time].to_numpy(dtype=float)
 
         def columns(mapping: Mapping[str, str], key: str) -> dict:
@@ -220,7 +220,7 @@ class Run:
             for signal, column in mapping.items():
                 if column not in frame.columns:
                     raise DataError(f"{where}: {key}.{signal}: no column {column!r} "
-                                    f"(have: {', '.join(map(str, frame.columns))})")
+                                    f"{have(column, map(str, frame.columns))}")
                 out[signal] = pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
             return out
 
@@ -233,7 +233,7 @@ def _signal_block(values, names: list[str], n: int, where: str, *, partial: bool
     if isinstance(values, Mapping):
         unknown = [k for k in values if k not in names]
         if unknown:
-            raise ConfigError(f"{where}: no signal {unknown[0]!r} (have: {', '.join(names)})")
+            raise ConfigError(f"{where}: no signal {unknown[0]!r} {have(unknown[0], names)}")
         missing = [k for k in names if k not in values]
         if missing and not partial:
             raise ConfigError(f"{where}: missing {', '.join(missing)}")
@@ -299,7 +299,8 @@ def missing_column_error(frame: pd.DataFrame, column: str, path: Path, key: str)
     names = [c if len(c) <= _NAME_CHARS else c[: _NAME_CHARS - 3] + "..." for c in names]
     more = len(names) - _LISTED_COLUMNS
     listed = ", ".join(names[:_LISTED_COLUMNS]) + (f", ... ({more} more)" if more > 0 else "")
-    return DataError(f"{path}: {key}: column {column!r} not in file (have: {listed})")
+    hint = did_you_mean(column, map(str, frame.columns))
+    return DataError(f"{path}: {key}: column {column!r} not in file ({hint + ' ' if hint else ''}have: {listed})")
 
 
 def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.ndarray:
@@ -311,7 +312,7 @@ def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.nda
         raw = frame[spec.column].iloc[bad[0]]
         raise DataError(
             f"{path}: {key}: column {spec.column!r} has {bad.size} non-numeric or NaN value(s), "
-            f"first at data row {bad[0] + 1} (found {raw!r})"
+            f"first at data row {bad[0] + 1} (found {shown(raw)})"
         )
     if spec.unwrap:
         values = np.unwrap(values * spec.scale) / spec.scale

@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, have
 from pendid.models.base import PlantModel
 
 __all__ = ["parameter_values", "config_parameter_values", "config_overrides", "result_values", "config_result"]
@@ -156,7 +156,7 @@ def result_values(path: Path, model: PlantModel, *, key: str, where: str | None 
             if unknown == "ignore":
                 continue
             raise ConfigError(f"{label}: {path}: parameters.{name}: model {model.name} has no such parameter "
-                              f"(have: {', '.join(model.parameter_names)})")
+                              f"{have(name, model.parameter_names)}")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ConfigError(f"{label}: {path}: parameters.{name}.value: expected a finite number, found {value!r}")
         model.parameter(name).check_limits(float(value), key=f"{label}: {path}: parameters.{name}.value")

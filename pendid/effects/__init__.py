@@ -49,7 +49,7 @@ from pendid.effects.output_sign import OutputSign
 from pendid.effects.spring import Spring
 from pendid.effects.stiction import Stiction
 from pendid.effects.viscous_friction import ViscousFriction
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, did_you_mean, have
 from pendid.models.base import Derived, Parameter, PlantModel
 
 __all__ = [
@@ -92,7 +92,8 @@ def effect_names() -> list[str]:
 def get_effect(kind: str) -> Effect:
     """The effect called ``kind`` (the part before the colon)."""
     if kind not in _EFFECTS:
-        raise ConfigError(f"extensions: unknown effect {kind!r} (have: {', '.join(effect_names())})")
+        hint = did_you_mean(kind, _EFFECTS)  # the kind's name, not its pattern
+        raise ConfigError(f"extensions: unknown effect {kind!r} ({hint + ' ' if hint else ''}have: {', '.join(effect_names())})")
     return _EFFECTS[kind]
 
 
@@ -135,7 +136,7 @@ def _check_values(name: str, values: Mapping[str, float], params: Sequence[str] 
     names = [q.name if isinstance(q, Parameter) else q for q in params]
     for key, value in values.items():
         if key not in names:
-            raise ConfigError(f"extensions: {name}.values.{key}: effect {name} has no parameter {key!r} (have: {', '.join(names)})")
+            raise ConfigError(f"extensions: {name}.values.{key}: effect {name} has no parameter {key!r} {have(key, names)}")
     for q in params:
         if isinstance(q, Parameter) and q.name in values and not q.lower <= values[q.name] <= q.upper:
             raise ConfigError(

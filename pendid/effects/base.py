@@ -49,7 +49,7 @@ from typing import ClassVar, Iterable, Mapping
 
 import casadi as ca
 
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, have
 from pendid.models.base import Parameter, PlantModel
 
 __all__ = [
@@ -197,7 +197,7 @@ class Effect(abc.ABC):
         if target not in names:
             raise ConfigError(
                 f"extensions: {self.kind}:{target}: model {model.name} has no {self.target_type} {target!r} "
-                f"(have: {', '.join(names) or 'none'})"
+                f"{have(target, names)}"
             )
         return target
 

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, did_you_mean
 from pendid.models.base import Equilibrium, Joint, ModelBuilder, Parameter, PlantModel, Preset, Signal
 
 __all__ = [
@@ -144,8 +144,9 @@ def _locate(spec: str, base_dir: Path | None) -> tuple[str, str, Path | None]:
     if spec in eps:
         return "entry point", eps[spec].value, None
     have = list(_RIGS) + sorted(eps)
+    hint = did_you_mean(spec, have)
     raise ConfigError(
-        f"model: unknown model {spec!r} (have: {', '.join(have)}; or a Python file whose build() returns a "
+        f"model: unknown model {spec!r} ({hint + ' ' if hint else ''}have: {', '.join(have)}; or a Python file whose build() returns a "
         f"PlantModel, or package.module:function)"
     )
 

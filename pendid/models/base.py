@@ -26,7 +26,7 @@ from typing import Callable, Hashable, Mapping, Sequence, TypeVar
 import casadi as ca
 import numpy as np
 
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, have
 
 __all__ = [
     "Signal",
@@ -352,7 +352,7 @@ class PlantModel:
             return names.index(name)
         except ValueError:
             raise ConfigError(
-                f"model {self.name}: no {kind} named {name!r} (have: {', '.join(names)})"
+                f"model {self.name}: no {kind} named {name!r} {have(name, names)}"
             ) from None
 
     def state_index(self, name: str) -> int:
@@ -410,7 +410,7 @@ class PlantModel:
         name = preset or self.default_preset
         if name not in self.presets:
             raise ConfigError(
-                f"model {self.name}: no preset {name!r} (have: {', '.join(self.presets)})"
+                f"model {self.name}: no preset {name!r} {have(name, self.presets)}"
             )
         for key, value in self.presets[name].values.items():
             values[self.parameter_index(key)] = float(value)
@@ -429,7 +429,7 @@ class PlantModel:
     def equilibrium(self, name: str) -> Equilibrium:
         if name not in self.equilibria:
             raise ConfigError(
-                f"model {self.name}: no equilibrium {name!r} (have: {', '.join(self.equilibria)})"
+                f"model {self.name}: no equilibrium {name!r} {have(name, self.equilibria)}"
             )
         return self.equilibria[name]
 

@@ -531,7 +531,7 @@ def test_deadzone_jacobian_is_nonzero_at_its_neutral_value():
 @pytest.mark.parametrize(
     "model,specs,match",
     [
-        (PENDULUM, ["coulom_friction:pivot"], r"unknown effect 'coulom_friction' \(have: coulomb_friction:<joint>"),
+        (PENDULUM, ["coulom_friction:pivot"], r"unknown effect 'coulom_friction' \(did you mean 'coulomb_friction'.*\? have: coulomb_friction:<joint>"),
         (PENDULUM, ["coulomb_friction:elbow"], r"no joint 'elbow' \(have: pivot\)"),
         (PENDULUM, ["output_offset:theta"], r"no output 'theta' \(have: q\)"),
         (PENDULUM, ["input_gain:V"], r"no input 'V' \(have: T\)"),
@@ -545,7 +545,7 @@ def test_deadzone_jacobian_is_nonzero_at_its_neutral_value():
         (PENDULUM, ["input_delay", {"name": "input_delay"}], r"given twice"),
         (PENDULUM, [{"name": "input_delay", "value": {}}], r"unknown key 'value'"),
         (PENDULUM, [{"values": {}}], r"without 'name'"),
-        (PENDULUM, [{"name": "input_delay", "values": {"delay": 0.01}}], r"has no parameter 'delay' \(have: tau_delay\)"),
+        (PENDULUM, [{"name": "input_delay", "values": {"delay": 0.01}}], r"has no parameter 'delay' \(did you mean 'tau_delay'\? have: tau_delay\)"),
         (PENDULUM, [{"name": "input_delay", "values": {"tau_delay": 1.0}}], r"tau_delay: expected within \[0, 0.1\] s"),
         (PENDULUM, [{"name": "input_delay", "values": {"tau_delay": "x"}}], r"expected a number"),
         (PENDULUM, [42], r"expected an effect name or a mapping"),
