@@ -173,12 +173,24 @@ def lqr(
         raise ConfigError(f"lqr: Q must have {n} diagonal entries, found {Q.shape[0]}")
     if R.shape != (m, m):
         raise ConfigError(f"lqr: R must have {m} diagonal entries, found {R.shape[0]}")
-    if dt is not None:
-        Ad, Bd = lin.discretize(dt)
-        P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
-        return np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-    P = scipy.linalg.solve_continuous_are(lin.A, lin.B, Q, R)
+    if not (np.all(np.isfinite(Q)) and np.linalg.eigvalsh((Q + Q.T) / 2).min() >= -1e-12 * max(1.0, np.abs(Q).max())):
+        raise ConfigError(f"lqr: Q must be positive semi-definite (weights >= 0), found {_listed(np.diag(Q))}")
+    if not (np.all(np.isfinite(R)) and np.linalg.eigvalsh((R + R.T) / 2).min() > 0):
+        raise ConfigError(f"lqr: R must be positive definite (weights > 0), found {_listed(np.diag(R))}")
+    try:
+        if dt is not None:
+            Ad, Bd = lin.discretize(dt)
+            P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+            return np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        P = scipy.linalg.solve_continuous_are(lin.A, lin.B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ConfigError(f"lqr: no stabilising Riccati solution ({exc}); is the linearisation stabilisable "
+                          "and detectable through Q?") from None
     return np.linalg.solve(R, lin.B.T @ P)
+
+
+def _listed(values: np.ndarray) -> str:
+    return ", ".join(f"{float(v):g}" for v in values)
 
 
 def place_poles(lin: LinearModel, poles: Sequence[complex]) -> np.ndarray:
