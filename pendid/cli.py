@@ -1,9 +1,18 @@
 """The ``pendid`` command line.
 
 Every command is one subcommand; bad input (config keys, data columns,
-bounds, an existing output directory) is reported as one line on stderr with
-exit code 2 and no traceback.  SIGTERM unwinds like Ctrl-C: the temporary
-result directory is removed, one line is printed, the exit code is 143.
+bounds, an existing output directory, a wrong option) is reported as one line
+on stderr with exit code 2 and no traceback.  SIGTERM unwinds like Ctrl-C: the
+temporary result directory is removed, one line is printed, the exit code is
+143.  A closed standard output (``pendid models --json | head``) ends the
+command quietly with exit code 141 (128 + SIGPIPE, what a shell reports for
+a tool killed by the closed pipe, e.g. ``cat``).
+
+Every command takes ``-q`` (only errors: nothing on standard output) and
+``-v`` (each phase, with the seconds since start, on standard output: loading
+the modules, reading the config and the runs, compiling, writing the result).
+A command that writes a result directory says what it starts before it loads
+its modules.
 """
 
 from __future__ import annotations
@@ -11,17 +20,25 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
+import os
+import re
 import signal
+import time
 import sys
-from pathlib import Path
 from typing import Callable, Iterator, Sequence
-
-import numpy as np
 
 from pendid._version import __version__
 from pendid.errors import PendidError
 
-__all__ = ["main", "build_parser", "Terminated"]
+__all__ = ["main", "build_parser", "Parser", "Terminated"]
+
+log = logging.getLogger("pendid.cli")
+
+
+#: options whose value is a comma-separated list of numbers: ``--poles -5,-6`` is read as ``--poles=-5,-6``
+NUMBER_LIST_OPTIONS = ("--poles", "--lqr-q", "--lqr-r")
+_NEGATIVE_LIST = re.compile(r"^-[0-9.]")
 
 
 def _floats(text: str) -> list[float]:
@@ -63,93 +80,91 @@ def cmd_models(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_linearize(args: argparse.Namespace) -> int:
-    from pendid.linear import linearize, lqr, place_poles
-    from pendid.models import model_source, resolve_model
-
-    from pendid.parameters import result_values
-
-    model = resolve_model(args.model)
-    p = model.parameter_vector(args.preset, result_values(args.params, model, key="--params") if args.params else None)
-    lin = linearize(model, p, at=args.at)
-    out = lin.to_json()
-    out.update({"model": model.name, "preset": args.preset or model.default_preset, "equilibrium": args.at,
-                "parameters_from": str(Path(args.params).resolve()) if args.params else None,
-                "states": model.state_names, "inputs": model.input_names, "outputs": model.output_names,
-                "model_source": model_source(args.model).to_json()})
-    K = None
-    if args.lqr_q is not None:
-        K = lqr(lin, args.lqr_q, args.lqr_r)
-    elif args.poles is not None:
-        K = place_poles(lin, args.poles)
-    if K is not None:
-        out["K"] = K.tolist()
-        out["closed_loop_eigenvalues"] = [
-            [float(z.real), float(z.imag)] for z in np.linalg.eigvals(lin.A - lin.B @ K)
-        ]
-    if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
-    np.set_printoptions(precision=5, suppress=True, linewidth=120)
-    print(f"{model.name} ({out['preset']}) linearised at {args.at}: x = [{', '.join(model.state_names)}]")
-    for key in ("A", "B", "C", "D"):
-        print(f"{key} =\n{np.array(out[key])}")
-    print("eigenvalues:", ", ".join(f"{re:.5g}{im:+.5g}j" if im else f"{re:.5g}" for re, im in out["eigenvalues"]))
-    if K is not None:
-        print(f"K = {np.array(out['K'])}")
-        print("closed-loop eigenvalues:", ", ".join(
-            f"{re:.5g}{im:+.5g}j" if abs(im) > 1e-12 else f"{re:.5g}" for re, im in out["closed_loop_eigenvalues"]))
-    return 0
-
-
 def _lazy(module: str, func: str) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         import importlib
 
-        return getattr(importlib.import_module(module), func)(args)
+        log.info("loading %s", module)
+        command = getattr(importlib.import_module(module), func)
+        log.info("running")
+        code = command(args)
+        log.info("done")
+        return code
 
     return run
 
 
 # ------------------------------------------------------------------- parser
 PARAMS_HELP = "result.json of `pendid identify` whose parameter values replace the preset's"
+LINEARIZE_EXAMPLE = """examples:
+  pendid linearize furuta --preset srv02_seed003 --at upright --lqr-q 0.01,1,1,1 --lqr-r 100
+  pendid linearize furuta --at upright --poles -3,-23,-4,-6 --json
+  pendid linearize double_pendulum_cart --at upright --set Kd1=0 --set Kd2=0 --set Kdm=0
+  pendid linearize furuta --params results/furuta/result.json --at upright --dt 0.002 --lqr-q 1,1,1,1
+"""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line on stderr (exit 2), like every other pendid error."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _verbosity() -> argparse.ArgumentParser:
+    """``-q`` / ``-v``, shared by every command."""
+    common = argparse.ArgumentParser(add_help=False)
+    group = common.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_true", help="print only errors (nothing on standard output)")
+    group.add_argument("-v", "--verbose", action="store_true",
+                       help="print each phase with the seconds since start (loading, compiling, fitting, writing)")
+    return common
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="pendid",
         description="Turn recorded runs of pendulum rigs into validated physical models.",
     )
     parser.add_argument("--version", action="version", version=f"pendid {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    common = [_verbosity()]
 
-    p = sub.add_parser("models", help="list the rigs, their presets, signals and parameters")
+    p = sub.add_parser("models", help="list the rigs, their presets, signals and parameters", parents=common)
     p.add_argument("models", nargs="*", metavar="MODEL",
                    help="rig names, Python files or module:function to describe (default: every built-in and "
                         "entry-point rig)")
     p.add_argument("--json", action="store_true", help="print one JSON array")
     p.set_defaults(func=cmd_models)
 
-    p = sub.add_parser("linearize", help="A, B, C, D at an equilibrium, eigenvalues, LQR or pole placement gain")
+    p = sub.add_parser("linearize", help="A, B, C, D at an equilibrium, eigenvalues, LQR or pole placement gain",
+                       parents=common, epilog=LINEARIZE_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("model", help="model name (see `pendid models`), Python file or package.module:function")
     p.add_argument("--preset", help="parameter preset (default: the model's default)")
     p.add_argument("--params", metavar="RESULT_JSON", help=PARAMS_HELP)
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a parameter value over the preset and --params (repeatable; within the bounds "
+                        "`pendid models` lists), e.g. --set Kd1=0")
     p.add_argument("--at", required=True, help="equilibrium name (e.g. down, upright)")
-    p.add_argument("--lqr-q", type=_floats, help="LQR state weights Q1,Q2,... (diagonal)")
-    p.add_argument("--lqr-r", type=_floats, default=[1.0], help="LQR input weight(s) R (default 1)")
-    p.add_argument("--poles", type=_complexes, help="closed-loop poles P1,P2,... for pole placement")
+    p.add_argument("--dt", type=float, metavar="SECONDS",
+                   help="sampling period: also print the zero-order-hold model Ad, Bd; the LQR is the discrete "
+                        "one and --poles are z-plane poles of the discrete closed loop")
+    gain = p.add_mutually_exclusive_group()
+    gain.add_argument("--lqr-q", type=_floats, help="LQR state weights Q1,Q2,... (diagonal)")
+    gain.add_argument("--poles", type=_complexes, help="closed-loop poles P1,P2,... for pole placement (a+bj allowed)")
+    p.add_argument("--lqr-r", type=_floats, help="LQR input weight(s) R (default 1; needs --lqr-q)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_linearize)
+    p.set_defaults(func=_lazy("pendid.commands.linearize", "run"))
 
     def with_config(name: str, help_text: str, func) -> argparse.ArgumentParser:
-        q = sub.add_parser(name, help=help_text)
+        q = sub.add_parser(name, help=help_text, parents=common)
         q.add_argument("config", help="YAML experiment config")
         q.add_argument("--out", required=True, help="output directory (must not exist unless --overwrite)")
         q.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
         if name != "identify":
             q.add_argument("--params", metavar="RESULT_JSON",
                            help=PARAMS_HELP + " (replaces the config's parameters_from)")
-        q.set_defaults(func=func)
+        q.set_defaults(func=func, announce=True)
         return q
 
     with_config("simulate", "simulate every run of a config and plot measured against simulated",
@@ -165,10 +180,27 @@ def build_parser() -> argparse.ArgumentParser:
     with_config("swingup", "NMPC swing-up in closed loop on the virtual lab's plant",
                 _lazy("pendid.commands.swingup", "run"))
 
-    p = sub.add_parser("report", help="re-render report.md/html of a result directory from its result.json")
+    p = sub.add_parser("report", help="re-render report.md/html of a result directory from its result.json",
+                       parents=common)
     p.add_argument("dir", help="result directory written by `pendid identify`")
     p.set_defaults(func=_lazy("pendid.commands.identify", "rerender"))
     return parser
+
+
+def _attach_negative_lists(argv: Sequence[str]) -> list[str]:
+    """``--poles -5,-6`` as ``--poles=-5,-6``: argparse takes a value starting with '-' for an option."""
+    out: list[str] = []
+    argv = list(argv)
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token in NUMBER_LIST_OPTIONS and i + 1 < len(argv) and _NEGATIVE_LIST.match(argv[i + 1]):
+            out.append(f"{token}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out
 
 
 class Terminated(KeyboardInterrupt):
@@ -193,15 +225,75 @@ def _sigterm_unwinds() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
+class _Elapsed(logging.Formatter):
+    """``pendid identify [  3.2 s] compiling ...``: the phase lines of ``-v``."""
+
+    def __init__(self, command: str):
+        super().__init__()
+        self.command = command
+        self.start = time.monotonic()
+
+    def format(self, record: logging.LogRecord) -> str:
+        return f"pendid {self.command} [{time.monotonic() - self.start:6.1f} s] {record.getMessage()}"
+
+
+@contextlib.contextmanager
+def _verbosity_of(args: argparse.Namespace) -> Iterator[None]:
+    """``-q``: standard output to nowhere; ``-v``: pendid's INFO log lines (the phases) on standard output."""
+    logger = logging.getLogger("pendid")
+    level, propagate = logger.level, logger.propagate
+    handler = None
+    try:
+        if getattr(args, "quiet", False):
+            logger.setLevel(logging.ERROR)
+            with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+                yield
+            return
+        if getattr(args, "verbose", False):
+            handler = logging.StreamHandler(sys.stdout)
+            handler.setFormatter(_Elapsed(args.command))
+            logger.addHandler(handler)
+            logger.setLevel(logging.INFO)
+            logger.propagate = False
+        yield
+    finally:
+        if handler is not None:
+            logger.removeHandler(handler)
+        logger.setLevel(level)
+        logger.propagate = propagate
+
+
+def _announce(args: argparse.Namespace) -> None:
+    """The first line of a long command, printed before its modules load (which takes seconds)."""
+    if getattr(args, "announce", False):
+        print(f"pendid {args.command}: {args.config} -> {args.out}", flush=True)
+
+
+def _stdout_closed() -> int:
+    """Standard output was closed by its reader: point it at /dev/null so nothing more fails; 141."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+    except (OSError, ValueError, AttributeError):  # stdout without a file descriptor (captured)
+        pass
+    return 128 + signal.SIGPIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_attach_negative_lists(sys.argv[1:] if argv is None else argv))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
-        with _sigterm_unwinds():
-            return int(args.func(args) or 0)
+        with _sigterm_unwinds(), _verbosity_of(args):
+            _announce(args)
+            code = int(args.func(args) or 0)
+            sys.stdout.flush()  # a closed pipe fails here, inside the handlers, not at exit
+            return code
+    except BrokenPipeError:
+        return _stdout_closed()
     except PendidError as exc:
         # one line whatever the message quotes (a key or a name from a file may hold a line break)
         text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
