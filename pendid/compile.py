@@ -26,6 +26,7 @@ sparse signatures.
 
 from __future__ import annotations
 
+import logging
 import os
 import tempfile
 import time
@@ -37,6 +38,8 @@ import numpy as np
 from pendid.errors import ConfigError
 
 __all__ = ["jit_options", "compile_function", "compile_copy", "ZeroCopy", "evaluate"]
+
+log = logging.getLogger(__name__)  # phases for `pendid -v`
 
 
 def jit_options() -> dict:
@@ -92,8 +95,10 @@ def compile_function(
     named = () if names_in is None else (list(names_in), list(names_out))
     if jit:
         t0 = time.perf_counter()
+        log.info("compiling %s to machine code (gcc -O2)", name)
         try:
             fun = ca.Function(name, list(ins), list(outs), *named, jit_options())
+            log.info("compiled %s in %.1f s", name, time.perf_counter() - t0)
             return fun, time.perf_counter() - t0
         except Exception as exc:  # compiler missing or failing, or no C code for the function
             reason = str(exc).strip().splitlines()

@@ -13,6 +13,7 @@ line: ``configs/x.yaml: runs[0].outputs.theta.scale: expected a number, found 'a
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -22,6 +23,8 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError,
 
 from pendid.errors import ConfigError, did_you_mean, have, known_keys, shown
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, Substeps
+
+log = logging.getLogger(__name__)  # phases for `pendid -v`
 
 __all__ = [
     "StrictModel",
@@ -416,6 +419,7 @@ def load_config(path: str | Path, *, params: str | Path | None = None) -> Experi
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
+    log.info("reading the config %s", path)
     raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of keys at the top, found {type(raw).__name__}")

@@ -21,6 +21,7 @@ which biased inertias and the motor resistance beyond their intervals at
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Mapping
@@ -31,6 +32,8 @@ import pandas as pd
 from pendid.errors import ConfigError, DataError, did_you_mean, have, shown
 from pendid.limits import check_integrator_steps, check_samples
 from pendid.models.base import PlantModel
+
+log = logging.getLogger(__name__)  # phases for `pendid -v`
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.config import Column, ExperimentConfig, RunConfig
@@ -560,4 +563,5 @@ def load_runs(cfg: "ExperimentConfig", model: PlantModel) -> list[Run]:
     samples = sum(r.n_samples for r in runs)
     check_integrator_steps(samples * cfg.simulation.substeps, where=f"{cfg.path}: simulation.substeps",
                            what=f"{len(runs)} run(s), {samples} samples x {cfg.simulation.substeps} substeps")
+    log.info("read %d run(s), %d samples", len(runs), samples)
     return runs

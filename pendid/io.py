@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import re
 import shutil
@@ -41,6 +42,8 @@ import numpy as np
 
 from pendid._version import __version__
 from pendid.errors import ConfigError, OutputError, PendidError, ResultExistsError
+
+log = logging.getLogger(__name__)  # phases for `pendid -v`
 
 try:  # POSIX: a lock the kernel releases when its process dies
     import fcntl
@@ -356,6 +359,7 @@ def output_dir(path: str | Path, *, overwrite: bool = False, inputs: Iterable = 
                 _check_target(target, shown, overwrite, inputs)
                 (tmp / MARKER).write_text(_marker_text())
                 _install(tmp, target)
+            log.info("result complete in %s", shown)
         except BaseException as exc:
             shutil.rmtree(tmp, ignore_errors=True)
             if isinstance(exc, OSError) and not isinstance(exc, PendidError):

@@ -6,6 +6,7 @@ functions, which return the figure and write PNG files.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -17,10 +18,13 @@ import numpy as np  # noqa: E402
 
 __all__ = ["plot_measured_vs_simulated", "save", "plt"]
 
+log = logging.getLogger(__name__)  # phases for `pendid -v`
+
 
 def save(fig, path: Path) -> Path:
     """Save a figure as PNG through a temporary file, then close it."""
     path = Path(path)
+    log.info("figure %s", path.name)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)

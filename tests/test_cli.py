@@ -38,3 +38,105 @@ def test_console_script_help():
     for args in (["--help"], ["identify", "--help"], ["linearize", "--help"]):
         res = subprocess.run([sys.executable, "-m", "pendid.cli", *args], capture_output=True, text=True)
         assert res.returncode == 0 and "usage: pendid" in res.stdout
+
+
+# ------------------------------------------------- issue 17: a command line that talks
+COMMANDS = ("models", "linearize", "simulate", "identify", "record", "diagnose", "estimate", "swingup", "report")
+
+
+def _pendulum_config(tmp_path):
+    """A one-run simple-pendulum config (the run simulated with the model's nominal values)."""
+    import pendid
+
+    model = pendid.get_model("simple_pendulum")
+    t = np.arange(100) * 0.01
+    u = 0.05 * np.sin(2 * np.pi * t)
+    y = pendid.simulate(model, model.nominal, [0.2, 0.0], u, 0.01).y[:, 0]
+    (tmp_path / "run.csv").write_text("t,tau,q\n" + "\n".join(f"{a:.6f},{b:.8g},{c:.8g}" for a, b, c in zip(t, u, y)))
+    (tmp_path / "exp.yaml").write_text("model: simple_pendulum\nruns:\n  - file: run.csv\n    inputs: {tau: tau}\n"
+                                       "    outputs: {q: q}\n    initial_state: {q_dot: 0.0}\n")
+    return tmp_path / "exp.yaml"
+
+
+def _args(command: str) -> list[str]:
+    return {"models": ["models"], "linearize": ["linearize", "furuta", "--at", "down"],
+            "report": ["report", "dir"]}.get(command, [command, "c.yaml", "--out", "o"])
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_takes_quiet_and_verbose(command):
+    from pendid.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(_args(command) + ["-q"]).quiet
+    assert parser.parse_args(_args(command) + ["-v"]).verbose
+    assert not parser.parse_args(_args(command)).quiet
+
+
+def test_usage_errors_are_one_line(capsys):
+    for argv in (["linearize", "furuta"], ["simulate", "c.yaml", "--out", "o", "-q", "-v"], ["identify", "--nope"]):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"pendid {argv[0]}: error: "), err
+
+
+def test_quiet_prints_only_errors(tmp_path, capsys):
+    cfg = _pendulum_config(tmp_path)
+    assert main(["simulate", str(cfg), "--out", str(tmp_path / "out"), "-q"]) == 0
+    assert capsys.readouterr() == ("", "")
+    assert (tmp_path / "out" / "simulate.json").is_file()  # the result is written all the same
+    assert main(["simulate", str(cfg), "--out", str(tmp_path / "out"), "-q"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "output directory exists" in err
+
+
+def test_verbose_prints_the_phases(tmp_path, capsys):
+    cfg = _pendulum_config(tmp_path)
+    assert main(["simulate", str(cfg), "--out", str(tmp_path / "out"), "-v"]) == 0
+    out, err = capsys.readouterr()
+    phases = [line.split("] ", 1)[1] for line in out.splitlines() if line.startswith("pendid simulate [")]
+    assert phases == ["loading pendid.commands.simulate", "running", f"reading the config {cfg}",
+                      "read 1 run(s), 100 samples", "figure run.png", f"result complete in {tmp_path / 'out'}",
+                      "done"], out
+    assert err == ""
+    # the default prints the command's own lines, no phases
+    assert main(["simulate", str(cfg), "--out", str(tmp_path / "out2")]) == 0
+    assert "pendid simulate [" not in capsys.readouterr().out
+
+
+def test_a_long_command_says_what_it_starts_before_loading(tmp_path, capsys, monkeypatch):
+    """The first line is out (flushed) before the command's module, with its heavy imports, is loaded."""
+    import importlib
+
+    seen = {}
+    real = importlib.import_module
+
+    def import_module(name, *args):
+        if name.startswith("pendid.commands."):
+            seen[name] = capsys.readouterr().out
+        return real(name, *args)
+
+    monkeypatch.setattr(importlib, "import_module", import_module)
+    cfg = _pendulum_config(tmp_path)
+    assert main(["simulate", str(cfg), "--out", str(tmp_path / "out")]) == 0
+    assert seen == {"pendid.commands.simulate": f"pendid simulate: {cfg} -> {tmp_path / 'out'}\n"}
+    # and the command line itself loads no figures or command modules
+    code = "import sys, pendid.cli; print(sorted(m for m in sys.modules if m.startswith(('matplotlib', 'pendid.commands'))))"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+@pytest.mark.parametrize("kind", ["models", "simulate"])
+def test_closed_stdout_exits_quietly_141(tmp_path, kind):
+    """`pendid models --json | head`: the reader closed the pipe; no traceback, exit 141 (128 + SIGPIPE)."""
+    argv = ["models", "--json"] if kind == "models" else ["simulate", str(_pendulum_config(tmp_path)),
+                                                          "--out", str(tmp_path / "out")]
+    proc = subprocess.Popen([sys.executable, "-m", "pendid.cli", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before the first line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141
+    assert err == ""
+    assert not (tmp_path / "out").exists()  # stopped at its first line: nothing half-written
