@@ -29,7 +29,7 @@ import sys
 from typing import Callable, Iterator, Sequence
 
 from pendid._version import __version__
-from pendid.errors import PendidError
+from pendid.errors import PendidError, did_you_mean
 
 __all__ = ["main", "build_parser", "Parser", "Terminated"]
 
@@ -108,7 +108,21 @@ class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose usage errors are one line on stderr (exit 2), like every other pendid error."""
 
     def error(self, message: str):  # noqa: D102 - argparse's hook
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        hint = self._did_you_mean(message)
+        self.exit(2, f"{self.prog}: error: {message}{'; ' + hint if hint else ''} (see {self.prog} --help)\n")
+
+    def _did_you_mean(self, message: str) -> str:
+        """"did you mean" for a mistyped command or option (argparse's own message names it)."""
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:
+            return did_you_mean(choice.group(1), re.findall(r"'([^']*)'", choice.group(2)))
+        unknown = re.match(r"unrecognized arguments: (--?[^\s=]+)", message)
+        if unknown:
+            parsers = [self] + [c for a in self._actions if isinstance(a, argparse._SubParsersAction)
+                                for c in a.choices.values()]
+            options = {o for parser in parsers for a in parser._actions for o in a.option_strings}
+            return did_you_mean(unknown.group(1), sorted(options))
+        return ""
 
 
 def _verbosity() -> argparse.ArgumentParser:
@@ -250,7 +264,8 @@ def _verbosity_of(args: argparse.Namespace) -> Iterator[None]:
                 yield
             return
         if getattr(args, "verbose", False):
-            handler = logging.StreamHandler(sys.stdout)
+            # with --json, standard output is the answer: the phases go beside it
+            handler = logging.StreamHandler(sys.stderr if getattr(args, "json", False) else sys.stdout)
             handler.setFormatter(_Elapsed(args.command))
             logger.addHandler(handler)
             logger.setLevel(logging.INFO)

@@ -140,3 +140,19 @@ def test_closed_stdout_exits_quietly_141(tmp_path, kind):
     assert proc.wait(timeout=300) == 141
     assert err == ""
     assert not (tmp_path / "out").exists()  # stopped at its first line: nothing half-written
+
+
+def test_a_mistyped_command_or_option_gets_did_you_mean(capsys):
+    for argv, hint in ((["identfy", "c.yaml"], "did you mean 'identify'?"),
+                       (["linearize", "furuta", "--at", "upright", "--lqrq", "1"], "did you mean '--lqr-q' or '--lqr-r'?")):
+        with pytest.raises(SystemExit):
+            main(argv)
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and hint in err, err
+
+
+def test_verbose_with_json_keeps_stdout_the_answer(capsys):
+    assert main(["linearize", "furuta", "--at", "upright", "--json", "-v"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["equilibrium"] == "upright"
+    assert "pendid linearize [" in err and "linearising furuta at upright" in err
