@@ -9,8 +9,9 @@ command quietly with exit code 141 (128 + SIGPIPE, what a shell reports for
 a tool killed by the closed pipe, e.g. ``cat``).
 
 Every command takes ``-q`` (only errors: nothing on standard output) and
-``-v`` (each phase, with the seconds since start, on standard output: loading
-the modules, reading the config and the runs, compiling, writing the result).
+``-v`` (each phase, with the seconds since start, on standard output, or on
+standard error beside ``--json``: loading the modules, reading the config and
+the runs, compiling, each figure, the result complete).
 A command that writes a result directory says what it starts before it loads
 its modules.
 """
@@ -24,8 +25,8 @@ import logging
 import os
 import re
 import signal
-import time
 import sys
+import time
 from typing import Callable, Iterator, Sequence
 
 from pendid._version import __version__
