@@ -21,6 +21,7 @@ which biased inertias and the motor resistance beyond their intervals at
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Mapping
@@ -28,9 +29,11 @@ from typing import TYPE_CHECKING, Mapping
 import numpy as np
 import pandas as pd
 
-from pendid.errors import ConfigError, DataError
+from pendid.errors import ConfigError, DataError, did_you_mean, have, shown
 from pendid.limits import check_integrator_steps, check_samples
 from pendid.models.base import PlantModel
+
+log = logging.getLogger(__name__)  # phases for `pendid -v`
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.config import Column, ExperimentConfig, RunConfig
@@ -212,7 +215,7 @@ class Run:
             t = frame["t"].to_numpy(dtype=float) if "t" in frame.columns else frame.index.to_numpy(dtype=float)
         else:
             if time not in frame.columns:
-                raise DataError(f"{where}: time: no column {time!r} (have: {', '.join(map(str, frame.columns))})")
+                raise DataError(f"{where}: time: no column {time!r} {have(time, map(str, frame.columns))}")
             t = frame[time].to_numpy(dtype=float)
 
         def columns(mapping: Mapping[str, str], key: str) -> dict:
@@ -220,7 +223,7 @@ class Run:
             for signal, column in mapping.items():
                 if column not in frame.columns:
                     raise DataError(f"{where}: {key}.{signal}: no column {column!r} "
-                                    f"(have: {', '.join(map(str, frame.columns))})")
+                                    f"{have(column, map(str, frame.columns))}")
                 out[signal] = pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
             return out
 
@@ -233,7 +236,7 @@ def _signal_block(values, names: list[str], n: int, where: str, *, partial: bool
     if isinstance(values, Mapping):
         unknown = [k for k in values if k not in names]
         if unknown:
-            raise ConfigError(f"{where}: no signal {unknown[0]!r} (have: {', '.join(names)})")
+            raise ConfigError(f"{where}: no signal {unknown[0]!r} {have(unknown[0], names)}")
         missing = [k for k in names if k not in values]
         if missing and not partial:
             raise ConfigError(f"{where}: missing {', '.join(missing)}")
@@ -299,7 +302,8 @@ def missing_column_error(frame: pd.DataFrame, column: str, path: Path, key: str)
     names = [c if len(c) <= _NAME_CHARS else c[: _NAME_CHARS - 3] + "..." for c in names]
     more = len(names) - _LISTED_COLUMNS
     listed = ", ".join(names[:_LISTED_COLUMNS]) + (f", ... ({more} more)" if more > 0 else "")
-    return DataError(f"{path}: {key}: column {column!r} not in file (have: {listed})")
+    hint = did_you_mean(column, map(str, frame.columns))
+    return DataError(f"{path}: {key}: column {column!r} not in file ({hint + ' ' if hint else ''}have: {listed})")
 
 
 def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.ndarray:
@@ -311,7 +315,7 @@ def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.nda
         raw = frame[spec.column].iloc[bad[0]]
         raise DataError(
             f"{path}: {key}: column {spec.column!r} has {bad.size} non-numeric or NaN value(s), "
-            f"first at data row {bad[0] + 1} (found {raw!r})"
+            f"first at data row {bad[0] + 1} (found {shown(raw)})"
         )
     if spec.unwrap:
         values = np.unwrap(values * spec.scale) / spec.scale
@@ -559,4 +563,5 @@ def load_runs(cfg: "ExperimentConfig", model: PlantModel) -> list[Run]:
     samples = sum(r.n_samples for r in runs)
     check_integrator_steps(samples * cfg.simulation.substeps, where=f"{cfg.path}: simulation.substeps",
                            what=f"{len(runs)} run(s), {samples} samples x {cfg.simulation.substeps} substeps")
+    log.info("read %d run(s), %d samples", len(runs), samples)
     return runs
