@@ -360,7 +360,12 @@ def animate_rig(
     fps: int = 25,
     labels: Sequence[str] = (),
 ) -> Path:
-    """Write a GIF animation of a rig (matplotlib.animation.PillowWriter).
+    """Write a GIF animation of a rig: the still parts drawn once, the moving ones once per frame.
+
+    matplotlib's ``FuncAnimation.save`` renders every frame twice (its ``draw_idle`` draws at once
+    on Agg, then the writer's ``savefig`` draws again) and redraws axes, grid and title each time;
+    here the background is rendered once and each frame only draws the moving polylines and the
+    time stamp over it (Agg blitting), and Pillow writes the GIF.
 
     Parameters
     ----------
@@ -373,34 +378,39 @@ def animate_rig(
     fixed : list of ndarray, each shape (k, 2)
         Static polylines.
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     path = Path(path)
     t = np.asarray(t, dtype=float)
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     stride = max(1, int(round(1.0 / (fps * dt))))
     frames = np.arange(0, t.size, stride)
-    fig, ax = plt.subplots(figsize=(4.8, 4.2))
+    fig, ax = plt.subplots(figsize=(4.8, 4.2), dpi=70)
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal")
     ax.grid(True, alpha=0.3)
     for f in fixed:
         ax.plot(f[:, 0], f[:, 1], color="0.4", lw=1.5)
-    artists = [ax.plot([], [], "o-", lw=3, ms=4, label=(labels[i] if i < len(labels) else None))[0] for i in range(len(lines))]
-    stamp = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=9, va="top")
+    artists = [ax.plot([], [], "o-", lw=3, ms=4, label=(labels[i] if i < len(labels) else None), animated=True)[0]
+               for i in range(len(lines))]
+    stamp = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=9, va="top", animated=True)
     ax.set_title(title, fontsize=10)
-
-    def draw(k):
+    canvas = fig.canvas
+    canvas.draw()  # everything but the animated artists, once
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for k in frames:
+        canvas.restore_region(background)
         for art, poly in zip(artists, lines):
             art.set_data(poly[k, :, 0], poly[k, :, 1])
+            ax.draw_artist(art)
         stamp.set_text(f"t = {t[k]:.2f} s")
-        return (*artists, stamp)
-
-    anim = FuncAnimation(fig, draw, frames=frames, blit=True)
-    tmp = path.with_name(f".{path.stem}.tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=fps), dpi=70)
+        ax.draw_artist(stamp)
+        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
     plt.close(fig)
+    tmp = path.with_name(f".{path.stem}.tmp.gif")
+    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     tmp.replace(path)
     return path
 
