@@ -6,7 +6,8 @@ with the config's controller (``simulation.closed_loop: true``), using the
 run's reference and feedforward columns.  Writes (``<run>``: the run's name
 as a file name, :func:`pendid.io.safe_file_name`) ``<run>.csv`` (time,
 simulated outputs, the input that drove the model), ``<run>.png``
-(measured against simulated) and ``simulate.json`` (fit per output, whether
+(measured against simulated; one per recorded run, a split run's pieces
+joined with a gap between them) and ``simulate.json`` (fit per output, whether
 the simulation diverged, provenance).
 """
 
@@ -57,12 +58,29 @@ def simulate_run(cfg, model: PlantModel, p: np.ndarray, run_: Run) -> Simulation
     return simulate(model, p, run_.x0, run_.u, run_.dt, method=sim.integrator, substeps=sim.substeps, intervals=h)
 
 
+def _joined(pieces: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
+    """A split run's pieces ``(t, y, y_sim, u)`` end to end, a NaN row between two pieces (a gap in the plot)."""
+    if len(pieces) == 1:
+        return pieces[0]
+    joined = []
+    for arrays in zip(*pieces):
+        parts = []
+        for k, a in enumerate(arrays):
+            if k:
+                parts.append(np.full((1,) + a.shape[1:], np.nan))
+            parts.append(a)
+        joined.append(np.concatenate(parts))
+    return tuple(joined)
+
+
 def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
     cfg = load_config(config, params=params)  # params: --params result.json
     model = config_model(cfg)
     p = config_parameters(cfg, model)
     runs = load_runs(cfg, model)
     stems = run_file_stems(cfg, runs)
+    figure_stems = run_file_stems(cfg, runs, series=True)  # one figure per recorded run
+    series: dict[str, tuple[str, list]] = {}
     from pendid import plotting
 
     summary: dict = {
@@ -96,12 +114,15 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
                 "notes": list(run_.notes),
             }
             y_plot = np.where(np.isfinite(res.y), res.y, np.nan)
+            series.setdefault(run_.series or run_.name, (run_.role, []))[1].append((t, run_.y, y_plot, res.u))
+        for name, (role, pieces) in series.items():
+            t, y, y_sim, u = _joined(pieces)
             fig = plotting.plot_measured_vs_simulated(
-                t, run_.y, {"simulated": y_plot}, model.output_names, [s.unit for s in model.outputs],
-                title=f"{model.name}: {run_.name}", u=res.u, input_names=model.input_names,
-                input_units=[s.unit for s in model.inputs], role=run_.role,
+                t, y, {"simulated": y_sim}, model.output_names, [s.unit for s in model.outputs],
+                title=f"{model.name}: {name}", u=u, input_names=model.input_names,
+                input_units=[s.unit for s in model.inputs], role=role,
             )
-            plotting.save(fig, tmp / f"{stems[run_.name]}.png")
+            plotting.save(fig, tmp / f"{figure_stems[name]}.png")
         write_json(tmp / "simulate.json", summary)
     return summary
 
