@@ -33,7 +33,6 @@ __all__ = [
     "IdentifyConfig",
     "ExperimentConfig",
     "load_config",
-    "config_result_values",
     "config_model",
     "config_model_source",
     "config_base_model",
@@ -383,14 +382,6 @@ def file_sha256(path: Path | str) -> str:
     return h.hexdigest()
 
 
-def config_result_values(cfg: "ExperimentConfig", model) -> dict[str, float]:
-    """The values of the config's ``parameters_from`` (the CLI's ``--params``), ``{}`` without one
-    (:func:`pendid.parameters.config_result`, the one reader)."""
-    from pendid.parameters import config_result
-
-    return config_result(cfg, model)
-
-
 def load_config(path: str | Path, *, params: str | Path | None = None) -> ExperimentConfig:
     """Read and validate a YAML experiment config; every problem is one ConfigError line.
 
@@ -457,6 +448,8 @@ def config_model_source(cfg: ExperimentConfig) -> dict:
 
 def _check_against_model(cfg: ExperimentConfig) -> None:
     """Check names against the model: parameters, inputs, outputs, states, preset."""
+    from pendid.parameters import config_result
+
     path = cfg.path
     try:
         model = config_model(cfg)
@@ -501,7 +494,7 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"{path}: runs[{i}].inputs: missing model input(s) {', '.join(missing)}")
         if not run.outputs:
             raise ConfigError(f"{path}: runs[{i}].outputs: expected at least one output")
-    config_result_values(cfg, model)  # a parameters_from that cannot be read is refused before any work
+    config_result(cfg, model)  # a parameters_from that cannot be read is refused before any work
     if cfg.simulation.closed_loop and cfg.controller is None:
         raise ConfigError(f"{path}: simulation.closed_loop: true needs a controller section")
     if isinstance(cfg.identify.weights, dict):

@@ -13,8 +13,9 @@ import math
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from pendid.config import StrictModel
 from pendid.errors import ConfigError
 
 __all__ = [
@@ -34,12 +35,7 @@ __all__ = [
 ]
 
 
-class _Strict(BaseModel):
-    # allow_inf_nan=False: every number of the section is finite (NaN or inf given as text is refused too)
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
-
-
-class _Window(_Strict):
+class _Window(StrictModel):
     start: float = Field(0.0, ge=0, description="time the programme starts, s")
     duration: float | None = Field(None, gt=0, description="how long it lasts, s (default: to the end of the run)")
 
@@ -55,7 +51,7 @@ class ConstantProgramme(_Window):
     value: float
 
 
-class PulsesProgramme(_Strict):
+class PulsesProgramme(StrictModel):
     """Rectangular pulses: amplitude ``amplitudes[i]`` from ``times[i]`` for ``width`` s."""
 
     type: Literal["pulses"]
@@ -75,7 +71,7 @@ class PulsesProgramme(_Strict):
         return self
 
 
-class StepsProgramme(_Strict):
+class StepsProgramme(StrictModel):
     """Piecewise constant: ``levels[i]`` from ``times[i]`` until the next time; ``initial`` before."""
 
     type: Literal["steps"]

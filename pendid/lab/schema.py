@@ -16,8 +16,9 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from pendid.limits import Substeps
 
+from pendid.config import StrictModel
 from pendid.errors import ConfigError
-from pendid.lab.programmes import PROGRAMME_TYPES, Programme, _Strict
+from pendid.lab.programmes import PROGRAMME_TYPES, Programme
 from pendid.models.base import PlantModel
 
 __all__ = [
@@ -41,7 +42,7 @@ def _programmes_field(v: Any) -> Any:
     return v
 
 
-class RunRecordConfig(_Strict):
+class RunRecordConfig(StrictModel):
     """How one run is recorded: its length, initial state and input programme."""
 
     description: str | None = Field(None, description="one line for the dataset README")
@@ -73,7 +74,7 @@ class RunRecordConfig(_Strict):
         return self
 
 
-class TruthConfig(_Strict):
+class TruthConfig(StrictModel):
     """The true plant: a preset, parameter values, and effects with their values."""
 
     preset: str | None = Field(None, description="parameter preset (default: the config's preset)")
@@ -83,7 +84,7 @@ class TruthConfig(_Strict):
     )
 
 
-class SensorConfig(_Strict):
+class SensorConfig(StrictModel):
     """One output's sensor: quantisation step and additive noise."""
 
     counts_per_rev: int | None = Field(None, ge=1, description="encoder counts per revolution (step 2 pi / counts rad)")
@@ -104,7 +105,7 @@ class SensorConfig(_Strict):
         return self.resolution
 
 
-class IntegrationConfig(_Strict):
+class IntegrationConfig(StrictModel):
     """How finely the true plant is integrated between samples."""
 
     method: Literal["rk4", "collocation", "cvodes"] | None = Field(
@@ -115,7 +116,7 @@ class IntegrationConfig(_Strict):
     )
 
 
-class RecordConfig(_Strict):
+class RecordConfig(StrictModel):
     """The ``record:`` section of an experiment config."""
 
     seed: int = Field(ge=0, description="seed of the random generators")
