@@ -9,14 +9,9 @@ integrator for stiff models) and whose Jacobians ``A = dF/dz``,
 ``G = dF/du`` and ``H = dh/dz`` come from CasADi's automatic differentiation of
 that step and of the output map ``h``.  Nothing is differentiated by hand.
 
-The filtered state ``z`` is the model state, optionally augmented (seed 004
-section 2 and seed 002 section 4.3.2 build the plain linear filter; the
-augmentation is the usual one of the EKF literature) with
-
-* an *input disturbance* ``d`` per chosen input: the plant is driven by
-  ``u + d``; ``d`` is a random walk (``d[k+1] = d[k] + w``);
-* *parameters* ``p_j``: random walks too (``random_walk = 0``: a constant
-  that the filter learns), replacing the fixed value in ``F`` and ``h``.
+The filtered state ``z`` is the model state, optionally augmented with input
+disturbances and parameters (random walks); what is filtered and with which
+noise (``R``, ``Q``, ``Sigma_u``, ``P0``) is :mod:`pendid.estimate.augmentation`.
 
 Sample convention (that of :mod:`pendid.simulate`): ``y[k] = h(x[k]) + v[k]``,
 ``u[k]`` acts on ``[t_k, t_k + dt)``.  The filter starts from the prior
@@ -30,17 +25,6 @@ Sample convention (that of :mod:`pendid.simulate`): ``y[k] = h(x[k]) + v[k]``,
    degrees of freedom when the filter is consistent);
 2. *predict* with ``u[k]``: ``z[k+1|k] = F_aug(z[k|k], u[k])``,
    ``P[k+1|k] = A P A' + Q + G Sigma_u G'``.
-
-Noise
------
-``R = diag(measurement variances)``.  From an encoder of ``counts`` counts per
-revolution, seed 004 section 2 takes the variance ``(0.5 * 2 pi / counts)^2``
-(half a count is the largest error; its eq. 27 gives ``9.4124e-6 rad^2`` for
-1024 counts); :func:`pendid.estimate.noise.encoder_variance`.
-``Q = diag(process variances)`` per sample on the model states, plus
-``G Sigma_u G'`` for white zero-order-hold noise on the inputs (variance per
-sample ``Sigma_u``; ``G = dF/du`` at the current estimate, from AD), plus
-``random_walk^2 * dt`` on the augmented states (``random_walk`` in unit/sqrt(s)).
 
 Whole run inside CasADi
 -----------------------
@@ -65,7 +49,6 @@ time-varying covariance that converges to the steady-state gain.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -75,7 +58,18 @@ from pendid.compile import compile_copy, evaluate
 from pendid.delay import delayed_inputs
 from pendid.discretization import Discretization, fixed_step
 from pendid.errors import ConfigError, DataError
-from pendid.estimate.noise import nonnegative_variance, positive_variances
+from pendid.estimate.augmentation import (
+    AugmentedParameter,
+    InputDisturbance,
+    augmented_model,
+    augmented_names,
+    check_augmentation,
+    direct_states,
+    input_variances,
+    prior_variances,
+    process_covariance,
+)
+from pendid.estimate.noise import positive_variances
 from pendid.estimate.result import FilterResult
 from pendid.models.base import PlantModel
 
@@ -95,51 +89,6 @@ __all__ = [
 #: (measured: 0.4 s for 99 999 steps of the Furuta filter, 4.9 s for 100 000),
 #: below that a fraction of a second.
 CHUNK = 50_000
-
-
-@dataclass(frozen=True)
-class AugmentedParameter:
-    """A model parameter estimated by the filter as a random-walk state.
-
-    Parameters
-    ----------
-    name : str
-        Model parameter name.
-    std : float
-        Initial standard deviation, in the parameter's unit.
-    initial : float, optional
-        Initial estimate (default: the filter's parameter value).
-    random_walk : float
-        Standard deviation of the random walk in unit/sqrt(s)
-        (0: a constant the filter learns).
-    """
-
-    name: str
-    std: float
-    initial: float | None = None
-    random_walk: float = 0.0
-
-
-@dataclass(frozen=True)
-class InputDisturbance:
-    """An additive disturbance ``d`` on one input (the plant sees ``u + d``), a random walk.
-
-    Parameters
-    ----------
-    input : str
-        Model input name.
-    std : float
-        Initial standard deviation, in the input's unit.
-    initial : float
-        Initial estimate, in the input's unit.
-    random_walk : float
-        Standard deviation of the random walk in unit/sqrt(s).
-    """
-
-    input: str
-    std: float
-    initial: float = 0.0
-    random_walk: float = 0.0
 
 
 class KalmanFilter:
@@ -231,29 +180,11 @@ class KalmanFilter:
         )
         self.parameters = tuple(parameters)
         self.disturbances = tuple(disturbances)
-        _check_augmentation(model, self.parameters, self.disturbances)
-
-        nx = model.nx
-        self.names = tuple(model.state_names) + tuple(f"d_{d.input}" for d in self.disturbances) + tuple(
-            ap.name for ap in self.parameters
-        )
-        self.units = (
-            tuple(s.unit for s in model.states)
-            + tuple(model.inputs[model.input_index(d.input)].unit for d in self.disturbances)
-            + tuple(model.parameter(ap.name).unit for ap in self.parameters)
-        )
+        check_augmentation(model, self.parameters, self.disturbances)
+        self.names, self.units = augmented_names(model, self.parameters, self.disturbances)
         self.nz = len(self.names)
-        q = np.zeros(self.nz)
-        for name, var in (process_variance or {}).items():
-            q[model.state_index(name)] = nonnegative_variance(var, f"process_variance.{name}")
-        for j, dist in enumerate(self.disturbances):
-            q[nx + j] = dist.random_walk**2 * self.dt
-        for j, ap in enumerate(self.parameters):
-            q[nx + len(self.disturbances) + j] = ap.random_walk**2 * self.dt
-        self.Q = np.diag(q)
-        self.input_variance = np.zeros(model.nu)
-        for name, var in (input_variance or {}).items():
-            self.input_variance[model.input_index(name)] = nonnegative_variance(var, f"input_variance.{name}")
+        self.Q = process_covariance(model, self.dt, process_variance, self.parameters, self.disturbances)
+        self.input_variance = input_variances(model, input_variance)
         self._functions: dict = {}
         self._aug = self._augmented_functions()
 
@@ -263,34 +194,9 @@ class KalmanFilter:
         return fixed_step(self.model, Discretization(self.method, self.substeps), self.dt), self.model.h
 
     def _augmented_functions(self) -> dict[str, ca.Function]:
-        """Augmented step, output map and their Jacobians, as CasADi functions."""
-        model = self.model
+        """Augmented step, output map and their Jacobians (:func:`pendid.estimate.augmentation.augmented_model`)."""
         F, h = self._transition()
-        sym = ca.SX if F.is_a("SXFunction") else ca.MX
-        z = sym.sym("z", self.nz)
-        u = sym.sym("u", model.nu)
-        p = sym.sym("p", model.np_)
-        nx, nd = model.nx, len(self.disturbances)
-        x = z[:nx]
-        u_eff = [u[i] for i in range(model.nu)]
-        for j, dist in enumerate(self.disturbances):
-            i = model.input_index(dist.input)
-            u_eff[i] = u_eff[i] + z[nx + j]
-        p_eff = [p[i] for i in range(model.np_)]
-        for j, ap in enumerate(self.parameters):
-            p_eff[model.parameter_index(ap.name)] = z[nx + nd + j]
-        u_eff = ca.vertcat(*u_eff)
-        p_eff = ca.vertcat(*p_eff)
-        x_next = F(x, u_eff, p_eff)
-        z_next = ca.vertcat(x_next, z[nx:])
-        y_full = h(x, p_eff)
-        y = ca.vertcat(*[y_full[i] for i in self.output_rows])
-        f_aug = ca.Function(
-            "F_aug", [z, u, p], [z_next, ca.jacobian(z_next, z), ca.jacobian(z_next, u)],
-            ["z", "u", "p"], ["z_next", "A", "G"],
-        )
-        h_aug = ca.Function("h_aug", [z, p], [y, ca.jacobian(y, z)], ["z", "p"], ["y", "H"])
-        return {"F": f_aug, "h": h_aug, "sym": sym}
+        return augmented_model(self.model, F, h, self.nz, self.parameters, self.disturbances, self.output_rows)
 
     # ------------------------------------------------------------- one step
     @property
@@ -370,21 +276,8 @@ class KalmanFilter:
         return self._functions["compiled"]
 
     def direct_states(self) -> dict[str, str]:
-        """Measured output name -> name of the model state it reads directly (``y_i = x_j``).
-
-        Outputs that are not a single state (a sum, a sine, a scaled state) are
-        left out.  Checked on the output Jacobian and value at a random point.
-        """
-        model = self.model
-        fun = ca.Function("h_direct", [model.x, model.p], [model.y, ca.jacobian(model.y, model.x)])
-        x_r = np.random.default_rng(0).normal(size=model.nx)
-        y_r, J = (np.array(v, dtype=float) for v in fun(x_r, self.p))
-        out = {}
-        for name, row in zip(self.measured, self.output_rows):
-            nonzero = np.flatnonzero(np.abs(J[row]) > 1e-12)
-            if nonzero.size == 1 and abs(J[row, nonzero[0]] - 1.0) < 1e-12 and abs(y_r[row, 0] - x_r[nonzero[0]]) < 1e-9:
-                out[name] = model.state_names[nonzero[0]]
-        return out
+        """Measured output name -> the model state it reads directly (:func:`pendid.estimate.augmentation.direct_states`)."""
+        return direct_states(self.model, self.p, self.measured, self.output_rows)
 
     # -------------------------------------------------------- initial prior
     def initial_state(self, x0: Sequence[float]) -> np.ndarray:
@@ -399,29 +292,15 @@ class KalmanFilter:
         return np.concatenate([x0, np.asarray(d0, dtype=float), np.asarray(p0, dtype=float)])
 
     def initial_covariance(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Diagonal prior covariance ``P0``.
+        """Diagonal prior covariance ``P0`` (:func:`pendid.estimate.augmentation.prior_variances`).
 
-        Default variances: a state that a measured output reads directly
-        (``y_i = x_j``) gets that output's measurement variance; any other
-        model state ``1`` (unit^2); disturbances and parameters their
-        ``std^2``.  ``overrides`` maps names of :attr:`names` to variances.
+        A state that a measured output reads directly gets that output's
+        measurement variance, any other model state ``1`` (unit^2),
+        disturbances and parameters their ``std^2``; ``overrides`` maps names
+        of :attr:`names` to variances.
         """
-        model = self.model
-        var = np.ones(self.nz)
-        direct = self.direct_states()
-        for r, name in enumerate(self.measured):
-            if name in direct:
-                var[model.state_index(direct[name])] = self.R[r, r]
-        nx, nd = model.nx, len(self.disturbances)
-        for j, dist in enumerate(self.disturbances):
-            var[nx + j] = dist.std**2
-        for j, ap in enumerate(self.parameters):
-            var[nx + nd + j] = ap.std**2
-        for name, value in (overrides or {}).items():
-            if name not in self.names:
-                raise ConfigError(f"initial_covariance.{name}: no filtered state {name!r} (have: {', '.join(self.names)})")
-            var[self.names.index(name)] = nonnegative_variance(value, f"initial_covariance.{name}")
-        return np.diag(var)
+        return prior_variances(self.model, self.names, self.R, self.measured, self.direct_states(),
+                               self.parameters, self.disturbances, overrides)
 
     # ----------------------------------------------------------------- run
     def filter(
@@ -523,25 +402,3 @@ class ExtendedKalmanFilter(KalmanFilter):
 
     kind = "ekf"
 
-
-def _check_augmentation(
-    model: PlantModel, parameters: Sequence[AugmentedParameter], disturbances: Sequence[InputDisturbance]
-) -> None:
-    """Refuse unknown or repeated augmented parameters and disturbances, and non-positive spreads."""
-    seen: set[str] = set()
-    for ap in parameters:
-        model.parameter_index(ap.name)
-        if ap.name in seen:
-            raise ConfigError(f"parameters: {ap.name} augmented twice")
-        seen.add(ap.name)
-        if not ap.std > 0 or ap.random_walk < 0:
-            raise ConfigError(f"parameters.{ap.name}: expected std > 0 and random_walk >= 0")
-        if model.input_delay is not None and ap.name == model.input_delay:
-            raise ConfigError(f"parameters.{ap.name}: the input delay cannot be an augmented state")
-    for dist in disturbances:
-        model.input_index(dist.input)
-        if f"d_{dist.input}" in seen:
-            raise ConfigError(f"disturbances: input {dist.input} given twice")
-        seen.add(f"d_{dist.input}")
-        if not dist.std > 0 or dist.random_walk < 0:
-            raise ConfigError(f"disturbances.{dist.input}: expected std > 0 and random_walk >= 0")
