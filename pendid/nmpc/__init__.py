@@ -7,6 +7,8 @@
 * :mod:`pendid.nmpc.harness`: the closed loop and the swing-up metrics.
 * :mod:`pendid.nmpc.experiment`: all of it from a config's ``swingup:`` section
   (:mod:`pendid.nmpc.config`).
+* :mod:`pendid.nmpc.results`: every controller of a config run, and the
+  trajectories, ``swingup.json`` and figures written (``pendid swingup``).
 """
 
 from pendid.nmpc.config import SwingupConfig, parse_swingup_config
@@ -15,6 +17,7 @@ from pendid.nmpc.harness import ClosedLoopResult, closed_loop, swingup_metrics, 
 from pendid.nmpc.ocp import NMPC, NMPCStep, ReducedDynamics, wrap_angle
 from pendid.nmpc.plant import EncoderObserver, TruePlant, TrueStateObserver, true_plant
 from pendid.nmpc.policies import EnergySwingup, LQRCatch, NMPCPolicy, SwingupController
+from pendid.nmpc.results import SwingupOutcome, run_swingup_experiment, write_swingup
 
 __all__ = [
     "NMPC",
@@ -38,5 +41,8 @@ __all__ = [
     "SwingupSetup",
     "setup_swingup",
     "build_controller",
+    "SwingupOutcome",
+    "run_swingup_experiment",
+    "write_swingup",
     "run_controller",
 ]
