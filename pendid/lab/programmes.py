@@ -183,7 +183,6 @@ Programme = Annotated[
 ]
 
 
-
 PROGRAMME_TYPES = ("constant", "pulses", "steps", "chirp", "prbs", "multisine", "random_levels")
 """The ``type:`` tags of :data:`Programme`, for error messages."""
 
@@ -279,43 +278,54 @@ def programme_values(programme, t: np.ndarray, rng: np.random.Generator | None =
         level = programme.offset + programme.amplitude * (2.0 * bits[k] - 1.0)
         return np.where(active, level, 0.0)
     if isinstance(programme, MultisineProgramme):
-        active = programme.active(t)
-        freqs = np.asarray(programme.frequencies)
-        K = freqs.size
-        if programme.phases == "schroeder":
-            kk = np.arange(1, K + 1)
-            phases = -math.pi * kk * (kk - 1) / K
-        else:
-            if rng is None:
-                raise ConfigError("multisine: random phases need a random generator")
-            phases = rng.uniform(0.0, 2 * math.pi, size=K)
-        tau = t - programme.start
-        raw = np.sin(2 * math.pi * np.outer(tau, freqs) + phases).sum(axis=1)
-        peak = np.max(np.abs(raw[active])) if np.any(active) else 1.0
-        scale = programme.amplitude / peak if peak > 0 else 0.0
-        return np.where(active, programme.offset + scale * raw, 0.0)
+        return _multisine_values(programme, t, rng)
     if isinstance(programme, RandomLevelsProgramme):
-        if rng is None:
-            raise ConfigError("random_levels: needs a random generator")
-        active = programme.active(t)
-        k = np.floor(np.clip(t - programme.start, 0.0, None) / programme.hold + 1e-9).astype(int)
-        n_levels = int(k.max()) + 1 if k.size else 1
-        if programme.levels is not None:
-            draws = np.asarray(programme.levels)[rng.integers(0, len(programme.levels), size=n_levels)]
-        else:
-            draws = rng.uniform(-programme.amplitude, programme.amplitude, size=n_levels)
-        raw = np.where(active, draws[k], 0.0)
-        if programme.time_constant > 0:
-            step = dt if dt is not None else float(np.median(np.diff(t))) if t.size > 1 else 1.0
-            a = math.exp(-step / programme.time_constant)
-            out = np.empty_like(raw)
-            acc = 0.0
-            for i, v in enumerate(raw):
-                acc = a * acc + (1.0 - a) * v
-                out[i] = acc
-            return out
-        return raw
+        return _random_levels_values(programme, t, rng, dt)
     raise ConfigError(f"unknown programme {programme!r}")  # pragma: no cover - schema forbids it
+
+
+def _multisine_values(p: MultisineProgramme, t: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+    """A multisine at ``t`` (s): Schroeder or random phases, scaled to peak ``amplitude`` inside its window."""
+    active = p.active(t)
+    freqs = np.asarray(p.frequencies)
+    K = freqs.size
+    if p.phases == "schroeder":
+        kk = np.arange(1, K + 1)
+        phases = -math.pi * kk * (kk - 1) / K
+    else:
+        if rng is None:
+            raise ConfigError("multisine: random phases need a random generator")
+        phases = rng.uniform(0.0, 2 * math.pi, size=K)
+    tau = t - p.start
+    raw = np.sin(2 * math.pi * np.outer(tau, freqs) + phases).sum(axis=1)
+    peak = np.max(np.abs(raw[active])) if np.any(active) else 1.0
+    scale = p.amplitude / peak if peak > 0 else 0.0
+    return np.where(active, p.offset + scale * raw, 0.0)
+
+
+def _random_levels_values(p: RandomLevelsProgramme, t: np.ndarray, rng: np.random.Generator | None,
+                          dt: float | None) -> np.ndarray:
+    """Random levels at ``t`` (s), held ``hold`` s each, smoothed by the first-order filter when asked."""
+    if rng is None:
+        raise ConfigError("random_levels: needs a random generator")
+    active = p.active(t)
+    k = np.floor(np.clip(t - p.start, 0.0, None) / p.hold + 1e-9).astype(int)
+    n_levels = int(k.max()) + 1 if k.size else 1
+    if p.levels is not None:
+        draws = np.asarray(p.levels)[rng.integers(0, len(p.levels), size=n_levels)]
+    else:
+        draws = rng.uniform(-p.amplitude, p.amplitude, size=n_levels)
+    raw = np.where(active, draws[k], 0.0)
+    if p.time_constant > 0:
+        step = dt if dt is not None else float(np.median(np.diff(t))) if t.size > 1 else 1.0
+        a = math.exp(-step / p.time_constant)
+        out = np.empty_like(raw)
+        acc = 0.0
+        for i, v in enumerate(raw):
+            acc = a * acc + (1.0 - a) * v
+            out[i] = acc
+        return out
+    return raw
 
 
 def signal(programmes: list, t: np.ndarray, rng: np.random.Generator, dt: float) -> np.ndarray:
