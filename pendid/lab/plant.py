@@ -12,17 +12,35 @@ sampling period (:mod:`pendid.discretization`: ``substeps`` RK4 steps, or an
 implicit integrator for a stiff model).  The input commanded at ``t_k`` is
 held over ``[t_k, t_{k+1})``; a continuous input delay ``d`` (the
 ``input_delay`` effect) is applied in one of the two forms of the one delay
-definition (:mod:`pendid.delay`):
+definition (:mod:`pendid.delay`), which coincide when ``d`` is a whole
+number of samples:
 
-* ``delay="exact"``: each interval is split where the delayed held input
-  switches (:func:`pendid.delay.delayed_pieces`), on the recorded instants
-  (``pendid record``; before the first input arrives, the first is held);
-* ``delay="sample_mean"``: the interval mean of the delayed held input from
-  a buffer of past inputs, over the nominal period ``dt``
-  (:func:`pendid.simulate.plant_step`; the swing-up harness, whose rig is at
-  rest with zero input before the run).
+* ``delay="exact"`` (``pendid record``): each recorded interval, on the
+  recorded instants (jitter honoured), is split where the delayed held
+  input switches (:func:`pendid.delay.delayed_pieces`) and integrated with
+  the reference solution (CVODES at tight tolerances for a stiff model);
+  before the first input arrives, the first is held (a recording is a
+  window of a longer experiment, as :mod:`pendid.delay` takes it);
+* ``delay="sample_mean"`` (the swing-up harness): the model's own delayed
+  step (:func:`pendid.simulate.plant_step`, the interval mean of the
+  delayed held input from a buffer of past inputs) over the nominal period
+  ``dt``, with the fitting integrator's tolerances and the rig at rest
+  (zero input) before the run.
 
-The two coincide when the delay is a whole number of samples.
+Why both stay: neither can go without changing a result.  Recording the
+shipped datasets with the interval-mean form changes
+``datasets/cart_pendulum/velocity_steps.csv`` (the encoder reading at
+t = 7.33 s, by one count: the two steps round the state differently and
+the quantiser tips over), and with a fractional
+delay or jitter the interval mean is not what a rig with a continuous delay
+does (its input switches inside the interval).  Running the swing-up on the
+exact form changes its trajectories (the recorded interval lengths and,
+for the double pendulum's CVODES, the reference tolerances: 3e-14 and
+2e-6 apart in the state after 300 open-loop steps, which the closed loops
+amplify: the SRV02 NMPC's final angle error 0.0071 -> 0.0047 rad, the
+double pendulum's peak input 9.0519 -> 9.0524 V), and with a delay it
+would hold the first command before it arrives, where a swing-up starts
+from rest.
 """
 
 from __future__ import annotations
@@ -203,7 +221,7 @@ def build_true_plant(
     integration=None,
     sensors: Mapping | None = None,
     dt: float,
-    delay: str = "sample_mean",
+    delay: str,
 ) -> TruePlant:
     """The true plant of a config's truth.
 
@@ -224,8 +242,9 @@ def build_true_plant(
     dt : float
         Sampling period, s.
     delay : {"exact", "sample_mean"}
-        Form of the input delay (module docstring).  ``exact`` integrates
-        with the reference solution (CVODES by default for a stiff model).
+        Form of the input delay (module docstring; each caller names its
+        own).  ``exact`` integrates with the reference solution (CVODES by
+        default for a stiff model).
     """
     from pendid.effects import apply_effects
     from pendid.parameters import parameter_values
