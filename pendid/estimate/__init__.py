@@ -1,9 +1,11 @@
 """State estimation on recorded runs, from the plant model's own CasADi expressions.
 
 An extended Kalman filter predicts with the model's discretised step
-(:func:`pendid.simulate.discretize`) and takes every Jacobian from CasADi's
-AD; the linear Kalman filter at an equilibrium is the same filter on the
-linearised step.  A whole run is one CasADi call (the filter step folded
+(:func:`pendid.discretization.fixed_step`) and takes every Jacobian from
+CasADi's AD (:mod:`pendid.estimate.ekf`); the linear Kalman filter at an
+equilibrium is the same filter on the linearised step.  What is filtered
+(states, input disturbances, parameters) and with which noise is
+:mod:`pendid.estimate.augmentation`.  A whole run is one CasADi call (the filter step folded
 with ``mapaccum``).  ``pendid estimate`` (:mod:`pendid.commands.estimate`)
 runs them over a config's runs; :mod:`pendid.estimate.config` holds the
 ``estimate:`` schema.  Example::
