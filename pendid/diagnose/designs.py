@@ -83,7 +83,7 @@ def designs(name: str, base: BaseLinearization) -> list[Variant]:
         p0 = pn[0]
         return [Variant("at neutral", (({}, (p0,)),), (), (-1,), lambda c, p0=p0: {p0: clip(p0, 1.0 + c[0])})]
     if kind == "stiction":
-        fst, vs = pn
+        fst, vs = pn[:2]  # the third, the sign's smoothing width, stays at its value
         out = []
         for v in STRIBECK_GRID:
             v = clip(vs, v)

@@ -6,9 +6,9 @@ adding one is a new module and one line in ``_EFFECTS`` below.
 Effect names (``<joint>``, ``<output>`` name a joint / output of the model;
 an input effect takes ``:<input>`` only on a model with several inputs)::
 
-    coulomb_friction:<joint>   Fc_<joint>                 neutral 0
+    coulomb_friction:<joint>   Fc_<joint>, v_eps_Fc_<joint>           neutral Fc = 0
     viscous_friction:<joint>   B_<joint>                  neutral 0
-    stiction:<joint>           Fst_<joint>, vs_<joint>    neutral Fst = 0
+    stiction:<joint>           Fst_<joint>, vs_<joint>, v_eps_Fst_<joint>   neutral Fst = 0
     spring:<joint>             k_spring_<joint>, q_rest_<joint>   neutral k = 0
     input_saturation           u_sat_inv (= 1 / u_max)    neutral 0
     input_deadzone             u_dz                       neutral 0
@@ -23,7 +23,9 @@ In a config, ``extensions`` lists specs: a name (``coulomb_friction:arm``) or a
 mapping ``{name: coulomb_friction:arm, values: {Fc_arm: 0.004}}``, whose
 ``values`` are the effect's parameter values in a virtual lab's true plant
 (see :func:`effect_values`).  At the neutral values the extended model is
-exactly the base model.
+exactly the base model.  ``v_eps_*`` is the velocity width of a friction's
+smoothed sign ``tanh(v / v_eps)``: 0.01 rad/s (m/s) and fixed unless a config
+frees it (:mod:`pendid.effects.coulomb_friction`).
 
 Bounds follow the rig: the force, speed and travel scales of each joint and
 the ranges of the inputs and outputs (:mod:`pendid.effects.scale`, from the
@@ -240,6 +242,9 @@ class EffectInfo:
         The expression used, with its fixed constants.
     parameter_names : tuple of str
         Names of the parameters the effect adds.
+    smoothing : tuple of str
+        Those of them that are smoothing widths (a friction's ``v_eps``),
+        fixed unless freed.
     parameters : tuple of Parameter
         The parameters with neutral nominal values, bounds and units; empty
         when no model was given (bounds and units depend on the joint or signal).
@@ -253,6 +258,7 @@ class EffectInfo:
     smooth_form: str
     parameter_names: tuple[str, ...]
     parameters: tuple[Parameter, ...] = ()
+    smoothing: tuple[str, ...] = ()
 
 
 def effect_info(name: str, model: PlantModel | None = None) -> EffectInfo:
@@ -281,6 +287,7 @@ def effect_info(name: str, model: PlantModel | None = None) -> EffectInfo:
         smooth_form=effect.smooth_form,
         parameter_names=tuple(effect.parameter_names(target)),
         parameters=params,
+        smoothing=tuple(effect.smoothing_names(target)),
     )
 
 

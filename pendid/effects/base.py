@@ -55,6 +55,8 @@ from pendid.models.base import Parameter, PlantModel
 __all__ = [
     "SOURCE",
     "VELOCITY_SMOOTHING",
+    "SMOOTHING_BOUNDS",
+    "smoothing_parameter",
     "JointKind",
     "REVOLUTE",
     "PRISMATIC",
@@ -85,7 +87,48 @@ rad/s (m/s) speeds of a swinging pendulum or a moving cart, yet the slope
 ``F / (v_eps J) = 500`` 1/s, stable for RK4 steps below ``2.8 / 500 = 5.6`` ms.
 The DFKI simple-pendulum lab uses the same scale, ``atan(100 q')``
 (``pd_system_identification_result.txt``).
+
+It is the default (nominal) value of each friction effect's width parameter
+(:func:`smoothing_parameter`), fixed unless a config frees it.
 """
+
+SMOOTHING_BOUNDS = (VELOCITY_SMOOTHING / 5, 1.0)
+"""Bounds of a friction effect's smoothing width ``v_eps``, rad/s or m/s.
+
+Below: a fifth of the default, where the Furuta arm's friction eigenvalue
+(see :data:`VELOCITY_SMOOTHING`) reaches 2500 1/s, still stable for the RK4
+sub-steps of 0.5 ms the shipped configs use; above: 1 rad/s (m/s), the speed
+scale of a swinging rig, where ``tanh(v / v_eps)`` is nearly linear over the
+motion and the friction turns into a viscous one (``Fc / v_eps`` times ``v``),
+which the width and the force then cannot be told apart in.
+"""
+
+
+def smoothing_parameter(name: str, joint: str, velocity_unit: str, of: str) -> Parameter:
+    """The smoothing width ``v_eps`` of a friction effect's ``tanh(v / v_eps)``, a parameter of the effect.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name (``v_eps_Fc_arm``).
+    joint : str
+        The joint the friction acts on.
+    velocity_unit : str
+        ``rad/s`` or ``m/s``.
+    of : str
+        The force whose sign it smooths (``Fc_arm``), for the description.
+
+    Returns
+    -------
+    Parameter
+        Nominal :data:`VELOCITY_SMOOTHING`, bounds :data:`SMOOTHING_BOUNDS`.
+        Fixed unless freed (``parameters.<name>.free`` in a config, or
+        ``diagnose.friction_width``).
+    """
+    return Parameter(
+        name, VELOCITY_SMOOTHING, SMOOTHING_BOUNDS[0], SMOOTHING_BOUNDS[1], velocity_unit, SOURCE,
+        f"velocity width of the smoothed sign tanh(v / v_eps) of {of} on joint {joint}", kind="positive",
+    )
 
 
 @dataclass(frozen=True)
@@ -209,6 +252,13 @@ class Effect(abc.ABC):
     @abc.abstractmethod
     def parameters(self, model: PlantModel, target: str | None) -> tuple[Parameter, ...]:
         """The parameters the effect adds, nominal = neutral value, in the target's units."""
+
+    def smoothing_names(self, target: str | None) -> tuple[str, ...]:
+        """Names of the effect's smoothing widths (a friction's ``v_eps``): not physics, fixed unless freed.
+
+        ``pendid diagnose`` refits them only as its ``friction_width`` option says.
+        """
+        return ()
 
     # -------------------------------------------------------------- apply
     @abc.abstractmethod

@@ -16,14 +16,17 @@ is ``Fs - Fc``.
 
 Smooth form
 -----------
-``F = -Fst exp(-(v / vs)^2) tanh(v / v_eps)``, ``v_eps =``
-:data:`~pendid.effects.base.VELOCITY_SMOOTHING` ``= 0.01`` rad/s (m/s): the
-sign is smoothed as in :mod:`pendid.effects.coulomb_friction`, for the same
-reason (a differentiable, non-stiff right-hand side for RK4 and Gauss-Newton).
-``vs`` is bounded below by ``0.02`` (twice ``v_eps``) so that the hump is not
-smoothed away.  A torque ``T`` below the peak of the curve (about ``Fst`` for
-``vs >> v_eps``) lets the body creep at ``v = v_eps artanh(T / Fst)``
-(``0.0055`` rad/s at ``T = Fst / 2``): it stays practically still.
+``F = -Fst exp(-(v / vs)^2) tanh(v / v_eps)``, ``v_eps`` the parameter
+``v_eps_Fst_<joint>`` (nominal :data:`~pendid.effects.base.VELOCITY_SMOOTHING`
+``= 0.01`` rad/s or m/s, fixed unless freed, bounds
+:data:`~pendid.effects.base.SMOOTHING_BOUNDS`): the sign is smoothed as in
+:mod:`pendid.effects.coulomb_friction`, for the same reason (a
+differentiable, non-stiff right-hand side for RK4 and Gauss-Newton).
+``vs`` is bounded below by ``0.02`` (twice the default ``v_eps``) so that
+the hump is not smoothed away.  A torque ``T`` below the peak of the curve
+(about ``Fst`` for ``vs >> v_eps``) lets the body creep at
+``v = v_eps artanh(T / Fst)`` (``0.0055`` rad/s at ``T = Fst / 2``): it
+stays practically still.
 
 Neutral value ``Fst = 0``: the added force is ``-0 * (...) = 0`` exactly, for
 any ``vs`` (whose neutral value ``0.1`` is then irrelevant; ``vs`` is not
@@ -39,7 +42,15 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from pendid.effects.base import SOURCE, VELOCITY_SMOOTHING, Effect, Extension, add_joint_force, joint_kind
+from pendid.effects.base import (
+    SOURCE,
+    VELOCITY_SMOOTHING,
+    Effect,
+    Extension,
+    add_joint_force,
+    joint_kind,
+    smoothing_parameter,
+)
 from pendid.effects.scale import scale_of, scaled_upper
 from pendid.models.base import Parameter, PlantModel
 
@@ -53,7 +64,7 @@ VS_BOUNDS = (2 * VELOCITY_SMOOTHING, 2.0)
 
 
 class Stiction(Effect):
-    """``stiction:<joint>``: adds ``Fst_<joint>`` (``Fs - Fc``, neutral 0) and ``vs_<joint>``."""
+    """``stiction:<joint>``: adds ``Fst_<joint>`` (``Fs - Fc``, neutral 0), ``vs_<joint>`` and the width ``v_eps_Fst_<joint>``."""
 
     kind = "stiction"
     target_type = "joint"
@@ -61,10 +72,13 @@ class Stiction(Effect):
         "Static friction in the joint exceeds the sliding friction by Fst below the Stribeck velocity vs, "
         "so a small force cannot start the body moving and a slowing body sticks early."
     )
-    smooth_form = f"F = -Fst exp(-(v / vs)^2) tanh(v / {VELOCITY_SMOOTHING:g}), v the joint velocity"
+    smooth_form = "F = -Fst exp(-(v / vs)^2) tanh(v / v_eps), v the joint velocity, v_eps = 0.01 unless freed"
 
     def parameter_names(self, target):
-        return (f"Fst_{target}", f"vs_{target}")
+        return (f"Fst_{target}", f"vs_{target}", f"v_eps_Fst_{target}")
+
+    def smoothing_names(self, target):
+        return (f"v_eps_Fst_{target}",)
 
     def parameters(self, model: PlantModel, target):
         jk = joint_kind(model, target)
@@ -89,6 +103,7 @@ class Stiction(Effect):
                 SOURCE,
                 f"Stribeck velocity on joint {target} (width of the stiction hump)",
             ),
+            smoothing_parameter(f"v_eps_Fst_{target}", target, jk.velocity_unit, f"Fst_{target}"),
         )
 
     def apply(self, model: PlantModel, target) -> PlantModel:
@@ -96,7 +111,7 @@ class Stiction(Effect):
         Fst = ext[f"Fst_{target}"]
         vs = ext[f"vs_{target}"]
         v = model.joint_velocity(target)
-        force = -Fst * ca.exp(-((v / vs) ** 2)) * ca.tanh(v / VELOCITY_SMOOTHING)
+        force = -Fst * ca.exp(-((v / vs) ** 2)) * ca.tanh(v / ext[f"v_eps_Fst_{target}"])
         return ext.build(
             self.full_name(target),
             xdot=add_joint_force(model, target, force),

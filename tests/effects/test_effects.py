@@ -137,10 +137,13 @@ def test_candidate_effects_of_one_and_two_input_models():
 def test_apply_effects_extends_the_model():
     ext = apply_effects(PENDULUM, ["coulomb_friction:pivot", {"name": "input_delay"}])
     assert ext is not PENDULUM
-    assert ext.parameter_names == ["J", "mgl", "Fc_pivot", "tau_delay"]
+    assert ext.parameter_names == ["J", "mgl", "Fc_pivot", "v_eps_Fc_pivot", "tau_delay"]
     assert ext.effects == ("coulomb_friction:pivot", "input_delay")
     assert ext.input_delay == "tau_delay"
-    assert ext.p.shape == (4, 1)
+    assert ext.p.shape == (5, 1)
+    # the friction's smoothing width: today's fixed 0.01 rad/s as its nominal (VELOCITY_SMOOTHING)
+    width = ext.parameter("v_eps_Fc_pivot")
+    assert (width.nominal, width.lower, width.upper, width.unit) == (VELOCITY_SMOOTHING, 0.002, 1.0, "rad/s")
     fc = ext.parameter("Fc_pivot")
     assert (fc.nominal, fc.lower, fc.unit, fc.source) == (0.0, 0.0, "N m", "effect library")
     assert ext.conservative["Fc_pivot"] == 0.0
@@ -167,11 +170,13 @@ def test_prismatic_joint_units():
     assert units["k_spring_track"] == "N/m"
     assert units["q_rest_track"] == "m"
     assert units["vs_track"] == "m/s"
+    assert units["v_eps_Fc_track"] == units["v_eps_Fst_track"] == "m/s"
 
 
 def test_effect_info_and_values():
     info = effect_info("stiction:arm")
-    assert info.parameter_names == ("Fst_arm", "vs_arm")
+    assert info.parameter_names == ("Fst_arm", "vs_arm", "v_eps_Fst_arm")
+    assert info.smoothing == ("v_eps_Fst_arm",)
     assert info.parameters == ()
     assert "static friction" in info.sentence.lower()
     info = effect_info("input_saturation", PENDULUM)
@@ -467,9 +472,11 @@ def test_friction_on_a_joint_whose_velocity_depends_on_the_input():
 # ------------------------------------------------------------- Jacobians
 GENERIC = {
     "Fc_pivot": 0.003,
+    "v_eps_Fc_pivot": 0.03,
     "B_pivot": 0.002,
     "Fst_pivot": 0.004,
     "vs_pivot": 0.15,
+    "v_eps_Fst_pivot": 0.02,
     "k_spring_pivot": 0.05,
     "q_rest_pivot": 0.1,
     "u_sat_inv": 1 / 0.35,
@@ -573,7 +580,7 @@ def test_parameter_name_clash_and_unknown_joint_unit_are_refused():
 
 
 def test_effect_values_refuses_bad_specs():
-    with pytest.raises(ConfigError, match=r"has no parameter 'Fc' \(have: Fc_arm\)"):
+    with pytest.raises(ConfigError, match=r"has no parameter 'Fc' \(have: Fc_arm, v_eps_Fc_arm\)"):
         effect_values([{"name": "coulomb_friction:arm", "values": {"Fc": 0.1}}])
     with pytest.raises(ConfigError, match=r"expected within \[0, 0.5\] N m"):
         effect_values([{"name": "coulomb_friction:pivot", "values": {"Fc_pivot": 5.0}}], PENDULUM)
@@ -621,8 +628,11 @@ def _rig(name):
         pytest.skip(f"rig module for {name!r} missing: {exc}")
 
 
+# a friction's width at 0.5 (as vs at 2): at the default 0.01 its derivative, sech^2(v / v_eps) v / v_eps^2,
+# underflows to 0 at the random states' speeds (cart pendulum)
 GENERIC_RIG = {"Fc": 0.01, "B": 0.01, "Fst": 0.01, "vs": 2.0, "k_spring": 0.05, "q_rest": 0.1,
-               "u_sat_inv": 0.5, "u_dz": 0.05, "u_gain": 1.2, "u_sign": 0.8, "y_offset": 0.1, "y_sign": 0.9}
+               "u_sat_inv": 0.5, "u_dz": 0.05, "u_gain": 1.2, "u_sign": 0.8, "y_offset": 0.1, "y_sign": 0.9,
+               "v_eps": 0.5}
 
 
 def _generic_value(q):
