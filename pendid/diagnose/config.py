@@ -16,6 +16,8 @@ diagnoses with the defaults::
       criterion: bic               # information criterion that must agree: bic | aic
       min_criterion_drop: 10.0     # ... and fall by at least this ("very strong" evidence for BIC)
       min_validation_gain: 0.005   # validation weighted SSE must fall by this fraction
+      tie_margin: 10.0             # kept candidates whose criterion is within this of the chosen one's are a near tie
+      friction_width: auto         # a friction's tanh width: auto (freed once kept, if the data determine it) | fixed | free
       stop_when_white: true        # after an effect is added, stop when the training residuals are white
       starts: {}                   # effect name -> {parameter: start value} for its refit
       max_lag: null                # residual tests: lags in samples (default min(50, N/4))
@@ -62,6 +64,17 @@ class DiagnoseConfig(StrictModel):
     )
     min_validation_gain: float = Field(
         0.005, ge=0, lt=1, description="relative decrease of the validation weighted SSE a kept effect must give"
+    )
+    tie_margin: float = Field(
+        10.0, ge=0,
+        description="a kept candidate whose criterion is within this of the chosen one's explains the runs nearly "
+        "as well: the verdict names both and the experiment that would separate them",
+    )
+    friction_width: Literal["auto", "fixed", "free"] = Field(
+        "auto",
+        description="the width v_eps of a friction's tanh(v / v_eps): auto refits a chosen friction with it free and "
+        "keeps that when the data determine it (pendid.diagnose.choice), fixed never frees it, free frees it in "
+        "every friction refit",
     )
     stop_when_white: bool = Field(True, description="after an effect is added, stop when the training residuals are white")
     starts: dict[str, dict[str, float]] = Field(

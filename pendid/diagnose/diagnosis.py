@@ -15,7 +15,7 @@ from pendid.data import Run
 from pendid.diagnose.config import DiagnoseConfig, parse_diagnose_config
 from pendid.diagnose.engine import Step, search
 from pendid.diagnose.refit import Context, Fit, fit_from_result, simulate_fit, assemble_fit
-from pendid.diagnose.verdict import effect_sentence, no_cause_sentence
+from pendid.diagnose.verdict import choice_sentences, effect_sentence, no_cause_sentence
 from pendid.effects import effect_info
 from pendid.errors import ConfigError
 from pendid.identify import Identifier, output_weights
@@ -67,7 +67,7 @@ class Diagnosis:
         rungs = [self.steps[0].start]
         for step in self.steps:
             if step.chosen is not None:
-                rungs.append(step.chosen.fit)
+                rungs.append(step.rung)
         return rungs
 
     @property
@@ -85,9 +85,14 @@ class Diagnosis:
         rungs = self.ladder
         if len(rungs) == 1:
             return no_cause_sentence(self.steps, self.options.alpha)
-        parts = [effect_sentence(rungs[k], rungs[k + 1], name, rungs[-1]) for k, name in enumerate(self.cause)]
-        if len(parts) > 1:
-            parts[1:] = ["Then: " + p[0].lower() + p[1:] for p in parts[1:]]
+        chosen = [s for s in self.steps if s.chosen is not None]
+        parts = []
+        for k, step in enumerate(chosen):
+            text = effect_sentence(rungs[k], rungs[k + 1], step.chosen.name, rungs[-1])
+            if k:
+                text = "Then: " + text[0].lower() + text[1:]
+            parts.append(text)
+            parts += choice_sentences(step)
         last = self.steps[-1]
         if last.chosen is None and last.stop_reason:
             if last.analysis.white:
@@ -125,9 +130,24 @@ class Diagnosis:
         names = list(fit.free)
         if effect is not None:
             names = [q.name for q in effect_info(effect, fit.model).parameters]
-        out["parameters"] = {n: {k: (_num(v) if isinstance(v, float) else v) for k, v in fit.parameter(n).items()}
+        out["parameters"] = {n: {k: (_num(v) if isinstance(v, float) else v) for k, v in self._parameter(fit, n).items()}
                              for n in names}
         return out
+
+    def _parameter(self, fit: Fit, name: str) -> dict:
+        """``fit.parameter(name)`` with ``nominal``, ``lower``, ``upper`` the config's: its preset and bounds.
+
+        The fits' ``at_bound`` is judged against these (the config's
+        ``parameters.<name>.lower/upper`` over the model's), so the entry shows
+        the same; ``start`` is the value the search started from (the preset
+        with ``parameters.<name>.value``).
+        """
+        entry = fit.parameter(name)
+        ps = _config_parameters(self.context, fit.model)
+        i = fit.model.parameter_index(name)
+        entry.update(nominal=float(ps.nominal[i]), start=float(ps.values[i]), lower=float(ps.lower[i]),
+                     upper=float(ps.upper[i]))
+        return entry
 
     def to_dict(self) -> dict:
         """The diagnosis.json fields: cause, candidates, ladder, verdict, steps, residuals, timing."""
@@ -169,6 +189,8 @@ class Diagnosis:
             "effects_found": effects_found,
             "steps": [
                 {"step": s.index, "start": s.start.label, "chosen": s.chosen.name if s.chosen else None,
+                 "choice": s.choice.to_dict() if s.choice is not None else None,
+                 "width_refit": _width_dict(self, s),
                  "stop_reason": s.stop_reason, "seconds": _num(s.seconds), "residuals": s.analysis.to_dict()}
                 for s in self.steps
             ],
@@ -176,6 +198,23 @@ class Diagnosis:
             "base": self.base_source,
             "timing": {"total_s": _num(self.seconds), "base_s": _num(self.base_seconds)},
         }
+
+
+def _width_dict(dg: "Diagnosis", step: Step) -> dict | None:
+    """A step's width refit for diagnosis.json, its parameters shown with the config's bounds."""
+    if step.width is None:
+        return None
+    out = step.width.to_dict()
+    if step.width.fit is not None:
+        out["values"] = {n: {k: (_num(v) if isinstance(v, float) else v) for k, v in dg._parameter(step.width.fit, n).items()}
+                         for n in step.width.names}
+    return out
+
+
+def _config_parameters(ctx: Context, model: PlantModel) -> ParameterSet:
+    """The config's values and bounds on ``model`` (effect parameters beyond the config at their own)."""
+    params = {k: v for k, v in ctx.parameters.items() if k in model.parameter_names}
+    return ParameterSet.build(model, parameters=params, preset=ctx.preset)
 
 
 def make_context(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], options: DiagnoseConfig) -> Context:

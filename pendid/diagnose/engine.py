@@ -22,8 +22,12 @@ One step, from the current rung of the ladder (first: the identified base model)
    information criterion (BIC, or AIC) falls by at least
    ``min_criterion_drop`` (10: "very strong" evidence on Kass and Raftery's
    scale for BIC), its refit did not fail, and
-   its parameters left their neutral values.  Of the kept, the one with
-   the lowest criterion becomes the next rung.
+   its parameters left their neutral values.  Of the kept, the validation
+   runs choose: the one that lowers the validation SSE most becomes the
+   next rung; a disagreement with the training criterion, and kept
+   candidates within ``tie_margin`` of the chosen one's criterion, are
+   recorded (:mod:`pendid.diagnose.choice`).  A chosen friction is refitted
+   with its smoothing width free and keeps it when the data determine it.
 
 The loop ends when the residuals are white, no candidate is kept, or
 ``max_effects`` effects were added.
@@ -37,6 +41,7 @@ from typing import Callable
 
 import numpy as np
 
+from pendid.diagnose.choice import Choice, WidthRefit, choose, width_refit
 from pendid.diagnose.config import DiagnoseConfig
 from pendid.diagnose.refit import Context, Fit, refit
 from pendid.diagnose.residuals import ResidualAnalysis, residual_analysis
@@ -75,6 +80,17 @@ class Step:
     chosen: Candidate | None = None
     stop_reason: str = ""
     seconds: float = 0.0
+    choice: Choice | None = None
+    width: WidthRefit | None = None
+
+    @property
+    def rung(self) -> Fit | None:
+        """The fit this step adds to the ladder: the chosen candidate's (with its width freed when accepted)."""
+        if self.chosen is None:
+            return None
+        if self.width is not None and self.width.accepted:
+            return self.width.fit
+        return self.chosen.fit
 
 
 def _criterion(fit: Fit, which: str) -> float:
@@ -312,6 +328,11 @@ def _refit_start(ctx: Context, current: Fit, cand: Candidate, opts: DiagnoseConf
     starts.update(opts.starts.get(cand.name, {}))
     for q in info.parameters:
         starts.setdefault(q.name, q.nominal)
+    if opts.friction_width != "free":
+        asked = opts.starts.get(cand.name, {})
+        for name in info.smoothing:  # a friction's width: fixed unless asked for (every name in starts is freed)
+            if name not in asked:
+                starts.pop(name, None)
     # a base fitted to reversed data is far off (a fit below 50 %): a reversed sign is then refitted
     # from the config's start values rather than from the current estimates
     from_start = info.kind in SIGN_KINDS and min(current.mean_fit("train").values(), default=0.0) < 50.0
@@ -400,8 +421,11 @@ def search(
         if not kept:
             step.stop_reason = _no_gain_reason(step, opts)
             break
-        best = min(kept, key=lambda c: _criterion(c.fit, opts.criterion))
-        best.chosen = True
-        step.chosen = best
-        current = best.fit
+        step.choice = choose(ctx, kept, opts)
+        step.chosen = best = next(c for c in kept if c.chosen)
+        if step.choice.note:
+            say(f"step {k}: choice: {step.choice.note}")
+        step.width = width_refit(ctx, best, opts, lambda m: say(f"step {k}: {m}"))
+        step.seconds = time.perf_counter() - t0
+        current = step.rung
     return steps

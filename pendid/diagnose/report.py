@@ -153,6 +153,28 @@ def _step_lines(data: dict) -> list[str]:
             )
         lines += ["", f"Step result: {'kept ' + md_code(step['chosen']) if step.get('chosen') else 'nothing kept'}"
                   + (f"; stopped: {md_text(step['stop_reason'])}" if step.get("stop_reason") else "") + ".", ""]
+        lines += _choice_lines(step)
+    return lines
+
+
+def _choice_lines(step: dict) -> list[str]:
+    """How the step's chosen candidate was chosen, its near ties, and the refit with a friction's width free."""
+    lines: list[str] = []
+    choice = step.get("choice")
+    if choice:
+        basis = ("the validation runs (largest fall of the validation SSE)" if choice.get("basis") == "validation"
+                 else "the training data only")
+        text = f"Chosen by {basis}"
+        if choice.get("note"):
+            text += f": {md_text(choice['note'])}"
+        lines += [text + ".", ""]
+        for tie in choice.get("ties", []):
+            lines += [f"Near tie: {md_code(tie['name'])} (criterion {_num(tie.get('delta_criterion'), 4)} against the "
+                      f"chosen): these runs cannot separate them; {md_text(tie['experiment'])} would.", ""]
+    width = step.get("width_refit")
+    if width:
+        lines += [f"Refit with {', '.join(md_code(n) for n in width.get('parameters', []))} free: "
+                  f"{md_text(width.get('reason', ''))}.", ""]
     return lines
 
 
@@ -290,7 +312,7 @@ def _signature_figures(diagnosis, directory: Path) -> list[str]:
     for step in diagnosis.steps:
         if step.chosen is None:
             continue
-        before, after = step.start, step.chosen.fit
+        before, after = step.start, step.rung
         name = step.chosen.name
         best = None
         for run in ctx.runs:

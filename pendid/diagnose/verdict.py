@@ -9,16 +9,22 @@ The symptom (before the colon) and the physical phrase come from the
 effect's kind and target; the number is the effect's main parameter with its
 standard deviation from the refit; the fits are the validation fits (mean
 over validation runs) of the output whose fit rises most, before and after.
-When nothing is kept, the sentence says so and what remains.
+When nothing is kept, the sentence says so and what remains.  After an
+effect's sentence, :func:`choice_sentences` says how it was chosen when that
+matters: that the validation runs overruled the training criterion, that
+the choice rests on the training data only, or that another kept candidate
+explains the runs nearly as well (both named, with the experiment that
+would separate them, :mod:`pendid.diagnose.choice`).
 """
 
 from __future__ import annotations
 
 import math
 
+from pendid.diagnose.choice import percent_pair
 from pendid.effects import effect_info
 
-__all__ = ["symptom", "effect_phrase", "effect_sentence", "no_cause_sentence", "format_value"]
+__all__ = ["symptom", "effect_phrase", "effect_sentence", "choice_sentences", "no_cause_sentence", "format_value"]
 
 _SYMPTOMS = {
     "coulomb_friction": "The {target} stops earlier than the model predicts once the drive stops pushing it",
@@ -96,6 +102,10 @@ def _main_value(fit, name: str) -> str:
         q2 = info.parameters[1]
         e2 = fit.parameter(q2.name)
         text += f", {q2.name} = {format_value(e2['value'], e2['std'], e2['unit'])}"
+    for name in info.smoothing:
+        if name in fit.free:  # a freed width: its value belongs to the friction's size
+            e = fit.parameter(name)
+            text += f", its sign smoothed over {name} = {format_value(e['value'], e['std'], e['unit'])}"
     return text
 
 
@@ -127,6 +137,39 @@ def effect_sentence(before, after, name: str, final=None) -> str:
     out, fb, fa = _gain(before, after)
     gain = f"validation fit rises from {_pct(fb)} to {_pct(fa)} on {out}" if out else "it improves the validation runs"
     return f"{symptom(name)}: {effect_phrase(name)} ({_main_value(final or after, name)}) explains it; {gain}."
+
+
+def choice_sentences(step) -> list[str]:
+    """How ``step``'s chosen effect was chosen, when the verdict must say it (empty: nothing to add)."""
+    choice = step.choice
+    if choice is None:
+        return []
+    by_name = {c.name: c for c in step.candidates}
+    chosen = by_name[choice.chosen]
+    which = choice.criterion.upper()
+    out = []
+    if choice.basis == "training":
+        out.append(f"{_cap(effect_phrase(chosen.name))} was chosen on the training data only: no validation run "
+                   f"could rank the kept candidates.")
+    elif not choice.agree:
+        other = by_name[choice.by_criterion]
+        d = other.delta_criterion - chosen.delta_criterion  # both from the step's start: the criteria's difference
+        a, b = percent_pair(chosen.validation_gain, other.validation_gain)
+        out.append(f"The validation runs chose it over {effect_phrase(other.name)} (validation SSE -{a} % against "
+                   f"-{b} %), which fits the training runs better ({which} lower by {-d:.1f}).")
+    for tie in choice.ties:
+        side = "lower" if tie.delta < 0 else "higher"
+        out.append(f"{_cap(effect_phrase(tie.name))} explains these runs nearly as well (its {which} {abs(tie.delta):.1f} "
+                   f"{side} than {effect_phrase(chosen.name)}'s): the data cannot separate the two; "
+                   f"{tie.experiment} would.")
+    if step.width is not None and step.width.accepted:
+        out.append(f"The runs determine the speed band over which the friction changes sign, so it was freed "
+                   f"from its default 0.01: {step.width.reason.removeprefix('freed: ')}.")
+    return out
+
+
+def _cap(text: str) -> str:
+    return text[:1].upper() + text[1:]
 
 
 def no_cause_sentence(steps, alpha: float) -> str:
