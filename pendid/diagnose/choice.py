@@ -8,9 +8,15 @@ decide: the candidate whose refit lowers the weighted validation SSE most is
 chosen.  The training criterion (BIC or AIC) is fitted to the same data it
 judges; the validation runs are not, so when the two disagree the
 validation runs win and the disagreement is recorded (``Choice.agree``,
-``Choice.note``) and said in the verdict.  When the validation SSEs cannot
-rank the kept candidates (no validation runs, or none finite), the choice
-falls back to the criterion and says it was made on the training data only.
+``Choice.note``) and said in the verdict.  The validation runs decide only
+where they separate the candidates: when the criterion's choice validates
+within ``validation_margin`` (1 %, relative) of the best validation SSE,
+the validation runs cannot tell them apart and the criterion decides
+(``basis: criterion``; two effects found together gave validation SSEs
+0.2 % apart and BICs 2045 apart).  When the validation SSEs cannot rank the
+kept candidates at all (no validation runs, or none finite), the choice
+falls back to the criterion and says it was made on the training data only
+(``basis: training``).
 
 Near ties
 ---------
@@ -126,12 +132,16 @@ class Choice:
     Attributes
     ----------
     chosen : str
-    basis : {"validation", "training"}
-        What ranked the kept candidates.
+    basis : {"validation", "criterion", "training"}
+        What chose: the validation runs; the training criterion because the
+        validation runs do not separate the candidates (``validation_margin``);
+        the training criterion because no validation SSE ranks them.
     by_criterion : str
         The kept candidate with the lowest training criterion.
+    by_validation : str
+        The kept candidate with the lowest validation SSE ('' when none ranks them).
     agree : bool
-        The validation runs and the training criterion chose the same.
+        The validation runs and the training criterion prefer the same.
     ties : list of Tie
     note : str
         The choice in words (empty when only one candidate was kept and the
@@ -145,10 +155,11 @@ class Choice:
     ties: list[Tie] = field(default_factory=list)
     note: str = ""
     criterion: str = "bic"
+    by_validation: str = ""
 
     def to_dict(self) -> dict:
         return {"chosen": self.chosen, "basis": self.basis, "criterion": self.criterion,
-                "by_criterion": self.by_criterion, "agree": self.agree,
+                "by_criterion": self.by_criterion, "by_validation": self.by_validation or None, "agree": self.agree,
                 "ties": [{"name": t.name, "delta_criterion": _num(t.delta), "experiment": t.experiment}
                          for t in self.ties],
                 "note": self.note}
@@ -205,15 +216,23 @@ def choose(ctx: "Context", kept: Sequence["Candidate"], opts: "DiagnoseConfig") 
     which = opts.criterion.upper()
     by_crit = min(kept, key=lambda c: _criterion(c.fit, opts.criterion))
     finite = [c for c in kept if np.isfinite(c.fit.validation_sse)]
+    by_val = None
     if ctx.validation and len(finite) == len(kept):
-        best = min(kept, key=lambda c: (c.fit.validation_sse, _criterion(c.fit, opts.criterion)))
-        basis = "validation"
+        by_val = min(kept, key=lambda c: (c.fit.validation_sse, _criterion(c.fit, opts.criterion)))
+        best, basis = by_val, "validation"
+        if by_val is not by_crit and \
+                by_crit.fit.validation_sse <= (1.0 + opts.validation_margin) * by_val.fit.validation_sse:
+            best, basis = by_crit, "criterion"  # the validation runs do not separate them
     else:
         best, basis = by_crit, "training"
     best.chosen = True
-    out = Choice(chosen=best.name, basis=basis, by_criterion=by_crit.name, agree=best is by_crit,
-                 criterion=opts.criterion)
-    if basis == "training":
+    out = Choice(chosen=best.name, basis=basis, by_criterion=by_crit.name, agree=by_val is None or by_val is by_crit,
+                 criterion=opts.criterion, by_validation=by_val.name if by_val is not None else "")
+    if basis == "criterion":
+        a, b = percent_pair(by_val.validation_gain, best.validation_gain)
+        out.note = (f"the validation runs do not separate {by_val.name} (validation SSE -{a} %) from {best.name} "
+                    f"(-{b} %: within {100 * opts.validation_margin:g} %), so the training {which} chose {best.name}")
+    elif basis == "training":
         why = "no validation runs" if not ctx.validation else "their validation SSE is not finite"
         out.note = (f"{best.name} was chosen on the training data only ({which}; {why}), "
                     "so the validation runs did not check the choice")

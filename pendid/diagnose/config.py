@@ -16,6 +16,7 @@ diagnoses with the defaults::
       criterion: bic               # information criterion that must agree: bic | aic
       min_criterion_drop: 10.0     # ... and fall by at least this ("very strong" evidence for BIC)
       min_validation_gain: 0.005   # validation weighted SSE must fall by this fraction
+      validation_margin: 0.01      # the validation runs choose among the kept when they separate them by this (relative)
       tie_margin: 10.0             # kept candidates whose criterion is within this of the chosen one's are a near tie
       friction_width: auto         # a friction's tanh width: auto (freed once kept, if the data determine it) | fixed | free
       stop_when_white: true        # after an effect is added, stop when the training residuals are white
@@ -64,6 +65,11 @@ class DiagnoseConfig(StrictModel):
     )
     min_validation_gain: float = Field(
         0.005, ge=0, lt=1, description="relative decrease of the validation weighted SSE a kept effect must give"
+    )
+    validation_margin: float = Field(
+        0.01, ge=0, lt=1,
+        description="the validation runs choose among the kept candidates when the criterion's choice validates "
+        "worse than the best by more than this (relative SSE); within it the training criterion chooses",
     )
     tie_margin: float = Field(
         10.0, ge=0,

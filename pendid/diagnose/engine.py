@@ -24,7 +24,8 @@ One step, from the current rung of the ladder (first: the identified base model)
    scale for BIC), its refit did not fail, and
    its parameters left their neutral values.  Of the kept, the validation
    runs choose: the one that lowers the validation SSE most becomes the
-   next rung; a disagreement with the training criterion, and kept
+   next rung, unless the criterion's choice validates within
+   ``validation_margin`` of it (then the criterion chooses); a disagreement with the training criterion, and kept
    candidates within ``tie_margin`` of the chosen one's criterion, are
    recorded (:mod:`pendid.diagnose.choice`).  A chosen friction is refitted
    with its smoothing width free and keeps it when the data determine it.

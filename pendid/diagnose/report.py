@@ -162,8 +162,9 @@ def _choice_lines(step: dict) -> list[str]:
     lines: list[str] = []
     choice = step.get("choice")
     if choice:
-        basis = ("the validation runs (largest fall of the validation SSE)" if choice.get("basis") == "validation"
-                 else "the training data only")
+        basis = {"validation": "the validation runs (largest fall of the validation SSE)",
+                 "criterion": "the training criterion (the validation runs do not separate the kept)"}.get(
+            choice.get("basis"), "the training data only")
         text = f"Chosen by {basis}"
         if choice.get("note"):
             text += f": {md_text(choice['note'])}"

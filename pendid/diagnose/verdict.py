@@ -151,6 +151,11 @@ def choice_sentences(step) -> list[str]:
     if choice.basis == "training":
         out.append(f"{_cap(effect_phrase(chosen.name))} was chosen on the training data only: no validation run "
                    f"could rank the kept candidates.")
+    elif choice.basis == "criterion":
+        other = by_name[choice.by_validation]
+        a, b = percent_pair(other.validation_gain, chosen.validation_gain)
+        out.append(f"The validation runs do not separate it from {effect_phrase(other.name)} (validation SSE -{b} % "
+                   f"against -{a} %), so the training {which} chose it.")
     elif not choice.agree:
         other = by_name[choice.by_criterion]
         d = other.delta_criterion - chosen.delta_criterion  # both from the step's start: the criteria's difference

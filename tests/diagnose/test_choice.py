@@ -17,6 +17,7 @@ import pytest
 from pendid.diagnose import DiagnoseConfig, diagnose
 from pendid.diagnose.choice import GENERIC_EXPERIMENT, choose, separating_experiment
 from pendid.diagnose.engine import Candidate
+from pendid.diagnose.report import render_markdown
 from pendid.diagnose.score import ScoreTest
 
 from tests.diagnose.lab import double_pendulum_spec, furuta_spec, virtual_experiment
@@ -50,6 +51,19 @@ def test_the_validation_runs_choose_and_a_disagreement_is_said():
     assert choice.ties == []  # 12 apart
     # validation gains 1 - 10/100 = 90 % and 1 - 30/100 = 70 %; BIC 100 - 88 = 12
     assert "-90.0 %" in choice.note and "-70.0 %" in choice.note and "by 12.0" in choice.note
+
+
+def test_validation_runs_that_do_not_separate_the_kept_leave_the_choice_to_the_criterion():
+    """Validation SSEs 10.0 and 10.05: 0.5 % apart, within the default validation_margin of 1 %."""
+    coulomb, stiction = _kept("coulomb_friction:pendulum", 100.0, 10.0), _kept("stiction:pendulum", 88.0, 10.05)
+    choice = choose(SimpleNamespace(validation=["v"]), [coulomb, stiction], FAST)
+    assert (choice.chosen, choice.basis, choice.by_validation, choice.agree) == (
+        "stiction:pendulum", "criterion", "coulomb_friction:pendulum", False)
+    assert "do not separate" in choice.note
+    # a margin of 0.1 % lets the validation runs decide
+    assert choose(SimpleNamespace(validation=["v"]), [_kept("coulomb_friction:pendulum", 100.0, 10.0),
+                                                      _kept("stiction:pendulum", 88.0, 10.05)],
+                  DiagnoseConfig(jit=False, validation_margin=0.001)).chosen == "coulomb_friction:pendulum"
 
 
 def test_without_validation_runs_the_choice_is_said_to_rest_on_training_data():
@@ -132,8 +146,11 @@ def test_validation_names_the_planted_friction_where_the_training_criterion_pref
     assert "The validation runs chose it over stiction on the arm joint" in dg.verdict
     lo, hi = coulomb.fit.parameter("Fc_arm")["ci95"]
     assert lo <= 0.01 <= hi, (lo, hi)
-    choice = dg.to_dict()["steps"][0]["choice"]
+    data = dg.to_dict()
+    choice = data["steps"][0]["choice"]
     assert choice["by_criterion"] == "stiction:arm" and choice["agree"] is False
+    md = render_markdown(data, [])
+    assert "Chosen by the validation runs (largest fall of the validation SSE): the validation runs chose" in md
 
 
 def test_ladder_entries_carry_the_configs_preset_and_bounds(held_off):
@@ -157,28 +174,36 @@ def test_ladder_entries_carry_the_configs_preset_and_bounds(held_off):
 
 
 # ------------------------------------------------------------------ a near tie on the double pendulum's cart
-def test_a_near_tie_on_the_cart_names_the_rivals_and_the_validation_runs_name_the_planted_friction(tmp_path):
+def test_a_near_tie_on_the_cart_names_the_planted_friction_beside_the_chosen_dead_zone(tmp_path):
     """A small Coulomb friction on the cart (2 N, the benchmark's small size; seed 1, nominal noise).
 
     Measured: Coulomb friction, a dead zone of the command and stiction are all
-    kept; the dead zone's BIC is 1.0 below Coulomb's (the old rule, the lowest
-    BIC, named it: the benchmark's misattribution), stiction's 5.7 above, both
-    within the tie margin of 10; the validation SSE falls most with Coulomb
-    friction (-5.24 % against -5.17 % and -3.58 %).
+    kept; the dead zone's BIC is 1.0 below Coulomb's, stiction's 5.7 above
+    Coulomb's, all within the tie margin of 10; their validation SSEs fall by
+    5.24 % (Coulomb), 5.17 % and 3.58 %, so Coulomb's and the dead zone's are
+    0.07 % apart, within the 1 % validation margin: the validation runs cannot
+    separate them either, the BIC chooses the dead zone (the benchmark's
+    misattribution), and the verdict must say that Coulomb friction explains
+    the runs as well and which experiment would tell them apart.
     """
     _, dg = run_diagnosis(tmp_path, double_pendulum_spec([{"name": "coulomb_friction:cart", "values": {"Fc_cart": 2.0}}],
                                                          seed=1, noise=1.0))
     step = dg.steps[0]
-    assert dg.cause[0] == "coulomb_friction:cart", dg.verdict
-    assert step.choice.by_criterion == "input_deadzone" and not step.choice.agree
-    assert {t.name for t in step.choice.ties} == {"input_deadzone", "stiction:cart"}
-    assert all(abs(t.delta) < 10 for t in step.choice.ties)
-    lo, hi = dg.parameter_estimate("coulomb_friction:cart")["Fc_cart"]["ci95"]
-    assert lo <= 2.0 <= hi, (lo, hi)
-    # the verdict names both rivals, says the runs cannot separate them, and which experiment would
+    assert dg.cause[0] == "input_deadzone", dg.verdict
+    choice = step.choice
+    assert (choice.basis, choice.by_criterion, choice.by_validation) == (
+        "criterion", "input_deadzone", "coulomb_friction:cart")
+    assert {t.name for t in choice.ties} == {"coulomb_friction:cart", "stiction:cart"}
+    assert all(abs(t.delta) < 10 for t in choice.ties)
+    # the verdict names the planted friction beside the dead zone, says the runs cannot separate them, and how to
+    assert "The validation runs do not separate it from Coulomb friction on the cart joint" in dg.verdict
+    assert "Coulomb friction on the cart joint explains these runs nearly as well" in dg.verdict
     assert dg.verdict.count("the data cannot separate the two") == 2
-    assert "A dead zone of the input explains these runs nearly as well" in dg.verdict
     assert "a slow input ramp from zero while the cart already moves" in dg.verdict
-    assert "a slow sweep of the cart through zero velocity, or a reversal at low speed" in dg.verdict
-    ties = dg.to_dict()["steps"][0]["choice"]["ties"]
-    assert {t["name"] for t in ties} == {"input_deadzone", "stiction:cart"}
+    coulomb = next(c for c in step.candidates if c.name == "coulomb_friction:cart")
+    lo, hi = coulomb.fit.parameter("Fc_cart")["ci95"]
+    assert lo <= 2.0 <= hi, (lo, hi)
+    data = dg.to_dict()
+    assert {t["name"] for t in data["steps"][0]["choice"]["ties"]} == {"coulomb_friction:cart", "stiction:cart"}
+    md = render_markdown(data, [])
+    assert "Near tie: `coulomb_friction:cart`" in md and "Chosen by the training criterion" in md
