@@ -31,6 +31,7 @@ parameters:
   Br: 0.0021
   Bp: 0.0004
   Fc_arm: 0.02
+  v_eps_Fc_arm: 0.01
 parameter_units:
   Rm: ohm
   kt: N m/A
@@ -46,6 +47,7 @@ parameter_units:
   Br: N m s/rad
   Bp: N m s/rad
   Fc_arm: N m
+  v_eps_Fc_arm: rad/s
 states:
 - theta
 - alpha
