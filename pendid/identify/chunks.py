@@ -9,6 +9,15 @@ is mapped over a *chunk* of samples with ``mapaccum``, and the chunk
 functions are JIT-compiled when asked (:func:`pendid.compile.compile_function`,
 falling back to CasADi's virtual machine).  The functions are kept on the
 model (:meth:`~pendid.models.base.PlantModel.cached`).
+
+They are pendid's one forward-sensitivity engine: :class:`pendid.identify.Problem`
+drives them for the fit, and :func:`run_sensitivities` for any seed
+directions over ``[x0; p]`` (fixed parameters included) at any parameter
+vector, returning the simulated outputs, the input that drove the plant
+(closed loop: the controller's output) and their derivatives; the diagnosis
+(score tests, base linearisation, delay refits) calls it.  Seeds with the
+structure of a fit (the same parameter columns, state columns, measured
+outputs and chunk length) reuse that fit's compiled functions.
 """
 
 from __future__ import annotations
@@ -19,21 +28,31 @@ import casadi as ca
 import numpy as np
 
 from pendid.compile import ZeroCopy, compile_function
+from pendid.data import Run
+from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization, step_function
 from pendid.models.base import Derived, PlantModel
-from pendid.simulate import closed_loop_step
+from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
-__all__ = ["ChunkFunctions", "chunk_functions"]
+__all__ = ["CHUNK_SAMPLES", "JIT_WORK_THRESHOLD", "ChunkFunctions", "chunk_functions", "RunSensitivity",
+           "run_sensitivities"]
+
+#: samples per chunk function call in single shooting
+CHUNK_SAMPLES = 1024
+#: JIT compile when (instructions per sample step) x (training samples) exceeds this
+JIT_WORK_THRESHOLD = 5e7
 
 
 def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
-    """Symbols and expressions of one sample: ``xl_next(xl, v, p)`` and ``y(xl, p)``.
+    """Symbols and expressions of one sample: ``xl_next(xl, v, p)``, ``y(xl, p)`` and the input ``u``.
 
     ``xl`` is the loop state: open loop ``xl = x`` and ``v = [u; h]`` (the
     input already delayed, and the interval to the next sample, s); closed
     loop ``xl`` and ``v`` are the ``z`` and ``v`` of
     :func:`pendid.simulate.closed_loop_step` (the delay from a buffer in
-    ``xl``, so that a free delay is differentiated by AD).
+    ``xl``, so that a free delay is differentiated by AD).  ``u`` is the
+    input of the sample: open loop the (delayed) input of ``v``, closed loop
+    the controller's saturated output before the delay.
     """
     if controller is None:
         F = step_function(model, disc)
@@ -44,21 +63,22 @@ def _step_expressions(model: PlantModel, dt: float, disc: Discretization, contro
     if controller is None:
         xl = sym.sym("xl", model.nx)
         v = sym.sym("v", model.nu + 1)
-        xl_next = F(xl, v[: model.nu], p, v[model.nu])
+        u = v[: model.nu]
+        xl_next = F(xl, u, p, v[model.nu])
     else:
         xl = sym.sym("xl", F.size1_in(0))
         v = sym.sym("v", F.size1_in(1))
-        xl_next, _ = F(xl, v, p)
+        xl_next, u = F(xl, v, p)
     y = model.h(xl[: model.nx], p)
-    return sym, xl, v, p, xl_next, y
+    return sym, xl, v, p, xl_next, y, u
 
 
 @dataclass
 class ChunkFunctions:
     """Residual-only and residual+Jacobian chunk functions for one problem structure."""
 
-    residual: ca.Function  # (xl0, V, Ym, Wt, pb, q) -> (xl_hist, R, Ysim)
-    jacobian: ca.Function | None  # (xl0, S0, V, Ym, Wt, pb, q[, dV]) -> (xl_end, S_end, R, Jv)
+    residual: ca.Function  # (xl0, V, Ym, Wt, pb, q) -> (xl_hist, R, Ysim, U)
+    jacobian: ca.Function | None  # (xl0, S0, V, Ym, Wt, pb, q[, dV]) -> (xl_end, S_end, R, Jv, U)
     length: int
     n_state_dirs: int
     instructions: int
@@ -106,7 +126,7 @@ def chunk_functions(
         int(length),
         meas,
         T.shape,
-        tuple(map(tuple, np.argwhere(T))),
+        tuple((int(i), int(j), float(T[i, j])) for i, j in np.argwhere(T)),
         int(n_state_dirs),
         disc.resolved(model),
         int(window),
@@ -127,15 +147,16 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
                       disc: Discretization, controller, delay_column: int | None, window: int):
     """One sample's residual step and residual+sensitivity step, and the symbol class.
 
-    ``res_step(xl, v, ym, wt, pb, q) -> (xl_next, r, yhat)`` and
-    ``jac_step(xl, vec(S), v, ym, wt, pb, q[, dv]) -> (xl_next, vec(S_next), r, vec(Jr))``
+    ``res_step(xl, v, ym, wt, pb, q) -> (xl_next, r, yhat, u)`` and
+    ``jac_step(xl, vec(S), v, ym, wt, pb, q[, dv]) -> (xl_next, vec(S_next), r, vec(Jr), u)``
     with ``p = pb + T q`` and ``S`` the sensitivity of the loop state to the
-    ``n_state_dirs`` estimated states and the free parameters.
+    ``n_state_dirs`` state directions and the ``T.shape[1]`` parameter
+    directions (any ``T``: the free parameters of a fit, or seed directions).
     """
-    sym, xl, v, p, xl_next, y = _step_expressions(model, dt, disc, controller, window)
+    sym, xl, v, p, xl_next, y, u = _step_expressions(model, dt, disc, controller, window)
     nl, nv, nq, nm = xl.numel(), v.numel(), T.shape[1], len(meas)
     nd = n_state_dirs + nq
-    step = ca.Function("step", [xl, v, p], [xl_next, y[list(meas)] if nm else sym(0, 1)])
+    step = ca.Function("step", [xl, v, p], [xl_next, y[list(meas)] if nm else sym(0, 1), u])
     xls = sym.sym("xl", nl)
     vs = sym.sym("v", nv)
     ym = sym.sym("ym", nm)
@@ -143,9 +164,9 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     pb = sym.sym("pb", model.np_)
     q = sym.sym("q", nq)
     p_expr = pb + ca.mtimes(ca.DM(T), q) if nq else pb
-    xln, yhat = step(xls, vs, p_expr)
+    xln, yhat, us = step(xls, vs, p_expr)
     r = wt * (ym - yhat)
-    G_res = ca.Function("res_step", [xls, vs, ym, wt, pb, q], [xln, r, yhat])
+    G_res = ca.Function("res_step", [xls, vs, ym, wt, pb, q], [xln, r, yhat, us])
     S = sym.sym("S", nl, nd)
     Fx = ca.jacobian(xln, xls)
     hx = ca.jacobian(yhat, xls)
@@ -161,7 +182,7 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
         col = n_state_dirs + delay_column
         Sn = Sn + ca.horzcat(sym.zeros(nl, col), ca.mtimes(ca.jacobian(xln, vs), dv), sym.zeros(nl, nd - col - 1))
         jac_in.append(dv)
-    G_jac = ca.Function("jac_step", jac_in, [xln, ca.vec(Sn), r, ca.vec(Jr)])
+    G_jac = ca.Function("jac_step", jac_in, [xln, ca.vec(Sn), r, ca.vec(Jr), us])
     return sym, G_res, G_jac
 
 
@@ -186,10 +207,10 @@ def _build_chunk_functions(
     Pb = ca.MX.sym("pb", model.np_)
     Q = ca.MX.sym("q", nq)
     acc_r = G_res.mapaccum("res_acc", L, [0], [0])
-    XLh, R, Ys = acc_r(XL0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L))
+    XLh, R, Ys, Us = acc_r(XL0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L))
     total_compile = 0.0
     res_fun, ct = compile_function(
-        f"pendid_res_{L}", [XL0, V, Ym, Wt, Pb, Q], [ca.densify(XLh), ca.densify(R), ca.densify(Ys)],
+        f"pendid_res_{L}", [XL0, V, Ym, Wt, Pb, Q], [ca.densify(XLh), ca.densify(R), ca.densify(Ys), ca.densify(Us)],
         jit=jit, notes=notes,
     )
     total_compile += ct
@@ -200,11 +221,11 @@ def _build_chunk_functions(
         dV = ca.MX.sym("dV", nv, L)
         ins.append(dV)
         args.append(dV)
-    XLj, Sj, Rj, Jj = acc_j(*args)
+    XLj, Sj, Rj, Jj, Uj = acc_j(*args)
     jac_fun, ct = compile_function(
         f"pendid_jac_{L}",
         ins,
-        [ca.densify(XLj[:, -1]), ca.densify(Sj[:, -1]), ca.densify(Rj), ca.densify(Jj)],
+        [ca.densify(XLj[:, -1]), ca.densify(Sj[:, -1]), ca.densify(Rj), ca.densify(Jj), ca.densify(Uj)],
         jit=jit,
         notes=notes,
     )
@@ -218,3 +239,204 @@ def _build_chunk_functions(
         compile_time=total_compile,
         jit=jit and total_compile > 0.0,
     )
+
+
+# ------------------------------------------------------------ seed directions
+@dataclass
+class RunSensitivity:
+    """One run simulated from ``x0`` with parameters ``p``, and the output derivatives along seed directions.
+
+    Attributes
+    ----------
+    run : Run
+    x0 : ndarray, shape (nx,)
+    y : ndarray, shape (N, ny)
+        Simulated outputs (NaN for an output the run does not measure or weights zero).
+    u : ndarray, shape (N, nu)
+        Input: open loop the recorded one, closed loop the controller's saturated output (before any delay).
+    dy : ndarray, shape (N, ny, nd)
+        ``d y / d z`` along each seed direction (``z = [x0; p]``; NaN where ``y`` is).
+    """
+
+    run: Run
+    x0: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    dy: np.ndarray
+
+
+def _seed_jit(model, dt, length, meas, T, n_state_dirs, disc, controller, window, total, jit) -> bool:
+    """``jit`` as a bool: ``"auto"`` compiles when the work passes :data:`JIT_WORK_THRESHOLD` (as a fit does)."""
+    if jit != "auto":
+        return bool(jit)
+    probe = chunk_functions(model, dt, length, meas, T, n_state_dirs, disc=disc, controller=controller, jit=False,
+                            notes=[], window=window)
+    return probe.instructions * total > JIT_WORK_THRESHOLD
+
+
+def _initial_input_jacobian(model: PlantModel, controller, dt: float) -> ca.Function:
+    """``(c0, x0, p, r0, uff0) -> (u_first, d u_first / d [x0; p])``: the closed loop's first command (delay buffers)."""
+
+    def build():
+        ctrl = controller.step_function(model, dt)
+        c0 = ca.MX.sym("c0", controller.n_states)
+        x0, p = ca.MX.sym("x0", model.nx), ca.MX.sym("p", model.np_)
+        r0, uff0 = ca.MX.sym("r0", controller.n_reference(model)), ca.MX.sym("uff0", model.nu)
+        _, u = ctrl(c0, model.h(x0, p), x0, r0, uff0)
+        fun = ca.Function("u_first", [c0, x0, p, r0, uff0], [u, ca.jacobian(u, ca.vertcat(x0, p))])
+        return controller, fun  # the controller kept alive beside its function, so that its id stays its own
+
+    key = ("initial input", float(dt), id(controller), repr(controller.describe()))
+    return model.cached(Derived.IDENTIFY_CHUNKS, key, build)[1]
+
+
+def _run_signals(model: PlantModel, run: Run, p: np.ndarray, controller, window: int, delay_column):
+    """Row-major exogenous data ``(N, nv)`` (and ``dV``), and the initial controller state and first command."""
+    h = np.asarray(run.intervals, dtype=float)[:, None]
+    if controller is None:
+        U, dV = np.asarray(run.u, dtype=float), None
+        if model.input_delay is not None:
+            par = model.parameter(model.input_delay)
+            U, dU = delayed_input_and_derivative(U, float(p[model.parameter_index(model.input_delay)]), run.timing,
+                                                 par.upper)
+            dV = np.hstack([dU, np.zeros_like(h)]) if delay_column is not None else None
+        return np.hstack([U, h]), dV, None
+    from pendid.identify.runs import run_reference  # (runs imports the problem's siblings)
+
+    R = run_reference(run, controller, model)
+    Uff = np.zeros((run.n_samples, model.nu)) if run.feedforward is None else np.asarray(run.feedforward, dtype=float)
+    return np.hstack([R, Uff, h]), None, (R[0], Uff[0])
+
+
+def run_sensitivities(
+    model: PlantModel,
+    p,
+    runs,
+    directions: np.ndarray,
+    *,
+    weights: np.ndarray,
+    x0: dict | None = None,
+    controller=None,
+    disc: Discretization | None = None,
+    jit: bool | str = False,
+) -> list[RunSensitivity]:
+    """Simulate each run at ``p`` and differentiate its outputs along seed ``directions`` over ``[x0; p]``.
+
+    A seed column with a parameter part becomes a parameter direction of
+    the chunk functions (``p = pb + T q`` with ``T`` the parameter parts,
+    evaluated at ``q = 0``; its state part starts the sensitivity), one
+    without becomes a state direction.  In open loop at most one direction
+    may move the input delay, by a unit step.  In closed loop the
+    controller starts from ``controller.initial_state`` (not differentiated)
+    and the delay buffers from its first command, whose derivative starts
+    theirs.
+
+    Parameters
+    ----------
+    model : PlantModel
+    p : array, shape (np,)
+        Full parameter vector, model order.
+    runs : sequence of Run
+    directions : ndarray, shape (nx + np, nd)
+        Seed directions over ``[x0; p]``.
+    weights : ndarray, shape (ny,)
+        Output weights: the outputs simulated are each run's measured ones of positive weight.
+    x0 : dict run name -> initial state, optional
+        Default: each run's ``x0``.
+    controller : Controller, optional
+        Closed loop: the controller in the loop, driven by each run's reference and feedforward.
+    disc : Discretization, optional
+    jit : bool or "auto"
+
+    Returns
+    -------
+    list of RunSensitivity
+    """
+    disc = disc or Discretization()
+    p = np.asarray(p, dtype=float)
+    D = np.asarray(directions, dtype=float).reshape(model.nx + model.np_, -1)
+    nx, nu, nd = model.nx, model.nu, D.shape[1]
+    has_p = np.any(D[nx:] != 0, axis=0)
+    order = np.concatenate([np.flatnonzero(~has_p), np.flatnonzero(has_p)])  # state directions first
+    Do = D[:, order]
+    n_state_dirs = int(np.count_nonzero(~has_p))
+    T = Do[nx:, n_state_dirs:]
+    window = 1 if controller is None else _window_size(model, min(float(np.min(r.intervals)) for r in runs))
+    nc = 0 if controller is None else controller.n_states
+    n_loop = nx + nc + (window - 1) * (nu + 1)
+    delay_column = None
+    if model.input_delay is not None and controller is None:
+        row = T[model.parameter_index(model.input_delay)]
+        cols = np.flatnonzero(row)
+        if cols.size > 1 or (cols.size and row[cols[0]] != 1.0):
+            raise ValueError("run_sensitivities: the input delay must move along one direction, by a unit step")
+        delay_column = int(cols[0]) if cols.size else None
+    L = min(CHUNK_SAMPLES, max(r.n_samples for r in runs)) if runs else 1
+    total = sum(r.n_samples for r in runs)
+    w = np.asarray(weights, dtype=float)
+    out = []
+    for run in runs:
+        meas = tuple(int(i) for i in np.flatnonzero(run.output_mask(model) & (w > 0)))
+        use_jit = _seed_jit(model, run.dt, L, meas, T, n_state_dirs, disc, controller, window, total, jit)
+        funs = chunk_functions(model, run.dt, L, meas, T, n_state_dirs, disc=disc, controller=controller,
+                               jit=use_jit, notes=[], delay_column=delay_column, window=window)
+        start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
+        V, dV, first = _run_signals(model, run, p, controller, window, delay_column)
+        xl = np.zeros(n_loop)
+        xl[:nx] = start
+        S = np.zeros((n_loop, nd))
+        S[:nx] = Do[:nx]
+        if controller is not None:
+            xl[nx : nx + nc] = controller.initial_state(model, p, start, first[0])
+            if window > 1:
+                u0, Ju = (np.array(a) for a in _initial_input_jacobian(model, controller, run.dt)(
+                    xl[nx : nx + nc], start, p, first[0], first[1]))
+                xl[nx + nc :] = closed_loop_initial_buffer(model, window, u0.ravel(), run.intervals[0])
+                S[nx + nc : nx + nc + nu * (window - 1)] = np.tile(Ju @ Do, (window - 1, 1))
+        y, u, dy = _simulate_chunks(funs, V, dV, xl, S if nd else None, p, T.shape[1], len(meas), L, nu)
+        Y = np.full((run.n_samples, model.ny), np.nan)
+        Y[:, list(meas)] = y
+        dY = np.full((run.n_samples, model.ny, nd), np.nan)
+        if dy is not None:
+            seeded = np.empty_like(dy)
+            seeded[:, :, order] = dy  # back to the order of ``directions``
+            dY[:, list(meas), :] = seeded
+        out.append(RunSensitivity(run=run, x0=start, y=Y, u=np.asarray(run.u, dtype=float) if controller is None else u,
+                                  dy=dY))
+    return out
+
+
+def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, p, nq, nm, L, nu):
+    """Outputs ``(N, nm)``, inputs ``(N, nu)`` and (``S`` given) output derivatives ``(N, nm, nd)``, chunk by chunk.
+
+    With ``ym = 0`` and ``wt = 1`` the residual+Jacobian function's residual
+    ``wt (ym - yhat)`` is ``-yhat`` and its Jacobian ``-d yhat``.
+    """
+    n = V.shape[0]
+    q = np.zeros(nq)
+    Ym, Wt = np.zeros((L, nm)), np.ones((L, nm))
+    y, u = np.empty((n, nm)), np.empty((n, nu))
+    dy = None if S is None else np.empty((n, nm, S.shape[1]))
+    nl = xl.size
+    with np.errstate(all="ignore"):
+        for a in range(0, n, L):
+            take = min(L, n - a)
+            Vc = V[a : a + take]
+            if take < L:
+                Vc = np.vstack([Vc, np.repeat(Vc[-1:], L - take, axis=0)])
+            if S is None:
+                XLh, _, Ys, U = funs.call_residual(xl, Vc, Ym, Wt, p, q)
+                xl = XLh.reshape(L, nl)[take - 1]
+                y[a : a + take] = Ys.reshape(L, nm)[:take]
+            else:
+                extra = ()
+                if dV is not None:
+                    dVc = dV[a : a + take]
+                    extra = (np.vstack([dVc, np.zeros((L - take, dVc.shape[1]))]) if take < L else dVc,)
+                nd = S.shape[1]
+                xl, Se, R, Jv, U = funs.call_jacobian(xl, S.T, Vc, Ym, Wt, p, q, *extra)
+                S = Se.reshape(nd, nl).T
+                dy[a : a + take] = -Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1)
+                y[a : a + take] = -R.reshape(L, nm)[:take]
+            u[a : a + take] = U.reshape(L, nu)[:take]
+    return y, u, dy

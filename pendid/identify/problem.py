@@ -61,7 +61,7 @@ from pendid.data import Run
 from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization
 from pendid.errors import ConfigError
-from pendid.identify.chunks import ChunkFunctions, chunk_functions
+from pendid.identify.chunks import CHUNK_SAMPLES, JIT_WORK_THRESHOLD, ChunkFunctions, chunk_functions
 from pendid.identify.linearization import (
     Evaluation,
     Linearization,
@@ -95,12 +95,6 @@ __all__ = [
     "run_reference",
     "controller_initial_state",
 ]
-
-#: samples per chunk function call in single shooting
-CHUNK_SAMPLES = 1024
-#: JIT compile when (instructions per sample step) x (training samples) exceeds this
-JIT_WORK_THRESHOLD = 5e7
-
 
 @dataclass
 class Problem:
@@ -377,7 +371,7 @@ class Problem:
         while pos < a + ln:
             take = min(L, a + ln - pos)
             V, Ym, Wt = self._chunk_data(s, pos, take, L)
-            XLh, _, _ = funs.call_residual(xl, V, Ym, Wt, pb, q)
+            XLh = funs.call_residual(xl, V, Ym, Wt, pb, q)[0]
             xl = XLh.reshape(L, -1)[take - 1]
             pos += take
         return xl
@@ -460,7 +454,7 @@ class Problem:
             if S is not None:
                 # S is carried as S^T (nd x n_loop_states, C order) = S column-major
                 extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
-                xl_end, Se, R, Jv = funs.call_jacobian(xl, S.T, V, Ym, Wt, pb, q, *extra)
+                xl_end, Se, R, Jv, _ = funs.call_jacobian(xl, S.T, V, Ym, Wt, pb, q, *extra)
                 xl = xl_end
                 nd = S.shape[1]
                 S = Se.reshape(nd, self.n_loop_states).T
@@ -469,7 +463,7 @@ class Problem:
                 seg_J.append(Jk[valid])
                 Rk = R.reshape(L, nm)[:take]
             else:
-                XLh, R, Ys = funs.call_residual(xl, V, Ym, Wt, pb, q)
+                XLh, R, Ys, _ = funs.call_residual(xl, V, Ym, Wt, pb, q)
                 xl = XLh.reshape(L, self.n_loop_states)[take - 1]
                 Rk = R.reshape(L, nm)[:take]
                 if ysim is not None:

@@ -72,7 +72,7 @@ def symbolic_residuals(problem: "Problem", w: ca.MX) -> tuple[ca.MX, ca.MX]:
                     Vc = V_sym[:, pos : pos + take]
                     if take < L:
                         Vc = ca.horzcat(Vc, ca.repmat(Vc[:, -1], 1, L - take))
-                XLh, R, _ = funs.residual(xl, Vc, ca.DM(Ym.T), ca.DM(Wt.T), pb, q)
+                XLh, R = funs.residual(xl, Vc, ca.DM(Ym.T), ca.DM(Wt.T), pb, q)[:2]
                 xl = XLh[:, take - 1]
                 res.append(ca.vec(R[:, :take])[valid.tolist()])
                 pos += take

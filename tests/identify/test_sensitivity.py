@@ -1,0 +1,140 @@
+"""One forward-sensitivity engine (issue 11): identify's chunk functions along any seed directions.
+
+:func:`pendid.identify.chunks.run_sensitivities` drives the chunk functions
+of :class:`pendid.identify.Problem` for seed directions over ``[x0; p]``,
+fixed parameters included, and returns the simulated outputs, the input and
+their derivatives.  Checked here against CasADi's own forward AD of the
+whole-run simulator (:func:`pendid.simulate.interval_closed_loop_function`,
+``casadi.jtimes``), an independent graph, in closed loop with an input delay
+(whose buffers start from the controller's first command); against the
+fit's own Jacobian in open loop, where a fit's structure reuses the fit's
+compiled functions.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pendid
+from pendid.controllers import FilteredPD
+from pendid.data import Run
+from pendid.discretization import Discretization
+from pendid.effects import apply_effects
+from pendid.identify.chunks import run_sensitivities
+from pendid.identify.parameters import ParameterSet
+from pendid.identify.problem import Problem
+from pendid.models.base import Derived
+from pendid.simulate import interval_closed_loop_function, simulate, simulate_closed_loop
+
+DT = 0.002
+
+
+def _run(model, x0, u, y, *, feedforward=None):
+    n = u.shape[0]
+    return Run(name="r", role="train", file=Path("r.csv"), sha256="0" * 64, dt=DT, t=np.arange(n) * DT, u=u, y=y,
+               measured=tuple(model.output_names), x0=np.asarray(x0, dtype=float), feedforward=feedforward)
+
+
+def _pulses(n, seed):
+    rng = np.random.default_rng(seed)
+    return np.repeat(rng.uniform(-0.5, 0.5, (n // 40 + 1, 1)), 40, axis=0)[:n]
+
+
+def test_closed_loop_with_a_delay_matches_casadi_ad_of_the_whole_run():
+    """QUBE upright under its filtered PD, a 2.5-sample delay: outputs, input and derivatives along mixed seeds.
+
+    Seeds: a velocity's initial state, a fixed parameter (``Bp``), the delay,
+    and one column mixing a state with the pendulum inertia.  The reference
+    is CasADi's forward AD (``jtimes``) of the interval closed-loop
+    simulator, with the controller started where the engine starts it; the
+    agreement is to rounding (relative 1e-8 of each column's size).
+    """
+    model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
+    p = model.parameter_vector("qube_servo2")
+    p[model.parameter_index("tau_delay")] = 2.5 * DT
+    ctrl = FilteredPD(outputs=["theta", "alpha"], kp=[6.0, -30.0], kd=[1.8, -2.5], tau=50.0, sign=-1.0, u_limit=10.0)
+    n = 300
+    uff = _pulses(n, 3)
+    x0 = np.array([0.01, 0.02, 0.0, 0.1])
+    sim = simulate_closed_loop(model, ctrl, p, x0, DT, n, feedforward=uff)
+    run = _run(model, x0, sim.u, sim.y, feedforward=uff)
+    nx = model.nx
+    D = np.zeros((nx + model.np_, 4))
+    D[model.state_index("alpha_dot"), 0] = 1.0
+    D[nx + model.parameter_index("Bp"), 1] = 1.0
+    D[nx + model.parameter_index("tau_delay"), 2] = 1.0
+    D[model.state_index("theta"), 3] = 0.5
+    D[nx + model.parameter_index("Jp"), 3] = 2.0
+    disc = Discretization("rk4", 2)
+    (sens,) = run_sensitivities(model, p, [run], D, weights=np.ones(model.ny), controller=ctrl, disc=disc)
+
+    fun = interval_closed_loop_function(model, ctrl, DT, n, disc, DT)
+    xs, ps = ca.MX.sym("x0", nx), ca.MX.sym("p", model.np_)
+    c0 = ctrl.initial_state(model, p, x0, np.zeros(ctrl.n_reference(model)))
+    X, Y, U = fun(xs, c0, np.zeros((ctrl.n_reference(model), n)), uff.T, ps, ca.DM.ones(1, n) * DT)
+    ref = ca.Function("ref", [xs, ps], [Y, U, ca.jtimes(ca.vec(Y), ca.vertcat(xs, ps), ca.DM(D))])
+    Y_ref, U_ref, dY_ref = (np.array(a) for a in ref(x0, p))
+    np.testing.assert_allclose(sens.y, Y_ref.T, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(sens.u, U_ref.T, rtol=0, atol=1e-9)
+    dY_ref = dY_ref.reshape(n, model.ny, 4)  # vec(Y) is column-major over (ny, n)
+    for c in range(4):
+        size = np.abs(dY_ref[:, :, c]).max()
+        assert size > 0
+        np.testing.assert_allclose(sens.dy[:, :, c], dY_ref[:, :, c], rtol=0, atol=1e-8 * size)
+
+
+def test_open_loop_seeds_of_a_fit_reuse_its_functions_and_give_its_jacobian():
+    """A fit's own structure (its free parameters, its measured outputs): no new functions, the fit's Jacobian.
+
+    The engine's derivative of the simulated output along the free
+    parameters is minus the fit's residual Jacobian (``r = y - yhat``, unit
+    weights), column by column; and a fixed parameter's seed gives what that
+    parameter's column is once it is freed (to rounding).
+    """
+    model = pendid.get_model("furuta")
+    p = model.parameter_vector("srv02_seed002_nominal")
+    n = 400
+    u = 3.0 * _pulses(n, 5)
+    x0 = np.zeros(model.nx)
+    run = _run(model, x0, u, simulate(model, p, x0, u, DT).y + 1e-3)
+    free = sorted(["Jarm", "Bp", "Rm"], key=model.parameter_index)  # the fit's order
+    params = ParameterSet.build(model, free=free, preset="srv02_seed002_nominal")
+    weights = np.ones(model.ny)
+    problem = Problem.build(model, params, [run], weights=weights, method="rk4", substeps=4, jit=False)
+    ev = problem.evaluate(problem.initial_z(), jacobian=True)
+    J_fit = problem.dense_jacobian(ev) / params.scale  # d r / d q, physical units
+    kept = len(model._cache)
+    nx = model.nx
+    D = np.zeros((nx + model.np_, len(free)))
+    for j, name in enumerate(free):
+        D[nx + model.parameter_index(name), j] = 1.0
+    (sens,) = run_sensitivities(model, p, [run], D, weights=weights, disc=Discretization("rk4", 4))
+    assert len(model._cache) == kept  # the fit's chunk functions served the seeds
+    np.testing.assert_allclose(sens.dy.reshape(-1, len(free)), -J_fit, rtol=1e-12, atol=1e-12 * np.abs(J_fit).max())
+    np.testing.assert_allclose(sens.u, u)
+    # a fixed parameter (Br): its column equals the fit's once Br is free
+    Db = np.zeros((nx + model.np_, 1))
+    Db[nx + model.parameter_index("Br"), 0] = 1.0
+    (sb,) = run_sensitivities(model, p, [run], Db, weights=weights, disc=Discretization("rk4", 4))
+    params_b = ParameterSet.build(model, free=["Br"], preset="srv02_seed002_nominal")
+    prob_b = Problem.build(model, params_b, [run], weights=weights, method="rk4", substeps=4, jit=False)
+    J_b = prob_b.dense_jacobian(prob_b.evaluate(prob_b.initial_z(), jacobian=True)) / params_b.scale
+    np.testing.assert_allclose(sb.dy.reshape(-1, 1), -J_b, rtol=1e-12, atol=1e-12 * np.abs(J_b).max())
+    assert any(k == Derived.IDENTIFY_CHUNKS for k, _ in model._cache)
+
+
+def test_a_delay_moved_along_two_directions_is_refused():
+    """Open loop the delay's derivative is added in one column, by a unit step: anything else is an error."""
+    model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
+    p = model.parameter_vector("srv02_seed002_nominal")
+    n = 50
+    u = _pulses(n, 1)
+    run = _run(model, np.zeros(model.nx), u, np.zeros((n, model.ny)))
+    D = np.zeros((model.nx + model.np_, 2))
+    D[model.nx + model.parameter_index("tau_delay"), :] = 1.0
+    with pytest.raises(ValueError, match="input delay"):
+        run_sensitivities(model, p, [run], D, weights=np.ones(model.ny))
