@@ -1,13 +1,17 @@
-"""The refit of a model with an input delay: identify's fitter and covariance on diagnose's sensitivities.
+"""The refit of a model with an input delay: identify's fitter and covariance on identify's sensitivity engine.
 
-:class:`pendid.identify.Problem` estimates a free delay in open loop but not
-in closed loop (where it applies none); the diagnosis refits a delay in
-both.  :class:`_DelayProblem` offers the least-squares interface of
+The diagnosis refits a delay in open and closed loop with the controller's
+initial state and start delays of its own (:func:`_best_delay_start`), on
+the runs' initial states as the score tests see them.  :class:`_DelayProblem`
+offers the least-squares interface of
 :func:`pendid.identify.solvers.gauss_newton` and
 :func:`pendid.identify.uncertainty.covariance_factor` on the forward
-sensitivities of :mod:`pendid.diagnose.sensitivity`, so the refit runs the
-one fitter and the one covariance (Gauss-Newton and robust intervals) of
-identify.  In open loop both paths reach one optimum (tests/identify/test_fitter.py).
+sensitivities of :func:`pendid.identify.chunks.run_sensitivities` (the
+chunk functions of :class:`pendid.identify.Problem`), so the refit runs the
+one engine, the one fitter and the one covariance (Gauss-Newton and robust
+intervals) of identify, with the bounds of :class:`pendid.identify.parameters.ParameterSet`
+(the config's, within the parameters' hard limits).  In open loop both
+paths reach one optimum (tests/identify/test_fitter.py).
 """
 
 from __future__ import annotations
@@ -18,8 +22,9 @@ from typing import Mapping
 
 import numpy as np
 
-from pendid.diagnose.refit import Context, Fit, _scale, assemble_fit, simulate_fit
-from pendid.diagnose.sensitivity import run_sensitivities, weighted_rows
+from pendid.diagnose.linearization import sensitivities, weighted_rows
+from pendid.diagnose.refit import Context, Fit, _parameter_specs, assemble_fit, simulate_fit
+from pendid.identify.parameters import ParameterSet
 from pendid.identify.problem import Evaluation
 from pendid.identify.solvers import gauss_newton
 from pendid.identify.uncertainty import covariance_factor, parameter_uncertainty
@@ -42,8 +47,7 @@ class _DelayProblem:
     :func:`pendid.identify.uncertainty.covariance_factor` use (single
     shooting: ``n_z``, ``n_reduced``, ``bounds``, ``evaluate``,
     ``dense_jacobian``, ``row_groups``, ``group_names``), on the forward
-    sensitivities of :mod:`pendid.diagnose.sensitivity`, which carry an input
-    delay in closed loop too.
+    sensitivities of :func:`pendid.identify.chunks.run_sensitivities`.
     """
 
     shooting = "single"
@@ -86,8 +90,8 @@ class _DelayProblem:
         return p, x0
 
     def _sensitivities(self, p, x0, D):
-        return run_sensitivities(self.model, p, self.runs, D, x0=x0, controller=self.ctx.controller,
-                                 simulation=self.ctx.simulation)
+        return sensitivities(self.model, p, self.runs, D, weights=self.ctx.weights, x0=x0,
+                             controller=self.ctx.controller, simulation=self.ctx.simulation, jit=self.ctx.jit)
 
     def cost(self, z) -> float:
         """``||r(z)||^2`` (inf when the simulation diverges)."""
@@ -110,12 +114,11 @@ class _DelayProblem:
             if abs(s - round(s)) < 1e-7:  # kink of the interpolated delay: take the right derivative
                 p_jac[self.delay_index] = (round(s) + 1e-6) * self.dt
         ns = len(self.sidx)
-        D = np.zeros((len(self.runs), nz, self.nq + ns))
-        for k in range(len(self.runs)):
-            for j, i in enumerate(self.pidx):
-                D[k, nx + i, j] = 1.0
-            for j, i in enumerate(self.sidx):
-                D[k, i, self.nq + j] = 1.0
+        D = np.zeros((nz, self.nq + ns))
+        for j, i in enumerate(self.pidx):
+            D[nx + i, j] = 1.0
+        for j, i in enumerate(self.sidx):
+            D[i, self.nq + j] = 1.0
         sens = self._sensitivities(p_jac, x0, D)
         if not np.array_equal(p_jac, p):
             for s, e in zip(sens, self._sensitivities(p, x0, np.zeros((nz, 0)))):
@@ -161,7 +164,12 @@ def _best_delay_start(prob: _DelayProblem, z0: np.ndarray, jd: int) -> np.ndarra
 
 
 def _delay_start(ctx: Context, current: Fit, model: PlantModel, starts: Mapping[str, float]):
-    """Start values, bounds and scales of a delay refit: ``(values, free, lower, upper, qscale)``."""
+    """Start values, bounds and scales of a delay refit: ``(values, free, lower, upper, qscale)``.
+
+    The bounds are those of the refit's :class:`~pendid.identify.parameters.ParameterSet`
+    (the parameter specs of every refit, :func:`pendid.diagnose.refit._parameter_specs`):
+    the model's, overridden by the config's, within the hard limits.
+    """
     n_old = current.model.np_
     values = np.concatenate([current.values, [q.nominal for q in model.parameters[n_old:]]])
     for name, v in starts.items():
@@ -169,16 +177,10 @@ def _delay_start(ctx: Context, current: Fit, model: PlantModel, starts: Mapping[
     new_params = [q.name for q in model.parameters[n_old:]]
     free = list(current.free) + [n for n in new_params if n not in current.free]
     free = [n for n in model.parameter_names if n in free]
-    lower = model.lower_bounds()
-    upper = model.upper_bounds()
-    for name, spec in ctx.parameters.items():
-        i = model.parameter_index(name)
-        if spec.lower is not None:
-            lower[i] = spec.lower
-        if spec.upper is not None:
-            upper[i] = spec.upper
+    pset = ParameterSet.build(model, parameters=_parameter_specs(ctx, current, model, starts), preset=ctx.preset)
+    lower, upper = pset.lower, pset.upper
     values = np.clip(values, lower, upper)
-    qscale = np.array([_scale(model, model.parameter_index(n), values[model.parameter_index(n)]) for n in free])
+    qscale = np.array([ParameterSet._scale_of(model, model.parameter_index(n), values, lower, upper) for n in free])
     return values, free, lower, upper, qscale
 
 

@@ -2,7 +2,10 @@
 
 The score tests of :mod:`pendid.diagnose.score` project a candidate's
 columns onto the complement of the base columns built here (free
-parameters, then the estimated initial states of each run).
+parameters, then the estimated initial states of each run).  The simulated
+outputs and their derivatives come from identify's sensitivity engine
+(:func:`pendid.identify.chunks.run_sensitivities`); :func:`weighted_rows`
+turns one run's into residual rows.
 """
 
 from __future__ import annotations
@@ -14,13 +17,48 @@ import numpy as np
 
 from pendid.config import SimulationConfig
 from pendid.data import Run
-from pendid.diagnose.sensitivity import RunSensitivity, run_sensitivities, weighted_rows
+from pendid.discretization import Discretization
+from pendid.identify.chunks import RunSensitivity, run_sensitivities
 from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.controllers import Controller
 
-__all__ = ["BaseLinearization", "base_linearization"]
+__all__ = ["BaseLinearization", "base_linearization", "sensitivities", "weighted_rows"]
+
+
+def sensitivities(model: PlantModel, p, runs: Sequence[Run], directions: np.ndarray, *, weights: np.ndarray,
+                  x0: dict | None = None, controller=None, simulation: SimulationConfig | None = None,
+                  jit: bool | str = False) -> list[RunSensitivity]:
+    """:func:`pendid.identify.chunks.run_sensitivities` with a config's simulation section."""
+    sim = simulation or SimulationConfig()
+    return run_sensitivities(model, p, runs, directions, weights=weights, x0=x0, controller=controller,
+                             disc=Discretization(sim.integrator, sim.substeps), jit=jit)
+
+
+def weighted_rows(model: PlantModel, sens: RunSensitivity, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted residual rows, their Jacobian rows, and the (sample, output) index of each row.
+
+    Returns
+    -------
+    r : ndarray, shape (m,)
+        ``sqrt(w_o) (y - yhat)`` over measured, finite samples with positive weight.
+    J : ndarray, shape (m, nd)
+        ``sqrt(w_o) d yhat / d z`` along the seed directions (the Jacobian of
+        the *simulated* output, so that a positive step along a direction
+        moves ``yhat`` towards ``y`` when ``r . J > 0``).
+    index : ndarray of int, shape (m, 2)
+        Sample and output of each row, sample-major (as the rows of :class:`pendid.identify.Problem`).
+    """
+    run = sens.run
+    w = np.asarray(weights, dtype=float)
+    mask = run.output_mask(model) & (w > 0)
+    valid = np.isfinite(run.y) & mask[None, :]
+    sw = np.sqrt(np.where(w > 0, w, 0.0))
+    idx = np.argwhere(valid)  # sample-major order
+    r = ((run.y - sens.y) * sw[None, :])[valid]
+    J = (sens.dy * sw[None, :, None])[valid]
+    return r, J, idx
 
 
 # ----------------------------------------------------------------- the base
@@ -66,6 +104,12 @@ class BaseLinearization:
     Q_all: np.ndarray
     controller: object = None
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    jit: bool | str = False
+
+    def sensitivities(self, model: PlantModel, p, directions: np.ndarray) -> list[RunSensitivity]:
+        """The training runs on ``model`` (the base model or one extended from it) at ``p``, along ``directions``."""
+        return sensitivities(model, p, self.runs, directions, weights=self.weights, x0=self.x0,
+                             controller=self.controller, simulation=self.simulation, jit=self.jit)
 
     @property
     def r_all(self) -> np.ndarray:
@@ -90,6 +134,7 @@ def base_linearization(
     at_bound: Sequence[str] = (),
     controller: "Controller | None" = None,
     simulation: SimulationConfig | None = None,
+    jit: bool | str = False,
 ) -> BaseLinearization:
     """Residual rows and base Jacobian of the training ``runs`` at parameters ``p``.
 
@@ -99,6 +144,8 @@ def base_linearization(
     the base fit could not move them further, so they are not projected out
     of a candidate's columns (the constrained score test: an active bound is
     a fixed parameter), but a candidate duplicating one is still a duplicate.
+    ``jit`` as for the fit (``"auto"``: by work); seeds with the base fit's
+    structure reuse its compiled functions.
     """
     sim = simulation or SimulationConfig()
     nx = model.nx
@@ -106,13 +153,12 @@ def base_linearization(
     pidx = [model.parameter_index(n) for n in free]
     sidx = [model.state_index(n) for n in estimated_states]
     nb = len(pidx) + len(sidx)
-    D = np.zeros((len(runs), nz, nb))
-    for k in range(len(runs)):
-        for j, i in enumerate(pidx):
-            D[k, nx + i, j] = 1.0
-        for j, i in enumerate(sidx):
-            D[k, i, len(pidx) + j] = 1.0
-    sens = run_sensitivities(model, p, runs, D, x0=x0, controller=controller, simulation=sim)
+    D = np.zeros((nz, nb))
+    for j, i in enumerate(pidx):
+        D[nx + i, j] = 1.0
+    for j, i in enumerate(sidx):
+        D[i, len(pidx) + j] = 1.0
+    sens = sensitivities(model, p, runs, D, weights=weights, x0=x0, controller=controller, simulation=sim, jit=jit)
     rs, idxs, blocks = [], [], []
     for s in sens:
         r, J, idx = weighted_rows(model, s, weights)
@@ -151,4 +197,5 @@ def base_linearization(
     return BaseLinearization(
         model=model, p=np.asarray(p, dtype=float), runs=list(runs), x0=dict(x0), weights=np.asarray(weights, dtype=float),
         r=rs, index=idxs, J=Js, labels=labels, sens=sens, Q=Q, Q_all=Q_all, controller=controller, simulation=sim,
+        jit=jit,
     )

@@ -17,10 +17,10 @@ Extensions are refitted with :class:`pendid.identify.Identifier`, all base
 free parameters free again, started from the current estimates and the
 score test's linearised step for the new effect's parameters.  A model with
 an input delay is refitted by :func:`pendid.diagnose.delay_refit.least_squares_fit` instead: the same
-fitter (:func:`pendid.identify.solvers.gauss_newton`) and covariance
-(:mod:`pendid.identify.uncertainty`), on the CasADi forward sensitivities of
-:mod:`pendid.diagnose.sensitivity`, because :class:`pendid.identify.Problem`
-does not estimate a delay in closed loop (nor apply one there).
+fitter (:func:`pendid.identify.solvers.gauss_newton`), covariance
+(:mod:`pendid.identify.uncertainty`), bounds (:class:`pendid.identify.parameters.ParameterSet`
+on :func:`_parameter_specs`) and sensitivity engine (:func:`pendid.identify.chunks.run_sensitivities`),
+with a start delay searched over whole samples and the controller started as the score tests start it.
 """
 
 from __future__ import annotations
@@ -420,10 +420,3 @@ def ctx_base_model(ctx: Context, model: PlantModel) -> PlantModel:
     """The model without any output effects (whose output map the data's initial states read)."""
     return ctx.base_model if ctx.base_model is not None else model
 
-
-def _scale(model: PlantModel, i: int, value: float) -> float:
-    q = model.parameters[i]
-    for v in (value, q.nominal, q.upper, q.lower):
-        if v != 0.0 and np.isfinite(v):
-            return abs(float(v))
-    return 1.0

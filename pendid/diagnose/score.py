@@ -5,8 +5,8 @@ parameters and estimated initial states) the extended model with the
 candidate's parameters ``beta`` at their neutral values *is* the base model,
 so its simulation is the base simulation.  With ``r`` the weighted residual
 rows of the training runs, ``J_theta`` and ``J_beta`` the Jacobians of the
-weighted simulated outputs (:mod:`pendid.diagnose.sensitivity`, forward AD
-through the rollout), the candidate's evidence is the part of ``J_beta`` the
+weighted simulated outputs (:func:`pendid.identify.chunks.run_sensitivities`,
+forward AD through the rollout), the candidate's evidence is the part of ``J_beta`` the
 base parameters cannot reproduce::
 
     Jt = (I - P_theta) J_beta,      P_theta: projection onto span(J_theta)
@@ -89,7 +89,6 @@ from scipy import stats as _stats
 from pendid.diagnose.covariance import bartlett_bandwidth, lm_prewhitened, long_run_covariance
 from pendid.diagnose.designs import Variant, designs
 from pendid.diagnose.linearization import BaseLinearization, base_linearization
-from pendid.diagnose.sensitivity import run_sensitivities
 from pendid.effects import apply_effects
 from pendid.models.base import PlantModel
 
@@ -184,7 +183,9 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
     ``plan`` maps candidate name -> list of Variant.  The tangent columns of
     all candidates are computed together: the ``j``-th evaluation point of
     every candidate is set at once (they all leave the model at the base
-    model) and one rollout gives all their tangents.  Returns
+    model) and one rollout gives all their tangents.  Every point is
+    differentiated along the same seeds (each tangent parameter of any
+    point), so that one set of compiled functions serves them all.  Returns
     ``{(name, variant index): per-run arrays (N, ny, q)}``.
     """
     nx = ext.nx
@@ -197,6 +198,9 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
             for pi, (values, tangents) in enumerate(var.points):
                 slots.setdefault(j, []).append((name, vi, pi, values, tangents))
                 j += 1
+    seeds = sorted({ext.parameter_index(t) for entries in slots.values() for *_, tangents in entries for t in tangents})
+    D = np.zeros((nz, len(seeds)))
+    D[[nx + i for i in seeds], np.arange(len(seeds))] = 1.0
     parts: dict[tuple, dict[int, list]] = {}
     for j, entries in sorted(slots.items()):
         p_pt = p_ext.copy()
@@ -205,15 +209,11 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
             for k, v in values.items():
                 p_pt[ext.parameter_index(k)] = v
             for t in tangents:
-                cols.append((name, vi, pi, ext.parameter_index(t)))
+                cols.append((name, vi, pi, seeds.index(ext.parameter_index(t))))
         if not cols:
             continue
-        D = np.zeros((nz, len(cols)))
-        for c, (_, _, _, i) in enumerate(cols):
-            D[nx + i, c] = 1.0
-        sens = run_sensitivities(ext, p_pt, base.runs, D, x0=base.x0, controller=base.controller,
-                                 simulation=base.simulation)
-        for c, (name, vi, pi, _) in enumerate(cols):
+        sens = base.sensitivities(ext, p_pt, D)
+        for name, vi, pi, c in cols:
             parts.setdefault((name, vi), {}).setdefault(pi, []).append([s.dy[:, :, c : c + 1] for s in sens])
     out: dict[tuple, list[np.ndarray]] = {}
     for name, variants in plan.items():
@@ -225,8 +225,7 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
                 p2 = p_ext.copy()
                 i = ext.parameter_index(pname)
                 p2[i] = trial
-                sens = run_sensitivities(ext, p2, base.runs, np.zeros((nz, 0)), x0=base.x0,
-                                         controller=base.controller, simulation=base.simulation)
+                sens = base.sensitivities(ext, p2, np.zeros((nz, 0)))
                 neutral = ext.parameters[i].nominal
                 blocks.append([((s.y - b.y) / (trial - neutral))[:, :, None] for s, b in zip(sens, base.sens)])
             if blocks:
