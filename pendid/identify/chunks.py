@@ -31,6 +31,7 @@ from pendid.compile import ZeroCopy, compile_function
 from pendid.data import Run
 from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization, step_function
+from pendid.identify.runs import run_reference
 from pendid.models.base import Derived, PlantModel
 from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
@@ -301,8 +302,6 @@ def _run_signals(model: PlantModel, run: Run, p: np.ndarray, controller, window:
                                                  par.upper)
             dV = np.hstack([dU, np.zeros_like(h)]) if delay_column is not None else None
         return np.hstack([U, h]), dV, None
-    from pendid.identify.runs import run_reference  # (runs imports the problem's siblings)
-
     R = run_reference(run, controller, model)
     Uff = np.zeros((run.n_samples, model.nu)) if run.feedforward is None else np.asarray(run.feedforward, dtype=float)
     return np.hstack([R, Uff, h]), None, (R[0], Uff[0])

@@ -1,11 +1,11 @@
 """One least-squares fitter and one covariance: identify's Gauss-Newton serves diagnose's refits (issue 11).
 
-The diagnosis refits a model with an input delay on its own sensitivities
-(they carry a delay in closed loop too), but with identify's solver
+The diagnosis refits a model with an input delay with a start of its own
+(the best whole-sample delay), but on identify's sensitivity engine
+(:func:`pendid.identify.chunks.run_sensitivities`), identify's solver
 (:func:`pendid.identify.solvers.gauss_newton`) and identify's covariance
-(:mod:`pendid.identify.uncertainty`).  In open loop, where
-:class:`pendid.identify.Problem` estimates a delay itself, both paths must
-then reach one optimum with one interval.  The robust (HAC sandwich)
+(:mod:`pendid.identify.uncertainty`).  Both paths must then reach one
+optimum with one interval.  The robust (HAC sandwich)
 covariance is checked against its formula written out term by term.
 """
 
