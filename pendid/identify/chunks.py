@@ -287,12 +287,13 @@ def _initial_input_jacobian(model: PlantModel, controller, dt: float) -> ca.Func
         fun = ca.Function("u_first", [c0, x0, p, r0, uff0], [u, ca.jacobian(u, ca.vertcat(x0, p))])
         return controller, fun  # the controller kept alive beside its function, so that its id stays its own
 
+    # kept beside the chunk functions it starts (its key's first entry is a name, theirs never)
     key = ("initial input", float(dt), id(controller), repr(controller.describe()))
     return model.cached(Derived.IDENTIFY_CHUNKS, key, build)[1]
 
 
 def _run_signals(model: PlantModel, run: Run, p: np.ndarray, controller, window: int, delay_column):
-    """Row-major exogenous data ``(N, nv)`` (and ``dV``), and the initial controller state and first command."""
+    """Row-major exogenous data ``(N, nv)``, ``dV`` (open loop, a seeded delay) and the first ``(r, uff)`` (closed loop)."""
     h = np.asarray(run.intervals, dtype=float)[:, None]
     if controller is None:
         U, dV = np.asarray(run.u, dtype=float), None
