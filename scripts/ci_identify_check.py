@@ -55,7 +55,7 @@ def main() -> int:
         for p in problems:
             print(f"ci_identify_check: {p}", file=sys.stderr)
         if problems:
-            print(f"ci_identify_check: 0 passed, 1 failed")
+            print("ci_identify_check: 0 passed, 1 failed")
             return 1
         print(f"identification end to end: {len(data['figures'])} figures, training fit "
               + ", ".join(f"{k} {v:.1f} %" for k, v in data["fit"]["train"]["train_pulses"].items()))

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 from pendid import limits
 from pendid.cli import main
 from pendid.config import load_config
-from pendid.errors import ConfigError, DataError
+from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
 from pendid.models import get_model, model_names
 from pendid.models.base import ModelBuilder, Parameter

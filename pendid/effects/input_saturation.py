@@ -31,7 +31,6 @@ e.g. ``c = 1 / (0.8 max|u|)``.
 
 from __future__ import annotations
 
-import casadi as ca
 
 from pendid.effects.base import SOURCE, InputEffect, inverse_unit
 from pendid.models.base import Parameter

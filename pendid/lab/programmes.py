@@ -10,7 +10,7 @@ programmes is summed (:func:`signal`).  Values are in the input's unit
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Literal, Union
 
 import numpy as np
 from pydantic import Field, field_validator, model_validator

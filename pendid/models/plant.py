@@ -41,8 +41,6 @@ class Derived(Enum):
     FIXED_ROLLOUT = "fixed rollout"  # rollout at a fixed dt (pendid.simulate.rollout_function)
     CLOSED_LOOP_STEP = "closed loop step"  # plant and controller (pendid.simulate.closed_loop_step)
     IDENTIFY_CHUNKS = "identify chunks"  # residual/Jacobian chunk functions (pendid.identify.chunks)
-    DIAGNOSE_STEP = "diagnose step"  # open-loop sensitivity step (pendid.diagnose.sensitivity)
-    DIAGNOSE_SENSITIVITY = "diagnose sensitivity"  # rollout sensitivities (pendid.diagnose.sensitivity)
     RIG_SCALE = "rig scale"  # the model's own scale (pendid.effects.scale)
     WITH_EFFECT = "with effect"  # the model with one more effect (pendid.effects.apply_effects)
 

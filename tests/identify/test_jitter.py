@@ -12,7 +12,6 @@ default before) the fit is biased: computed on these runs, Jarm -15 %, Br
 from __future__ import annotations
 
 import math
-import textwrap
 from pathlib import Path
 
 import numpy as np

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import pendid
-from pendid.controllers import ControllerPolicy, FilteredPD, Policy, StateFeedback
+from pendid.controllers import FilteredPD, Policy, StateFeedback
 from pendid.effects import apply_effects
 from pendid.errors import ConfigError
 from pendid.identify.parameters import ParameterSet
