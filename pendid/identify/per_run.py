@@ -115,7 +115,9 @@ def validation_refits(est: "Identifier", params: ParameterSet, p: np.ndarray, ru
             shooting="single", controller=est.controller, method=est.simulation.integrator,
             substeps=est.simulation.substeps, jit=est.jit,
         )
-        res = gauss_newton(prob, prob.initial_z(), max_iterations=opts.max_iterations, tolerance=opts.tolerance)
+        # the linearisation at the estimate serves the per-run parameters' intervals only
+        res = gauss_newton(prob, prob.initial_z(), max_iterations=opts.max_iterations, tolerance=opts.tolerance,
+                           final_jacobian=bool(params.per_run))
         series = group[0].series or group[0].name
         if res.status not in USABLE:
             kept = "the data's" + (" and the training runs' mean" if params.per_run else "")

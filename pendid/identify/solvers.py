@@ -242,6 +242,7 @@ class _Trial:
     pred: float = 0.0  # predicted merit decrease
     phi: float = 0.0  # merit at the iterate
     phit: float = 0.0  # merit at the accepted point
+    ev: Evaluation | None = None  # residuals (no Jacobian) at the accepted point
 
 
 def _linearise(problem: Problem, it: _Iterate, Steps, lb, ub, tolerance: float) -> tuple[str, str] | None:
@@ -303,31 +304,45 @@ def _line_search(problem: Problem, it: _Iterate, lb, ub, alphas, cost0: float, m
                 f"lambda {it.lam:.2e} alpha {alpha:.3g} ratio {ratio:.3g}"
             )
         if ratio > 1e-4:
-            return _Trial(True, zt, alpha, ratio, pred, phi, phit)
+            return _Trial(True, zt, alpha, ratio, pred, phi, phit, evt)
         trial = _Trial(False, None, alpha, ratio, pred, phi, phit)
     return trial
 
 
-def _accept(problem: Problem, it: _Iterate, trial: _Trial, tolerance: float, max_iterations: int) -> tuple[str, str] | None:
-    """Move to the accepted point, update the damping (Nielsen); ``(status, message)`` when done."""
+def _accept(problem: Problem, it: _Iterate, trial: _Trial, tolerance: float, max_iterations: int,
+            final_jacobian: bool = True) -> tuple[str, str] | None:
+    """Move to the accepted point, update the damping (Nielsen); ``(status, message)`` when done.
+
+    Without ``final_jacobian`` and without defects (single shooting), the
+    linearisation at the accepted point is computed only when the solver goes
+    on: a final iterate keeps the trial's residual-only evaluation.
+    """
     it.z = trial.z
     it.iterations += 1
     it.rejected_since_accept = it.diverged_since_accept = 0
-    it.ev = problem.evaluate(it.z, jacobian=True)
-    it.evaluations += 1
+    ev = None
+    if final_jacobian or trial.ev is None or trial.ev.defects.size:
+        ev = problem.evaluate(it.z, jacobian=True)
+        it.evaluations += 1
+    defects = (ev if ev is not None else trial.ev).defects
+    decrease = trial.phi - trial.phit
+    dinf = float(np.max(np.abs(defects))) if defects.size else 0.0
+    done = None
+    if decrease <= tolerance * trial.phi and trial.pred <= tolerance * trial.phi and dinf <= FEASIBILITY_TOLERANCE:
+        done = "converged", f"relative decrease of the cost below {tolerance:g}"
+    elif it.iterations >= max_iterations:
+        done = "iteration limit", f"stopped after {max_iterations} iterations"
+    if ev is None and done is None:
+        ev = problem.evaluate(it.z, jacobian=True)
+        it.evaluations += 1
+    it.ev = ev if ev is not None else trial.ev
     it.history.append(it.ev.cost)
     if trial.alpha == 1.0:
         it.lam *= max(1.0 / 3.0, 1.0 - (2.0 * trial.ratio - 1.0) ** 3)
         it.grow = 2.0
     else:
         it.lam *= 2.0
-    decrease = trial.phi - trial.phit
-    dinf = float(np.max(np.abs(it.ev.defects))) if it.ev.defects.size else 0.0
-    if decrease <= tolerance * trial.phi and trial.pred <= tolerance * trial.phi and dinf <= FEASIBILITY_TOLERANCE:
-        return "converged", f"relative decrease of the cost below {tolerance:g}"
-    if it.iterations >= max_iterations:
-        return "iteration limit", f"stopped after {max_iterations} iterations"
-    return None
+    return done
 
 
 def _reject(it: _Iterate, max_trials: int) -> tuple[str, str] | None:
@@ -356,6 +371,7 @@ def gauss_newton(
     tolerance: float = 1e-9,
     initial_damping: float = 1e-3,
     log: Callable[[str], None] | None = None,
+    final_jacobian: bool = True,
 ) -> SolverOutcome:
     """Bounded Levenberg-Marquardt / constrained Gauss-Newton (see the module docstring).
 
@@ -379,6 +395,10 @@ def gauss_newton(
         Initial ``lambda`` (dimensionless: the damping term is ``lambda ||D d||^2``).
     log : callable, optional
         Called with one line per trial step.
+    final_jacobian : bool
+        False: the returned ``evaluation`` may lack the linearisation (``lin``
+        None) when it is not needed otherwise; for a fit whose intervals are
+        not used.  The iterates and the status are the same.
     """
     t0 = time.perf_counter()
     lb, ub = problem.bounds()
@@ -408,7 +428,7 @@ def gauss_newton(
             recompute = False
         trial = _line_search(problem, it, lb, ub, alphas, cost0, multiple, log)
         if trial.accepted:
-            done = _accept(problem, it, trial, tolerance, max_iterations)
+            done = _accept(problem, it, trial, tolerance, max_iterations, final_jacobian)
             recompute = True
         else:
             done = _reject(it, max_trials)
