@@ -322,29 +322,31 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
         # freed at once, the relaxed sign acts as a gain and can lead the fit into another valley
         sign = info.parameter_names[0]
         fixed = {**specs, sign: {"value": float(starts.get(sign, -1.0)), "free": False}}
-        first = _identify(ctx, model, fixed, consistent_runs(ctx, model, ParameterSet.build(
-            model, parameters=fixed, preset=ctx.preset).values), effect)
-        specs = {**specs, **{n: {**specs.get(n, {}), "value": float(first.values[model.parameter_index(n)])}
-                             for n in first.free_names}}
+        first, first_free = _identify(ctx, model, fixed, consistent_runs(ctx, model, ParameterSet.build(
+            model, parameters=fixed, preset=ctx.preset).values), effect, estimate_only=True)
+        specs = {**specs, **{n: {**specs.get(n, {}), "value": float(first[model.parameter_index(n)])}
+                             for n in first_free}}
     start_values = ParameterSet.build(model, parameters=specs, preset=ctx.preset).values
     runs = consistent_runs(ctx, model, start_values)
-    result = _identify(ctx, model, specs, runs, effect)
     if runs is not ctx.runs and info.kind not in ("input_sign", "output_sign"):
         # initial states read from outputs the effect changes: redo them with the fitted values and refit once more
-        values = result.values
+        values, free = _identify(ctx, model, specs, runs, effect, estimate_only=True)
         specs = {**specs, **{n: {**specs.get(n, {}), "value": float(values[model.parameter_index(n)])}
-                             for n in result.free_names}}
-        result = _identify(ctx, model, specs, consistent_runs(ctx, model, values), effect)
+                             for n in free}}
+        runs = consistent_runs(ctx, model, values)
+    result = _identify(ctx, model, specs, runs, effect)
     return fit_from_result(ctx, model, result, effects, time.perf_counter() - t0)
 
 
-def _identify(ctx: Context, model: PlantModel, specs: dict, runs: Sequence[Run], effect: str):
+def _identify(ctx: Context, model: PlantModel, specs: dict, runs: Sequence[Run], effect: str,
+              *, estimate_only: bool = False):
+    """The refit's identification result; ``estimate_only``: only ``(values, free names)``, for a fit that starts another."""
     est = Identifier(
         model, parameters=specs, preset=ctx.preset, options=ctx.identify, controller=ctx.controller,
         simulation=ctx.simulation, jit=ctx.jit,
     )
     try:
-        return est.fit(runs).result_
+        return est.fit_values(runs) if estimate_only else est.fit(runs).result_
     except (IdentificationError, np.linalg.LinAlgError, RuntimeError) as exc:
         raise IdentificationError(f"refit with {effect} failed: {exc}") from None
 

@@ -221,6 +221,29 @@ class Identifier:
         -------
         self
         """
+        problem, params, runs, weights, outcome, initial_cost, build_time = self._solve(runs)
+        self.result_ = self._result(problem, params, runs, weights, outcome, initial_cost, build_time)
+        return self
+
+    def fit_values(self, runs: Sequence[Run]) -> tuple[np.ndarray, list[str]]:
+        """Only the estimate: the full parameter vector and the free names, as :meth:`fit` gives them in ``result_``.
+
+        No intervals, no validation runs and no simulations of the runs (and no
+        Jacobian at the final iterate): for a fit whose estimate only starts
+        another fit.
+
+        Returns
+        -------
+        values : ndarray, shape (np,)
+            Estimated parameters, model units (a per-run parameter: the mean over the training runs).
+        free : list of str
+        """
+        problem, params, _, _, outcome, _, _ = self._solve(runs, final_jacobian=False)
+        q, _, _ = problem.unpack(outcome.z)
+        return params.full(mean_weights(problem) @ q), list(params.free)
+
+    def _solve(self, runs: Sequence[Run], *, final_jacobian: bool = True):
+        """Build the problem and solve it: ``(problem, params, runs, weights, outcome, initial_cost, build_time)``."""
         runs = list(runs)
         if not runs:
             raise ConfigError("identify: no runs given")
@@ -258,15 +281,15 @@ class Identifier:
         initial_cost = ev0.cost
         if opts.solver == "gauss_newton":
             outcome = gauss_newton(
-                problem, z0, max_iterations=opts.max_iterations, tolerance=opts.tolerance, log=self.log
+                problem, z0, max_iterations=opts.max_iterations, tolerance=opts.tolerance, log=self.log,
+                final_jacobian=final_jacobian,
             )
         else:
             outcome = nlp_solve(
                 problem, z0, solver=opts.solver, max_iterations=opts.max_iterations, tolerance=opts.tolerance
             )
         self.outcome_ = outcome
-        self.result_ = self._result(problem, params, runs, weights, outcome, initial_cost, build_time)
-        return self
+        return problem, params, runs, weights, outcome, initial_cost, build_time
 
     # -------------------------------------------------------------- results
     def _result(self, problem: Problem, params: ParameterSet, runs, weights, outcome, initial_cost, build_time):
