@@ -501,7 +501,9 @@ def test_a_signal_mid_run_removes_the_temporary_directory(lab, capsys, monkeypat
 
     def save_then_signal(fig, path):
         out = real_save(fig, path)
-        os.kill(os.getpid(), sig)
+        # to this (the main) thread: os.kill may hand a process-directed signal to another thread of an
+        # xdist worker, and the interrupt then arrives after the run (seen once in CI: exit 0, not 130)
+        signal.raise_signal(sig)
         return out
 
     monkeypatch.setattr(plotting, "save", save_then_signal)
