@@ -501,15 +501,19 @@ def test_a_signal_mid_run_removes_the_temporary_directory(lab, capsys, monkeypat
 
     def save_then_signal(fig, path):
         out = real_save(fig, path)
-        # to this (the main) thread: os.kill may hand a process-directed signal to another thread of an
-        # xdist worker, and the interrupt then arrives after the run (seen once in CI: exit 0, not 130)
-        signal.raise_signal(sig)
+        os.kill(os.getpid(), sig)
         return out
 
     monkeypatch.setattr(plotting, "save", save_then_signal)
     cfg = config(lab)
     before = snapshot(lab.parent)
-    got = main(["simulate", str(cfg), "--out", str(lab / "results" / "r")])
+    # Ctrl-C as in a terminal: a test run started in the background without job control inherits SIGINT
+    # ignored (Python then installs no handler, and the run finishes with 0), so arm Python's own handler
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        got = main(["simulate", str(cfg), "--out", str(lab / "results" / "r")])
+    finally:
+        signal.signal(signal.SIGINT, previous)
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert got == code and len(lines) == 1 and "Traceback" not in err, err
