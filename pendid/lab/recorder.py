@@ -141,28 +141,17 @@ def _simulate_run(plant: TruePlant, t, x0, u_open, noise_rng, policy=None):
 
 def _table(cfg, run_cfg, run_index: int, model: PlantModel, t, U, Ym, reference, feedforward, ref_names):
     """CSV columns and values of one run (the config's column mappings inverted)."""
+    # (signal names, the run's column mapping, values): every input has a column (checked by the schema)
+    blocks = [(model.input_names, run_cfg.inputs, U), (model.output_names, run_cfg.outputs, Ym)]
+    if reference is not None:
+        blocks += [(ref_names, run_cfg.reference, reference), (model.input_names, run_cfg.feedforward, feedforward)]
     columns = ["t"]
     table = [t]
-    for i, inp in enumerate(model.input_names):
-        col = run_cfg.inputs[inp]
-        columns.append(col.column)
-        table.append(_to_column(U[:, i], col))
-    for i, out in enumerate(model.output_names):
-        if out in run_cfg.outputs:
-            col = run_cfg.outputs[out]
-            columns.append(col.column)
-            table.append(_to_column(Ym[:, i], col))
-    if reference is not None:
-        for j, r in enumerate(ref_names):
-            if r in run_cfg.reference:
-                col = run_cfg.reference[r]
-                columns.append(col.column)
-                table.append(_to_column(reference[:, j], col))
-        for i, inp in enumerate(model.input_names):
-            if inp in run_cfg.feedforward:
-                col = run_cfg.feedforward[inp]
-                columns.append(col.column)
-                table.append(_to_column(feedforward[:, i], col))
+    for names, mapping, values in blocks:
+        for i, name in enumerate(names):
+            if name in mapping:
+                columns.append(mapping[name].column)
+                table.append(_to_column(values[:, i], mapping[name]))
     if len(set(columns)) != len(columns):
         dup = sorted({c for c in columns if columns.count(c) > 1})
         raise ConfigError(f"{cfg.path}: runs[{run_index}]: column name(s) {', '.join(dup)} used twice")
