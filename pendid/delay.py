@@ -86,17 +86,35 @@ def _window(h: np.ndarray, W: int) -> tuple[np.ndarray, np.ndarray]:
     Before the first sample the first input is held (its interval repeated
     backwards); the oldest kept input is held back to "minus infinity".
     """
-    n = h.size
     t = np.concatenate([[0.0], np.cumsum(h)])  # t_0 .. t_N (t_N: end of the last interval)
+    rows = [_window_row(h, t, j, W) for j in range(W)]
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+
+
+def _window_row(h: np.ndarray, t: np.ndarray, j: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row ``j`` of :func:`_window` (``t``: the interval ends ``t_0 .. t_N``)."""
+    n = h.size
     k = np.arange(n)
-    S = np.empty((W, n))
-    E = np.empty((W, n))
-    for j in range(W):
-        i = k - j
-        S[j] = np.where(i >= 0, t[np.clip(i, 0, n)], i * h[0]) - t[k]
-        E[j] = np.where(i + 1 >= 0, t[np.clip(i + 1, 0, n)], (i + 1) * h[0]) - t[k]
-    S[W - 1] = _PAST
-    return S, E
+    i = k - j
+    start = _PAST if j == W - 1 else np.where(i >= 0, t[np.clip(i, 0, n)], i * h[0]) - t[k]
+    end = np.where(i + 1 >= 0, t[np.clip(i + 1, 0, n)], (i + 1) * h[0]) - t[k]
+    return np.broadcast_to(start, (n,)), end
+
+
+def _reached(h: np.ndarray, d: float, W: int) -> list[int]:
+    """The ``j`` of :func:`_window` whose holds can overlap ``[t_k - d, t_{k+1} - d)`` for some ``k``.
+
+    The hold of input ``k - j`` lies within ``[-j h_max, -(j - 1) h_min]``
+    of ``t_k`` (the backward extension repeats ``h_0``), so only
+    ``d / h_max - 1 < j < d / h_min + 1`` can overlap; two more on each side
+    cover the kink tolerance, and the oldest (``W - 1``, held back to minus
+    infinity) is always kept.  Every other ``j`` has weight and derivative
+    exactly zero.
+    """
+    hmin, hmax = float(np.min(h)), float(np.max(h))
+    lo = max(0, int(math.floor(d / hmax)) - 2)
+    hi = min(W - 2, int(math.ceil(d / hmin)) + 2)
+    return [*range(lo, hi + 1), W - 1]
 
 
 def _shifted(U: np.ndarray, j: int) -> np.ndarray:
@@ -169,14 +187,16 @@ def delayed_input_and_derivative(U: np.ndarray, delay: float, times_or_dt, max_d
     n = U.shape[0]
     h = sample_intervals(times_or_dt, n)
     W = delay_window(max_delay, float(np.min(h)))
-    S, E = _window(h, W)
+    t = np.concatenate([[0.0], np.cumsum(h)])
     d = max(float(delay), 0.0)
     Ut = U.T
     val = np.zeros_like(Ut)
     der = np.zeros_like(Ut)
-    for j in range(W):
-        a, da = _clamp_np(h - d, S[j], E[j], _KINK * h)
-        b, db = _clamp_np(-d, S[j], E[j], _KINK * h)
+    tol = _KINK * h
+    for j in _reached(h, d, W):  # the others add exact zeros
+        S, E = _window_row(h, t, j, W)
+        a, da = _clamp_np(h - d, S, E, tol)
+        b, db = _clamp_np(-d, S, E, tol)
         w = (a - b) / h
         dw = (db - da) / h
         Uj = _shifted(Ut, j)
