@@ -1,4 +1,4 @@
-"""Compiling CasADi functions to machine code, and calling them without copies.
+"""Compiling CasADi functions to machine code, once per machine, and calling them without copies.
 
 One helper for every compiled function of pendid: identify's chunk functions
 (:mod:`pendid.identify.chunks`) and the Kalman filter's step
@@ -6,14 +6,37 @@ One helper for every compiled function of pendid: identify's chunk functions
 
 Compile
 -------
-:func:`compile_function` builds a CasADi ``Function`` with CasADi's JIT: the
-function is generated as C, compiled by the system's C compiler (``gcc -O2``
-through CasADi's ``shell`` compiler) in the temporary directory, loaded back,
-and the files removed (:func:`jit_options`).  When compilation fails (no
-compiler, or a function with no C code such as a CVODES step) the caller
-chooses: a note and CasADi's virtual machine (identify: JIT is an
-optimisation chosen by work), or a :class:`~pendid.errors.ConfigError` (the
-filter: JIT was asked for in the config).
+:func:`machine_code` generates C for a CasADi function (``CodeGenerator``),
+compiles it with the system's C compiler (``$CC`` or ``gcc``) into a shared
+library and loads it back (``casadi.external``).  The optimisation level
+follows the size of the C file (:func:`optimisation_flag`): ``-O1`` up to
+:data:`O1_MAX_LINES` lines, ``-O0`` above (measured on a 2-core machine under
+load: the double pendulum's 164 000-line chunk function compiles in 9-17 s at
+``-O0``, 4x faster than CasADi's virtual machine, and in 26 s at ``-O1``,
+6x; at ``-O2`` it was stopped after 9 minutes; the 9 900-line QUBE
+closed-loop chunk compiles in 1.6 s at ``-O0``, 3.6x, 2.4-4.8 s at ``-O1``,
+6.5x, and 6.1 s at ``-O2``, no faster than ``-O1``).  Compiled results are
+bit-for-bit those of the virtual machine (no ``-ffast-math``; checked on
+both functions above).
+
+Compiled libraries are kept in a cache folder (:func:`cache_dir`), keyed by
+the SHA-256 of the C source, the flags, the compiler and the CasADi
+version: a second process that builds the same function loads it instead
+of compiling (safe under concurrent runs: each library is written to a
+temporary name and renamed into place).  ``PENDID_JIT_CACHE`` sets the
+folder, ``PENDID_JIT_CACHE=off`` turns the cache off.  When compilation
+fails (no compiler) the caller chooses: a note and CasADi's virtual machine
+(identify: JIT is an optimisation), or a :class:`~pendid.errors.ConfigError`
+(the filter: JIT was asked for in the config).
+
+Compile when it pays
+--------------------
+:class:`OnDemand` calls a function in CasADi's virtual machine and compiles
+it once the samples it has evaluated would have paid for a compile
+(:data:`ON_DEMAND_SAMPLES`, a rent-or-buy rule: never worse than twice the
+better of the two choices made in hindsight).  The rule counts samples, not
+seconds, so when a function is compiled does not depend on the machine's
+load, and (the results being bit-for-bit equal) neither do the numbers.
 
 Call
 ----
@@ -26,10 +49,14 @@ sparse signatures.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
+import shutil
+import subprocess
 import tempfile
 import time
+from pathlib import Path
 from typing import Sequence
 
 import casadi as ca
@@ -37,22 +64,99 @@ import numpy as np
 
 from pendid.errors import ConfigError
 
-__all__ = ["jit_options", "compile_function", "compile_copy", "ZeroCopy", "evaluate"]
+__all__ = [
+    "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
+    "compile_function", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
+]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
 
+#: largest C file (lines) compiled at -O1; larger ones at -O0
+O1_MAX_LINES = 40_000
+#: samples a function evaluates in the virtual machine before :class:`OnDemand` compiles it.  The
+#: compile costs about as much as 8 000 (double pendulum, -O0) to 35 000 (QUBE closed loop, -O1)
+#: sample evaluations in the VM (measured with the functions named in the module docstring)
+ON_DEMAND_SAMPLES = 20_000
+#: the cache keeps at most this many bytes of libraries (the least recently used go first)
+CACHE_MAX_BYTES = 1 << 30
 
-def jit_options() -> dict:
-    """CasADi JIT options: gcc -O2 through the shell compiler, temporary files in the temp directory."""
-    tmp = tempfile.gettempdir()
-    return {
-        "jit": True,
-        "compiler": "shell",
-        "jit_name": "pendid_jit",
-        "jit_temp_suffix": True,
-        "jit_cleanup": True,
-        "jit_options": {"flags": ["-O2"], "verbose": False, "directory": tmp + os.sep},
-    }
+
+def c_compiler() -> str:
+    """The C compiler: ``$CC``, else ``gcc``, else ``cc`` on the PATH."""
+    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or "gcc"
+
+
+def cache_dir() -> Path | None:
+    """Folder of compiled libraries: ``$PENDID_JIT_CACHE`` (``off``: none), else ``~/.cache/pendid/jit``."""
+    env = os.environ.get("PENDID_JIT_CACHE")
+    if env is not None and env.strip().lower() in ("", "0", "off", "no", "false"):
+        return None
+    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pendid" / "jit"
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return base if os.access(base, os.W_OK) else None
+
+
+def optimisation_flag(lines: int) -> str:
+    """``-O1`` for a C file of up to :data:`O1_MAX_LINES` lines, ``-O0`` above."""
+    return "-O1" if lines <= O1_MAX_LINES else "-O0"
+
+
+def _prune(folder: Path) -> None:
+    """Delete the least recently used libraries while the folder holds more than :data:`CACHE_MAX_BYTES`."""
+    try:
+        files = sorted(folder.glob("*.so"), key=lambda f: f.stat().st_mtime)
+        total = sum(f.stat().st_size for f in files)
+        while files and total > CACHE_MAX_BYTES:
+            f = files.pop(0)
+            total -= f.stat().st_size
+            f.unlink(missing_ok=True)
+    except OSError:  # another process pruned at the same time
+        pass
+
+
+def machine_code(fun: ca.Function, *, flag: str | None = None) -> ca.Function:
+    """``fun`` compiled to machine code and loaded back (names kept), through the cache.
+
+    Raises
+    ------
+    RuntimeError
+        The compiler is missing or failed (its last message line).
+    """
+    work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
+    try:
+        cname = f"{fun.name()}.c"
+        gen = ca.CodeGenerator(cname, {"with_header": False})
+        gen.add(fun)
+        gen.generate(str(work) + os.sep)
+        source = (work / cname).read_bytes()
+        flag = flag or optimisation_flag(source.count(b"\n"))
+        cc = c_compiler()
+        ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
+        key = hashlib.sha256(ident).hexdigest()[:24]
+        folder = cache_dir() or work
+        target = folder / f"{fun.name()}-{key}.so"
+        if target.exists():
+            os.utime(target)  # recently used: kept by the pruning
+        else:
+            partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
+            cmd = [cc, flag, "-fPIC", "-shared", str(work / cname), "-o", str(partial), "-lm"]
+            try:
+                done = subprocess.run(cmd, capture_output=True, text=True)
+            except OSError as exc:
+                raise RuntimeError(f"{cc}: {exc.strerror or exc}") from None
+            if done.returncode != 0:
+                partial.unlink(missing_ok=True)
+                lines = (done.stderr or done.stdout).strip().splitlines()
+                raise RuntimeError(lines[-1][:160] if lines else f"{cc} exited with {done.returncode}")
+            os.replace(partial, target)
+            if folder is not work:
+                _prune(folder)
+        return ca.external(fun.name(), str(target))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def compile_function(
@@ -65,7 +169,7 @@ def compile_function(
     names_in: Sequence[str] | None = None,
     names_out: Sequence[str] | None = None,
 ) -> tuple[ca.Function, float]:
-    """A CasADi function of symbols ``ins`` -> expressions ``outs``, JIT-compiled when ``jit``.
+    """A CasADi function of symbols ``ins`` -> expressions ``outs``, compiled (:func:`machine_code`) when ``jit``.
 
     Parameters
     ----------
@@ -93,31 +197,74 @@ def compile_function(
         Compilation failed and no ``notes`` list was given.
     """
     named = () if names_in is None else (list(names_in), list(names_out))
-    if jit:
-        t0 = time.perf_counter()
-        log.info("compiling %s to machine code (gcc -O2)", name)
-        try:
-            fun = ca.Function(name, list(ins), list(outs), *named, jit_options())
-            log.info("compiled %s in %.1f s", name, time.perf_counter() - t0)
-            return fun, time.perf_counter() - t0
-        except Exception as exc:  # compiler missing or failing, or no C code for the function
-            reason = str(exc).strip().splitlines()
-            reason = reason[-1][:160] if reason else type(exc).__name__
-            if notes is None:
-                raise ConfigError(f"jit: compiling {name} to machine code failed ({reason}); set jit: false") from None
-            notes.append(f"JIT compilation of {name} failed ({str(exc).splitlines()[0][:120]}); using CasADi's VM")
-    return ca.Function(name, list(ins), list(outs), *named), 0.0
+    vm = ca.Function(name, list(ins), list(outs), *named)
+    if not jit:
+        return vm, 0.0
+    fun, seconds = _compiled(vm, notes)
+    return (vm, 0.0) if fun is None else (fun, seconds)
+
+
+def _compiled(vm: ca.Function, notes: list[str] | None) -> tuple[ca.Function | None, float]:
+    """:func:`machine_code` of ``vm`` and its wall time; failure: a note (None returned) or a ConfigError."""
+    t0 = time.perf_counter()
+    log.info("compiling %s to machine code", vm.name())
+    try:
+        fun = machine_code(vm)
+    except Exception as exc:  # compiler missing or failing, or no C code for the function (a CVODES step)
+        reason = str(exc).strip().splitlines()
+        reason = reason[-1][:160] if reason else type(exc).__name__
+        if notes is None:
+            raise ConfigError(f"jit: compiling {vm.name()} to machine code failed ({reason}); set jit: false") from None
+        notes.append(f"JIT compilation of {vm.name()} failed ({reason}); using CasADi's VM")
+        return None, 0.0
+    seconds = time.perf_counter() - t0
+    log.info("compiled %s in %.1f s", vm.name(), seconds)
+    return fun, seconds
 
 
 def compile_copy(fun: ca.Function, *, notes: list[str] | None = None) -> ca.Function:
-    """``fun`` rebuilt on fresh symbols and JIT-compiled (:func:`compile_function`), names kept."""
-    ins = fun.sx_in() if fun.is_a("SXFunction") else fun.mx_in()
-    out, _ = compile_function(
-        fun.name(), ins, fun.call(ins), notes=notes,
-        names_in=[fun.name_in(i) for i in range(fun.n_in())],
-        names_out=[fun.name_out(i) for i in range(fun.n_out())],
-    )
-    return out
+    """``fun`` compiled to machine code (:func:`machine_code`), names kept; the VM function when that fails with notes."""
+    out, _ = _compiled(fun, notes)
+    return fun if out is None else out
+
+
+class OnDemand:
+    """A dense CasADi function called without copies, compiled once it has evaluated enough samples.
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        The virtual-machine function.
+    samples_per_call : int
+        Samples one call evaluates (a chunk's length).
+    mode : bool or "auto"
+        True: compile now; False: never; ``"auto"``: after
+        :data:`ON_DEMAND_SAMPLES` samples in the virtual machine.
+    notes : list of str
+        Where a failed compilation is reported (the VM is then kept).
+    """
+
+    def __init__(self, fun: ca.Function, samples_per_call: int, mode: bool | str, notes: list[str]):
+        self.fun, self.samples_per_call, self.notes = fun, int(samples_per_call), notes
+        self.samples = 0
+        self.compile_time = 0.0
+        self.compiled = False
+        self._pending = mode == "auto" or mode is True
+        self._caller = ZeroCopy(fun)
+        if mode is True:
+            self._compile()
+
+    def _compile(self) -> None:
+        self._pending = False
+        fun, self.compile_time = _compiled(self.fun, self.notes)
+        if fun is not None:
+            self._caller, self.compiled = ZeroCopy(fun), True
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        if self._pending and self.samples >= ON_DEMAND_SAMPLES:
+            self._compile()
+        self.samples += self.samples_per_call
+        return self._caller(*args)
 
 
 class ZeroCopy:

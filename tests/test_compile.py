@@ -1,6 +1,9 @@
-"""pendid.compile: one JIT helper (with its two failure policies) and zero-copy calls; PlantModel.cached."""
+"""pendid.compile: one JIT helper (with its two failure policies, its cache and on-demand compiling) and
+zero-copy calls; PlantModel.cached."""
 
 import shutil
+import subprocess
+import sys
 
 import casadi as ca
 import numpy as np
@@ -22,8 +25,12 @@ def _test_function():
     return ca.Function("f_test", [x, A], [ca.sin(x) * x[0], ca.mtimes(A.T, x)], ["x", "A"], ["s", "b"])
 
 
-def _broken_options():
-    return {"jit": True, "compiler": "shell", "jit_options": {"compiler": "/nonexistent/cc", "verbose": False}}
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """An empty JIT cache folder of the test's own."""
+    folder = tmp_path / "jit-cache"
+    monkeypatch.setenv("PENDID_JIT_CACHE", str(folder))
+    return folder
 
 
 def test_evaluate_and_zero_copy_equal_the_ordinary_call():
@@ -41,8 +48,8 @@ def test_evaluate_and_zero_copy_equal_the_ordinary_call():
     np.testing.assert_array_equal(b_flat, b_ref.ravel())
 
 
-def test_a_failing_compiler_gives_the_vm_with_a_note_or_a_config_error(monkeypatch):
-    monkeypatch.setattr(compile_, "jit_options", _broken_options)
+def test_a_failing_compiler_gives_the_vm_with_a_note_or_a_config_error(monkeypatch, cache):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
     x = ca.SX.sym("x", 2)
     notes: list[str] = []
     fun, seconds = compile_function("pendid_broken", [x], [x**2], notes=notes)
@@ -54,6 +61,7 @@ def test_a_failing_compiler_gives_the_vm_with_a_note_or_a_config_error(monkeypat
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
 def test_compiled_copy_keeps_names_and_values(tmp_path, monkeypatch):
+    monkeypatch.setenv("PENDID_JIT_CACHE", "off")  # compiled in a temporary folder, removed after
     monkeypatch.chdir(tmp_path)  # the JIT must not leave files in the working directory
     f = _test_function()
     g = compile_copy(f)
@@ -61,8 +69,64 @@ def test_compiled_copy_keeps_names_and_values(tmp_path, monkeypatch):
     rng = np.random.default_rng(4)
     x, A = rng.normal(size=3), rng.normal(size=(3, 2))
     for a, b in zip(evaluate(g, [x, A]), evaluate(f, [x, A])):
-        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+        np.testing.assert_array_equal(a, b)  # no fast-math: the machine code computes what the VM does
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_a_compiled_function_is_kept_in_the_cache_and_loaded_without_compiling(cache, monkeypatch):
+    f = _test_function()
+    compile_.machine_code(f)
+    libraries = list(cache.glob("*.so"))
+    assert len(libraries) == 1 and libraries[0].name.startswith("f_test-")
+    def no_compiler(*args, **kwargs):
+        raise AssertionError("the compiler was called for a function in the cache")
+
+    monkeypatch.setattr(compile_.subprocess, "run", no_compiler)
+    g = compile_.machine_code(f)
+    x, A = np.arange(3.0), np.ones((3, 2))
+    for a, b in zip(evaluate(g, [x, A]), evaluate(f, [x, A])):
+        np.testing.assert_array_equal(a, b)
+    assert list(cache.glob("*.so")) == libraries and not list(cache.glob(".*.tmp"))
+    # another optimisation level is another library
+    monkeypatch.undo()
+    monkeypatch.setenv("PENDID_JIT_CACHE", str(cache))
+    compile_.machine_code(f, flag="-O0")
+    assert len(list(cache.glob("*.so"))) == 2
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_two_processes_compiling_the_same_function_at_once_both_get_it(cache):
+    code = (
+        "import casadi as ca, numpy as np, pendid.compile as c\n"
+        "x = ca.SX.sym('x', 4)\n"
+        "g = c.machine_code(ca.Function('f_race', [x], [ca.cos(x) * x]))\n"
+        "print(float(np.sum(np.array(g([1, 2, 3, 4])))))\n"
+    )
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300)[0].strip() for p in procs]
+    expected = float(np.sum(np.cos([1, 2, 3, 4]) * np.array([1, 2, 3, 4])))
+    assert [p.returncode for p in procs] == [0, 0] and [float(o) for o in outs] == [expected, expected]
+    assert len(list(cache.glob("f_race-*.so"))) == 1 and not list(cache.glob(".*.tmp"))
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
+    f = _test_function()
+    per_call = compile_.ON_DEMAND_SAMPLES // 3 + 1  # the fourth call finds 4 x per_call > the threshold
+    never, auto = compile_.OnDemand(f, per_call, False, []), compile_.OnDemand(f, per_call, "auto", [])
+    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)  # A', C order = A's column-major layout
+    calls = []
+    for _ in range(5):
+        out = auto(x, A)
+        calls.append((auto.compiled, out))
+        never(x, A)
+    assert [c for c, _ in calls] == [False, False, False, True, True]
+    assert not never.compiled and never.compile_time == 0.0 and auto.compile_time > 0.0
+    for _, out in calls[1:]:  # before and after the compile: the same bits
+        for a, b in zip(out, calls[0][1]):
+            np.testing.assert_array_equal(a, b)
+    assert compile_.OnDemand(f, 1, True, []).compiled
 
 
 def test_model_cache_builds_once_per_kind_and_key():

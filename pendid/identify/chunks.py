@@ -6,9 +6,11 @@ state, plus the controller state and input-delay buffers in closed loop)
 respect to the estimated initial states and the free parameters; the
 Jacobians of one step come from CasADi's AD on the SX expression.  The step
 is mapped over a *chunk* of samples with ``mapaccum``, and the chunk
-functions are JIT-compiled when asked (:func:`pendid.compile.compile_function`,
-falling back to CasADi's virtual machine).  The functions are kept on the
-model (:meth:`~pendid.models.base.PlantModel.cached`).
+functions are called through :class:`pendid.compile.OnDemand`: compiled to
+machine code at once (``jit=True``), never (``False``), or once they have
+evaluated enough samples to pay for it (``"auto"``), falling back to
+CasADi's virtual machine when compiling fails.  The functions are kept on
+the model (:meth:`~pendid.models.base.PlantModel.cached`).
 
 They are pendid's one forward-sensitivity engine: :class:`pendid.identify.Problem`
 drives them for the fit, and :func:`run_sensitivities` for any seed
@@ -27,7 +29,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pendid.compile import ZeroCopy, compile_function
+from pendid.compile import OnDemand
 from pendid.data import Run
 from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization, step_function
@@ -35,13 +37,11 @@ from pendid.identify.runs import run_reference
 from pendid.models.base import Derived, PlantModel
 from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
-__all__ = ["CHUNK_SAMPLES", "JIT_WORK_THRESHOLD", "ChunkFunctions", "chunk_functions", "RunSensitivity",
+__all__ = ["CHUNK_SAMPLES", "ChunkFunctions", "chunk_functions", "RunSensitivity",
            "run_sensitivities"]
 
 #: samples per chunk function call in single shooting
 CHUNK_SAMPLES = 1024
-#: JIT compile when (instructions per sample step) x (training samples) exceeds this
-JIT_WORK_THRESHOLD = 5e7
 
 
 def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
@@ -76,26 +76,44 @@ def _step_expressions(model: PlantModel, dt: float, disc: Discretization, contro
 
 @dataclass
 class ChunkFunctions:
-    """Residual-only and residual+Jacobian chunk functions for one problem structure."""
+    """Residual-only and residual+Jacobian chunk functions for one problem structure.
+
+    ``residual`` and ``jacobian`` are CasADi's virtual-machine functions
+    (the symbolic path calls them on MX); :meth:`call_residual` and
+    :meth:`call_jacobian` evaluate them on numpy arrays through
+    :class:`~pendid.compile.OnDemand`, compiled as ``jit`` says.
+    """
 
     residual: ca.Function  # (xl0, V, Ym, Wt, pb, q) -> (xl_hist, R, Ysim, U)
     jacobian: ca.Function | None  # (xl0, S0, V, Ym, Wt, pb, q[, dV]) -> (xl_end, S_end, R, Jv, U)
     length: int
     n_state_dirs: int
     instructions: int
-    compile_time: float
-    jit: bool
+    mode: bool | str = False  # jit: True, False or "auto"
+    notes: list = field(default_factory=list)
     _callers: dict = field(default_factory=dict)
 
+    def _caller(self, which: str) -> OnDemand:
+        if which not in self._callers:
+            fun = self.residual if which == "res" else self.jacobian
+            self._callers[which] = OnDemand(fun, self.length, self.mode, self.notes)
+        return self._callers[which]
+
     def call_residual(self, *args):
-        if "res" not in self._callers:
-            self._callers["res"] = ZeroCopy(self.residual)
-        return self._callers["res"](*args)
+        return self._caller("res")(*args)
 
     def call_jacobian(self, *args):
-        if "jac" not in self._callers:
-            self._callers["jac"] = ZeroCopy(self.jacobian)
-        return self._callers["jac"](*args)
+        return self._caller("jac")(*args)
+
+    @property
+    def compile_time(self) -> float:
+        """Wall time spent compiling these functions so far, s."""
+        return sum(c.compile_time for c in self._callers.values())
+
+    @property
+    def jit(self) -> bool:
+        """Whether any of them runs as machine code now."""
+        return any(c.compiled for c in self._callers.values())
 
 
 def chunk_functions(
@@ -108,7 +126,7 @@ def chunk_functions(
     *,
     disc: Discretization,
     controller,
-    jit: bool,
+    jit: bool | str,
     notes: list[str],
     delay_column: int | None = None,
     window: int = 1,
@@ -121,6 +139,7 @@ def chunk_functions(
     derivative ``dV`` of the (delayed) input with respect to the delay, and
     adds ``F_v dV`` to the sensitivity in that column.
     """
+    mode = "auto" if isinstance(jit, str) and jit == "auto" else bool(jit)
     key = (
         delay_column,
         float(dt),
@@ -132,13 +151,13 @@ def chunk_functions(
         disc.resolved(model),
         int(window),
         None if controller is None else (id(controller), repr(controller.describe())),
-        bool(jit),
+        mode,
     )
     return model.cached(
         Derived.IDENTIFY_CHUNKS,
         key,
         lambda: _build_chunk_functions(
-            model, dt, length, meas, T, n_state_dirs, disc=disc, controller=controller, jit=jit, notes=notes,
+            model, dt, length, meas, T, n_state_dirs, disc=disc, controller=controller, jit=mode, notes=notes,
             delay_column=delay_column, window=window,
         ),
     )
@@ -189,7 +208,7 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
 
 def _build_chunk_functions(
     model: PlantModel, dt: float, length: int, meas: tuple[int, ...], T: np.ndarray, n_state_dirs: int, *,
-    disc: Discretization, controller, jit: bool, notes: list[str], delay_column: int | None, window: int,
+    disc: Discretization, controller, jit: bool | str, notes: list[str], delay_column: int | None, window: int,
 ) -> ChunkFunctions:
     """The sample steps of :func:`_sample_functions` mapped over ``length`` samples and compiled."""
     sym, G_res, G_jac = _sample_functions(
@@ -209,12 +228,9 @@ def _build_chunk_functions(
     Q = ca.MX.sym("q", nq)
     acc_r = G_res.mapaccum("res_acc", L, [0], [0])
     XLh, R, Ys, Us = acc_r(XL0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L))
-    total_compile = 0.0
-    res_fun, ct = compile_function(
-        f"pendid_res_{L}", [XL0, V, Ym, Wt, Pb, Q], [ca.densify(XLh), ca.densify(R), ca.densify(Ys), ca.densify(Us)],
-        jit=jit, notes=notes,
+    res_fun = ca.Function(
+        f"pendid_res_{L}", [XL0, V, Ym, Wt, Pb, Q], [ca.densify(XLh), ca.densify(R), ca.densify(Ys), ca.densify(Us)]
     )
-    total_compile += ct
     acc_j = G_jac.mapaccum("jac_acc", L, [0, 1], [0, 1])
     ins = [XL0, S0, V, Ym, Wt, Pb, Q]
     args = [XL0, S0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L)]
@@ -223,23 +239,16 @@ def _build_chunk_functions(
         ins.append(dV)
         args.append(dV)
     XLj, Sj, Rj, Jj, Uj = acc_j(*args)
-    jac_fun, ct = compile_function(
+    jac_fun = ca.Function(
         f"pendid_jac_{L}",
         ins,
         [ca.densify(XLj[:, -1]), ca.densify(Sj[:, -1]), ca.densify(Rj), ca.densify(Jj), ca.densify(Uj)],
-        jit=jit,
-        notes=notes,
     )
-    total_compile += ct
-    return ChunkFunctions(
-        residual=res_fun,
-        jacobian=jac_fun,
-        length=L,
-        n_state_dirs=n_state_dirs,
-        instructions=instructions,
-        compile_time=total_compile,
-        jit=jit and total_compile > 0.0,
-    )
+    funs = ChunkFunctions(residual=res_fun, jacobian=jac_fun, length=L, n_state_dirs=n_state_dirs,
+                          instructions=instructions, mode=jit, notes=notes)
+    if jit is True:  # compiled now, as asked
+        funs._caller("res"), funs._caller("jac")
+    return funs
 
 
 # ------------------------------------------------------------ seed directions
@@ -264,15 +273,6 @@ class RunSensitivity:
     y: np.ndarray
     u: np.ndarray
     dy: np.ndarray
-
-
-def _seed_jit(model, dt, length, meas, T, n_state_dirs, disc, controller, window, total, jit) -> bool:
-    """``jit`` as a bool: ``"auto"`` compiles when the work passes :data:`JIT_WORK_THRESHOLD` (as a fit does)."""
-    if jit != "auto":
-        return bool(jit)
-    probe = chunk_functions(model, dt, length, meas, T, n_state_dirs, disc=disc, controller=controller, jit=False,
-                            notes=[], window=window)
-    return probe.instructions * total > JIT_WORK_THRESHOLD
 
 
 def _initial_input_jacobian(model: PlantModel, controller, dt: float) -> ca.Function:
@@ -372,14 +372,12 @@ def run_sensitivities(
             raise ValueError("run_sensitivities: the input delay must move along one direction, by a unit step")
         delay_column = int(cols[0]) if cols.size else None
     L = min(CHUNK_SAMPLES, max(r.n_samples for r in runs)) if runs else 1
-    total = sum(r.n_samples for r in runs)
     w = np.asarray(weights, dtype=float)
     out = []
     for run in runs:
         meas = tuple(int(i) for i in np.flatnonzero(run.output_mask(model) & (w > 0)))
-        use_jit = _seed_jit(model, run.dt, L, meas, T, n_state_dirs, disc, controller, window, total, jit)
         funs = chunk_functions(model, run.dt, L, meas, T, n_state_dirs, disc=disc, controller=controller,
-                               jit=use_jit, notes=[], delay_column=delay_column, window=window)
+                               jit=jit, notes=[], delay_column=delay_column, window=window)
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
         V, dV, first = _run_signals(model, run, p, controller, window, delay_column)
         xl = np.zeros(n_loop)

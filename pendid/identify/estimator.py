@@ -170,8 +170,9 @@ class Identifier:
     simulation : SimulationConfig
         Integrator and sub-steps.
     jit : bool or "auto"
-        JIT-compile the residual/Jacobian functions (``auto``: when the
-        problem is large enough for compilation to pay off).
+        Compile the residual/Jacobian functions to machine code: at once
+        (True), never (False), or once they have evaluated enough samples
+        for the compile to pay off (``"auto"``, :class:`pendid.compile.OnDemand`).
     log : callable, optional
         Called with one line per solver trial step.
 

@@ -69,7 +69,7 @@ from pendid.data import Run
 from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization
 from pendid.errors import ConfigError
-from pendid.identify.chunks import CHUNK_SAMPLES, JIT_WORK_THRESHOLD, ChunkFunctions, chunk_functions
+from pendid.identify.chunks import CHUNK_SAMPLES, ChunkFunctions, chunk_functions
 from pendid.identify.linearization import (
     Evaluation,
     Linearization,
@@ -130,8 +130,6 @@ class Problem:
     state_scale: np.ndarray  # (n_loop_states,)
     functions: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-    compile_time: float = 0.0
-    jit: bool = False
     n_z: int = 0
     row_groups: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     group_names: list[tuple[str, str]] = field(default_factory=list)
@@ -237,11 +235,10 @@ class Problem:
         return {s.run.name: self.params.full(self.run_q(q, r)) for r, s in enumerate(self.runs)}
 
     def _compile_chunks(self, chunk_samples: int, jit: bool | str) -> None:
-        """One set of chunk functions per (dt, measured outputs, chunk length); JIT by work when ``"auto"``."""
+        """One set of chunk functions per (dt, measured outputs, chunk length); compiled as ``jit`` says (:class:`~pendid.compile.OnDemand`)."""
         model, params, setups, shooting = self.model, self.params, self.runs, self.shooting
         disc, controller, notes, window = self.disc, self.controller, self.notes, self.window
         delay_column = self.delay_column
-        total = sum(s.run.n_samples for s in setups)
         if shooting == "single":
             length = min(int(chunk_samples), max(s.run.n_samples for s in setups))
             lengths = {length}
@@ -255,21 +252,20 @@ class Problem:
             key = (float(s.run.dt), s.meas, L)
             if key in self.functions:
                 continue
-            if jit == "auto":
-                probe = chunk_functions(
-                    model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
-                    controller=controller, jit=False, notes=notes, window=window,
-                )
-                use_jit = probe.instructions * total > JIT_WORK_THRESHOLD
-            else:
-                use_jit = bool(jit)
-            funs = chunk_functions(
+            self.functions[key] = chunk_functions(
                 model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
-                controller=controller, jit=use_jit, notes=notes, delay_column=delay_column, window=window,
+                controller=controller, jit=jit, notes=notes, delay_column=delay_column, window=window,
             )
-            self.functions[key] = funs
-            self.compile_time += funs.compile_time
-            self.jit = self.jit or funs.jit
+
+    @property
+    def compile_time(self) -> float:
+        """Wall time spent compiling this problem's chunk functions so far, s (they compile on demand)."""
+        return sum(f.compile_time for f in self.functions.values())
+
+    @property
+    def jit(self) -> bool:
+        """Whether any of this problem's chunk functions runs as machine code now."""
+        return any(f.jit for f in self.functions.values())
 
     def _layout(self) -> None:
         """Place every run's segment states in ``z``; group residual rows by (run, output)."""

@@ -221,7 +221,7 @@ def test_cart_pendulum_coulomb_friction_against_viscous_damping(tmp_path, correc
 def test_double_pendulum_cart_sensor_offset(tmp_path):
     """Seed 001's rig: a 0.02 rad offset of the lower-arm potentiometer."""
     _, dg = run_diagnosis(tmp_path, double_pendulum_spec([{"name": "output_offset:theta1", "values": {"y_offset_theta1": 0.02}}]),
-                          DiagnoseConfig(jit=False, max_effects=1))
+                          DiagnoseConfig(max_effects=1))
     assert_found(dg, "output_offset:theta1", {"y_offset_theta1": 0.02})
     # the saturated current (|U| Kref Ktacho / Ra = 60 A >> I_max = 8 A) makes the input's size invisible:
     # input gain and dead zone duplicate Kref and are not tested as separate causes
@@ -460,7 +460,7 @@ def test_qube_planted_pendulum_encoder_offset(tmp_path):
     # 7 s of each run: over the first 4 s the base model's loop, holding a tilted pendulum, has not run away
     # far enough for the score tests to see the offset (measured: 4 s gives input_saturation instead)
     cfg, model, runs = qube_planted(tmp_path, plant, window=(1.0, 8.0))
-    dg = diagnose(cfg, model, runs, DiagnoseConfig(jit=False, max_effects=1))
+    dg = diagnose(cfg, model, runs, DiagnoseConfig(max_effects=1))
     assert dg.cause == ["output_offset:alpha"], dg.verdict
     est = dg.parameter_estimate("output_offset:alpha")["y_offset_alpha"]
     assert est["value"] == pytest.approx(-0.02, abs=2e-3)
@@ -489,7 +489,7 @@ def test_qube_planted_pendulum_sign_reversal(tmp_path):
         cfg["controller"]["kd"][1] = -cfg["controller"]["kd"][1]
 
     cfg, model, runs = qube_planted(tmp_path, plant, edit)
-    dg = diagnose(cfg, model, runs, DiagnoseConfig(jit=False, max_effects=1))
+    dg = diagnose(cfg, model, runs, DiagnoseConfig(max_effects=1))
     assert dg.cause == ["output_sign:alpha"], dg.verdict
     # the relaxed sign ends near -1 (a slight gain on alpha remains: -0.976 on these runs)
     assert dg.parameter_estimate("output_sign:alpha")["y_sign_alpha"]["value"] == pytest.approx(-1.0, abs=0.05)
@@ -523,7 +523,7 @@ def test_qube_planted_input_delay_open_loop(tmp_path):
 
     (tmp_path / "planted").mkdir()
     cfg, model, runs = qube_open_loop(tmp_path / "planted", delayed)
-    dg = diagnose(cfg, model, runs, DiagnoseConfig(jit=False, max_effects=1))
+    dg = diagnose(cfg, model, runs, DiagnoseConfig(max_effects=1))
     assert dg.cause == ["input_delay"], dg.verdict
     est = dg.parameter_estimate("input_delay")["tau_delay"]
 

@@ -566,13 +566,9 @@ def test_jit_compiled_functions_give_the_same_fit(pendulum_run, tmp_path, monkey
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_failing_jit_compiler_falls_back_to_the_vm(pendulum_run, monkeypatch):
-    import pendid.compile as compile_
-
-    def broken():
-        return {"jit": True, "compiler": "shell", "jit_options": {"compiler": "/nonexistent/cc", "verbose": False}}
-
-    monkeypatch.setattr(compile_, "jit_options", broken)
+def test_a_failing_jit_compiler_falls_back_to_the_vm(pendulum_run, monkeypatch, tmp_path):
+    monkeypatch.setenv("PENDID_JIT_CACHE", str(tmp_path))  # empty: the compiler must be called
+    monkeypatch.setenv("CC", "/nonexistent/cc")
     model = pendulum_model()  # a fresh model: no compiled functions cached
     res = Identifier(model, parameters=start(model, {"J": 0.8}), jit=True).fit(
         [make_run(model, truth(model, TRUE), [0.3, 0.0], steps(300, 50, 0.05, 1), 0.01)]).result_
