@@ -111,13 +111,7 @@ class ParameterSet:
         """
         names = model.parameter_names
         specs = {k: _as_config(k, v) for k, v in (parameters or {}).items()}
-        for name in list(specs) + list(free or []):
-            if name not in names:
-                hint = (" (initial states are estimated per run with identify.estimate_initial_state)"
-                        if name in model.state_names else "")
-                raise ConfigError(
-                    f"parameters.{name}: model {model.name} has no such parameter (have: {', '.join(names)}){hint}"
-                )
+        _check_names(model, list(specs) + list(free or []))
         values = parameter_values(model, preset=preset, effects=effects)
         lower = model.lower_bounds()
         upper = model.upper_bounds()
@@ -126,64 +120,10 @@ class ParameterSet:
         is_free = np.zeros(len(names), dtype=bool)
         for name in free or []:
             is_free[names.index(name)] = True
-        warnings: list[str] = []
-        for name, spec in specs.items():
-            i = names.index(name)
-            par = model.parameters[i]
-            for key in ("value", "lower", "upper"):  # hard limits no config may cross (Parameter.limits)
-                if getattr(spec, key) is not None:
-                    par.check_limits(getattr(spec, key), key=f"parameters.{name}.{key}")
-            if spec.lower is not None:
-                lower[i] = spec.lower
-            if spec.upper is not None:
-                upper[i] = spec.upper
-            if lower[i] > upper[i]:
-                raise ConfigError(f"parameters.{name}: lower bound {lower[i]:g} > upper bound {upper[i]:g}")
-            if spec.value is not None:
-                values[i] = spec.value
-            if spec.free:
-                is_free[i] = True
-        tied: dict[str, str] = {}
-        for name, spec in specs.items():
-            if spec.tie is None:
-                continue
-            if spec.tie not in names:
-                raise ConfigError(f"parameters.{name}.tie: model {model.name} has no parameter {spec.tie!r}")
-            if not is_free[names.index(spec.tie)]:
-                raise ConfigError(f"parameters.{name}.tie: expected a free parameter, {spec.tie!r} is not free")
-            if is_free[names.index(name)]:
-                raise ConfigError(f"parameters.{name}: a tied parameter cannot also be free")
-            tied[name] = spec.tie
-        # a tied parameter narrows the bounds of the one it follows
-        for name, target in tied.items():
-            i, j = names.index(name), names.index(target)
-            lo, hi = max(lower[i], lower[j]), min(upper[i], upper[j])
-            if lo > hi:
-                raise ConfigError(
-                    f"parameters.{name}.tie: bounds [{lower[i]:g}, {upper[i]:g}] do not overlap those of "
-                    f"{target} [{lower[j]:g}, {upper[j]:g}]"
-                )
-            lower[j], upper[j] = lo, hi
+        _apply_specs(model, specs, values, lower, upper, is_free)
+        tied = _resolve_ties(model, specs, lower, upper, is_free)
         free_names = [n for n, f in zip(names, is_free) if f]
-        for name, spec in specs.items():
-            if getattr(spec, "per_run", False) and spec.tie is not None:
-                raise ConfigError(f"parameters.{name}.per_run: {per_run_tied(name, spec.tie)}")
-            if getattr(spec, "per_run", False) and name not in free_names:
-                raise ConfigError(f"parameters.{name}.per_run: a fixed parameter has one value for every run; "
-                                  "per_run: true needs free: true")
-        for name in free_names:
-            i = names.index(name)
-            if lower[i] == upper[i]:
-                raise ConfigError(
-                    f"parameters.{name}: a free parameter needs lower < upper, found both {lower[i]:g}"
-                )
-            if not lower[i] <= values[i] <= upper[i]:
-                clipped = float(np.clip(values[i], lower[i], upper[i]))
-                warnings.append(
-                    f"initial value of {name} ({values[i]:g}) is outside its bounds "
-                    f"[{lower[i]:g}, {upper[i]:g}]; starting from {clipped:g}"
-                )
-                values[i] = clipped
+        warnings = _check_free(names, specs, free_names, values, lower, upper)
         for name, target in tied.items():
             values[names.index(name)] = values[names.index(target)]
         scale = np.array([cls._scale_of(model, names.index(n), values, lower, upper) for n in free_names])
@@ -317,3 +257,87 @@ class ParameterSet:
     def full(self, q: np.ndarray) -> np.ndarray:
         """Full parameter vector for free values ``q`` (physical units)."""
         return self.p_fixed + self.T @ np.asarray(q, dtype=float)
+
+
+def _check_names(model: PlantModel, named: Sequence[str]) -> None:
+    """Every name given in ``parameters`` or ``free`` is a parameter of the model."""
+    names = model.parameter_names
+    for name in named:
+        if name not in names:
+            hint = (" (initial states are estimated per run with identify.estimate_initial_state)"
+                    if name in model.state_names else "")
+            raise ConfigError(
+                f"parameters.{name}: model {model.name} has no such parameter (have: {', '.join(names)}){hint}"
+            )
+
+
+def _apply_specs(model: PlantModel, specs: dict, values, lower, upper, is_free) -> None:
+    """The config's values, bounds and ``free`` flags, in place, within each parameter's hard limits."""
+    names = model.parameter_names
+    for name, spec in specs.items():
+        i = names.index(name)
+        par = model.parameters[i]
+        for key in ("value", "lower", "upper"):  # hard limits no config may cross (Parameter.limits)
+            if getattr(spec, key) is not None:
+                par.check_limits(getattr(spec, key), key=f"parameters.{name}.{key}")
+        if spec.lower is not None:
+            lower[i] = spec.lower
+        if spec.upper is not None:
+            upper[i] = spec.upper
+        if lower[i] > upper[i]:
+            raise ConfigError(f"parameters.{name}: lower bound {lower[i]:g} > upper bound {upper[i]:g}")
+        if spec.value is not None:
+            values[i] = spec.value
+        if spec.free:
+            is_free[i] = True
+
+
+def _resolve_ties(model: PlantModel, specs: dict, lower, upper, is_free) -> dict[str, str]:
+    """Tied name -> the free parameter it follows; a tie narrows the target's bounds (in place)."""
+    names = model.parameter_names
+    tied: dict[str, str] = {}
+    for name, spec in specs.items():
+        if spec.tie is None:
+            continue
+        if spec.tie not in names:
+            raise ConfigError(f"parameters.{name}.tie: model {model.name} has no parameter {spec.tie!r}")
+        if not is_free[names.index(spec.tie)]:
+            raise ConfigError(f"parameters.{name}.tie: expected a free parameter, {spec.tie!r} is not free")
+        if is_free[names.index(name)]:
+            raise ConfigError(f"parameters.{name}: a tied parameter cannot also be free")
+        tied[name] = spec.tie
+    for name, target in tied.items():
+        i, j = names.index(name), names.index(target)
+        lo, hi = max(lower[i], lower[j]), min(upper[i], upper[j])
+        if lo > hi:
+            raise ConfigError(
+                f"parameters.{name}.tie: bounds [{lower[i]:g}, {upper[i]:g}] do not overlap those of "
+                f"{target} [{lower[j]:g}, {upper[j]:g}]"
+            )
+        lower[j], upper[j] = lo, hi
+    return tied
+
+
+def _check_free(names, specs: dict, free_names: list[str], values, lower, upper) -> list[str]:
+    """``per_run`` only on free, untied parameters; free ones need lower < upper; start values clipped (warnings)."""
+    warnings: list[str] = []
+    for name, spec in specs.items():
+        if getattr(spec, "per_run", False) and spec.tie is not None:
+            raise ConfigError(f"parameters.{name}.per_run: {per_run_tied(name, spec.tie)}")
+        if getattr(spec, "per_run", False) and name not in free_names:
+            raise ConfigError(f"parameters.{name}.per_run: a fixed parameter has one value for every run; "
+                              "per_run: true needs free: true")
+    for name in free_names:
+        i = names.index(name)
+        if lower[i] == upper[i]:
+            raise ConfigError(
+                f"parameters.{name}: a free parameter needs lower < upper, found both {lower[i]:g}"
+            )
+        if not lower[i] <= values[i] <= upper[i]:
+            clipped = float(np.clip(values[i], lower[i], upper[i]))
+            warnings.append(
+                f"initial value of {name} ({values[i]:g}) is outside its bounds "
+                f"[{lower[i]:g}, {upper[i]:g}]; starting from {clipped:g}"
+            )
+            values[i] = clipped
+    return warnings

@@ -294,7 +294,7 @@ def test_a_parameter_seen_only_in_a_second_run_needs_both_runs():
 def test_an_input_delay_is_estimated():
     # furuta with the input_delay effect, true delay 5 ms (2.5 samples at 500 Hz), started at 2 ms
     from pendid.effects import apply_effects
-    from pendid.identify.problem import delayed_input_and_derivative
+    from pendid.delay import delayed_input_and_derivative
     from pendid.simulate import delayed_inputs
 
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
