@@ -270,6 +270,8 @@ class FrequencyCheck:
         spectral density) and below ``f_max``.
     mismatch_db : ndarray, shape (ny,)
         RMS over ``band`` of ``20 log10(|G_sim| / |G_meas|)`` in dB.
+    response_measured, response_simulated : ndarray of complex, shape (nf, ny), or None
+        ``G(j 2 pi f)`` itself (magnitude and phase), measured and simulated.
     """
 
     frequency: np.ndarray
@@ -278,6 +280,8 @@ class FrequencyCheck:
     coherence: np.ndarray
     band: np.ndarray
     mismatch_db: np.ndarray
+    response_measured: np.ndarray | None = None
+    response_simulated: np.ndarray | None = None
 
 
 def frequency_response(
@@ -347,7 +351,7 @@ def chirp_check(
             for j in range(Gm.shape[1])
         ]
     )
-    return FrequencyCheck(f, np.abs(Gm), np.abs(Gs), coh, band, mismatch)
+    return FrequencyCheck(f, np.abs(Gm), np.abs(Gs), coh, band, mismatch, Gm, Gs)
 
 
 def looks_like_chirp(u: np.ndarray, dt: float) -> bool:
