@@ -32,6 +32,12 @@ def _file_name(text: str) -> str:
     return text
 
 
+def _plain_name(text: str) -> str:
+    if any(ord(c) < 32 or ord(c) == 127 for c in text) or not text or "/" in text or "\\" in text or text in (".", ".."):
+        raise ValueError("expected the plain name of a file in the result directory")
+    return text
+
+
 #: a number or null (``pendid identify`` writes NaN and inf as null)
 Number = float | None
 #: any text: a config's names may hold anything, and the reports show them escaped, as text
@@ -71,9 +77,23 @@ class ParameterEntry(_Entry):
 
 
 class RunEntry(_Entry):
-    """``runs.<name>``: a run's role."""
+    """``runs.<name>``: a run's role, file, length and sampling (older results: the role only)."""
 
     role: Text | None = None
+    file: Text | None = None
+    samples: int | None = None
+    dt: Number = None
+    duration_s: Number = None
+    irregular: bool | None = None
+    series: Text | None = None
+    notes: list[Text] = Field(default_factory=list)
+
+
+class Correlation(_Entry):
+    """``correlation``: the estimated entries' names and their correlation matrix."""
+
+    parameters: list[Text] = Field(default_factory=list)
+    matrix: list[list[Number]] = Field(default_factory=list)
 
 
 class ResidualTest(_Entry):
@@ -102,10 +122,14 @@ class ResultFile(_Entry):
     pendid_version: Text | None = None
     config: Text | None = None
     config_sha256: Text | None = None
+    config_copy: Annotated[str, AfterValidator(_plain_name)] | None = None
+    description: Text | None = None
+    correlation: Correlation = Field(default_factory=Correlation)
     warnings: list[Text] = Field(default_factory=list)
     parameters: dict[Text, ParameterEntry] = Field(default_factory=dict)
     runs: dict[Text, RunEntry] = Field(default_factory=dict)
     fit: dict[Text, dict[Text, dict[Text, Number]]] = Field(default_factory=dict)
+    initial_fit: dict[Text, dict[Text, dict[Text, Number]]] | None = None
     residual_tests: dict[Text, dict[Text, ResidualTest]] = Field(default_factory=dict)
     figures: list[Annotated[str, AfterValidator(_file_name)]] = Field(default_factory=list)
 
