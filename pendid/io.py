@@ -52,7 +52,7 @@ except ImportError:  # pragma: no cover - Windows: an exclusive lock file with t
 
 __all__ = [
     "MARKER", "output_dir", "safe_file_name", "file_stems", "run_file_stems", "config_inputs",
-    "write_json", "write_text", "provenance", "to_jsonable",
+    "write_json", "write_text", "write_bytes", "provenance", "to_jsonable",
 ]
 
 #: file in every result directory; ``--overwrite`` replaces only directories holding it
@@ -403,6 +403,13 @@ def write_text(path: Path, text: str) -> None:
     """Write text through a temporary file and a rename."""
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write bytes through a temporary file and a rename (a copy byte for byte)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
     os.replace(tmp, path)
 
 

@@ -358,6 +358,8 @@ class Identifier:
             jit=problem.jit,
             cost_history=list(outcome.history),
             per_run=per_run,
+            simulation=self.simulation,
+            controller=self.controller,
             **intervals,
         )
 

@@ -62,6 +62,10 @@ class RunFit:
     parameters : ndarray, shape (np,) or None
         The full parameter vector this run was simulated with (its own values
         of the parameters fitted per run).
+    y_initial : ndarray, shape (N, ny) or None
+        Outputs simulated with the starting parameters (``initial``) from the
+        run's configured initial state (:meth:`IdentificationResult.simulate_start`);
+        None until simulated.
     """
 
     name: str
@@ -80,6 +84,7 @@ class RunFit:
     fit_segments: dict[str, float] | None = None
     series: str = ""
     parameters: np.ndarray | None = None
+    y_initial: np.ndarray | None = None
 
     @property
     def residual(self) -> np.ndarray:
@@ -168,6 +173,9 @@ class IdentificationResult:
     plant: Any = field(default=None, repr=False, compare=False)
     #: the runs it was fitted and validated on (set by :func:`pendid.api.identify`), for :func:`pendid.write_report`
     fitted_runs: list = field(default_factory=list, repr=False, compare=False)
+    #: the SimulationConfig and the controller it was fitted with (set by the Identifier), for :meth:`simulate_start`
+    simulation: Any = field(default=None, repr=False, compare=False)
+    controller: Any = field(default=None, repr=False, compare=False)
 
     # --------------------------------------------------------------- access
     @property
@@ -250,22 +258,26 @@ class IdentificationResult:
                 return r
         raise KeyError(f"no run named {name!r} (have: {', '.join(r.name for r in self.runs)})")
 
-    def _per_series(self, metric) -> dict[str, dict[str, dict[str, float]]]:
-        """Role -> series -> output -> ``metric(y, y_sim)`` over the series' pieces together."""
+    def _per_series(self, metric, signal: str = "y_sim") -> dict[str, dict[str, dict[str, float]]]:
+        """Role -> series -> output -> ``metric(y, simulated)`` over the series' pieces together.
+
+        ``signal``: the RunFit attribute holding the simulation (``y_sim``, ``y_initial``).
+        """
         groups: dict[str, list[RunFit]] = {}
         for r in self.runs:
             groups.setdefault(r.series or r.name, []).append(r)
         out: dict[str, dict[str, dict[str, float]]] = {"train": {}, "validation": {}}
         for series, pieces in groups.items():
-            if len(pieces) == 1:
+            if len(pieces) == 1 and signal == "y_sim":
                 per = dict(pieces[0].fit if metric is fit_percent else pieces[0].nrmse)
             else:
                 per = {}
                 for name in pieces[0].fit:
                     i = pieces[0].output_names.index(name)
                     y = np.concatenate([r.y[:, i] for r in pieces])
-                    ys = np.concatenate([r.y_sim[:, i] for r in pieces])
-                    per[name] = float(metric(y, ys))
+                    ys = np.concatenate([getattr(r, signal)[:, i] for r in pieces])
+                    with np.errstate(all="ignore"):
+                        per[name] = float(metric(y, ys))
             out.setdefault(pieces[0].role, {})[series] = per
         return out
 
@@ -278,6 +290,40 @@ class IdentificationResult:
     def nrmse(self) -> dict[str, dict[str, dict[str, float]]]:
         """Like :attr:`fit`, with the NRMSE."""
         return self._per_series(nrmse)
+
+    @property
+    def initial_fit(self) -> dict[str, dict[str, dict[str, float]]] | None:
+        """Like :attr:`fit`, of the starting model (``initial`` parameters); None until :meth:`simulate_start`."""
+        if not self.runs or any(r.y_initial is None for r in self.runs):
+            return None
+        return self._per_series(fit_percent, "y_initial")
+
+    def simulate_start(self, model, runs) -> bool:
+        """Simulate every run with the starting parameters (``initial``), once; sets each run's ``y_initial``.
+
+        The same simulation as the identified one (:func:`pendid.identify.estimator.simulate_runs`,
+        with the integrator and the controller the fit used), from each run's
+        configured initial state.  Returns False, simulating nothing, when the
+        result was fitted in closed loop but does not hold its controller.
+
+        Parameters
+        ----------
+        model : PlantModel
+            The identified model.
+        runs : sequence of Run
+            The runs it was fitted and validated on (names as in :attr:`runs`).
+        """
+        from pendid.identify.estimator import simulate_runs
+
+        if self.closed_loop and self.controller is None:
+            return False
+        wanted = [run for run in runs if any(rf.name == run.name and rf.y_initial is None for rf in self.runs)]
+        if wanted:
+            sims = simulate_runs(model, self.initial, wanted, controller=self.controller, simulation=self.simulation)
+            for rf in self.runs:
+                if rf.name in sims:
+                    rf.y_initial = sims[rf.name].y
+        return self.initial_fit is not None
 
     # ------------------------------------------------------------ notebook
     def to_dataframe(self):
@@ -389,6 +435,9 @@ class IdentificationResult:
                 "diverged_trials": int(self.diverged_trials),
             },
         }
+        initial_fit = self.initial_fit
+        if initial_fit is not None:
+            out["initial_fit"] = table(initial_fit)
         seg = {r.name: {k: _num(v) for k, v in r.fit_segments.items()} for r in self.runs if r.fit_segments is not None}
         if seg:
             out["fit_segments"] = seg

@@ -47,7 +47,8 @@ def _series_views(result) -> list:
     """One view per recorded run: a split run's pieces (config ``split``) joined, with NaN rows between them.
 
     Line plots show the gaps; the residual correlations are taken over the
-    pieces joined without them (consecutive in time).
+    pieces joined without them (consecutive in time).  ``y_initial`` is the
+    starting model's simulation (None when it was not simulated).
     """
     from types import SimpleNamespace
 
@@ -59,14 +60,17 @@ def _series_views(result) -> list:
         if len(pieces) == 1:
             rf = pieces[0]
             views.append(SimpleNamespace(name=rf.name, role=rf.role, t=rf.t, y=rf.y, y_sim=rf.y_sim, u=rf.u,
-                                         y_segments=rf.y_segments, diverged=rf.diverged, measured=rf.measured,
-                                         pieces=1))
+                                         y_initial=rf.y_initial, y_segments=rf.y_segments,
+                                         fit_segments=rf.fit_segments, diverged=rf.diverged,
+                                         measured=rf.measured, pieces=1))
             continue
 
         def join(attr, pieces=pieces):
             parts = []
             for k, r in enumerate(pieces):
                 a = getattr(r, attr)
+                if a is None:
+                    return None
                 if k:
                     parts.append(np.full((1,) + a.shape[1:], np.nan))
                 parts.append(a)
@@ -74,36 +78,120 @@ def _series_views(result) -> list:
 
         views.append(SimpleNamespace(
             name=name, role=pieces[0].role, t=join("t"), y=join("y"), y_sim=join("y_sim"), u=join("u"),
-            y_segments=None, diverged=any(r.diverged for r in pieces), measured=pieces[0].measured,
-            pieces=len(pieces),
+            y_initial=join("y_initial"), y_segments=None, fit_segments=None,
+            diverged=any(r.diverged for r in pieces), measured=pieces[0].measured, pieces=len(pieces),
         ))
     return views
+
+
+def _median_step(t: np.ndarray) -> float:
+    """The median sampling period of a view's time stamps (the gap rows of a split run left out), s."""
+    return float(np.nanmedian(np.diff(t[np.isfinite(t)])))
+
+
+def _fit_figure(rf, model, fits: dict, initial_fits: dict | None, path: Path) -> str:
+    """measured against the identified (and the starting) simulation of one recorded run, fit % in the legend."""
+    from pendid import plotting
+
+    label, start = "simulated (identified)", "simulated (starting values)"
+    sims, shown = {label: rf.y_sim}, {label: fits}
+    styles = {start: {"color": "0.55", "lw": 1.0, "ls": "--"}, "multiple-shooting segments": {"ls": ":"}}
+    if rf.y_initial is not None:
+        sims[start] = rf.y_initial
+        shown[start] = initial_fits or {}
+    if rf.y_segments is not None:
+        sims["multiple-shooting segments"] = rf.y_segments
+        shown["multiple-shooting segments"] = rf.fit_segments or {}
+    fig = plotting.plot_measured_vs_simulated(
+        rf.t, rf.y, sims, model.output_names, [s.unit for s in model.outputs], title=f"{model.name}: {rf.name}",
+        u=rf.u, input_names=model.input_names, input_units=[s.unit for s in model.inputs],
+        role="training" if rf.role == "train" else "validation", fits=shown, styles=styles,
+    )
+    return plotting.save(fig, path).name
+
+
+def _correlation_figure(rf, model, resid: np.ndarray, measured: list[int], path: Path) -> str:
+    """Residual autocorrelation and residual-input cross-correlation of one recorded run, lags in s."""
+    from pendid import plotting
+    from pendid.metrics import residual_autocorrelation, residual_input_crosscorrelation
+
+    names = model.output_names
+    auto, cross, band, lags = {}, {}, 0.0, None
+    joined = np.isfinite(rf.t)  # a split run's pieces without the gap rows
+    resid, u = resid[joined], rf.u[joined]
+    for i in measured:
+        a = residual_autocorrelation(resid[:, i])
+        auto[names[i]] = a.values
+        band = a.band
+        for j in range(model.nu):
+            if np.ptp(u[:, j]) == 0:
+                continue
+            c = residual_input_crosscorrelation(resid[:, i], u[:, j])
+            cross[f"{names[i]} x {model.input_names[j]}"] = c.values
+            lags = c.lags
+    if lags is None:
+        m = len(next(iter(auto.values()))) - 1
+        lags = np.arange(-m, m + 1)
+    fig = plotting.plot_correlations(lags, auto, cross, band, title=f"residual tests: {rf.name} ({rf.role})",
+                                     dt=_median_step(rf.t))
+    return plotting.save(fig, path).name
+
+
+def _frequency_figure(rf, model, measured: list[int], path: Path) -> str | None:
+    """The chirp check (measured and simulated ``Y/U``, magnitude and phase) of a chirp run, else None."""
+    from pendid import plotting
+    from pendid.metrics import chirp_check, looks_like_chirp
+
+    dt = _median_step(rf.t)
+    if rf.pieces != 1 or model.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
+        return None
+    names = model.output_names
+    check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
+    band = check.band
+    fig = plotting.plot_frequency_response(
+        check.frequency[band],
+        {names[i]: check.response_measured[band, k] for k, i in enumerate(measured)},
+        {names[i]: check.response_simulated[band, k] for k, i in enumerate(measured)},
+        title=f"frequency check (chirp): {rf.name}", units={s.name: s.unit for s in model.outputs},
+        input_name=model.input_names[0], input_unit=model.inputs[0].unit,
+    )
+    return plotting.save(fig, path).name
+
+
+def correlation_entries(result) -> tuple[list[bool], list[str]]:
+    """Per row of ``result.correlation``: whether the runs leave it undetermined (no finite Gauss-Newton
+    standard deviation: its correlations are not defined), and a note for its label (``at bound``)."""
+    undetermined, notes = [], []
+    std = result.std_gn if result.std_gn is not None else result.std
+    for entry in result.entry_names:
+        name, _, series = entry.partition("[")
+        i = result.parameter_names.index(name) if name in result.parameter_names else None
+        if series and name in result.per_run and series[:-1] in result.per_run[name]:
+            e = result.per_run[name][series[:-1]]
+            sd, at_bound = e.get("std_gn", e.get("std")), bool(e.get("at_bound"))
+        elif i is not None:
+            sd, at_bound = std[i], bool(result.at_bound[i])
+        else:
+            sd, at_bound = float("nan"), False
+        lost = sd is None or not np.isfinite(sd)
+        undetermined.append(bool(lost))
+        notes.append("not identifiable" if lost else ("at bound" if at_bound else ""))
+    return undetermined, notes
 
 
 def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
     """Figures of an identification into ``tmp``; ``stems``: each recorded run's file stem. Returns the file names."""
     from pendid import plotting
-    from pendid.metrics import (
-        chirp_check,
-        looks_like_chirp,
-        residual_autocorrelation,
-        residual_input_crosscorrelation,
-    )
 
     names = model.output_names
     units = [s.unit for s in model.outputs]
+    fits = {series: per for role in result.fit.values() for series, per in role.items()}
+    initial = result.initial_fit
+    initial = {series: per for role in initial.values() for series, per in role.items()} if initial else {}
     files: list[str] = []
     for rf in _series_views(result):
         stem = stems[rf.name]
-        sims = {"simulated (identified)": rf.y_sim}
-        if rf.y_segments is not None:
-            sims["multiple-shooting segments"] = rf.y_segments
-        fig = plotting.plot_measured_vs_simulated(
-            rf.t, rf.y, sims, names, units, title=f"{model.name}: {rf.name}", u=rf.u,
-            input_names=model.input_names, input_units=[s.unit for s in model.inputs],
-            role="training" if rf.role == "train" else "validation",
-        )
-        files.append(plotting.save(fig, tmp / f"fit_{stem}.png").name)
+        files.append(_fit_figure(rf, model, fits.get(rf.name, {}), initial.get(rf.name), tmp / f"fit_{stem}.png"))
         if rf.diverged:
             continue
         measured = [i for i, n in enumerate(names) if n in rf.measured]
@@ -111,36 +199,14 @@ def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
         fig = plotting.plot_residuals(rf.t, resid[:, measured], [names[i] for i in measured],
                                       [units[i] for i in measured], title=f"residuals: {rf.name} ({rf.role})")
         files.append(plotting.save(fig, tmp / f"residuals_{stem}.png").name)
-        auto, cross, band, lags = {}, {}, 0.0, None
-        joined = np.isfinite(rf.t)  # a split run's pieces without the gap rows
-        resid, u = resid[joined], rf.u[joined]
-        for i in measured:
-            a = residual_autocorrelation(resid[:, i])
-            auto[names[i]] = a.values
-            band = a.band
-            for j in range(model.nu):
-                if np.ptp(u[:, j]) == 0:
-                    continue
-                c = residual_input_crosscorrelation(resid[:, i], u[:, j])
-                cross[f"{names[i]} x {model.input_names[j]}"] = c.values
-                lags = c.lags
-        if lags is None:
-            lags = np.arange(-(len(next(iter(auto.values()))) - 1), len(next(iter(auto.values()))))
-        fig = plotting.plot_correlations(lags, auto, cross, band, title=f"residual tests: {rf.name} ({rf.role})")
-        files.append(plotting.save(fig, tmp / f"correlation_{stem}.png").name)
-        dt = float(rf.t[1] - rf.t[0])
-        if rf.pieces == 1 and model.nu == 1 and looks_like_chirp(rf.u[:, 0], dt):
-            check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
-            band_f = check.band
-            fig = plotting.plot_frequency_response(
-                check.frequency[band_f],
-                {names[i]: check.measured[band_f, k] for k, i in enumerate(measured)},
-                {names[i]: check.simulated[band_f, k] for k, i in enumerate(measured)},
-                title=f"frequency check (chirp): {rf.name}",
-            )
-            files.append(plotting.save(fig, tmp / f"frequency_{stem}.png").name)
+        files.append(_correlation_figure(rf, model, resid, measured, tmp / f"correlation_{stem}.png"))
+        frequency = _frequency_figure(rf, model, measured, tmp / f"frequency_{stem}.png")
+        if frequency:
+            files.append(frequency)
     if result.free_names:
-        fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.entry_names)
+        undetermined, notes = correlation_entries(result)
+        fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.entry_names,
+                                               undetermined=undetermined, notes=notes)
         files.append(plotting.save(fig, tmp / "parameter_correlation.png").name)
     return files
 
@@ -173,26 +239,68 @@ def _per_run_files(data: dict, runs) -> None:
             per.update(files.get(series, {}))
 
 
-def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
-    """Write result.json, figures and reports of an identification into ``tmp``.
+#: the name of the config's copy in a result directory
+CONFIG_COPY = "config.yaml"
 
+
+def _copy_config(tmp: Path, cfg) -> str | None:
+    """Copy the config file, byte for byte, into ``tmp`` as :data:`CONFIG_COPY`; its name, or None without a file.
+
+    The copy is the file whose SHA-256 result.json records (``config_sha256``):
+    a config changed since it was read is refused rather than copied.
+    """
+    import hashlib
+
+    from pendid.errors import ConfigError
+    from pendid.io import write_bytes
+
+    if cfg is None or cfg.path is None:
+        return None
+    try:
+        raw = Path(cfg.path).read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{cfg.path}: cannot read the config again to copy it into the result ({exc.strerror})") from None
+    digest = hashlib.sha256(raw).hexdigest()
+    if cfg.sha256 is not None and digest != cfg.sha256:
+        raise ConfigError(f"{cfg.path}: changed while pendid ran (sha256 {cfg.sha256[:12]}… when read, "
+                          f"{digest[:12]}… now); run again on the config you mean")
+    write_bytes(tmp / CONFIG_COPY, raw)
+    return CONFIG_COPY
+
+
+def _run_entries(runs) -> dict:
+    """result.json ``runs``: each run's role, file, samples, sampling period (s), length (s), series and notes."""
+    return {r.name: {"role": r.role, "file": str(r.file), "samples": int(r.n_samples), "dt": r.dt,
+                     "duration_s": float(r.t[-1] - r.t[0]) if r.n_samples else 0.0, "irregular": bool(r.irregular),
+                     "series": r.series or r.name, "notes": list(r.notes)} for r in runs}
+
+
+def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
+    """Write result.json, the config's copy, figures and reports of an identification into ``tmp``.
+
+    The starting model is simulated once here (:meth:`IdentificationResult.simulate_start`),
+    so result.json holds its fit (``initial_fit``) beside the identified one.
     ``cfg`` may be None (an identification made in Python, :func:`pendid.api.write_report`):
-    no config name or hash then, and figure names from the run names.
+    no config name, hash or copy then, and figure names from the run names.
     """
     from pendid.io import file_stems
 
+    result.simulate_start(model, runs)
     data = result.to_dict()
     _per_run_files(data, runs)
     data.update({
         "name": cfg.name if cfg is not None else None,
+        "description": cfg.description if cfg is not None else None,
         "preset": (cfg.preset if cfg is not None else None) or model.default_preset,
         "effects": list(model.effects),
-        "runs": {r.name: {"role": r.role, "file": str(r.file), "samples": int(r.n_samples), "dt": r.dt,
-                          "notes": list(r.notes)} for r in runs},
+        "runs": _run_entries(runs),
         "residual_tests": residual_tests(result, model),
         "frequency_mismatch_db": _chirp_summary(result, model),
         **provenance(cfg, runs),
     })
+    copy = _copy_config(tmp, cfg)
+    if copy is not None:
+        data["config_copy"] = copy
     stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
              file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
     data["figures"] = _figures(result, model, tmp, stems)

@@ -1,0 +1,133 @@
+"""What ``pendid identify`` writes, on the README's quickstart (the shipped Furuta SRV02 virtual-lab runs).
+
+The quickstart's true plant has Coulomb friction on the arm that the model
+lacks (``datasets/furuta_srv02/README.md``): fitted without it, Jarm goes to
+its lower bound and the residuals stay correlated.  The report has to say so
+and point to ``pendid diagnose``; the result folder has to hold everything
+the report needs, the config's copy included.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+
+import pytest
+
+from pendid import plotting
+from pendid.cli import main
+
+from tests.paths import CONFIGS
+
+QUICKSTART = CONFIGS / "identify_furuta_srv02.yaml"
+
+
+@pytest.fixture(scope="module")
+def quickstart(tmp_path_factory):
+    """One `pendid identify` of the quickstart config: (result directory, result.json, the correlation figure's data)."""
+    out = tmp_path_factory.mktemp("quickstart") / "out"
+    drawn = {}
+    real = plotting.plot_correlation_matrix
+
+    def recording(corr, names, **kwargs):
+        drawn.update(names=list(names), **kwargs)
+        return real(corr, names, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plotting, "plot_correlation_matrix", recording)
+        assert main(["identify", str(QUICKSTART), "--out", str(out)]) == 0
+    return out, json.loads((out / "result.json").read_text()), drawn
+
+
+def _verdict(md: str) -> str:
+    return md[md.index("## Verdict"):md.index("## Data")]
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_the_starting_fit_is_recorded_and_lower_than_the_identified_on_the_training_run(quickstart):
+    _, data, _ = quickstart
+    start, fit = data["initial_fit"]["train"]["train_pulses"], data["fit"]["train"]["train_pulses"]
+    # measured here: theta 57.7 % -> 83.3 %, alpha 41.3 % -> 78.7 %
+    assert set(start) == set(fit) == {"theta", "alpha"}
+    assert all(start[o] < fit[o] for o in fit)
+    assert set(data["initial_fit"]["validation"]) == {"validation_pulse", "chirp"}
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_the_verdict_names_the_parameters_at_a_bound_and_sends_to_diagnose(quickstart):
+    out, data, _ = quickstart
+    verdict = _verdict((out / "report.md").read_text())
+    at_bound = [n for n, p in data["parameters"].items() if p["free"] and p["at_bound"]]
+    assert "Jarm" in at_bound  # the friction the model lacks pulls the arm's inertia to its floor
+    assert f"{len(at_bound)} of 7 free parameters are at a bound ({', '.join(at_bound)})" in verdict
+    assert "the model most likely lacks an effect" in verdict
+    assert f"- Run `pendid diagnose {QUICKSTART} --out identify_furuta_srv02_diagnosis`" in verdict
+    assert "The residuals are not white on 6 of 6 run outputs" in verdict
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_warnings_merge_into_one_line_per_parameter(quickstart):
+    out, data, _ = quickstart
+    md = (out / "report.md").read_text()
+    findings = md[md.index("### Findings per parameter"):md.index("## Residual tests")]
+    lines = [line for line in findings.splitlines() if line.startswith("- **")]
+    free = [n for n, p in data["parameters"].items() if p["free"]]
+    assert len(data["warnings"]) > len(lines) == len(free)  # 16 warnings, 7 lines: one per free parameter
+    br = next(line for line in lines if line.startswith("- **Br**"))
+    assert br.startswith("- **Br**: at its upper bound (0.003 N m s/rad) and not identifiable")
+    assert "Other warnings" not in md  # every warning is restated by a parameter's line
+    assert not any(w in md for w in data["warnings"])
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_the_correlation_figure_greys_the_parameter_without_an_interval(quickstart):
+    _, data, drawn = quickstart
+    names = drawn["names"]
+    assert names == data["correlation"]["parameters"]
+    no_interval = [data["parameters"][n]["std_gn"] is None for n in names]
+    assert drawn["undetermined"] == no_interval and no_interval == [n == "Br" for n in names]
+    assert drawn["notes"][names.index("Br")] == "not identifiable"
+    assert drawn["notes"][names.index("Jarm")] == "at bound" and drawn["notes"][names.index("lp")] == ""
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_the_config_copy_is_byte_identical_and_matches_the_recorded_hash(quickstart):
+    out, data, _ = quickstart
+    assert data["config_copy"] == "config.yaml"
+    copy = (out / "config.yaml").read_bytes()
+    assert copy == QUICKSTART.read_bytes()
+    assert hashlib.sha256(copy).hexdigest() == data["config_sha256"]
+    assert not list(out.glob(".*.tmp"))  # written through a temporary file, none left
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_report_renders_from_the_folder_alone(quickstart, tmp_path, capsys):
+    out, data, _ = quickstart
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(out, moved)
+    md = (out / "report.md").read_text()
+    (moved / "report.md").unlink()
+    (moved / "report.html").unlink()
+    assert main(["report", str(moved)]) == 0
+    assert (moved / "report.md").read_text() == md
+    assert (moved / "report.html").read_text().count("data:image/png;base64,") == len(data["figures"])
+    (moved / "config.yaml").unlink()
+    assert main(["report", str(moved)]) == 0
+    assert "- the copy of the config, `config.yaml`, is missing from this folder" in (moved / "report.md").read_text()
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_report_on_an_older_result_without_the_new_keys(quickstart, tmp_path):
+    out, data, _ = quickstart
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    for key in ("initial_fit", "config_copy", "description"):
+        data.pop(key, None)
+    data["runs"] = {name: {"role": r["role"], "file": r["file"], "samples": r["samples"], "dt": r["dt"],
+                           "notes": r["notes"]} for name, r in data["runs"].items()}
+    (old / "result.json").write_text(json.dumps(data))
+    assert main(["report", str(old)]) == 0
+    md = (old / "report.md").read_text()
+    assert "its fit is not in this `result.json`" in md and "no copy of the config in this folder" in md
+    assert "| chirp | validation | `chirp.csv` | 10501 | 21 s | 500 Hz |  |" in md  # (samples - 1) dt
