@@ -131,3 +131,22 @@ def test_report_on_an_older_result_without_the_new_keys(quickstart, tmp_path):
     md = (old / "report.md").read_text()
     assert "its fit is not in this `result.json`" in md and "no copy of the config in this folder" in md
     assert "| chirp | validation | `chirp.csv` | 10501 | 21 s | 500 Hz |  |" in md  # (samples - 1) dt
+
+
+def test_a_config_changed_during_the_run_is_refused_and_nothing_is_written(tmp_path, capsys, monkeypatch):
+    """The copy must be the file result.json hashes: a config edited mid-run gives one line, exit 2, no folder."""
+    from pendid.identify.result import IdentificationResult
+    from tests.commands.test_identify import write_experiment
+
+    cfg = write_experiment(tmp_path)
+    real = IdentificationResult.simulate_start
+
+    def edit_then_simulate(self, model, runs):
+        cfg.write_text(cfg.read_text() + "# edited while pendid ran\n")
+        return real(self, model, runs)
+
+    monkeypatch.setattr(IdentificationResult, "simulate_start", edit_then_simulate)
+    assert main(["identify", str(cfg), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"pendid identify: error: {cfg}: changed while pendid ran (sha256 ") and "\n" not in err
+    assert not (tmp_path / "out").exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
