@@ -12,6 +12,7 @@ is said to be missing where it would be shown.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -112,8 +113,9 @@ def _data_lines(result: dict) -> list[str]:
         if first.get("irregular"):
             rate += " (median; jittered stamps kept)"
         notes = [str(x) for e in entries for x in (e.get("notes") if isinstance(e.get("notes"), list) else [])]
-        if len(rows) > 1:
-            notes.insert(0, f"{len(rows)} pieces (split), each from its own initial state")
+        if len(rows) > 1:  # the row says it once for all pieces (pendid.data's "piece k of n of run r")
+            notes = [f"{len(rows)} pieces (split), each from its own initial state"] + [
+                x for x in notes if not re.fullmatch(rf"piece \d+ of \d+ of run {re.escape(series)}", x)]
         missing |= n is None or length is None
         lines.append(f"| {md_text(series)} | {role} | {md_code(file.rsplit('/', 1)[-1]) if file else '–'} "
                      f"| {n if n is not None else '–'} | {f'{length:.4g} s' if length is not None else '–'} | {rate} "

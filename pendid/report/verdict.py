@@ -267,10 +267,11 @@ def _against_start(result: dict, role: str) -> str | None:
     mean_after = sum(x[3] for x in pairs) / len(pairs)
     text = "- Against the starting model (the preset and the config's values): the fit rose on " + (
         f"every {kind} run output" if not fell else f"{len(rose)} of {len(pairs)} {kind} run outputs")
-    text += f" ({percent(mean_before)} → {percent(mean_after)} on average)"
+    if not fell:
+        text += f" ({percent(mean_before)} → {percent(mean_after)} on average)"
     if fell:
         worst = sorted(fell, key=lambda x: x[3] - x[2])[:3]
-        text += "; it fell on " + ", ".join(f"{md_text(r)} {md_text(o)} ({percent(a)} to {percent(b)})"
+        text += "; it fell on " + ", ".join(f"{md_text(r)} {md_text(o)} ({percent(a)} → {percent(b)})"
                                             for r, o, a, b in worst)
         text += (": the identified values trade these runs for the training ones, the mark of a model that lacks "
                  "something" if role == "validation" else "")
@@ -332,7 +333,7 @@ def _problem_bullets(result: dict, findings: list[Finding], bad: list[str], test
                      "combinations of them are determined.")
     if bad:
         lines.append(f"- The residuals are not white on {len(bad)} of {tested} run outputs: they hold structure the "
-                     "model does not explain (an effect it lacks, or one of the sensor such as quantisation), and the "
+                     "model does not explain (an effect it lacks, or a sensor effect such as quantisation), and the "
                      "Gauss-Newton intervals are too narrow there (read the robust ones).")
     if at_bound and bad:
         lines.append("- Why, most likely: parameters pushed to their bounds while the residuals stay correlated are "

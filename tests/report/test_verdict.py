@@ -108,7 +108,7 @@ def test_a_poor_validation_fit_below_the_starting_one_is_named_and_sends_to_diag
     verdict = _section(render_markdown(doc), "Verdict")
     assert "**The identified model's simulation diverges on c (q diverged at worst)" in verdict
     assert "- q: diverged (diverged on c, 40.0 % on b; training: 95.0 % on a)" in verdict
-    assert "it fell on b q (60.0 % to 40.0 %)" in verdict
+    assert "it fell on b q (60.0 % → 40.0 %)" in verdict
     assert "- Run `pendid diagnose /data/exp.yaml" in verdict
 
 
