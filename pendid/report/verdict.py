@@ -235,14 +235,23 @@ def _not_white(result: dict) -> tuple[list[str], int]:
     return bad, tested
 
 
+def _runs_text(rows: list[tuple[str, Any]]) -> str:
+    """Fits on runs, worst first: every one for up to three runs, else the worst and the best."""
+    def one(run, value):
+        return f"{percent(value) if _finite(value) else 'diverged'} on {md_text(run)}"
+
+    if len(rows) <= 3:
+        return ", ".join(one(r, v) for r, v in rows)
+    return f"worst {one(*rows[0])}, best {one(*rows[-1])}, over {len(rows)} runs"
+
+
 def _fit_bullets(result: dict, role: str) -> list[str]:
-    """One bullet per output: its grade on the runs of ``role`` and every run's fit, worst first."""
+    """One bullet per output: its grade on the runs of ``role`` and the runs' fits, worst first."""
     lines = []
     training = validation_fits(result, "train")
     for output, rows in validation_fits(result, role).items():
-        runs = ", ".join(f"{percent(v) if _finite(v) else 'diverged'} on {md_text(r)}" for r, v in rows)
-        train = "" if role == "train" else (
-            "; training: " + ", ".join(f"{percent(v)} on {md_text(r)}" for r, v in training.get(output, [])))
+        runs = _runs_text(rows)
+        train = "" if role == "train" else "; training: " + _runs_text(training.get(output, []))
         lines.append(f"- {md_text(output)}: {fit_grade(rows[0][1])} ({runs}{train if training.get(output) else ''})")
     return lines
 
@@ -263,12 +272,9 @@ def _against_start(result: dict, role: str) -> str | None:
         return None
     kind = "validation" if role == "validation" else "training"
     pairs = rose + fell
-    mean_before = sum(x[2] for x in pairs) / len(pairs)
-    mean_after = sum(x[3] for x in pairs) / len(pairs)
     text = "- Against the starting model (the preset and the config's values): the fit rose on " + (
         f"every {kind} run output" if not fell else f"{len(rose)} of {len(pairs)} {kind} run outputs")
-    if not fell:
-        text += f" ({percent(mean_before)} → {percent(mean_after)} on average)"
+
     if fell:
         worst = sorted(fell, key=lambda x: x[3] - x[2])[:3]
         text += "; it fell on " + ", ".join(f"{md_text(r)} {md_text(o)} ({percent(a)} → {percent(b)})"
@@ -315,8 +321,11 @@ def _problem_bullets(result: dict, findings: list[Finding], bad: list[str], test
     lines = []
     at_bound = [f.name for f in findings if f.bound]
     if at_bound:
-        lines.append(f"- {len(at_bound)} of {n_free} free parameters are at a bound ({names(at_bound)}): the bounds, "
-                     "not the data, set their values, and their intervals mean nothing.")
+        one = len(at_bound) == 1
+        lines.append(f"- {len(at_bound)} of {n_free} free parameters {'is' if one else 'are'} at a bound "
+                     f"({names(at_bound)}): {'the bound' if one else 'the bounds'}, not the data, "
+                     f"{'sets its value, and its interval means' if one else 'set their values, and their intervals mean'}"
+                     " nothing.")
     unid = [f.name for f in findings if f.unidentifiable and not f.bound]  # at a bound: said above
     wide = [f.name for f in findings if f.wide and not f.bound]
     if unid or wide:

@@ -48,7 +48,7 @@ def test_a_good_fit_with_white_residuals_says_nothing_needs_doing():
     verdict = _section(md, "Verdict")
     assert "**Good fit on the validation runs (q 98.2 %): nothing needs doing.**" in verdict
     assert "- Nothing needs doing" in verdict and "pendid diagnose" not in verdict
-    assert "the fit rose on every validation run output (35.0 % → 98.2 % on average)" in verdict
+    assert "the fit rose on every validation run output." in verdict
     assert md.index("## Verdict") < md.index("## Data") < md.index("## Fit") < md.index("## Parameters")
 
 
