@@ -111,7 +111,9 @@ def test_report_renders_from_the_folder_alone(quickstart, tmp_path, capsys):
     (moved / "report.html").unlink()
     assert main(["report", str(moved)]) == 0
     assert (moved / "report.md").read_text() == md
-    assert (moved / "report.html").read_text().count("data:image/png;base64,") == len(data["figures"])
+    page = (moved / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(data["figures"])
+    assert "<h2>Verdict</h2>" in page and "<h3>Findings per parameter</h3>" in page
     (moved / "config.yaml").unlink()
     assert main(["report", str(moved)]) == 0
     assert "- the copy of the config, `config.yaml`, is missing from this folder" in (moved / "report.md").read_text()
@@ -150,3 +152,20 @@ def test_a_config_changed_during_the_run_is_refused_and_nothing_is_written(tmp_p
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"pendid identify: error: {cfg}: changed while pendid ran (sha256 ") and "\n" not in err
     assert not (tmp_path / "out").exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_python_identification_writes_the_starting_fit_and_no_config_copy(tmp_path):
+    """pendid.write_report (no config): the starting model is simulated with the fit's own settings."""
+    import pendid
+    from tests.commands.test_identify import write_experiment
+
+    exp = pendid.load_experiment(write_experiment(tmp_path))
+    result = pendid.identify(exp.model, exp.runs, free=["J", "Fv"], preset="dfki", simulation={"substeps": 2})
+    assert result.simulation.substeps == 2 and result.initial_fit is None  # not simulated until written
+    pendid.write_report(result, tmp_path / "py")
+    data = json.loads((tmp_path / "py" / "result.json").read_text())
+    start, fit = data["initial_fit"], data["fit"]
+    assert start["train"]["a"]["q"] < fit["train"]["a"]["q"] and start["validation"]["b"]["q"] < fit["validation"]["b"]["q"]
+    assert "config_copy" not in data and not (tmp_path / "py" / "config.yaml").exists()
+    md = (tmp_path / "py" / "report.md").read_text()
+    assert "copy of the config" not in md and " → " in md[md.index("## Fit"):]
