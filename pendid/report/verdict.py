@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import shlex
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -359,7 +360,7 @@ def _diagnose_command(result: dict) -> str:
     if not isinstance(config, str) or not config:
         return "`pendid.diagnose(model, runs, free=...)` (this result was identified from Python, without a config)"
     stem = re.sub(r"[^A-Za-z0-9_.-]", "_", config.rsplit("/", 1)[-1].rsplit(".", 1)[0]) or "diagnosis"
-    return md_code(f"pendid diagnose {config} --out {stem}_diagnosis")
+    return md_code(f"pendid diagnose {shlex.quote(config)} --out {stem}_diagnosis")  # as a shell reads it
 
 
 def _next_steps(result: dict, findings: list[Finding], bad: list[str], role: str) -> list[str]:
