@@ -17,10 +17,19 @@ runs them over a config's runs; :mod:`pendid.estimate.config` holds the
                                input_variance={"V": 0.01})
     res = ekf.filter(y, u, x0=x0)   # FilterResult
     res.estimate("alpha_dot"), res.std_of("alpha_dot"), res.nis_fraction(0.95)
+
+The force a joint lacks, smoothed over the whole run (Rauch-Tung-Striebel)::
+
+    ekf = ExtendedKalmanFilter(model, p, 0.002, measurement_variance=...,
+                               forces=[JointForce("pendulum", std=0.1, random_walk=0.5)])
+    filtered, smoothed = ekf.smooth(y, u, x0=x0)
+    smoothed.estimate("force_pendulum"), smoothed.std_of("force_pendulum")   # N m
 """
 
 from pendid.estimate.baseline import derivative_lowpass
-from pendid.estimate.ekf import CHUNK, AugmentedParameter, ExtendedKalmanFilter, InputDisturbance, KalmanFilter
+from pendid.estimate.ekf import (
+    CHUNK, AugmentedParameter, ExtendedKalmanFilter, InputDisturbance, JointForce, KalmanFilter, rts_backward,
+)
 from pendid.estimate.linear_kf import LinearKalmanFilter
 from pendid.estimate.noise import continuous_kalman_gain, encoder_variance, nis_band
 from pendid.estimate.result import FilterResult
@@ -31,10 +40,12 @@ __all__ = [
     "ExtendedKalmanFilter",
     "FilterResult",
     "InputDisturbance",
+    "JointForce",
     "KalmanFilter",
     "LinearKalmanFilter",
     "continuous_kalman_gain",
     "derivative_lowpass",
     "encoder_variance",
     "nis_band",
+    "rts_backward",
 ]

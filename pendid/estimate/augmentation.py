@@ -7,7 +7,16 @@ augmentation is the usual one of the EKF literature) with
 * an *input disturbance* ``d`` per chosen input: the plant is driven by
   ``u + d``; ``d`` is a random walk (``d[k+1] = d[k] + w``);
 * *parameters* ``p_j``: random walks too (``random_walk = 0``: a constant
-  that the filter learns), replacing the fixed value in ``F`` and ``h``.
+  that the filter learns), replacing the fixed value in ``F`` and ``h``;
+* a *generalised force* ``force_<joint>`` per chosen joint (N m on a
+  revolute joint, N on a prismatic one): the force the model lacks, a
+  random walk added to the joint's external force exactly as an effect adds
+  friction or a spring (:func:`pendid.effects.base.add_joint_force`).  The
+  filter's model is the rig with one neutral parameter per force
+  (:func:`forced_model`), and each force is filtered as an augmented
+  parameter of that model, so the step, its Jacobians and the noise are the
+  ones above.  Smoothed (:meth:`pendid.estimate.ekf.KalmanFilter.smooth`)
+  it is the model error along a run, expressed as a force on the joint.
 
 Noise
 -----
@@ -42,6 +51,10 @@ from pendid.models.base import PlantModel
 __all__ = [
     "AugmentedParameter",
     "InputDisturbance",
+    "JointForce",
+    "force_name",
+    "forced_model",
+    "force_parameters",
     "check_augmentation",
     "augmented_names",
     "augmented_model",
@@ -95,6 +108,86 @@ class InputDisturbance:
     std: float
     initial: float = 0.0
     random_walk: float = 0.0
+
+
+#: bounds of a filtered force's parameter (N m or N): a parameter needs finite bounds; the filter uses none
+_UNBOUNDED = 1e9
+
+
+@dataclass(frozen=True)
+class JointForce:
+    """A generalised force on one joint, estimated by the filter as a random walk.
+
+    The plant's joint sees the model's forces plus ``force_<joint>``
+    (:func:`forced_model`): the force the model lacks there.
+
+    Parameters
+    ----------
+    joint : str
+        Joint name of the model.
+    std : float
+        Initial standard deviation, N m (revolute) or N (prismatic).
+    random_walk : float
+        Standard deviation of the random walk in N m/sqrt(s) (N/sqrt(s)):
+        how fast the missing force may change along the run.
+    initial : float
+        Initial estimate, N m or N.
+    """
+
+    joint: str
+    std: float
+    random_walk: float
+    initial: float = 0.0
+
+
+def force_name(joint: str) -> str:
+    """Name of the filtered force on ``joint``: ``force_<joint>``."""
+    return f"force_{joint}"
+
+
+def forced_model(model: PlantModel, forces: Sequence[JointForce]) -> PlantModel:
+    """``model`` with a parameter ``force_<joint>`` (neutral 0) added to each named joint's external force.
+
+    The force enters the dynamics as every joint effect's does
+    (:func:`pendid.effects.base.add_joint_force`: ``tau -> tau + force``);
+    at zero force the model is the given one.  Built once per model and set
+    of joints (:meth:`PlantModel.cached`), so its compiled step is kept.
+
+    Raises
+    ------
+    ConfigError
+        An unknown joint, a joint given twice, a non-positive ``std`` or a
+        negative ``random_walk``.
+    """
+    from pendid.effects.base import SOURCE, Extension, add_joint_force, joint_kind
+    from pendid.models.base import Derived, Parameter
+
+    joints = [f.joint for f in forces]
+    for f in forces:
+        model.joint(f.joint)
+        if joints.count(f.joint) > 1:
+            raise ConfigError(f"forces: joint {f.joint} given twice")
+        if not f.std > 0 or not f.random_walk >= 0:
+            raise ConfigError(f"forces.{f.joint}: expected std > 0 and random_walk >= 0")
+
+    def build() -> PlantModel:
+        params = [
+            Parameter(force_name(j), 0.0, -_UNBOUNDED, _UNBOUNDED, joint_kind(model, j).force_unit, SOURCE,
+                      f"generalised force the model lacks on joint {j} (filtered)")
+            for j in joints
+        ]
+        ext = Extension(model, params)
+        forced = model
+        for j in joints:  # tau -> tau + e_j force_j, one joint after the other
+            forced = forced.with_changes(xdot=add_joint_force(forced, j, ext[force_name(j)]))
+        return ext.build("forces:" + ",".join(joints), xdot=forced.xdot)
+
+    return model.cached(Derived.WITH_EFFECT, ("joint_forces", tuple(joints)), build)
+
+
+def force_parameters(forces: Sequence[JointForce]) -> tuple[AugmentedParameter, ...]:
+    """The forces as augmented parameters of :func:`forced_model`'s model."""
+    return tuple(AugmentedParameter(force_name(f.joint), f.std, f.initial, f.random_walk) for f in forces)
 
 
 def check_augmentation(

@@ -38,6 +38,24 @@ The call reads and writes numpy arrays in place (:func:`pendid.compile.evaluate`
 ``jit=True`` the step is compiled to machine code first
 (:func:`pendid.compile.compile_copy`).
 
+Smoother
+--------
+:meth:`KalmanFilter.smooth` runs the filter and then the Rauch-Tung-Striebel
+backward pass (Rauch, Tung and Striebel 1965; Saerkkae, *Bayesian Filtering
+and Smoothing*, 2013, section 9.2 for the extended form): with the filtered
+``z[k|k]``, ``P[k|k]``, the predictions ``z[k+1|k]``, ``P[k+1|k]`` and the
+step's Jacobian ``A_k`` (all from the same CasADi step, its covariances
+kept whole),
+
+    C_k = P[k|k] A_k' P[k+1|k]^-1
+    z[k|N] = z[k|k] + C_k (z[k+1|N] - z[k+1|k])
+    P[k|N] = P[k|k] + C_k (P[k+1|N] - P[k+1|k]) C_k'
+
+from ``z[N-1|N] = z[N-1|N-1]`` back to the first sample.  Every estimate then
+uses the whole run, before and after it: a random-walk state (a parameter,
+an input disturbance, the force a joint lacks, :class:`JointForce`) no longer
+lags behind what it tracks.
+
 Linear filter
 -------------
 :class:`~pendid.estimate.linear_kf.LinearKalmanFilter` is the same filter with ``F`` and ``h`` replaced by
@@ -49,6 +67,7 @@ time-varying covariance that converges to the steady-state gain.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -61,7 +80,10 @@ from pendid.errors import ConfigError, DataError
 from pendid.estimate.augmentation import (
     AugmentedParameter,
     InputDisturbance,
+    JointForce,
     augmented_model,
+    force_parameters,
+    forced_model,
     augmented_names,
     check_augmentation,
     direct_states,
@@ -77,9 +99,11 @@ __all__ = [
     "CHUNK",
     "AugmentedParameter",
     "InputDisturbance",
+    "JointForce",
     "KalmanFilter",
     "ExtendedKalmanFilter",
     "FilterResult",
+    "rts_backward",
 ]
 
 
@@ -114,6 +138,12 @@ class KalmanFilter:
         Parameters estimated alongside the states.
     disturbances : sequence of InputDisturbance
         Additive input disturbances estimated alongside the states.
+    forces : sequence of JointForce
+        Generalised forces the model lacks, one per joint named, estimated
+        alongside the states as random walks (``force_<joint>``): the
+        filter's :attr:`model` is then the rig with these forces added
+        (:func:`pendid.estimate.augmentation.forced_model`) and ``p`` is
+        extended by their initial values.
     method : {"rk4", "collocation", "cvodes"}, optional
         Integrator of the step (default: :func:`pendid.discretization.default_method`).
     substeps : int
@@ -128,7 +158,7 @@ class KalmanFilter:
     ----------
     names, units : tuple of str
         Filtered states: model states, ``d_<input>`` disturbances, augmented
-        parameters.
+        parameters, then the ``force_<joint>`` forces.
     nz : int
         Number of filtered states.
     measured : tuple of str
@@ -154,15 +184,20 @@ class KalmanFilter:
         input_variance: Mapping[str, float] | None = None,
         parameters: Sequence[AugmentedParameter] = (),
         disturbances: Sequence[InputDisturbance] = (),
+        forces: Sequence[JointForce] = (),
         method: str | None = None,
         substeps: int = 4,
         jit: bool = False,
     ):
-        self.model = model
         self.jit = bool(jit)
         self.p = np.asarray(p, dtype=float).reshape(-1)
         if self.p.size != model.np_:
             raise ConfigError(f"filter: model {model.name} has {model.np_} parameters, found {self.p.size} values")
+        self.forces = tuple(forces)
+        if self.forces:
+            model = forced_model(model, self.forces)
+            self.p = np.concatenate([self.p, [f.initial for f in self.forces]])
+        self.model = model
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sampling period, found {dt!r}")
         self.dt = float(dt)
@@ -178,7 +213,7 @@ class KalmanFilter:
         self.R = np.diag(
             positive_variances({n: measurement_variance[n] for n in self.measured}, "measurement_variance", allow_zero=False)
         )
-        self.parameters = tuple(parameters)
+        self.parameters = tuple(parameters) + force_parameters(self.forces)
         self.disturbances = tuple(disturbances)
         check_augmentation(model, self.parameters, self.disturbances)
         self.names, self.units = augmented_names(model, self.parameters, self.disturbances)
@@ -207,8 +242,21 @@ class KalmanFilter:
         ``z[k|k]``, ``sqrt(diag P[k|k])``, ``h(z[k|k-1])``, ``h(z[k|k])``,
         the innovation, ``sqrt(diag S)`` and the NIS.
         """
-        if "step" in self._functions:
-            return self._functions["step"]
+        return self._step(False)
+
+    @property
+    def smoother_step_function(self) -> ca.Function:
+        """:attr:`step_function` whose ``out`` also holds what the smoother needs.
+
+        After the filter's outputs: ``vec(P[k|k])``, ``z[k+1|k]``,
+        ``vec(P[k+1|k])`` and ``vec(A_k)`` (column-major).
+        """
+        return self._step(True)
+
+    def _step(self, full: bool) -> ca.Function:
+        key = "step_full" if full else "step"
+        if key in self._functions:
+            return self._functions[key]
         sym = self._aug["sym"]
         nz, m, nu = self.nz, len(self.measured), self.model.nu
         acc = sym.sym("acc", nz + nz * nz)
@@ -239,41 +287,41 @@ class KalmanFilter:
             P_next = P_next + G @ ca.DM(np.diag(self.input_variance)) @ G.T
         P_next = 0.5 * (P_next + P_next.T)
         acc_next = ca.densify(ca.vertcat(z_next, ca.reshape(P_next, nz * nz, 1)))
-        out = ca.densify(ca.vertcat(
-            z_post,
-            ca.sqrt(ca.fmax(ca.diag(P_post), 0)),
-            y_pred,
-            y_post,
-            e,
-            ca.sqrt(ca.diag(S)),
-            nis,
-        ))
+        parts = [z_post, ca.sqrt(ca.fmax(ca.diag(P_post), 0)), y_pred, y_post, e, ca.sqrt(ca.diag(S)), nis]
+        if full:
+            parts += [ca.reshape(P_post, nz * nz, 1), z_next, ca.reshape(P_next, nz * nz, 1), ca.reshape(A, nz * nz, 1)]
+        out = ca.densify(ca.vertcat(*parts))
         fun = ca.Function("kf_step", [acc, y, u, p], [acc_next, out], ["acc", "y", "u", "p"], ["acc_next", "out"])
-        self._functions["step"] = fun
+        self._functions[key] = fun
         return fun
 
-    def run_function(self, n_samples: int) -> ca.Function:
+    def run_function(self, n_samples: int, *, full: bool = False) -> ca.Function:
         """The filter over ``n_samples`` samples in one CasADi call: ``step.fold``.
 
         ``run(acc0, Y, U, Pcols) -> (acc_N, OUT)`` with ``Y`` ``m x N``, ``U``
         ``nu x N`` and the parameters repeated in ``np x N``; ``acc_N`` is the
         accumulator after the last sample, ``OUT[:, k]`` the per-sample outputs
-        of :attr:`step_function`.  ``fold`` is ``mapaccum`` that keeps only the
-        last accumulator.
+        of :attr:`step_function` (``full``: of :attr:`smoother_step_function`).
+        ``fold`` is ``mapaccum`` that keeps only the last accumulator.
         """
         if n_samples < 1:
             raise DataError(f"filter: expected at least 1 sample, found {n_samples}")
-        key = ("run", int(n_samples))
+        key = ("run", int(n_samples), bool(full))
         if key not in self._functions:
-            self._functions[key] = self.compiled_step.fold(int(n_samples))
+            self._functions[key] = self._compiled(full).fold(int(n_samples))
         return self._functions[key]
 
     @property
     def compiled_step(self) -> ca.Function:
         """:attr:`step_function`, compiled to machine code when the filter was built with ``jit=True``."""
-        if "compiled" not in self._functions:
-            self._functions["compiled"] = compile_copy(self.step_function) if self.jit else self.step_function
-        return self._functions["compiled"]
+        return self._compiled(False)
+
+    def _compiled(self, full: bool) -> ca.Function:
+        key = ("compiled", bool(full))
+        if key not in self._functions:
+            step = self._step(full)
+            self._functions[key] = compile_copy(step) if self.jit else step
+        return self._functions[key]
 
     def direct_states(self) -> dict[str, str]:
         """Measured output name -> the model state it reads directly (:func:`pendid.estimate.augmentation.direct_states`)."""
@@ -329,6 +377,11 @@ class KalmanFilter:
         t : ndarray, shape (N,), optional
             Time stamps in s (default ``k dt``).
         """
+        OUT, acc, y = self._run(y, u, x0, P0, full=False)
+        return self._result(OUT, acc, y, t if t is not None else np.arange(y.shape[0]) * self.dt)
+
+    def _run(self, y, u, x0, P0, *, full: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Checked inputs through the folded step: ``(OUT (N, n_out), last accumulator, measured y)``."""
         model = self.model
         y = np.asarray(y, dtype=float)
         if y.ndim == 1:
@@ -365,11 +418,50 @@ class KalmanFilter:
         for start in range(0, n, CHUNK):
             stop = min(start + CHUNK, n)
             p_cols = np.repeat(self.p[:, None], stop - start, axis=1)
-            acc_next, OUT = evaluate(self.run_function(stop - start), [acc, y[start:stop].T, u[start:stop].T, p_cols])
+            acc_next, OUT = evaluate(self.run_function(stop - start, full=full),
+                                     [acc, y[start:stop].T, u[start:stop].T, p_cols])
             acc = acc_next[:, 0]
             outs.append(OUT)
-        OUT = np.hstack(outs).T
-        return self._result(OUT, acc, y, t if t is not None else np.arange(n) * self.dt)
+        return np.hstack(outs).T, acc, y
+
+    def smooth(
+        self,
+        y: np.ndarray,
+        u: np.ndarray,
+        *,
+        x0: Sequence[float],
+        P0: np.ndarray | None = None,
+        t: np.ndarray | None = None,
+    ) -> tuple[FilterResult, FilterResult]:
+        """Filter one run, then smooth it backwards (Rauch-Tung-Striebel, module docstring).
+
+        Parameters as for :meth:`filter`.
+
+        Returns
+        -------
+        filtered, smoothed : FilterResult
+            ``filtered`` is :meth:`filter`'s result.  ``smoothed`` holds the
+            smoothed estimates ``z[k|N]`` and their standard deviations
+            ``sqrt(diag P[k|N])`` in ``x`` and ``std``, the outputs
+            ``h(z[k|N])`` in ``y_est``, and the filter's predictions,
+            innovations and NIS unchanged (``kind``: ``<kind>_rts``).
+        """
+        OUT, acc, y = self._run(y, u, x0, P0, full=True)
+        t = t if t is not None else np.arange(y.shape[0]) * self.dt
+        nz, m = self.nz, len(self.measured)
+        base = 2 * nz + 4 * m + 1
+        filtered = self._result(OUT[:, :base], acc, y, t)
+        n = OUT.shape[0]
+        P_post, z_next, P_next, A = np.split(OUT[:, base:], np.cumsum([nz * nz, nz, nz * nz]), axis=1)
+        P_post = P_post.reshape(n, nz, nz, order="F")
+        P_next = P_next.reshape(n, nz, nz, order="F")
+        A = A.reshape(n, nz, nz, order="F")
+        xs, Ps = rts_backward(filtered.x, P_post, z_next, P_next, A)
+        std = np.sqrt(np.clip(np.einsum("kii->ki", Ps), 0.0, None))
+        h_map = self._aug["h"].map(n)
+        y_s = np.array(h_map(xs.T, np.repeat(self.p[:, None], n, axis=1))[0], dtype=float).T
+        smoothed = dataclasses.replace(filtered, x=xs, std=std, y_est=y_s, kind=f"{self.kind}_rts")
+        return filtered, smoothed
 
     def _result(self, OUT: np.ndarray, acc_last: np.ndarray, y: np.ndarray, t: np.ndarray) -> FilterResult:
         nz, m = self.nz, len(self.measured)
@@ -392,6 +484,37 @@ class KalmanFilter:
             P_final=acc_last[nz:].reshape(nz, nz, order="F"),
             kind=self.kind,
         )
+
+
+def rts_backward(
+    x_post: np.ndarray, P_post: np.ndarray, x_next: np.ndarray, P_next: np.ndarray, A: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The Rauch-Tung-Striebel backward pass over a filtered run.
+
+    Parameters
+    ----------
+    x_post, P_post : ndarray, shapes (N, nz), (N, nz, nz)
+        Filtered estimates ``z[k|k]`` and covariances ``P[k|k]``.
+    x_next, P_next : ndarray, shapes (N, nz), (N, nz, nz)
+        Predictions ``z[k+1|k]``, ``P[k+1|k]`` made at sample ``k``.
+    A : ndarray, shape (N, nz, nz)
+        Jacobian of the step at ``z[k|k]``.
+
+    Returns
+    -------
+    xs, Ps : ndarray, shapes (N, nz), (N, nz, nz)
+        Smoothed ``z[k|N]`` and ``P[k|N]``.
+    """
+    n = x_post.shape[0]
+    xs = np.array(x_post, dtype=float, copy=True)
+    Ps = np.array(P_post, dtype=float, copy=True)
+    for k in range(n - 2, -1, -1):
+        # C = P[k|k] A' P[k+1|k]^-1, from the symmetric solve P[k+1|k] C' = A P[k|k]
+        C = np.linalg.solve(P_next[k], A[k] @ P_post[k]).T
+        xs[k] = x_post[k] + C @ (xs[k + 1] - x_next[k])
+        Pk = P_post[k] + C @ (Ps[k + 1] - P_next[k]) @ C.T
+        Ps[k] = 0.5 * (Pk + Pk.T)
+    return xs, Ps
 
 
 class ExtendedKalmanFilter(KalmanFilter):

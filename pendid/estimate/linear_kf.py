@@ -40,6 +40,8 @@ class LinearKalmanFilter(KalmanFilter):
         self.equilibrium = model.equilibrium(at)
         if kwargs.get("parameters"):
             raise ConfigError("linear Kalman filter: augmented parameters need the nonlinear step (use the EKF)")
+        if kwargs.get("forces"):
+            raise ConfigError("linear Kalman filter: joint forces need the nonlinear step (use the EKF)")
         super().__init__(model, p, dt, **kwargs)
 
     def _transition(self) -> tuple[ca.Function, ca.Function]:
