@@ -27,6 +27,15 @@ exactly the base model.  ``v_eps_*`` is the velocity width of a friction's
 smoothed sign ``tanh(v / v_eps)``: 0.01 rad/s (m/s) and fixed unless a config
 frees it (:mod:`pendid.effects.coulomb_friction`).
 
+Two kinds of effect are known by name but never searched
+(:func:`candidate_effects` and :func:`effect_names` list the library only):
+``discovered_term:<joint>:<term>[+<term>...]``
+(:mod:`pendid.effects.discovered_term`), a force found in the data by
+:mod:`pendid.discover`, and the virtual lab's true-plant effects that the
+library does not have (:mod:`pendid.lab.extra_effects`: quadratic drag, an
+angle-dependent torque, a hardening cable), which :func:`apply_effects`
+accepts only for a true plant (``lab=True``).
+
 Bounds follow the rig: the force, speed and travel scales of each joint and
 the ranges of the inputs and outputs (:mod:`pendid.effects.scale`, from the
 model's AD and, in ``identify`` and ``diagnose``, the training runs) widen the
@@ -40,6 +49,7 @@ from typing import Any, Mapping, Sequence
 
 from pendid.effects.base import Effect
 from pendid.effects.coulomb_friction import CoulombFriction
+from pendid.effects.discovered_term import DiscoveredTerm
 from pendid.effects.input_deadzone import InputDeadzone
 from pendid.effects.input_delay import InputDelay
 from pendid.effects.input_gain import InputGain
@@ -86,6 +96,16 @@ _EFFECTS: dict[str, Effect] = {
 _SPEC_KEYS = ("name", "values")
 
 
+def _unsearched() -> dict[str, Effect]:
+    """Effects known by name that no search proposes: the discovered term and the lab's true-plant extras."""
+    from pendid.lab.extra_effects import LAB_EFFECTS  # here: pendid.lab imports pendid.effects
+
+    return {_DISCOVERED.kind: _DISCOVERED, **LAB_EFFECTS}
+
+
+_DISCOVERED = DiscoveredTerm()
+
+
 def effect_names() -> list[str]:
     """Name patterns of every effect (``coulomb_friction:<joint>``, ``input_delay``, ...)."""
     return [e.pattern for e in _EFFECTS.values()]
@@ -93,10 +113,13 @@ def effect_names() -> list[str]:
 
 def get_effect(kind: str) -> Effect:
     """The effect called ``kind`` (the part before the colon)."""
-    if kind not in _EFFECTS:
+    if kind in _EFFECTS:
+        return _EFFECTS[kind]
+    others = _unsearched()
+    if kind not in others:
         hint = did_you_mean(kind, _EFFECTS)  # the kind's name, not its pattern
         raise ConfigError(f"extensions: unknown effect {kind!r} ({hint + ' ' if hint else ''}have: {', '.join(effect_names())})")
-    return _EFFECTS[kind]
+    return others[kind]
 
 
 def _split(name: Any) -> tuple[Effect, str | None]:
@@ -147,7 +170,7 @@ def _check_values(name: str, values: Mapping[str, float], params: Sequence[str] 
             )
 
 
-def apply_effects(model: PlantModel, specs: Sequence[str | dict[str, Any]]) -> PlantModel:
+def apply_effects(model: PlantModel, specs: Sequence[str | dict[str, Any]], *, lab: bool = False) -> PlantModel:
     """``model`` with the named effects applied in order (none: the model itself).
 
     Parameters
@@ -159,6 +182,9 @@ def apply_effects(model: PlantModel, specs: Sequence[str | dict[str, Any]]) -> P
         ``{name: ..., values: {parameter: value}}``; ``values`` are checked
         against the effect's parameters and bounds but do not change the
         model (they are the true plant's values, see :func:`effect_values`).
+    lab : bool
+        The model is a virtual lab's true plant: its effects may include the
+        lab-only ones (:mod:`pendid.lab.extra_effects`).
 
     Returns
     -------
@@ -180,6 +206,11 @@ def apply_effects(model: PlantModel, specs: Sequence[str | dict[str, Any]]) -> P
     for spec in specs:
         name, values = _parse_spec(spec)
         effect, target = _split(name)
+        if getattr(effect, "lab_only", False) and not lab:
+            raise ConfigError(
+                f"extensions: effect {name} exists only in the virtual lab's true plant (record.truth.effects), "
+                "not in a model to fit"
+            )
         resolved = effect.resolve(model, target)
         key = (effect.kind, resolved)
         if key in seen:
@@ -194,9 +225,10 @@ def apply_effects(model: PlantModel, specs: Sequence[str | dict[str, Any]]) -> P
 def _applied_keys(model: PlantModel) -> dict[tuple[str, str | None], str]:
     """``(kind, resolved target) -> name`` of the effects already on ``model``."""
     keys: dict[tuple[str, str | None], str] = {}
+    others = _unsearched() if model.effects else {}
     for name in model.effects:
         kind, sep, target = name.partition(":")
-        effect = _EFFECTS.get(kind)
+        effect = _EFFECTS.get(kind, others.get(kind))
         if effect is None:
             continue
         target = target if sep else None

@@ -251,7 +251,7 @@ def build_true_plant(
 
     if delay not in DELAY_FORMS:
         raise ValueError(f"build_true_plant: delay must be one of {DELAY_FORMS}, found {delay!r}")
-    model = apply_effects(base, list(effects))
+    model = apply_effects(base, list(effects), lab=True)
     result = None
     if result_file is not None:
         from pendid.parameters import result_values

@@ -141,7 +141,7 @@ def truth_model(base: PlantModel, truth: TruthConfig) -> PlantModel:
     """The base model with the truth's effects applied."""
     from pendid.effects import apply_effects
 
-    return apply_effects(base, truth.effects)
+    return apply_effects(base, truth.effects, lab=True)
 
 
 def parse_record_config(cfg) -> RecordConfig:
