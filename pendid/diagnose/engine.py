@@ -83,6 +83,7 @@ class Step:
     seconds: float = 0.0
     choice: Choice | None = None
     width: WidthRefit | None = None
+    discovery: object | None = None  # pendid.discover.Discovery, on the last step when it ran
 
     @property
     def rung(self) -> Fit | None:
@@ -429,4 +430,8 @@ def search(
         step.width = width_refit(ctx, best, opts, lambda m: say(f"step {k}: {m}"))
         step.seconds = time.perf_counter() - t0
         current = step.rung
+    if getattr(opts, "discover", False):  # beyond the library: the force the last rung lacks (pendid.discover)
+        from pendid.discover import discover_after_ladder
+
+        steps[-1].discovery = discover_after_ladder(ctx, steps, opts, log=say)
     return steps

@@ -117,6 +117,20 @@ def test_quadratic_drag_on_the_pendulum_is_discovered(drag, tmp_path):
     assert unit == "N m" and "v |v|" in label and len(runs) == 2
 
 
+def test_after_the_library_ladder_finds_nothing_the_drag_is_discovered(drag):
+    """The library ladder keeps nothing on the drag (measured: its one admissible candidate, an input saturation,
+    raises the validation SSE), and the hook at its end discovers it (:func:`pendid.discover.discover_after_ladder`,
+    run by :func:`pendid.diagnose.engine.search` when the options ask for ``discover``)."""
+    from pendid.diagnose.engine import search
+
+    ctx, fit = drag
+    steps = search(ctx, fit, FAST.model_copy(update={"discover": True}))
+    assert all(s.chosen is None for s in steps)
+    dg = steps[-1].discovery
+    assert_discovered(dg, "discovered_term:pendulum:v_abs_v", "v_abs_v", -0.1)
+    assert search(ctx, fit, FAST)[-1].discovery is None  # not asked: not run
+
+
 def test_a_force_whose_terms_are_not_kept_is_located(drag, tmp_path):
     """When no refit passes the keep rule (here: a BIC drop of 1e6 demanded; the drag's is 1496), the force is
     located instead: on the pendulum joint, the verdict says where, how large, and why the terms were not kept."""
