@@ -239,9 +239,45 @@ class Discovery:
             return text + "."
         return "No joint shows a missing force beyond its estimate's uncertainty."
 
+    def force_summary(self) -> list[dict]:
+        """Per run and joint: RMS of the smoothed force and of its standard deviation, its largest size, N m or N."""
+        out = []
+        for rf in self.forces:
+            for j, joint in enumerate(rf.joints):
+                f, s = rf.force[:, j], rf.std[:, j]
+                out.append({"run": rf.run, "role": rf.role, "joint": joint, "rms": float(np.sqrt(np.mean(f**2))),
+                            "std_rms": float(np.sqrt(np.mean(s**2))), "max_abs": float(np.max(np.abs(f))),
+                            "nis_mean": rf.nis_mean})
+        return out
+
+    def write_forces(self, directory) -> list:
+        """``forces_<run>.csv`` per run: ``t`` and each joint's smoothed ``force_<joint>`` and ``std_<joint>``.
+
+        Raises
+        ------
+        ResultExistsError
+            When a file would replace an earlier one.
+        """
+        from pathlib import Path
+
+        from pendid.errors import ResultExistsError
+
+        directory = Path(directory)
+        paths = [directory / f"forces_{rf.run}.csv" for rf in self.forces]
+        for path in paths:
+            if path.exists():
+                raise ResultExistsError(f"{path}: exists; pendid does not replace an earlier result")
+        for rf, path in zip(self.forces, paths):
+            cols = [rf.t] + [a[:, j] for j in range(len(rf.joints)) for a in (rf.force, rf.std)]
+            header = ",".join(["t"] + [f"{k}_{j}" for j in rf.joints for k in ("force", "std")])
+            tmp = path.with_name(f".{path.name}.tmp")
+            np.savetxt(tmp, np.column_stack(cols), delimiter=",", header=header, comments="", fmt="%.10g")
+            tmp.replace(path)
+        return paths
+
     def to_dict(self) -> dict:
         return {
-            "cause": self.cause, "verdict": self.verdict(),
+            "cause": self.cause, "verdict": self.verdict(), "forces": self.force_summary(),
             "findings": [f.to_dict() for f in self.findings],
             "candidates": [{"name": c.name, "kept": c.kept, "chosen": c.chosen, "reason": c.reason,
                             "validation_gain": c.validation_gain, "delta_criterion": c.delta_criterion}

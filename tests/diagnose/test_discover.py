@@ -115,6 +115,18 @@ def test_quadratic_drag_on_the_pendulum_is_discovered(drag, tmp_path):
     assert [f.name for f in files] == ["force_pendulum.png"] and files[0].stat().st_size > 0
     runs, unit, label = dg.term_forces()
     assert unit == "N m" and "v |v|" in label and len(runs) == 2
+    # the smoothed force and its standard deviation, per run, in the summary and in CSV files
+    summary = {r["run"]: r for r in dg.to_dict()["forces"]}
+    assert set(summary) == {"train", "validation"} and all(r["std_rms"] > 0 for r in summary.values())
+    paths = dg.write_forces(tmp_path)
+    import pandas as pd
+
+    table = pd.read_csv(paths[0])
+    assert list(table.columns) == ["t", "force_pendulum", "std_pendulum"] and len(table) == len(dg.forces[0].t)
+    from pendid.errors import ResultExistsError
+
+    with pytest.raises(ResultExistsError, match="does not replace"):
+        dg.write_forces(tmp_path)
 
 
 def test_after_the_library_ladder_finds_nothing_the_drag_is_discovered(drag):
