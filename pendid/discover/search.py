@@ -441,9 +441,15 @@ def discover_after_ladder(ctx: "Context", steps: Sequence["Step"], opts: "Diagno
 
     Runs :func:`discover` when the last step kept no library candidate (its
     ``stop_reason`` is not white residuals or the effect budget); returns
-    None otherwise.
+    None otherwise, and when the runs cannot be filtered (an irregular run,
+    an input with gaps: the reason goes to ``log``).
     """
     last = steps[-1]
     if last.chosen is not None or last.stop_reason.startswith(("the training residuals are white", "max_effects")):
         return None
-    return discover(ctx, last.start, opts, options, log=log)
+    try:
+        return discover(ctx, last.start, opts, options, log=log)
+    except PendidError as exc:  # runs the force estimate cannot take (irregular, unmeasured inputs): said, not fatal
+        if log is not None:
+            log(f"discover: not run: {str(exc).splitlines()[0]}")
+        return None

@@ -31,7 +31,7 @@ def _added_acceleration(model, values):
     ("sin_q+q3", {"c_sin_q_pendulum": 0.3, "c_q3_pendulum": -0.2}, 0.3 * math.sin(0.4) - 0.2 * 0.4**3),
     ("sign_v", {"c_sign_v_pendulum": 0.05}, 0.05 * math.tanh(-1.5 / 0.01)),
     ("u_tau+const", {"c_u_tau_pendulum": 0.1, "c_const_pendulum": -0.02}, 0.1 * 0.2 - 0.02),
-])
+], ids=["v_abs_v", "sin_q+q3", "sign_v", "u_tau+const"])
 def test_discovered_term_adds_coefficient_times_term_on_its_joint(terms, values, force):
     model = apply_effects(PENDULUM, [f"discovered_term:pendulum:{terms}"])
     assert model.parameter_names[-len(values):] == list(values)
@@ -60,7 +60,7 @@ def test_discovered_term_is_never_a_library_candidate_and_its_names_are_checked(
     ("quadratic_drag:pendulum", {"Cd_pendulum": 0.1}, -0.1 * -1.5 * 1.5),
     ("angle_torque:pendulum", {"A_pendulum": 0.02, "q0_pendulum": 0.1}, -0.02 * math.sin(0.4 - 0.1)),
     ("hardening_cable:pendulum", {"k3_pendulum": 0.5}, -0.5 * 0.4**3),
-])
+], ids=["quadratic_drag", "angle_torque", "hardening_cable"])
 def test_lab_effects_exist_only_in_the_true_plant(name, values, force):
     with pytest.raises(ConfigError, match="exists only in the virtual lab's true plant"):
         apply_effects(PENDULUM, [name])
