@@ -73,8 +73,13 @@ class DiscoverOptions:
         Share of the force beyond the free parameters' that the
         cross-validated terms must predict on left-out runs for terms to be
         proposed, and that the location grid's map must predict for the
-        joint to be said to lack a force (:mod:`pendid.discover.locate`;
-        clean lab runs: 0 for both).
+        joint to be said to lack a force (:mod:`pendid.discover.locate`).
+        Measured on the virtual lab: exactly 0 on clean runs (8 pendulum
+        draws, 4 Furuta draws: the cross-validation keeps no term); 9 % for
+        a drag of ``Cd = 3e-4`` on the Furuta pendulum (then named, its
+        refit kept), 36 % at ``1e-3``.  A proposal is still only kept by the
+        library's rule, so the gate sets the cost (refits), not the false
+        alarms.
     grid_explained : float, optional
         The location grid's own share (default ``min_explained``).
     correlation_time : float
@@ -89,7 +94,7 @@ class DiscoverOptions:
 
     random_walk: float = RANDOM_WALK
     settle: float = 0.2
-    min_explained: float = 0.2
+    min_explained: float = 0.05
     grid_explained: float | None = None
     correlation_time: float = 0.05
     singles: int = 2

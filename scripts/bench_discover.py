@@ -1,0 +1,119 @@
+"""Benchmark of diagnosis beyond the library (:mod:`pendid.discover`): detection, right form and false alarms.
+
+For each true-plant effect the library does not have (:mod:`pendid.lab.extra_effects`)
+on a rig of the diagnosis tests' virtual lab (``tests/diagnose/lab.py``), over
+several noise draws, the base model is identified without the effect and
+:func:`pendid.discover.discover` runs from that fit with the default options:
+
+``pendulum``
+    the DFKI simple pendulum (:func:`~tests.diagnose.lab.pendulum_spec`,
+    4 s + 3 s at 100 Hz): quadratic drag on its joint, ``Cd = 0.1`` N m s^2/rad^2.
+``furuta``
+    the SRV02 Furuta pendulum (:func:`~tests.diagnose.lab.furuta_spec`,
+    5 s + 4 s at 200 Hz): quadratic drag on the pendulum joint
+    (``Cd = 3e-4``: 0.015 N m at 7 rad/s, four times the viscous ``Bp v``), a torque ``-A sin(theta)`` on the arm (``A = 0.02`` N m),
+    a hardening cable ``-k3 theta^3`` on the arm (``k3 = 0.01`` N m/rad^3).
+
+A draw is a *detection* when a discovered term is kept on the planted joint,
+of the *right form* when it is exactly the planted term, *covered* when the
+planted coefficient lies in its 95 % interval, *located* when nothing was
+kept but the verdict locates a force on the planted joint.  Clean runs give
+the false alarms: a kept term or a located force on any joint.
+
+Usage::
+
+    python scripts/bench_discover.py --quick            # one seed per case (about 1 minute on 2 cores)
+    python scripts/bench_discover.py --seeds 5 --clean 10
+
+Prints a Markdown table.  Measured (2026-12-17, by hand over seeds 1 to 3 for
+the pendulum drag, the arm torque and the cable, seed 1 for the Furuta drag;
+clean: 8 pendulum and 4 Furuta draws): every planted case detected, of the
+right form and covered; no false alarm and nothing located on clean runs.  A
+Furuta pendulum drag of ``Cd = 1e-4`` is not seen (its terms predict nothing
+of the estimated force on the left-out run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pendid.diagnose import DiagnoseConfig  # noqa: E402
+from pendid.diagnose.diagnosis import make_context  # noqa: E402
+from pendid.diagnose.refit import fit_from_result  # noqa: E402
+from pendid.discover import discover  # noqa: E402
+from pendid.identify import Identifier  # noqa: E402
+from tests.diagnose.lab import furuta_spec, pendulum_spec, virtual_experiment  # noqa: E402
+
+#: (rig, effect, values, planted joint, planted term, planted coefficient)
+CASES = [
+    ("pendulum", "quadratic_drag:pendulum", {"Cd_pendulum": 0.1}, "pendulum", "v_abs_v", -0.1),
+    ("furuta", "quadratic_drag:pendulum", {"Cd_pendulum": 3e-4}, "pendulum", "v_abs_v", -3e-4),
+    ("furuta", "angle_torque:arm", {"A_arm": 0.02}, "arm", "sin_q", -0.02),
+    ("furuta", "hardening_cable:arm", {"k3_arm": 0.01}, "arm", "q3", -0.01),
+]
+SPECS = {"pendulum": pendulum_spec, "furuta": furuta_spec}
+OPTIONS = DiagnoseConfig(jit=False)
+
+
+def run_case(rig: str, effects: list, seed: int):
+    """The Discovery of one recorded draw, and the seconds it took."""
+    t0 = time.perf_counter()
+    ex = virtual_experiment(Path(tempfile.mkdtemp()) / "lab", SPECS[rig](effects, seed=seed))
+    ctx = make_context(ex.cfg, ex.model, ex.runs, OPTIONS)
+    est = Identifier(ex.model, parameters=ex.cfg.parameters, preset=ex.cfg.preset, options=ex.cfg.identify,
+                     simulation=ex.cfg.simulation, jit=False)
+    fit = fit_from_result(ctx, ex.model, est.fit(ex.runs).result_)
+    return discover(ctx, fit, OPTIONS), time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3, help="noise draws per planted case")
+    ap.add_argument("--clean", type=int, default=5, help="clean draws per rig")
+    ap.add_argument("--quick", action="store_true", help="one draw per case and rig")
+    args = ap.parse_args(argv)
+    seeds = 1 if args.quick else args.seeds
+    clean = 1 if args.quick else args.clean
+    print("| rig | planted | draws | detected | right form | covered | located | other joint | s per draw |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for rig, effect, values, joint, term, truth in CASES:
+        counts = dict(detected=0, form=0, covered=0, located=0, other=0)
+        seconds = 0.0
+        for seed in range(1, seeds + 1):
+            dg, s = run_case(rig, [{"name": effect, "values": values}], seed)
+            seconds += s
+            if dg.chosen is not None:
+                found_joint = dg.chosen.name.split(":")[1]
+                counts["detected"] += found_joint == joint
+                counts["other"] += found_joint != joint
+                if dg.chosen.name == f"discovered_term:{joint}:{term}":
+                    counts["form"] += 1
+                    lo, hi = dg.coefficient(term)["ci95"]
+                    counts["covered"] += lo <= truth <= hi
+            elif any(loc.joint == joint for loc in dg.located):
+                counts["located"] += 1
+        print(f"| {rig} | {effect} {values} | {seeds} | {counts['detected']} | {counts['form']} | {counts['covered']} "
+              f"| {counts['located']} | {counts['other']} | {seconds / seeds:.1f} |", flush=True)
+    print()
+    print("| rig | clean draws | false alarms (term kept) | force located | s per draw |")
+    print("|---|---|---|---|---|")
+    for rig in SPECS:
+        kept = located = 0
+        seconds = 0.0
+        for seed in range(1, clean + 1):
+            dg, s = run_case(rig, [], seed)
+            seconds += s
+            kept += dg.chosen is not None
+            located += bool(dg.located)
+        print(f"| {rig} | {clean} | {kept} | {located} | {seconds / clean:.1f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
