@@ -78,6 +78,8 @@ class RunForces:
     nis_mean : float
         Mean normalised innovation squared of the filter (the number of
         measured outputs when it is consistent).
+    series : str
+        The recorded run it belongs to (the pieces of a ``split`` run share it).
     """
 
     run: str
@@ -89,6 +91,7 @@ class RunForces:
     x: np.ndarray
     u: np.ndarray
     nis_mean: float
+    series: str = ""
 
 
 def noise_variance(y: np.ndarray) -> float:
@@ -175,7 +178,7 @@ def estimate_forces(
         idx = [sm.index(f"force_{j}") for j in joints]
         out.append(RunForces(run=run.name, role=run.role, t=run.t, joints=joints, force=sm.x[:, idx],
                              std=sm.std[:, idx], x=sm.x[:, :model.nx], u=np.asarray(run.u, dtype=float),
-                             nis_mean=float(np.mean(sm.nis))))
+                             nis_mean=float(np.mean(sm.nis)), series=run.series or run.name))
     return out
 
 

@@ -7,7 +7,8 @@ One call, :func:`discover`, from a rung of the diagnosis ladder:
 2. per joint, the weighted sparse regression of that force on the candidate
    terms (:data:`pendid.effects.discovered_term.TERMS` and the inputs),
    with the forces a refit of the free parameters makes always in the fit,
-   its threshold chosen leaving one run out (:mod:`pendid.discover.sparse`);
+   its threshold chosen leaving one recorded run out (the pieces of a
+   ``split`` run together; :mod:`pendid.discover.sparse`);
    the first :data:`DiscoverOptions.settle` seconds of each run, where the
    filter still learns the initial state, are left out;
 3. a joint *shows* a missing force when the force left after the free
@@ -301,6 +302,13 @@ def _term_matrix(model, joint: str, names: Sequence[str], x: np.ndarray, u: np.n
     return np.array(fun(x.T, u.T, np.repeat(p[:, None], x.shape[0], axis=1)), dtype=float).T
 
 
+def _by_series(blocks: list, series: Sequence[str]) -> list:
+    """The blocks of one recorded run joined (a ``split`` run's pieces): the folds of the cross-validation."""
+    order = list(dict.fromkeys(series))
+    return [tuple(np.concatenate([b[i] for b, s in zip(blocks, series) if s == name]) for i in range(4))
+            for name in order]
+
+
 def _joint_finding(model, p, free, joint: str, j: int, forces: Sequence[RunForces], opts: DiscoverOptions,
                    scale, names) -> JointFinding:
     """Regression of one joint's force (module docstring, steps 2 and 3)."""
@@ -313,6 +321,7 @@ def _joint_finding(model, p, free, joint: str, j: int, forces: Sequence[RunForce
         blocks.append((theta, rf.force[keep, j], 1.0 / np.maximum(rf.std[keep, j], 1e-300) ** 2, G))
         motion.append((joint_motion(model, joint, x, u, p), rf.std[keep, j]))
     theta, f, w, G = (np.concatenate([b[i] for b in blocks]) for i in range(4))
+    folds = _by_series(blocks, [rf.series or rf.run for rf in forces])
     base = stlsq(theta[:, :0], f, w, 0.0, nuisance=G)
     resid = f - base.predict(theta[:, :0], G)
     std = np.concatenate([m[1] for m in motion])
@@ -320,7 +329,7 @@ def _joint_finding(model, p, free, joint: str, j: int, forces: Sequence[RunForce
     js = scale.joints[joint]
     modelled = (js.inertia if np.isfinite(js.inertia) else 1.0) * qva[:, 2]
     rms, rms_std = float(np.sqrt(np.mean(resid**2))), float(np.sqrt(np.mean(std**2)))
-    cv = cross_validate(blocks)
+    cv = cross_validate(folds)
     ss0 = float(np.sum(w * resid**2))
     singles = []
     for k, name in enumerate(names):
@@ -344,6 +353,7 @@ def _joint_finding(model, p, free, joint: str, j: int, forces: Sequence[RunForce
     grid = []
     for (th, fb, wb, Gb), (m, _) in zip(blocks, motion):
         grid.append((cell_indicators(m[:, 0], m[:, 1], location.q_edges, location.v_edges), fb, wb, Gb))
+    grid = _by_series(grid, [rf.series or rf.run for rf in forces])
     location.explained = cross_validate(grid, thresholds=(0.0,)).explained
     finding.z = location.z
     finding.state_map = (qva[:, 0], qva[:, 1], resid)
