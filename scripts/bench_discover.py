@@ -27,7 +27,7 @@ Usage::
 
 Prints a Markdown table.  Measured (2026-12-17, by hand over seeds 1 to 3 for
 the pendulum drag, the arm torque and the cable, seed 1 for the Furuta drag;
-clean: 8 pendulum and 4 Furuta draws): every planted case detected, of the
+clean: 8 pendulum and 5 Furuta draws): every planted case detected, of the
 right form and covered; no false alarm and nothing located on clean runs.  A
 Furuta pendulum drag of ``Cd = 1e-4`` is not seen (its terms predict nothing
 of the estimated force on the left-out run).

@@ -76,7 +76,7 @@ class DiscoverOptions:
         proposed, and that the location grid's map must predict for the
         joint to be said to lack a force (:mod:`pendid.discover.locate`).
         Measured on the virtual lab: exactly 0 on clean runs (8 pendulum
-        draws, 4 Furuta draws: the cross-validation keeps no term); 9 % for
+        draws, 5 Furuta draws: the cross-validation keeps no term); 9 % for
         a drag of ``Cd = 3e-4`` on the Furuta pendulum (then named, its
         refit kept), 36 % at ``1e-3``.  A proposal is still only kept by the
         library's rule, so the gate sets the cost (refits), not the false
