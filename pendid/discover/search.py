@@ -381,8 +381,11 @@ def _undetermined(cand) -> None:
     """Refuse a kept proposal with a coefficient the runs do not determine (no finite interval)."""
     if not cand.kept:
         return
-    bad = [q.name for q in cand.fit.model.parameters if q.name.startswith("c_") and q.name in cand.fit.free
-           and not np.isfinite(cand.fit.std_determined(cand.fit.model.parameter_index(q.name)))]
+    from pendid.effects import effect_info
+
+    names = effect_info(cand.name, cand.fit.model).parameter_names
+    bad = [n for n in names if n in cand.fit.free
+           and not np.isfinite(cand.fit.std_determined(cand.fit.model.parameter_index(n)))]
     if bad:
         cand.kept = False
         cand.reason = f"{', '.join(bad)} not determined by the runs (no finite interval)"
