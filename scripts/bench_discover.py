@@ -11,8 +11,9 @@ several noise draws, the base model is identified without the effect and
 ``furuta``
     the SRV02 Furuta pendulum (:func:`~tests.diagnose.lab.furuta_spec`,
     5 s + 4 s at 200 Hz): quadratic drag on the pendulum joint
-    (``Cd = 3e-4``: 0.015 N m at 7 rad/s, four times the viscous ``Bp v``), a torque ``-A sin(theta)`` on the arm (``A = 0.02`` N m),
-    a hardening cable ``-k3 theta^3`` on the arm (``k3 = 0.01`` N m/rad^3).
+    (``Cd = 3e-4``: 0.015 N m at 7 rad/s, four times the viscous ``Bp v``),
+    a torque ``-A sin(theta)`` on the arm (``A = 0.02`` N m), a hardening
+    cable ``-k3 theta^3`` on the arm (``k3 = 0.01`` N m/rad^3).
 
 A draw is a *detection* when a discovered term is kept on the planted joint,
 of the *right form* when it is exactly the planted term, *covered* when the

@@ -189,7 +189,10 @@ def _acceleration(model: PlantModel, joint: str) -> ca.SX:
 
 
 def joint_motion(model: PlantModel, joint: str, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``(q, v, a)`` of ``joint`` at states ``x`` (N, nx) and inputs ``u`` (N, nu), shape (N, 3); ``a`` at zero force."""
+    """``(q, v, a)`` of ``joint`` at states ``x`` (N, nx) and inputs ``u`` (N, nu), shape (N, 3).
+
+    ``a`` is the model's acceleration of the joint with no external force.
+    """
     q = model.joint_position(joint)
     v = model.joint_velocity(joint)
     a = ca.substitute(_acceleration(model, joint), model.tau, ca.DM.zeros(model.tau.shape))

@@ -64,7 +64,8 @@ class QuadraticDrag(_LabJointEffect):
     def apply(self, model: PlantModel, target) -> PlantModel:
         ext = Extension(model, self.parameters(model, target))
         v = model.joint_velocity(target)
-        return ext.build(self.full_name(target), xdot=add_joint_force(model, target, -ext[f"Cd_{target}"] * v * ca.fabs(v)),
+        force = -ext[f"Cd_{target}"] * v * ca.fabs(v)
+        return ext.build(self.full_name(target), xdot=add_joint_force(model, target, force),
                          conservative={f"Cd_{target}": 0.0})
 
 

@@ -54,7 +54,8 @@ def _synthetic(seed, n_runs=3, n=400):
     blocks = []
     for _ in range(n_runs):
         theta = rng.normal(size=(n, 8))
-        theta[:, 5] = theta[:, 1] + 0.2 * rng.normal(size=n)  # correlation 0.98 with column 1 (q and sin q over +-1 rad: 0.99)
+        # correlation 0.98 with column 1 (q and sin q over +-1 rad: 0.99)
+        theta[:, 5] = theta[:, 1] + 0.2 * rng.normal(size=n)
         g = rng.normal(size=(n, 1))
         theta[:, 6] = g[:, 0] + 0.01 * rng.normal(size=n)  # what the nuisance column already makes
         f = 2.0 * theta[:, 1] - 0.5 * theta[:, 4] + 0.3 * g[:, 0] + 0.05 * rng.normal(size=n)
@@ -96,8 +97,8 @@ def test_locate_finds_the_cell_that_carries_the_force():
 # ------------------------------------------------------------------ planted effects the library lacks
 @pytest.fixture(scope="module")
 def drag(tmp_path_factory):
-    """Simple pendulum with quadratic drag Cd = 0.1 N m s^2/rad^2 (0.4 N m at its 2 rad/s: a fast swing in air
-    with a paddle); Fv, J and m_cx free in the base fit."""
+    """Simple pendulum with quadratic drag Cd = 0.1 N m s^2/rad^2 (0.17 N m at the runs' top speed of 1.3 rad/s,
+    against 0.07 N m of the viscous Fv v there: a paddle in air); Fv, J and m_cx free in the base fit."""
     spec = pendulum_spec([{"name": "quadratic_drag:pendulum", "values": {"Cd_pendulum": 0.1}}])
     return base_fit(tmp_path_factory.mktemp("drag") / "lab", spec)
 

@@ -1,4 +1,4 @@
-"""The discovered-term effect (pendid.effects.discovered_term) and the lab-only true-plant effects (pendid.lab.extra_effects).
+"""The discovered-term effect (pendid.effects.discovered_term) and the lab's extras (pendid.lab.extra_effects).
 
 Each force is checked on the joint acceleration it adds (``1 / J`` times the
 force on the simple pendulum, ``J`` the preset's inertia), and the names

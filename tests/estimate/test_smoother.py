@@ -87,7 +87,7 @@ def spring_run():
 
 
 def test_smoothed_force_is_the_missing_spring_within_its_band(spring_run):
-    """The smoothed force_pendulum follows the spring's -k q (RMS 0.21 N m) to an RMS error of
+    """The smoothed force_pendulum follows the spring's -k q (RMS 0.26 N m) to an RMS error of
     0.036 N m (measured), less than half the filter's (0.095 N m: it lags), and lies within two
     standard deviations of it after the first 0.2 s (measured: every sample)."""
     truth, f, s = spring_run["truth"], spring_run["filtered"], spring_run["smoothed"]
