@@ -22,7 +22,7 @@ from pendid.diagnose.score import ScoreTest
 
 from tests.diagnose.lab import double_pendulum_spec, furuta_spec, virtual_experiment
 
-FAST = DiagnoseConfig(jit=False)
+FAST = DiagnoseConfig()  # jit "auto": compiled once a function has paid for it
 #: seed 002 Table 5.8's arm inertia, the srv02_seed002_nominal preset's, kg m^2 (the virtual lab's truth)
 JARM = 9.98e-4
 
@@ -63,7 +63,7 @@ def test_validation_runs_that_do_not_separate_the_kept_leave_the_choice_to_the_c
     # a margin of 0.1 % lets the validation runs decide
     assert choose(SimpleNamespace(validation=["v"]), [_kept("coulomb_friction:pendulum", 100.0, 10.0),
                                                       _kept("stiction:pendulum", 88.0, 10.05)],
-                  DiagnoseConfig(jit=False, validation_margin=0.001)).chosen == "coulomb_friction:pendulum"
+                  DiagnoseConfig(validation_margin=0.001)).chosen == "coulomb_friction:pendulum"
 
 
 def test_without_validation_runs_the_choice_is_said_to_rest_on_training_data():
@@ -82,7 +82,7 @@ def test_a_near_tie_names_both_and_the_experiment_that_separates_them():
     assert "slow sweep of the arm through zero velocity" in choice.ties[0].experiment
     assert choose(SimpleNamespace(validation=["v"]), [_kept("coulomb_friction:arm", 100.0, 10.0),
                                                       _kept("stiction:arm", 96.0, 12.0)],
-                  DiagnoseConfig(jit=False, tie_margin=3.0)).ties == []
+                  DiagnoseConfig(tie_margin=3.0)).ties == []
     # pairs the table does not hold get the generic advice; the order of the pair does not matter
     assert separating_experiment("input_gain", "spring:arm") == GENERIC_EXPERIMENT
     assert separating_experiment("input_offset", "coulomb_friction:arm") == separating_experiment(

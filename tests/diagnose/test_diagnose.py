@@ -37,7 +37,7 @@ needs_shared = pytest.mark.skipif(
     not SHARED_DATA.is_dir(), reason=f"real recordings not found at {SHARED_DATA} (the shared data folder beside the repo)"
 )
 
-FAST = DiagnoseConfig(jit=False)
+FAST = DiagnoseConfig()  # jit "auto": compiled once a function has paid for it
 
 
 # ------------------------------------------------------------------ virtual experiments
@@ -214,7 +214,7 @@ def test_double_pendulum_cart_hidden_effect_is_named_with_its_size(tmp_path, eff
 def test_cart_pendulum_coulomb_friction_against_viscous_damping(tmp_path, correction):
     """Dry friction on the pivot decays linearly, the base model's zeta exponentially: the diagnosis tells them apart."""
     _, dg = run_diagnosis(tmp_path, cart_spec([{"name": "coulomb_friction:pendulum", "values": {"Fc_pendulum": 0.002}}]),
-                          DiagnoseConfig(jit=False, correction=correction))
+                          DiagnoseConfig(correction=correction))
     assert_found(dg, "coulomb_friction:pendulum", {"Fc_pendulum": 0.002})
 
 
@@ -253,7 +253,7 @@ def test_clean_data_gives_no_cause_over_20_noise_draws(tmp_path):
     Measured false-alarm rate: 0 of 20 here (and 0 of 20 on the Furuta rig in
     scripts/bench_diagnose.py); the score tests' Bonferroni level is 1 %.
     """
-    options = DiagnoseConfig(jit=False, stop_when_white=False)
+    options = DiagnoseConfig(stop_when_white=False)
     alarms, smallest = [], []
     for seed in range(1, 21):
         shutil.rmtree(tmp_path / "lab", ignore_errors=True)
@@ -267,7 +267,7 @@ def test_clean_data_gives_no_cause_over_20_noise_draws(tmp_path):
 
 def test_score_test_is_calibrated_and_duplicates_are_skipped(tmp_path):
     """On clean data every p-value is uniform-ish; viscous friction on a joint whose damping is free is a duplicate."""
-    ex, dg = run_diagnosis(tmp_path, furuta_spec([]), DiagnoseConfig(jit=False, stop_when_white=False))
+    ex, dg = run_diagnosis(tmp_path, furuta_spec([]), DiagnoseConfig(stop_when_white=False))
     status = {c.name: c.score.status for c in dg.steps[0].candidates}
     assert status["viscous_friction:arm"] == "duplicate" and status["viscous_friction:pendulum"] == "duplicate"
     assert status["input_gain"] == "duplicate"  # V -> torque gain is eta kt / Rm, and Rm, km are free
@@ -328,7 +328,7 @@ def test_shipped_furuta_srv02_dataset_gives_its_truth(shipped_experiment):
     truth = yaml.safe_load((REPO / "datasets/furuta_srv02/truth.yaml").read_text())
     planted = {e["name"]: e["values"] for e in truth["effects"]}
     cfg, model, runs = shipped_experiment("diagnose_furuta_srv02.yaml")
-    dg = diagnose(cfg, model, runs, parse_diagnose_config(cfg).model_copy(update={"jit": False}))
+    dg = diagnose(cfg, model, runs, parse_diagnose_config(cfg))
     assert dg.cause == list(planted), dg.verdict
     est = dg.parameter_estimate("coulomb_friction:arm")["Fc_arm"]
     assert est["ci95"][0] <= planted["coulomb_friction:arm"]["Fc_arm"] <= est["ci95"][1]
@@ -342,7 +342,7 @@ def test_shipped_furuta_srv02_dataset_gives_its_truth(shipped_experiment):
 def test_cli_writes_diagnosis_json_reports_and_figures(tmp_path, capsys):
     # seed 3: seeds 1-6 put the estimate -2.1, -0.8, +0.3, -1.3, +0.1, -0.1 standard deviations from the truth
     spec = pendulum_spec([{"name": "coulomb_friction:pendulum", "values": {"Fc_pendulum": 0.05}}], seed=3)
-    spec["diagnose"] = {"jit": False, "max_effects": 2}
+    spec["diagnose"] = {"max_effects": 2}
     ex = virtual_experiment(tmp_path / "lab", spec)
     out = tmp_path / "out"
     assert main(["diagnose", str(ex.cfg.path), "--out", str(out)]) == 0
@@ -372,7 +372,7 @@ def test_base_result_json_is_reused(tmp_path, monkeypatch):
     spec = pendulum_spec([{"name": "coulomb_friction:pendulum", "values": {"Fc_pendulum": 0.05}}], seed=3)
     ex = virtual_experiment(tmp_path / "lab", spec)
     assert main(["identify", str(ex.cfg.path), "--out", str(tmp_path / "ident")]) == 0
-    spec["diagnose"] = {"jit": False, "base_result": "../ident/result.json"}
+    spec["diagnose"] = {"base_result": "../ident/result.json"}
     ex2 = virtual_experiment(tmp_path / "lab", spec, name="with_base.yaml")
 
     def no_identification(*args, **kwargs):
