@@ -184,8 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     with_config("simulate", "simulate every run of a config and plot measured against simulated",
                 _lazy("pendid.commands.simulate", "run"))
-    with_config("identify", "fit the free parameters by the simulation error method",
-                _lazy("pendid.commands.identify", "run"))
+    q = with_config("identify", "fit the free parameters by the simulation error method",
+                    _lazy("pendid.commands.identify", "run"))
+    q.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes for identify.starts (default: identify.executor.workers, 1)")
+    q.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run identify.starts on a Dask scheduler (tcp://host:8786, or 'local'); needs pendid[dask]")
     with_config("record", "record virtual-lab runs from a rig's true plant",
                 _lazy("pendid.commands.record", "run"))
     with_config("diagnose", "name what the model gets wrong, extend it, measure the gain",

@@ -22,6 +22,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from pendid.errors import ConfigError, did_you_mean, have, known_keys, shown
+from pendid.executor import ExecutorConfig
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, Substeps
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -190,6 +191,8 @@ class IdentifyConfig(StrictModel):
     max_iterations: int = Field(100, ge=1)
     tolerance: float = Field(1e-9, gt=0, description="relative cost decrease for convergence")
     seed: int = Field(0, description="random seed (multi-start)")
+    starts: int = Field(1, ge=1, description="multi-start: fits from space-filling starts, the best kept")
+    executor: ExecutorConfig = Field(default_factory=ExecutorConfig, description="where parallel fits run")
 
 
 class ExperimentConfig(StrictModel):

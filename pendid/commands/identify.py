@@ -34,10 +34,13 @@ from pendid.identify.writer import residual_tests, write_identification  # noqa:
 __all__ = ["run", "rerender", "run_identify", "residual_tests", "write_identification"]
 
 
-def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None) -> dict:
+def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None,
+                 workers: int | None = None, scheduler: str | None = None) -> dict:
+    from pendid.executor import Executor
     from pendid.identify import identify
 
     cfg = load_config(config)
+    executor = Executor.from_options(cfg.identify.executor, workers=workers, scheduler=scheduler)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
     model = config_model(cfg, runs)  # effect bounds from the data's scale
@@ -47,7 +50,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
         raise ConfigError(f"{cfg.path}: parameters: no parameter is free; mark at least one with free: true")
     run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the fit
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
-        result = identify(cfg, model, runs, log=log)
+        result = identify(cfg, model, runs, log=log, executor=executor)
         if not np.isfinite(result.cost):  # nothing was fitted: refuse rather than write a result of None
             raise IdentificationError(
                 f"{cfg.path}: {result.status}: {result.message}; nothing was fitted (check the initial values, "
@@ -94,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
         # progress on stdout: a failing run ends with its one error line alone on stderr
         print(msg, flush=True)
 
-    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log)
+    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log,
+                        workers=getattr(args, "workers", None), scheduler=getattr(args, "scheduler", None))
     _print_summary(data, args.out)
     return 0
 

@@ -449,8 +449,15 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
 
     The controller is put in the loop when ``simulation.closed_loop`` is true
     (its gain designed, if asked, on the model with the start parameters).
-    Extra keyword arguments go to :class:`Identifier` (``jit``, ``log``).
+    Extra keyword arguments go to :class:`Identifier` (``jit``, ``log``);
+    ``executor`` (a :class:`pendid.executor.Executor`) runs ``identify.starts``
+    fits (:mod:`pendid.identify.multistart`).
     """
+    executor = kwargs.pop("executor", None)
+    if cfg.identify.starts > 1:
+        from pendid.identify.multistart import multistart
+
+        return multistart(cfg, model, runs, executor=executor, **kwargs)
     controller = config_controller(cfg, model)
     est = Identifier(
         model,

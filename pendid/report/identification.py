@@ -258,12 +258,15 @@ def render_markdown(result: dict, figures: list[str] | None = None, *, present: 
     ``present``: the names of the files in the result directory, when known
     (the header then says whether the config's copy is there).
     """
+    from pendid.identify.multistart import multistart_lines
+
     figures = list(result.get("figures", [])) if figures is None else figures
     lines = _header(result, present)
     lines += verdict_lines(result, parameter_findings(result))
     lines += _data_lines(result)
     lines += _fit_lines(result)
     lines += _parameter_lines(result)
+    lines += multistart_lines(result)
     lines += _residual_lines(result)
     lines += figure_lines(figures)
     return "\n".join(lines) + "\n"

@@ -1,0 +1,224 @@
+"""One way to run many independent jobs: in this process, on a process pool, or on a Dask cluster.
+
+Every embarrassingly parallel job of pendid (identify's multi-start and
+bootstrap fits, :mod:`pendid.identify.multistart`) goes through
+:meth:`Executor.map`: a function and a list of *jobs*, each a plain
+picklable description (a config path, run names, a start vector, options:
+dicts, strings and numbers).  A worker rebuilds what it needs from the job
+(the config, the model, the runs); the compiled functions come from the
+on-disk JIT cache (:func:`pendid.compile.machine_code`), so a worker that
+builds a model the main process built compiles nothing.  No CasADi object
+crosses a process boundary.
+
+Backends
+--------
+- ``workers: 1`` (the default): the jobs run one after the other in this
+  process.
+- ``workers: N``: a :class:`concurrent.futures.ProcessPoolExecutor` of ``N``
+  processes started with ``spawn`` (no forked copy of a CasADi or BLAS
+  state), each with one BLAS thread (``OPENBLAS_NUM_THREADS`` and friends
+  set to 1 in the environment the workers start with and again in their
+  initializer: numpy reads them when it is imported, which for a worker is
+  before its initializer runs).
+- ``scheduler: ADDRESS``: a Dask cluster (``dask.distributed``, the optional
+  dependency ``pip install "pendid[dask]"``); ``scheduler: local`` starts a
+  ``LocalCluster`` of ``workers`` single-threaded processes on this machine.
+
+Results come back in the order of the jobs, whatever order they finish in,
+so a caller's result does not depend on the backend or the number of
+workers.  A worker process that dies (killed, out of memory) is replaced
+and the jobs it lost are run again, once (:data:`RETRIES`); a job that
+raises an exception is not retried: its exception is raised here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from typing import Any, Callable, Iterator, Sequence
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from pendid.errors import ConfigError, PendidError
+
+__all__ = ["ExecutorConfig", "Executor", "WorkerLost", "RETRIES", "BLAS_THREAD_VARIABLES"]
+
+#: times a job lost with its worker process is run again
+RETRIES = 1
+#: environment variables that set the number of BLAS / OpenMP threads; each worker gets 1
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+DASK_HINT = 'pip install "pendid[dask]"'
+
+
+class ExecutorConfig(BaseModel):
+    """Where parallel jobs run: ``identify.executor`` in a config (the CLI's ``--workers``/``--scheduler`` win)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    workers: int = Field(1, ge=1, description="worker processes (1: in this process)")
+    scheduler: str | None = Field(
+        None, description="address of a Dask scheduler (tcp://host:8786), or 'local' for a Dask LocalCluster"
+    )
+
+
+class WorkerLost(PendidError, RuntimeError):
+    """A job's worker process died on every attempt."""
+
+
+def _init_worker() -> None:
+    """A pool worker's initializer: one BLAS / OpenMP thread (for the libraries it loads from now on)."""
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ[name] = "1"
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """While the block runs, processes started from here inherit one BLAS thread (this process keeps its own)."""
+    saved = {name: os.environ.get(name) for name in BLAS_THREAD_VARIABLES}
+    os.environ.update({name: "1" for name in BLAS_THREAD_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class Executor:
+    """Runs ``fn(job)`` for every job, in this process, on a process pool or on a Dask cluster.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes; 1 runs the jobs in this process (unless a
+        ``scheduler`` is given).
+    scheduler : str, optional
+        Dask scheduler address, or ``"local"`` for a ``LocalCluster`` of
+        ``workers`` processes with one thread each.
+    retries : int
+        Times a job whose worker process died is run again.
+
+    Examples
+    --------
+    >>> Executor(workers=2).map(abs, [-1, 2, -3])  # doctest: +SKIP
+    [1, 2, 3]
+    """
+
+    def __init__(self, workers: int = 1, scheduler: str | None = None, *, retries: int = RETRIES):
+        if int(workers) < 1:
+            raise ConfigError(f"--workers: expected a number of worker processes >= 1, found {workers!r}")
+        if scheduler is not None and not str(scheduler).strip():
+            raise ConfigError("--scheduler: expected a Dask scheduler address (tcp://host:8786) or 'local', found ''")
+        self.workers = int(workers)
+        self.scheduler = scheduler
+        self.retries = int(retries)
+        if scheduler is not None:
+            _dask()  # asked for and not installed: say so before any job runs
+
+    @classmethod
+    def from_options(cls, config: ExecutorConfig | None = None, *, workers: int | None = None,
+                     scheduler: str | None = None) -> "Executor":
+        """The config's ``executor`` section with the command line's ``--workers`` / ``--scheduler`` over it."""
+        config = config or ExecutorConfig()
+        return cls(workers=workers if workers is not None else config.workers,
+                   scheduler=scheduler if scheduler is not None else config.scheduler)
+
+    @property
+    def kind(self) -> str:
+        """``serial``, ``processes`` or ``dask``."""
+        if self.scheduler is not None:
+            return "dask"
+        return "serial" if self.workers == 1 else "processes"
+
+    def describe(self) -> str:
+        """Where the jobs run, for logs and reports: ``in this process``, ``on 2 worker processes``..."""
+        if self.kind == "dask":
+            return (f"on a Dask LocalCluster of {self.workers} workers" if self.scheduler == "local"
+                    else f"on the Dask scheduler at {self.scheduler}")
+        return "in this process" if self.kind == "serial" else f"on {self.workers} worker processes"
+
+    def map(self, fn: Callable[[Any], Any], jobs: Sequence[Any]) -> list:
+        """``[fn(job) for job in jobs]``, computed by the backend; results in the order of ``jobs``.
+
+        ``fn`` must be a module-level function and every job picklable
+        (for the process pool and Dask).
+        """
+        jobs = list(jobs)
+        if not jobs:
+            return []
+        if self.kind == "serial":
+            return [fn(job) for job in jobs]
+        if self.kind == "processes":
+            return _pool_map(fn, jobs, self.workers, self.retries)
+        return _dask_map(fn, jobs, self.scheduler, self.workers, self.retries)
+
+
+def _pool_map(fn, jobs: list, workers: int, retries: int) -> list:
+    """The process-pool backend: a fresh pool for each round, the jobs a dead worker lost in the next round."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    results: list = [None] * len(jobs)
+    pending = list(range(len(jobs)))
+    context = multiprocessing.get_context("spawn")
+    for attempt in range(retries + 1):
+        lost: list[int] = []
+        with _one_blas_thread(), ProcessPoolExecutor(
+            max_workers=min(workers, len(pending)), mp_context=context, initializer=_init_worker
+        ) as pool:
+            futures = [(i, pool.submit(fn, jobs[i])) for i in pending]
+            for i, future in futures:
+                try:
+                    results[i] = future.result()
+                except BrokenProcessPool:  # the worker died: this job (or one beside it) is run again
+                    lost.append(i)
+        if not lost:
+            return results
+        pending = lost
+    raise WorkerLost(
+        f"executor: the worker process running job(s) {', '.join(str(i) for i in pending)} died "
+        f"{retries + 1} times (killed, or out of memory?)"
+    )
+
+
+def _dask():
+    """``distributed`` (Client, LocalCluster), or the one-line error saying how to install it."""
+    try:
+        import distributed
+    except ImportError:
+        raise ConfigError(
+            f"executor.scheduler: a Dask scheduler was asked for but dask.distributed is not installed ({DASK_HINT})"
+        ) from None
+    return distributed
+
+
+def _dask_map(fn, jobs: list, scheduler: str, workers: int, retries: int) -> list:
+    """The Dask backend: one task per job, gathered in the order of the jobs.
+
+    The scheduler runs a task again on another worker when its worker dies
+    (``distributed.scheduler.allowed-failures``); ``retries`` is set to the
+    same :data:`RETRIES` through that setting.
+    """
+    distributed = _dask()
+    import dask
+
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": retries}))
+        if scheduler == "local":
+            cluster = stack.enter_context(distributed.LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+            ))
+            client = stack.enter_context(distributed.Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(distributed.Client(scheduler, timeout="30s"))
+            except (OSError, TimeoutError) as exc:
+                raise ConfigError(f"--scheduler: no Dask scheduler answers at {scheduler!r}: {exc}") from None
+        futures = client.map(fn, jobs, pure=False)
+        try:
+            return client.gather(futures)
+        except distributed.KilledWorker as exc:
+            raise WorkerLost(f"executor: the Dask workers running a job died {retries + 1} times: {exc}") from None
