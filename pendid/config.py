@@ -192,6 +192,7 @@ class IdentifyConfig(StrictModel):
     tolerance: float = Field(1e-9, gt=0, description="relative cost decrease for convergence")
     seed: int = Field(0, description="random seed (multi-start)")
     starts: int = Field(1, ge=1, description="multi-start: fits from space-filling starts, the best kept")
+    bootstrap: int = Field(0, ge=0, description="refits on resamples of the runs (or of one run's pieces)")
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig, description="where parallel fits run")
 
 

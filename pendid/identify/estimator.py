@@ -450,14 +450,14 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
     The controller is put in the loop when ``simulation.closed_loop`` is true
     (its gain designed, if asked, on the model with the start parameters).
     Extra keyword arguments go to :class:`Identifier` (``jit``, ``log``);
-    ``executor`` (a :class:`pendid.executor.Executor`) runs ``identify.starts``
-    fits (:mod:`pendid.identify.multistart`).
+    ``executor`` (a :class:`pendid.executor.Executor`) runs the fits of
+    ``identify.starts`` and ``identify.bootstrap`` (:mod:`pendid.identify.multistart`).
     """
     executor = kwargs.pop("executor", None)
-    if cfg.identify.starts > 1:
-        from pendid.identify.multistart import multistart
+    if cfg.identify.starts > 1 or cfg.identify.bootstrap > 0:
+        from pendid.identify.multistart import identify_parallel
 
-        return multistart(cfg, model, runs, executor=executor, **kwargs)
+        return identify_parallel(cfg, model, runs, executor=executor, **kwargs)
     controller = config_controller(cfg, model)
     est = Identifier(
         model,

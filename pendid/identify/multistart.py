@@ -1,4 +1,4 @@
-"""Multi-start identification: several fits from space-filling starts inside the bounds, the best kept.
+"""Multi-start identification (and the entry to bootstrap refits): several fits from space-filling starts inside the bounds, the best kept.
 
 ``identify.starts: N`` in a config fits the model ``N`` times with the
 fitter of :class:`pendid.identify.Identifier`: start 0 is the config's own
@@ -30,7 +30,7 @@ import numpy as np
 
 from pendid.errors import ConfigError, PendidError
 
-__all__ = ["COST_RTOL", "PARAMETER_TOL", "start_points", "fit_start", "multistart", "optima", "multistart_lines"]
+__all__ = ["COST_RTOL", "PARAMETER_TOL", "start_points", "fit_start", "identify_parallel", "optima", "multistart_lines"]
 
 #: relative cost difference under which two fits reached the same cost
 COST_RTOL = 1e-6
@@ -169,9 +169,9 @@ def _summary(fits: list[dict], params, starts: np.ndarray, seed: int, best: int,
     }
 
 
-def multistart(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
-               log: Callable[[str], None] | None = None):
-    """Fit from ``identify.starts`` starts, keep the best: its :class:`IdentificationResult` with ``multistart`` set.
+def identify_parallel(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
+                      log: Callable[[str], None] | None = None):
+    """Identify with ``identify.starts`` starts and ``identify.bootstrap`` refits: the best fit's result.
 
     Parameters
     ----------
@@ -181,33 +181,52 @@ def multistart(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
     runs : sequence of Run
         ``load_runs(cfg, ...)``.
     executor : Executor, optional
-        Where the starts are fitted (default: ``identify.executor``).
+        Where the fits run (default: ``identify.executor``).  A config
+        without a file (built in Python) runs them in this process.
     jit, log
-        As for :class:`Identifier`; ``log`` gets one line per start.
+        As for :class:`Identifier`; ``log`` also gets one line per start.
+
+    Returns
+    -------
+    IdentificationResult
+        With ``multistart`` (starts > 1) and ``bootstrap`` (bootstrap > 0) set.
     """
     from pendid.executor import Executor
-    from pendid.identify.parameters import ParameterSet
 
-    options = cfg.identify
-    executor = executor or Executor.from_options(options.executor)
-    params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset, effects=cfg.extensions)
-    starts = start_points(params, options.starts, options.seed)
+    executor = executor or Executor.from_options(cfg.identify.executor)
     if cfg.path is None:  # built in Python: no file a worker could load it from
         key = ("<memory>", str(id(cfg)))
-        if executor.kind != "serial":
-            executor = Executor()
+        executor = Executor()
     else:
         key = (str(cfg.path), cfg.sha256)
     _CONTEXTS[key] = (cfg, model, list(runs))  # this process (workers=1) fits with the objects it has
+    try:
+        if cfg.identify.starts > 1:
+            result = _multistart(cfg, model, runs, key, executor, jit, log)
+        else:
+            result = _estimator(cfg, model, {}, jit=jit, log=log).fit(runs).result_
+        if cfg.identify.bootstrap > 0:
+            from pendid.identify.bootstrap import bootstrap
+
+            result.bootstrap = bootstrap(cfg, model, runs, result, key, executor, jit=jit, log=log)
+    finally:
+        _CONTEXTS.pop(key, None)
+    return result
+
+
+def _multistart(cfg, model, runs, key: tuple, executor, jit, log):
+    """The starts fitted on ``executor``, the best fitted again here: its result with ``multistart`` set."""
+    from pendid.identify.parameters import ParameterSet
+
+    options = cfg.identify
+    params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset, effects=cfg.extensions)
+    starts = start_points(params, options.starts, options.seed)
     free = list(params.free)
     jobs = [{"config": key[0], "sha256": key[1], "index": k, "start": dict(zip(free, map(float, s))), "jit": jit}
             for k, s in enumerate(starts)]
     if log:
         log(f"multi-start: {len(jobs)} starts fitted {executor.describe()}")
-    try:
-        fits = executor.map(fit_start, jobs)
-    finally:
-        _CONTEXTS.pop(key, None)
+    fits = executor.map(fit_start, jobs)
     for f in fits:
         if log:
             log(f"  start {f['start']}: cost {f['cost']:.9g}, {f['status']} after {f['iterations']} iterations")

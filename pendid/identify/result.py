@@ -171,6 +171,8 @@ class IdentificationResult:
     covariance_names: list[str] | None = None  # rows of covariance/correlation (default: free_names)
     #: ``identify.starts`` > 1: the starts' fits and optima (:mod:`pendid.identify.multistart`)
     multistart: dict | None = None
+    #: ``identify.bootstrap`` > 0: the refits' intervals (:mod:`pendid.identify.bootstrap`)
+    bootstrap: dict | None = None
     #: the identified PlantModel (set by :func:`pendid.api.identify`): units in figures, reports without a config
     plant: Any = field(default=None, repr=False, compare=False)
     #: the runs it was fitted and validated on (set by :func:`pendid.api.identify`), for :func:`pendid.write_report`
@@ -442,6 +444,8 @@ class IdentificationResult:
             out["initial_fit"] = table(initial_fit)
         if self.multistart is not None:
             out["multistart"] = self.multistart
+        if self.bootstrap is not None:
+            out["bootstrap"] = self.bootstrap
         seg = {r.name: {k: _num(v) for k, v in r.fit_segments.items()} for r in self.runs if r.fit_segments is not None}
         if seg:
             out["fit_segments"] = seg

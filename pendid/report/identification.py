@@ -258,6 +258,7 @@ def render_markdown(result: dict, figures: list[str] | None = None, *, present: 
     ``present``: the names of the files in the result directory, when known
     (the header then says whether the config's copy is there).
     """
+    from pendid.identify.bootstrap import bootstrap_lines
     from pendid.identify.multistart import multistart_lines
 
     figures = list(result.get("figures", [])) if figures is None else figures
@@ -267,6 +268,7 @@ def render_markdown(result: dict, figures: list[str] | None = None, *, present: 
     lines += _fit_lines(result)
     lines += _parameter_lines(result)
     lines += multistart_lines(result)
+    lines += bootstrap_lines(result)
     lines += _residual_lines(result)
     lines += figure_lines(figures)
     return "\n".join(lines) + "\n"

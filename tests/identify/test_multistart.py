@@ -1,4 +1,4 @@
-"""identify.starts: space-filling starts, the best kept, the optima reported; the same bits on every backend.
+"""identify.starts and identify.bootstrap: the best of several starts, refits on resamples; the same bits on every backend.
 
 The fits are of the shipped Furuta virtual-lab training run
 (datasets/furuta_srv02/train_pulses.csv), cut to its first 1.5 s (750
@@ -21,6 +21,7 @@ from pendid.data import load_runs
 from pendid.errors import ConfigError
 from pendid.executor import Executor
 from pendid.identify import identify
+from pendid.identify.bootstrap import PIECES, _drawn, resamples
 from pendid.identify.multistart import COST_RTOL, optima, start_points
 from pendid.identify.parameters import ParameterSet
 
@@ -31,19 +32,23 @@ FREE = {"Jp": {"free": True, "lower": 1.0e-5, "upper": 1.7e-3},
         "Bp": {"free": True, "lower": 1.0e-4, "upper": 3.0e-3}}
 
 
-@pytest.fixture(scope="module")
-def config_path(tmp_path_factory):
-    """A 3-start config of the Furuta training run's first 750 samples."""
-    folder = tmp_path_factory.mktemp("multistart")
+def _config(folder, name: str, **identify_options):
+    """A config of the Furuta training run's first 750 samples, with these identify options."""
     lines = (DATASETS / "furuta_srv02" / "train_pulses.csv").read_text().splitlines()
     (folder / "train.csv").write_text("\n".join(lines[:751]) + "\n")
     doc = yaml.safe_load((CONFIGS / "identify_furuta_srv02.yaml").read_text())
     doc["parameters"] = FREE
     doc["runs"] = [dict(doc["runs"][0], file="train.csv")]
-    doc["identify"].update(starts=3, seed=4, max_iterations=6)
-    path = folder / "ms.yaml"
+    doc["identify"].update(seed=4, max_iterations=6, **identify_options)
+    path = folder / name
     path.write_text(yaml.safe_dump(doc))
     return path
+
+
+@pytest.fixture(scope="module")
+def config_path(tmp_path_factory):
+    """3 starts."""
+    return _config(tmp_path_factory.mktemp("multistart"), "ms.yaml", starts=3)
 
 
 def _fit(path, executor):
@@ -131,3 +136,43 @@ def test_a_dask_local_cluster_gives_the_same_bits(config_path, serial):
     clustered = _fit(config_path, Executor(workers=2, scheduler="local"))
     assert np.array_equal(clustered.values, serial.values)
     assert [f["cost"] for f in clustered.multistart["fits"]] == [f["cost"] for f in serial.multistart["fits"]]
+
+
+# ----------------------------------------------------------------------------- bootstrap
+def test_resamples_are_seeded_draws_with_replacement():
+    draws = resamples(3, 50, seed=3)
+    assert len(draws) == 50 and all(len(d) == 3 and set(d) <= {0, 1, 2} for d in draws)
+    assert any(len(set(d)) < 3 for d in draws)  # with replacement: some draw repeats a run
+    assert all(d == sorted(d) for d in draws) and len({tuple(d) for d in draws}) > 1
+    assert resamples(3, 50, seed=3) == draws != resamples(3, 50, seed=4)
+
+
+@pytest.fixture(scope="module")
+def bootstrap_path(tmp_path_factory):
+    """One start, 3 bootstrap refits over the one run's pieces."""
+    return _config(tmp_path_factory.mktemp("bootstrap"), "bs.yaml", bootstrap=3)
+
+
+def test_bootstrap_intervals_are_the_refits_percentiles_and_the_same_on_two_workers(bootstrap_path):
+    serial = _fit(bootstrap_path, Executor())
+    bs = serial.bootstrap
+    assert serial.multistart is None and bs["resamples"] == 3 and bs["over"].startswith(f"{PIECES} pieces of run")
+    assert bs["fitted"] + len(bs["failed"]) == 3 and set(bs["parameters"]) == set(FREE)
+    assert set(bs["pieces_fit"]) == set(FREE)
+    for name, entry in bs["parameters"].items():
+        assert entry["ci95"][0] <= entry["ci95"][1] and entry["std"] >= 0
+    pooled = _fit(bootstrap_path, Executor(workers=2))
+    assert np.array_equal(pooled.values, serial.values)
+    assert pooled.bootstrap["parameters"] == bs["parameters"] and pooled.bootstrap["pieces_fit"] == bs["pieces_fit"]
+
+
+def test_a_resample_draws_runs_and_renames_the_repeats(bootstrap_path):
+    cfg = load_config(bootstrap_path)
+    model = config_model(cfg)
+    runs = load_runs(cfg, model)
+    drawn = _drawn(cfg, model, runs, {"over": "segments", "draw": [0, 0, 5]})
+    assert [r.name for r in drawn] == ["train_pulses@0#0", "train_pulses@0#1", "train_pulses@0.94#2"]
+    assert all(r.role == "train" and r.series == "train_pulses" for r in drawn)
+    assert drawn[0].t[0] == drawn[1].t[0] == runs[0].t[0] and drawn[2].t[0] > runs[0].t[0]
+    assert sum(r.n_samples for r in _drawn(cfg, model, runs, {"over": "segments", "draw": list(range(PIECES))})) \
+        == runs[0].n_samples
