@@ -104,3 +104,20 @@ def test_dask_local_cluster_gives_the_same_results_and_retries_a_dead_worker(tmp
     jobs = [{"marker": str(tmp_path / f"died{k}"), "die": k == 2, "value": 10 + k} for k in range(4)]
     assert ex.map(die_once, jobs) == [10, 11, 12, 13]
     assert (tmp_path / "died2").exists()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--workers", "0"], "--workers: expected a number of worker processes >= 1, found 0"),
+    (["--scheduler", "tcp://127.0.0.1:1"], 'dask.distributed is not installed (pip install "pendid[dask]")'),
+])
+def test_identify_refuses_bad_executor_flags_in_one_line_before_any_output(tmp_path, capsys, monkeypatch, flags,
+                                                                            message):
+    from pendid.cli import main
+    from tests.paths import CONFIGS
+
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    out = tmp_path / "out"
+    code = main(["identify", str(CONFIGS / "identify_furuta_srv02.yaml"), "--out", str(out), *flags])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and message in err[0]
+    assert not out.exists()
