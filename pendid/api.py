@@ -97,7 +97,8 @@ def identify(
         Called with one line per solver step.
     **options
         A config's ``identify:`` keys: ``solver``, ``shooting``, ``segment_length``, ``weights``,
-        ``estimate_initial_state``, ``max_iterations``, ``tolerance``.
+        ``estimate_initial_state``, ``max_iterations``, ``tolerance``, ``starts``, ``bootstrap``,
+        ``seed`` (several fits run in this process).
 
     Returns
     -------
@@ -107,9 +108,16 @@ def identify(
     from pendid.identify.estimator import Identifier
 
     opts, sim = _options(IdentifyConfig, options, "identify"), _simulation(simulation)
-    est = Identifier(model, free=list(free), parameters=parameters, preset=preset, options=opts,
-                     controller=controller, simulation=sim, log=log)
-    result = est.fit(runs).result_
+    if opts.starts > 1 or opts.bootstrap > 0:  # several fits: pendid.identify.multistart, in this process
+        from pendid.identify.multistart import identify_parallel
+
+        cfg = _session_config(model, free=free, parameters=parameters, preset=preset, simulation=sim,
+                              identify_options=opts)
+        result = identify_parallel(cfg, model, runs, controller=controller, log=log)
+    else:
+        est = Identifier(model, free=list(free), parameters=parameters, preset=preset, options=opts,
+                         controller=controller, simulation=sim, log=log)
+        result = est.fit(runs).result_
     result.plant = model
     result.fitted_runs = list(runs)
     return result

@@ -187,9 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     q = with_config("identify", "fit the free parameters by the simulation error method",
                     _lazy("pendid.commands.identify", "run"))
     q.add_argument("--workers", type=int, metavar="N",
-                   help="worker processes for identify.starts (default: identify.executor.workers, 1)")
+                   help="worker processes for identify.starts and identify.bootstrap (default: identify.executor.workers, 1)")
     q.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run identify.starts on a Dask scheduler (tcp://host:8786, or 'local'); needs pendid[dask]")
+                   help="run those fits on a Dask scheduler (tcp://host:8786, or 'local'); needs pendid[dask]")
     with_config("record", "record virtual-lab runs from a rig's true plant",
                 _lazy("pendid.commands.record", "run"))
     with_config("diagnose", "name what the model gets wrong, extend it, measure the gain",

@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
-
 import numpy as np
 
 from pendid.errors import ConfigError, PendidError
@@ -45,18 +43,20 @@ def resamples(m: int, n: int, seed: int) -> list[list[int]]:
 
 
 def _pieces(cfg, model, run) -> list:
-    """The one training run cut into :data:`PIECES` pieces."""
+    """The one training run cut into :data:`PIECES` pieces (its config entry says how its initial state is found)."""
     from pendid.data import split_run
 
     for i, rc in enumerate(cfg.runs):
-        if (rc.name or Path(rc.file).stem) == (run.series or run.name):
+        if rc.display_name == (run.series or run.name):
             length = run.n_samples * run.dt / PIECES
             return split_run(run, rc, model, length, f"{cfg.path}: identify.bootstrap (runs[{i}] in {PIECES} pieces)")
-    raise ConfigError(f"{cfg.path}: identify.bootstrap: run {run.name!r} is in no runs entry")  # pragma: no cover
+    raise ConfigError(f"identify.bootstrap: one training run ({run.name!r}) is resampled in pieces, which needs "
+                      "its config entry (runs:); give two or more training runs, or load it from a config")
 
 
-def _drawn(cfg, model, runs, job: dict) -> list:
+def _drawn(context: tuple, job: dict) -> list:
     """The training runs (or pieces) a job draws, duplicates renamed ``<name>#<k>``."""
+    cfg, model, runs, _ = context
     train = [r for r in runs if r.role == "train"]
     pool = train if job["over"] == "runs" else _pieces(cfg, model, train[0])
     return [dataclasses.replace(pool[i], name=f"{pool[i].name}#{k}", role="train") for k, i in enumerate(job["draw"])]
@@ -66,10 +66,10 @@ def fit_resample(job: dict) -> dict:
     """One bootstrap refit (an :class:`~pendid.executor.Executor` job): ``index``, ``values`` (None if it failed)."""
     from pendid.identify.multistart import _context, _estimator
 
-    cfg, model, runs = _context(job)
-    est = _estimator(cfg, model, job["start"], jit=job["jit"])
+    context = _context(job)
+    est = _estimator(context, job["start"], jit=job["jit"])
     try:
-        values, _ = est.fit_values(_drawn(cfg, model, runs, job))
+        values, _ = est.fit_values(_drawn(context, job))
     except PendidError as exc:
         return {"index": job["index"], "values": None, "error": str(exc)}
     ev = est.outcome_.evaluation
@@ -78,12 +78,13 @@ def fit_resample(job: dict) -> dict:
     return {"index": job["index"], "values": np.asarray(values, dtype=float), "error": None}
 
 
-def bootstrap(cfg, model, runs, result, jobs_key: tuple, executor, *, jit, log=None) -> dict:
+def bootstrap(context: tuple, result, jobs_key: tuple, executor, *, jit, log=None) -> dict:
     """The ``bootstrap`` entry of result.json: ``identify.bootstrap`` refits from ``result``'s estimate.
 
-    ``jobs_key`` is the (config, hash) key of :mod:`pendid.identify.multistart`'s
-    worker contexts (the caller has registered this process's objects under it).
+    ``context`` is (cfg, model, runs, controller) and ``jobs_key`` its key in
+    :mod:`pendid.identify.multistart`'s worker contexts (registered there by the caller).
     """
+    cfg, model, runs, _ = context
     options = cfg.identify
     train = [r for r in runs if r.role == "train"]
     over = "runs" if len(train) > 1 else "segments"

@@ -37,7 +37,7 @@ COST_RTOL = 1e-6
 #: largest difference of scaled parameters (``q / scale``) of two fits at one optimum
 PARAMETER_TOL = 1e-3
 
-#: worker processes' (config, model, runs), by (config path, config hash): built once per process
+#: worker processes' (config, model, runs, controller), by (config path, config hash): built once per process
 _CONTEXTS: dict[tuple, tuple] = {}
 
 
@@ -78,30 +78,34 @@ def start_points(params, n: int, seed: int) -> np.ndarray:
 
 
 def _context(job: dict) -> tuple:
-    """(cfg, model, runs) of a job's config: from this process's cache, else loaded as ``pendid identify`` does."""
+    """(cfg, model, runs, controller) of a job's config: from this process's cache, else loaded as ``pendid identify`` does."""
     key = (job["config"], job["sha256"])
     if key not in _CONTEXTS:
         from pendid.config import config_model, load_config
         from pendid.data import load_runs
+        from pendid.identify.estimator import config_controller
 
         cfg = load_config(job["config"])
         if cfg.sha256 != job["sha256"]:
             raise ConfigError(f"{job['config']}: changed while its starts were being fitted")
         model = config_model(cfg)
         runs = load_runs(cfg, model)
-        _CONTEXTS[key] = (cfg, config_model(cfg, runs), runs)
+        model = config_model(cfg, runs)
+        _CONTEXTS[key] = (cfg, model, runs, config_controller(cfg, model))
     return _CONTEXTS[key]
 
 
-def _estimator(cfg, model, start: dict[str, float], **kwargs):
-    """The config's :class:`Identifier` with the free parameters starting at ``start``."""
-    from pendid.identify.estimator import Identifier, config_controller
+def _estimator(context: tuple, start: dict[str, float], **kwargs):
+    """The :class:`Identifier` of a context (:func:`_context`) with the free parameters starting at ``start``."""
+    from pendid.identify.estimator import Identifier
+
+    cfg, model, _, controller = context
 
     parameters = dict(cfg.parameters)
     for name, value in start.items():
         parameters[name] = parameters[name].model_copy(update={"value": float(value)})
     return Identifier(model, parameters=parameters, preset=cfg.preset, effects=cfg.extensions, options=cfg.identify,
-                      controller=config_controller(cfg, model), simulation=cfg.simulation, **kwargs)
+                      controller=controller, simulation=cfg.simulation, **kwargs)
 
 
 def fit_start(job: dict) -> dict:
@@ -114,10 +118,10 @@ def fit_start(job: dict) -> dict:
         ``cost`` (training cost, NaN when the fit failed), ``status``,
         ``iterations``, ``error`` (the one-line error of a failed fit, else None).
     """
-    cfg, model, runs = _context(job)
-    est = _estimator(cfg, model, job["start"], jit=job["jit"])
+    context = _context(job)
+    est = _estimator(context, job["start"], jit=job["jit"])
     try:
-        values, _ = est.fit_values(runs)
+        values, _ = est.fit_values(context[2])
     except PendidError as exc:  # this start fails; the others may not
         return {"start": job["index"], "values": None, "cost": math.nan, "status": "failed", "iterations": 0,
                 "error": str(exc)}
@@ -169,7 +173,7 @@ def _summary(fits: list[dict], params, starts: np.ndarray, seed: int, best: int,
     }
 
 
-def identify_parallel(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
+def identify_parallel(cfg, model, runs, *, executor=None, controller=None, jit: bool | str = "auto",
                       log: Callable[[str], None] | None = None):
     """Identify with ``identify.starts`` starts and ``identify.bootstrap`` refits: the best fit's result.
 
@@ -183,6 +187,9 @@ def identify_parallel(cfg, model, runs, *, executor=None, jit: bool | str = "aut
     executor : Executor, optional
         Where the fits run (default: ``identify.executor``).  A config
         without a file (built in Python) runs them in this process.
+    controller : Controller, optional
+        A config without a file: the controller in the loop (default: the
+        config's, :func:`pendid.identify.estimator.config_controller`).
     jit, log
         As for :class:`Identifier`; ``log`` also gets one line per start.
 
@@ -192,6 +199,7 @@ def identify_parallel(cfg, model, runs, *, executor=None, jit: bool | str = "aut
         With ``multistart`` (starts > 1) and ``bootstrap`` (bootstrap > 0) set.
     """
     from pendid.executor import Executor
+    from pendid.identify.estimator import config_controller
 
     executor = executor or Executor.from_options(cfg.identify.executor)
     if cfg.path is None:  # built in Python: no file a worker could load it from
@@ -199,25 +207,28 @@ def identify_parallel(cfg, model, runs, *, executor=None, jit: bool | str = "aut
         executor = Executor()
     else:
         key = (str(cfg.path), cfg.sha256)
-    _CONTEXTS[key] = (cfg, model, list(runs))  # this process (workers=1) fits with the objects it has
+    if controller is None or cfg.path is not None:  # a worker builds the config's controller
+        controller = config_controller(cfg, model)
+    context = _CONTEXTS[key] = (cfg, model, list(runs), controller)  # this process fits with the objects it has
     try:
         if cfg.identify.starts > 1:
-            result = _multistart(cfg, model, runs, key, executor, jit, log)
+            result = _multistart(context, key, executor, jit, log)
         else:
-            result = _estimator(cfg, model, {}, jit=jit, log=log).fit(runs).result_
+            result = _estimator(context, {}, jit=jit, log=log).fit(runs).result_
         if cfg.identify.bootstrap > 0:
             from pendid.identify.bootstrap import bootstrap
 
-            result.bootstrap = bootstrap(cfg, model, runs, result, key, executor, jit=jit, log=log)
+            result.bootstrap = bootstrap(context, result, key, executor, jit=jit, log=log)
     finally:
         _CONTEXTS.pop(key, None)
     return result
 
 
-def _multistart(cfg, model, runs, key: tuple, executor, jit, log):
+def _multistart(context: tuple, key: tuple, executor, jit, log):
     """The starts fitted on ``executor``, the best fitted again here: its result with ``multistart`` set."""
     from pendid.identify.parameters import ParameterSet
 
+    cfg, model, runs, _ = context
     options = cfg.identify
     params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset, effects=cfg.extensions)
     starts = start_points(params, options.starts, options.seed)
@@ -237,7 +248,7 @@ def _multistart(cfg, model, runs, key: tuple, executor, jit, log):
         raise IdentificationError(f"{cfg.path or 'identify'}: identify.starts: every one of the {len(fits)} fits "
                                   f"failed (first: {fits[0]['error'] or fits[0]['status']})")
     best = min(finite, key=lambda f: (f["cost"], f["start"]))["start"]
-    result = _estimator(cfg, model, jobs[best]["start"], jit=jit, log=log).fit(runs).result_
+    result = _estimator(context, jobs[best]["start"], jit=jit, log=log).fit(runs).result_
     result.multistart = _summary(fits, params, starts, options.seed, best, executor)
     if result.cost != fits[best]["cost"]:
         result.warnings.append(f"multi-start: the best start refitted here reached cost {result.cost!r}, "

@@ -170,9 +170,23 @@ def test_a_resample_draws_runs_and_renames_the_repeats(bootstrap_path):
     cfg = load_config(bootstrap_path)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
-    drawn = _drawn(cfg, model, runs, {"over": "segments", "draw": [0, 0, 5]})
+    context = (cfg, config_model(cfg, runs), runs, None)
+    drawn = _drawn(context, {"over": "segments", "draw": [0, 0, 5]})
     assert [r.name for r in drawn] == ["train_pulses@0#0", "train_pulses@0#1", "train_pulses@0.94#2"]
     assert all(r.role == "train" and r.series == "train_pulses" for r in drawn)
     assert drawn[0].t[0] == drawn[1].t[0] == runs[0].t[0] and drawn[2].t[0] > runs[0].t[0]
-    assert sum(r.n_samples for r in _drawn(cfg, model, runs, {"over": "segments", "draw": list(range(PIECES))})) \
+    assert sum(r.n_samples for r in _drawn(context, {"over": "segments", "draw": list(range(PIECES))})) \
         == runs[0].n_samples
+
+
+def test_the_python_api_runs_the_same_starts_in_this_process(config_path, serial):
+    import pendid
+
+    cfg = load_config(config_path)
+    model = config_model(cfg)
+    runs = load_runs(cfg, model)
+    result = pendid.identify(config_model(cfg, runs), runs, parameters=FREE, preset=cfg.preset,
+                             simulation=cfg.simulation, **cfg.identify.model_dump(exclude={"executor"}))
+    assert "in this process" in result.multistart["executor"]
+    assert np.array_equal(result.values, serial.values)
+    assert result.multistart["optima"] == serial.multistart["optima"]
