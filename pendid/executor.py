@@ -170,11 +170,15 @@ def _pool_map(fn, jobs: list, workers: int, retries: int) -> list:
             max_workers=min(workers, len(pending)), mp_context=context, initializer=_init_worker
         ) as pool:
             futures = [(i, pool.submit(fn, jobs[i])) for i in pending]
-            for i, future in futures:
-                try:
-                    results[i] = future.result()
-                except BrokenProcessPool:  # the worker died: this job (or one beside it) is run again
-                    lost.append(i)
+            try:
+                for i, future in futures:
+                    try:
+                        results[i] = future.result()
+                    except BrokenProcessPool:  # the worker died: this job (or one beside it) is run again
+                        lost.append(i)
+            except BaseException:  # a job's error, Ctrl-C, SIGTERM: drop the other jobs, do not wait for them
+                _stop(pool)
+                raise
         if not lost:
             return results
         pending = lost
@@ -182,6 +186,14 @@ def _pool_map(fn, jobs: list, workers: int, retries: int) -> list:
         f"executor: the worker process running job(s) {', '.join(str(i) for i in pending)} died "
         f"{retries + 1} times (killed, or out of memory?)"
     )
+
+
+def _stop(pool) -> None:
+    """Cancel a pool's queued jobs and end the worker processes it started (running jobs are dropped)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in list((getattr(pool, "_processes", None) or {}).values()):  # the pool keeps no public handle
+        if process.is_alive():
+            process.terminate()
 
 
 def _dask():

@@ -148,6 +148,11 @@ def optima(fits: Sequence[dict], free_index: np.ndarray, scale: np.ndarray) -> l
     return groups
 
 
+def _num(value: float) -> float | None:
+    """A JSON-ready number: NaN (a failed fit's cost) as None."""
+    return float(value) if np.isfinite(value) else None
+
+
 def _summary(fits: list[dict], params, starts: np.ndarray, seed: int, best: int, executor) -> dict:
     """The ``multistart`` entry of result.json."""
     idx = params.free_index
@@ -167,7 +172,7 @@ def _summary(fits: list[dict], params, starts: np.ndarray, seed: int, best: int,
         "reached_best": len(reached),
         "optima": [{"cost": float(g["cost"]), "starts": [int(s) for s in g["starts"]],
                     "parameters": dict(zip(free, (float(v) for v in g["values"][idx])))} for g in groups],
-        "fits": [{"start": int(f["start"]), "cost": float(f["cost"]), "status": f["status"],
+        "fits": [{"start": int(f["start"]), "cost": _num(f["cost"]), "status": f["status"],
                   "iterations": int(f["iterations"]), "initial": dict(zip(free, (float(v) for v in starts[k]))),
                   **({"error": f["error"]} if f["error"] else {})} for k, f in enumerate(fits)],
     }
