@@ -111,6 +111,16 @@ def test_the_best_start_is_kept_and_the_spread_reported(serial):
     assert json.loads(serial.to_json())["multistart"]["best_start"] == best
 
 
+def test_the_report_shows_the_optima(serial):
+    from pendid.report.identification import render_markdown
+
+    md = render_markdown(json.loads(serial.to_json()), [])
+    section = md.split("## Multi-start", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| optimum")]
+    assert len(rows) == len(serial.multistart["optima"])
+    assert f"start {serial.multistart['best_start']} kept" in section
+
+
 def test_start_0_is_the_single_fit(config_path, serial):
     cfg = load_config(config_path)
     single_cfg = cfg.model_copy(update={"identify": cfg.identify.model_copy(update={"starts": 1})})
@@ -161,6 +171,11 @@ def test_bootstrap_intervals_are_the_refits_percentiles_and_the_same_on_two_work
     assert set(bs["pieces_fit"]) == set(FREE)
     for name, entry in bs["parameters"].items():
         assert entry["ci95"][0] <= entry["ci95"][1] and entry["std"] >= 0
+    from pendid.report.identification import render_markdown
+
+    md = render_markdown(json.loads(serial.to_json()), [])
+    section = md.split("## Bootstrap intervals", 1)[1].split("\n## ", 1)[0]
+    assert all(f"| {name} |" in section for name in FREE) and "pieces fit" in section
     pooled = _fit(bootstrap_path, Executor(workers=2))
     assert np.array_equal(pooled.values, serial.values)
     assert pooled.bootstrap["parameters"] == bs["parameters"] and pooled.bootstrap["pieces_fit"] == bs["pieces_fit"]
