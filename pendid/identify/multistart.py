@@ -207,8 +207,12 @@ def identify_parallel(cfg, model, runs, *, executor=None, controller=None, jit: 
     from pendid.identify.estimator import config_controller
 
     executor = executor or Executor.from_options(cfg.identify.executor)
+    notes = []
     if cfg.path is None:  # built in Python: no file a worker could load it from
         key = ("<memory>", str(id(cfg)))
+        if executor.kind != "serial":
+            notes.append(f"identify.executor: a config built in Python has no file for workers to load; its fits "
+                         f"ran in this process, not {executor.describe()}")
         executor = Executor()
     else:
         key = (str(cfg.path), cfg.sha256)
@@ -226,6 +230,7 @@ def identify_parallel(cfg, model, runs, *, executor=None, controller=None, jit: 
             result.bootstrap = bootstrap(context, result, key, executor, jit=jit, log=log)
     finally:
         _CONTEXTS.pop(key, None)
+    result.warnings.extend(notes)
     return result
 
 
