@@ -30,6 +30,7 @@ import time
 from typing import Callable, Iterator, Sequence
 
 from pendid._version import __version__
+from pendid.config_check import SECTIONS as CONFIG_SECTIONS
 from pendid.errors import PendidError, did_you_mean
 
 __all__ = ["main", "build_parser", "Parser", "Terminated"]
@@ -96,8 +97,51 @@ def _lazy(module: str, func: str) -> Callable[[argparse.Namespace], int]:
 
 
 # ------------------------------------------------------------------- parser
+#: the example that ends each command's --help
+EXAMPLES = {
+    "models": """example:
+  pendid models furuta
+  pendid models --json
+""",
+    "simulate": """example:
+  pendid simulate configs/identify_furuta_srv02.yaml --out results/sim --params results/furuta/result.json
+""",
+    "identify": """examples:
+  pendid identify configs/identify_furuta_srv02.yaml --out results/furuta
+  pendid identify configs/identify_cart_pendulum.yaml --out results/cart --fail-under 85 \\
+      --summary results/cart.md --junit results/cart.xml
+""",
+    "record": """example:
+  pendid record configs/record_furuta_srv02.yaml --out datasets/furuta_srv02_new
+""",
+    "diagnose": """example:
+  pendid diagnose configs/diagnose_furuta_srv02.yaml --out results/diagnose_furuta
+""",
+    "estimate": """example:
+  pendid estimate configs/estimate_qube_servo2.yaml --out results/estimate_qube
+""",
+    "swingup": """example:
+  pendid swingup configs/swingup_furuta_srv02.yaml --out results/swingup_furuta
+""",
+    "report": """example:
+  pendid report results/furuta
+""",
+    "compare": """examples:
+  pendid compare results/monday results/tuesday
+  pendid compare results/monday results/tuesday --fail-drift 1 --out results/monday_vs_tuesday
+""",
+    "check": """examples:
+  pendid check configs/identify_furuta_srv02.yaml
+  pendid check configs/*.yaml
+""",
+    "schema": """examples:
+  pendid schema > pendid-config.schema.json
+  pendid schema checks
+""",
+}
+
 PARAMS_HELP = "result.json of `pendid identify` whose parameter values replace the preset's"
-LINEARIZE_EXAMPLE = """examples:
+EXAMPLES["linearize"] = """examples:
   pendid linearize furuta --preset srv02_seed003 --at upright --lqr-q 0.01,1,1,1 --lqr-r 100
   pendid linearize furuta --at upright --poles -3,-23,-4,-6 --json
   pendid linearize double_pendulum_cart --at upright --set Kd1=0 --set Kd2=0 --set Kdm=0
@@ -136,6 +180,13 @@ def _verbosity() -> argparse.ArgumentParser:
     return common
 
 
+def _check_report_options(q: argparse.ArgumentParser) -> None:
+    """``--summary`` and ``--junit``: where a command that checks writes its report."""
+    q.add_argument("--summary", metavar="FILE",
+                   help="write a Markdown summary of the checks (also appended to $GITHUB_STEP_SUMMARY when set)")
+    q.add_argument("--junit", metavar="FILE", help="write a JUnit XML report, one testcase per check")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog="pendid",
@@ -145,15 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     common = [_verbosity()]
 
-    p = sub.add_parser("models", help="list the rigs, their presets, signals and parameters", parents=common)
+    def add(name: str, help_text: str) -> argparse.ArgumentParser:
+        """A subcommand whose --help ends with its example (EXAMPLES)."""
+        return sub.add_parser(name, help=help_text, parents=common, epilog=EXAMPLES[name],
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    p = add("models", "list the rigs, their presets, signals and parameters")
     p.add_argument("models", nargs="*", metavar="MODEL",
                    help="rig names, Python files or module:function to describe (default: every built-in and "
                         "entry-point rig)")
     p.add_argument("--json", action="store_true", help="print one JSON array")
     p.set_defaults(func=cmd_models)
 
-    p = sub.add_parser("linearize", help="A, B, C, D at an equilibrium, eigenvalues, LQR or pole placement gain",
-                       parents=common, epilog=LINEARIZE_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add("linearize", "A, B, C, D at an equilibrium, eigenvalues, LQR or pole placement gain")
     p.add_argument("model", help="model name (see `pendid models`), Python file or package.module:function")
     p.add_argument("--preset", help="parameter preset (default: the model's default)")
     p.add_argument("--params", metavar="RESULT_JSON", help=PARAMS_HELP)
@@ -172,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_lazy("pendid.commands.linearize", "run"))
 
     def with_config(name: str, help_text: str, func) -> argparse.ArgumentParser:
-        q = sub.add_parser(name, help=help_text, parents=common)
+        q = add(name, help_text)
         q.add_argument("config", help="YAML experiment config")
         q.add_argument("--out", required=True, help="output directory (must not exist unless --overwrite)")
         q.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
@@ -184,8 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     with_config("simulate", "simulate every run of a config and plot measured against simulated",
                 _lazy("pendid.commands.simulate", "run"))
-    with_config("identify", "fit the free parameters by the simulation error method",
-                _lazy("pendid.commands.identify", "run"))
+    q = with_config("identify", "fit the free parameters by the simulation error method",
+                    _lazy("pendid.commands.identify", "run"))
+    q.add_argument("--fail-under", type=float, metavar="PERCENT",
+                   help="exit 1 when the fit of an output on a validation run is below PERCENT "
+                        "(replaces the config's checks.min_fit)")
+    _check_report_options(q)
     with_config("record", "record virtual-lab runs from a rig's true plant",
                 _lazy("pendid.commands.record", "run"))
     with_config("diagnose", "name what the model gets wrong, extend it, measure the gain",
@@ -195,10 +254,33 @@ def build_parser() -> argparse.ArgumentParser:
     with_config("swingup", "NMPC swing-up in closed loop on the virtual lab's plant",
                 _lazy("pendid.commands.swingup", "run"))
 
-    p = sub.add_parser("report", help="re-render report.md/html of a result directory from its result.json",
-                       parents=common)
+    p = add("report", "re-render report.md/html of a result directory from its result.json")
     p.add_argument("dir", help="result directory written by `pendid identify`")
     p.set_defaults(func=_lazy("pendid.commands.identify", "rerender"))
+
+    p = add("compare", "two identification results side by side: parameter drift, fit change, figures")
+    p.add_argument("dir_a", metavar="DIR_A", help="the earlier result directory (or its result.json)")
+    p.add_argument("dir_b", metavar="DIR_B", help="the later result directory (or its result.json)")
+    p.add_argument("--fail-drift", type=float, metavar="K",
+                   help="exit 1 when a parameter moved by more than K of the two 95 %% intervals")
+    p.add_argument("--parameters", type=lambda t: [n.strip() for n in t.split(",") if n.strip()],
+                   metavar="NAMES", help="the parameters --fail-drift checks, comma-separated (default: the free "
+                   "parameters with a finite interval in both)")
+    p.add_argument("--out", help="write compare.json and figures of B's runs simulated with A's and B's parameters")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out, --summary or --junit")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _check_report_options(p)
+    p.set_defaults(func=_lazy("pendid.commands.compare", "run"))
+
+    p = add("check", "validate configs and their run files without running anything")
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="YAML experiment config(s), of any command")
+    p.set_defaults(func=_lazy("pendid.commands.check", "run"))
+
+    p = add("schema", "print the JSON schema of the config file or of one section (for editors)")
+    p.add_argument("kind", nargs="?", choices=("config",) + CONFIG_SECTIONS, metavar="KIND",
+                   help="config (the whole file, default) or a section: " + ", ".join(CONFIG_SECTIONS))
+    p.add_argument("--all", action="store_true", help="every schema in one JSON object, kind -> schema")
+    p.set_defaults(func=_lazy("pendid.commands.schema", "run"))
     return parser
 
 

@@ -13,6 +13,7 @@ line: ``configs/x.yaml: runs[0].outputs.theta.scale: expected a number, found 'a
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -29,6 +30,9 @@ log = logging.getLogger(__name__)  # phases for `pendid -v`
 __all__ = [
     "StrictModel",
     "Column",
+    "COLUMN_UNITS",
+    "TIME_UNITS",
+    "check_column_unit",
     "RunConfig",
     "ParameterConfig",
     "ControllerConfig",
@@ -58,14 +62,34 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
-class Column(StrictModel):
-    """How one CSV column maps to a model signal: ``value = sign * scale * column + offset``."""
+#: a CSV column's ``unit`` -> (the model unit it converts to, the factor onto it)
+COLUMN_UNITS: dict[str, tuple[str, float]] = {
+    "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "rev": ("rad", 2 * math.pi),
+    "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180), "rpm": ("rad/s", 2 * math.pi / 60),
+    "m": ("m", 1.0), "cm": ("m", 1e-2), "mm": ("m", 1e-3),
+    "m/s": ("m/s", 1.0), "cm/s": ("m/s", 1e-2), "mm/s": ("m/s", 1e-3),
+}
+#: a run's ``time_unit`` -> seconds per unit
+TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 
-    column: str = Field(description="CSV column name")
-    scale: float = Field(1.0, description="multiplier (e.g. 2*pi/counts for encoder counts, pi/180 for degrees)")
+
+class Column(StrictModel):
+    """How one CSV column maps to a model signal: ``value = sign * scale * factor(unit) * column + offset``."""
+
+    column: str = Field(description="CSV column name (spaces and brackets allowed: theta [deg])")
+    unit: Literal[tuple(COLUMN_UNITS)] | None = Field(  # type: ignore[valid-type]
+        None, description="the column's unit, converted to the model signal's (deg -> rad, mm -> m, rpm -> rad/s, "
+        "...); default: already in the model's unit",
+    )
+    scale: float = Field(1.0, description="multiplier (e.g. 2*pi/counts for encoder counts)")
     offset: float = Field(0.0, description="added after scaling, in the model's unit")
     sign: Literal[1, -1] = Field(1, description="+1 or -1, e.g. a flipped motor polarity")
     unwrap: bool = Field(False, description="remove 2*pi jumps of an angle wrapped into (-pi, pi]")
+
+    @property
+    def factor(self) -> float:
+        """``scale`` times the unit's conversion factor: model value = sign * factor * column + offset."""
+        return self.scale * (COLUMN_UNITS[self.unit][1] if self.unit is not None else 1.0)
 
 
 def _column(value: Any) -> Any:
@@ -81,8 +105,14 @@ class RunConfig(StrictModel):
     name: str | None = Field(None, description="name in reports (default: file stem)")
     file: str = Field(description="CSV path, relative to the config file")
     role: Literal["train", "validation"] = Field("train", description="used for fitting or only for validation")
-    time: str = Field("t", description="name of the time column (s)")
-    time_scale: float = Field(1.0, description="multiplier turning the time column into seconds")
+    time: str = Field("t", description="name of the time column")
+    time_unit: Literal[tuple(TIME_UNITS)] | None = Field(  # type: ignore[valid-type]
+        None, description="unit of the time column: s (default), ms or us"
+    )
+    time_scale: float = Field(1.0, gt=0, description="multiplier turning the time column into seconds "
+                              "(for a unit time_unit does not name)")
+    delimiter: str = Field(",", min_length=1, max_length=1,
+                           description="the CSV file's column separator, e.g. ';' or a tab")
     dt: float | None = Field(None, gt=0, description="resample to this fixed step (s); default: the median step")
     window: tuple[float, float] | None = Field(None, description="[start, end] time window in s")
     split: float | None = Field(
@@ -113,9 +143,21 @@ class RunConfig(StrictModel):
             raise ValueError(f"expected start < end, found [{v[0]}, {v[1]}]")
         return v
 
+    @model_validator(mode="after")
+    def _one_time_unit(self):
+        if self.time_unit is not None and self.time_scale != 1.0:
+            raise ValueError(f"give time_unit or time_scale, not both (found time_unit {self.time_unit!r} and "
+                             f"time_scale {self.time_scale:g})")
+        return self
+
     @property
     def display_name(self) -> str:
         return self.name or Path(self.file).stem
+
+    @property
+    def seconds_per_unit(self) -> float:
+        """What one unit of the time column is in s (``time_unit`` or ``time_scale``)."""
+        return TIME_UNITS[self.time_unit] if self.time_unit is not None else self.time_scale
 
 
 class ParameterConfig(StrictModel):
@@ -214,6 +256,9 @@ class ExperimentConfig(StrictModel):
     diagnose: dict[str, Any] | None = None
     estimate: dict[str, Any] | None = None
     swingup: dict[str, Any] | None = None
+    checks: dict[str, Any] | None = Field(
+        None, description="what a good identification is (pendid.checks.ChecksConfig); identify exits 1 when one fails"
+    )
 
     # filled by load_config
     path: Path | None = Field(None, exclude=True)
@@ -310,6 +355,15 @@ def _check_per_run(cfg: ExperimentConfig, name: str, pc: ParameterConfig) -> Non
                           f"{len(train)}{' (' + ', '.join(train) + ')' if train else ''}; make it shared (drop per_run)")
 
 
+def check_column_unit(spec: Column, model_unit: str, where: str) -> None:
+    """A column's ``unit`` must convert to the model signal's unit (deg onto rad, not onto m)."""
+    if spec.unit is not None and COLUMN_UNITS[spec.unit][0] != model_unit:
+        raise ConfigError(f"{where}: {spec.unit!r} converts to {COLUMN_UNITS[spec.unit][0]}, expected a unit of "
+                          f"{model_unit} (the model signal's unit): "
+                          + (", ".join(u for u, (to, _) in COLUMN_UNITS.items() if to == model_unit)
+                             or "none is known, leave unit out and use scale"))
+
+
 def _check_against_model(cfg: ExperimentConfig) -> None:
     """Check names against the model: parameters, inputs, outputs, states, preset."""
     from pendid.parameters import config_result
@@ -355,6 +409,11 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
                     raise ConfigError(
                         f"{path}: runs[{i}].{key}.{name}: model {model.name} has no {kind} {name!r} {have(name, allowed)}"
                     )
+        for key, signals in (("inputs", model.inputs), ("outputs", model.outputs), ("feedforward", model.inputs)):
+            for signal in signals:
+                spec = getattr(run, key).get(signal.name)
+                if spec is not None:
+                    check_column_unit(spec, signal.unit, f"{path}: runs[{i}].{key}.{signal.name}.unit")
         missing = [n for n in model.input_names if n not in run.inputs]
         if missing and not cfg.simulation.closed_loop:
             raise ConfigError(f"{path}: runs[{i}].inputs: missing model input(s) {', '.join(missing)}")

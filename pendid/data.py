@@ -1,10 +1,14 @@
 """Recorded runs: CSV files mapped onto a model's inputs and outputs.
 
 CSV conventions (those of the real recordings in ``shared/data``): one header
-line of column names, comma separated, lines starting with ``#`` skipped
-(the cart-pole files start with ``# Saving: 0.02 s``), a time column in s,
-one column per signal.  The config maps each model input and output to a
-column with ``value = sign * scale * column + offset``.
+line of column names, comma separated (a run's ``delimiter`` names another
+separator, e.g. ``;``), lines starting with ``#`` skipped (the cart-pole
+files start with ``# Saving: 0.02 s``), a time column in s (``time_unit``:
+ms, us), one column per signal.  Column names may hold spaces and brackets
+(``theta [deg]``).  The config maps each model input and output to a column
+with ``value = sign * scale * factor(unit) * column + offset``, where a
+column's ``unit`` (deg, rev, mm, rpm, ...) converts onto the model signal's
+unit (:data:`pendid.config.COLUMN_UNITS`).
 
 A run must have strictly increasing time and no NaN in the columns it uses.
 A run stays on its recorded time stamps: with jitter above 1 % of the
@@ -41,27 +45,31 @@ if TYPE_CHECKING:  # pragma: no cover
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
 
-__all__ = ["Run", "load_run", "load_runs", "read_csv", "missing_column_error", "split_run"]
+__all__ = ["Run", "load_run", "load_runs", "read_csv", "column_values", "time_values", "missing_column_error",
+           "split_run"]
 
 
-def read_csv(path: Path, where: str) -> pd.DataFrame:
-    """Read a CSV with a header line, skipping ``#`` comment lines."""
+def read_csv(path: Path, where: str, delimiter: str = ",") -> pd.DataFrame:
+    """Read a CSV with a header line, skipping ``#`` comment lines; ``delimiter`` separates the columns."""
     if not path.is_file():
         raise DataError(f"{where}: file not found: {path}")
     try:
-        frame = pd.read_csv(path, comment="#", skipinitialspace=True)
+        frame = pd.read_csv(path, comment="#", skipinitialspace=True, sep=delimiter)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise DataError(f"{path}: not a readable CSV file: {str(exc).splitlines()[0]}") from None
-    _refuse_duplicate_columns(path)
+    _refuse_duplicate_columns(path, delimiter)
+    if frame.shape[1] == 1 and delimiter != ";" and ";" in str(frame.columns[0]):
+        raise DataError(f"{path}: one column {str(frame.columns[0])[:40]!r} split by {delimiter!r}; the header "
+                        "looks separated by ';' (give the run delimiter: ';')")
     frame.columns = [str(c).strip() for c in frame.columns]
     if frame.empty:
         raise DataError(f"{path}: no data rows")
     return frame
 
 
-def _refuse_duplicate_columns(path: Path) -> None:
+def _refuse_duplicate_columns(path: Path, delimiter: str = ",") -> None:
     """Refuse a header naming one column twice (pandas would silently rename the second ``V.1``)."""
-    header = pd.read_csv(path, comment="#", skipinitialspace=True, header=None, nrows=1, dtype=str)
+    header = pd.read_csv(path, comment="#", skipinitialspace=True, header=None, nrows=1, dtype=str, sep=delimiter)
     names = [str(c).strip() for c in header.iloc[0].tolist()] if not header.empty else []
     for k, name in enumerate(names):
         if name in names[:k]:
@@ -96,7 +104,12 @@ def missing_column_error(frame: pd.DataFrame, column: str, path: Path, key: str)
     return DataError(f"{path}: {key}: column {column!r} not in file ({hint + ' ' if hint else ''}have: {listed})")
 
 
-def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.ndarray:
+def column_values(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.ndarray:
+    """One mapped column in the model's unit: ``sign * scale * factor(unit) * column + offset``.
+
+    Unwrapping (``unwrap``) is done in the model's unit (rad).  A missing
+    column or a non-numeric or NaN value is a DataError naming ``key``.
+    """
     if spec.column not in frame.columns:
         raise missing_column_error(frame, spec.column, path, key)
     values = pd.to_numeric(frame[spec.column], errors="coerce").to_numpy(dtype=float)
@@ -107,9 +120,10 @@ def _column(frame: pd.DataFrame, spec: "Column", path: Path, key: str) -> np.nda
             f"{path}: {key}: column {spec.column!r} has {bad.size} non-numeric or NaN value(s), "
             f"first at data row {bad[0] + 1} (found {shown(raw)})"
         )
+    values = values * spec.factor
     if spec.unwrap:
-        values = np.unwrap(values * spec.scale) / spec.scale
-    return spec.sign * spec.scale * values + spec.offset
+        values = np.unwrap(values)
+    return spec.sign * values + spec.offset
 
 
 def _zoh(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray) -> np.ndarray:
@@ -134,7 +148,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     path = (base / run_cfg.file).resolve()
     where = f"{config_path or '<config>'}: runs[{index}].file"
     frame = read_csv(path, where)
-    t = _time_column(frame, run_cfg, path, index)
+    t = time_values(frame, run_cfg, path, index)
     u, y, reference, ref_names, feedforward = _signal_columns(frame, run_cfg, model, t, path, index)
     if run_cfg.window is not None:
         t, u, y, reference, feedforward = _window(run_cfg, t, u, y, reference, feedforward, path, index)
@@ -163,12 +177,12 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     )
 
 
-def _time_column(frame: pd.DataFrame, run_cfg: "RunConfig", path: Path, index: int) -> np.ndarray:
-    """The run's time stamps in s (``time_scale`` applied), checked finite and increasing."""
+def time_values(frame: pd.DataFrame, run_cfg: "RunConfig", path: Path, index: int) -> np.ndarray:
+    """The run's time stamps in s (``time_unit`` or ``time_scale`` applied), checked finite and increasing."""
     tspec_col = run_cfg.time
     if tspec_col not in frame.columns:
         raise missing_column_error(frame, tspec_col, path, f"runs[{index}].time")
-    t = pd.to_numeric(frame[tspec_col], errors="coerce").to_numpy(dtype=float) * run_cfg.time_scale
+    t = pd.to_numeric(frame[tspec_col], errors="coerce").to_numpy(dtype=float) * run_cfg.seconds_per_unit
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise DataError(f"{path}: runs[{index}].time: column {tspec_col!r} has NaN or non-numeric time at data row {bad[0] + 1}")
@@ -192,7 +206,7 @@ def _signal_columns(frame: pd.DataFrame, run_cfg: "RunConfig", model: PlantModel
         cols = []
         for name in names:
             if name in mapping:
-                cols.append(_column(frame, mapping[name], path, f"runs[{index}].{key}.{name}"))
+                cols.append(column_values(frame, mapping[name], path, f"runs[{index}].{key}.{name}"))
             elif fill_missing:
                 cols.append(np.full(t.size, np.nan))
             else:
@@ -205,7 +219,7 @@ def _signal_columns(frame: pd.DataFrame, run_cfg: "RunConfig", model: PlantModel
     y = block(run_cfg.outputs, model.output_names, "outputs", True)
     ref_names = list(run_cfg.reference)
     reference = (
-        np.column_stack([_column(frame, run_cfg.reference[n], path, f"runs[{index}].reference.{n}") for n in ref_names])
+        np.column_stack([column_values(frame, run_cfg.reference[n], path, f"runs[{index}].reference.{n}") for n in ref_names])
         if ref_names
         else None
     )

@@ -29,9 +29,8 @@ import numpy as np
 
 from pendid.config import config_model, load_config
 from pendid.parameters import config_parameter_values
-from pendid.data import Run, load_runs, missing_column_error, read_csv
+from pendid.data import Run, column_values, load_runs, read_csv, time_values
 from pendid.discretization import Discretization
-from pendid.errors import DataError
 from pendid.estimate.baseline import derivative_lowpass
 from pendid.estimate.config import (
     EstimateConfig,
@@ -49,26 +48,18 @@ __all__ = ["run", "run_estimate", "reference_signals"]
 def reference_signals(cfg, est: EstimateConfig, index: int, run_: Run, model) -> dict[str, np.ndarray]:
     """``estimate.reference_states`` of one run: state name -> column on the run's time grid.
 
-    The column is read from the run's CSV, mapped with ``sign * scale *
-    column + offset`` and linearly interpolated onto the run's (windowed,
+    The column is read from the run's CSV, mapped as a run's columns are
+    (:func:`pendid.data.column_values`: unit, scale, sign, offset) and linearly interpolated onto the run's (windowed,
     resampled) time stamps.
     """
     if not est.reference_states:
         return {}
     run_cfg = cfg.runs[index]
-    frame = read_csv(run_.file, f"{cfg.path}: runs[{index}].file")
-    t_file = frame[run_cfg.time].to_numpy(dtype=float) * run_cfg.time_scale
+    frame = read_csv(run_.file, f"{cfg.path}: runs[{index}].file", run_cfg.delimiter)
+    t_file = time_values(frame, run_cfg, run_.file, index)
     out = {}
     for state, spec in est.reference_states.items():
-        key = f"estimate.reference_states.{state}"
-        if spec.column not in frame.columns:
-            raise missing_column_error(frame, spec.column, run_.file, key)
-        values = frame[spec.column].to_numpy(dtype=float)
-        if not np.all(np.isfinite(values)):
-            raise DataError(f"{run_.file}: {key}: column {spec.column!r} has NaN or non-numeric values")
-        if spec.unwrap:
-            values = np.unwrap(values * spec.scale) / spec.scale
-        values = spec.sign * spec.scale * values + spec.offset
+        values = column_values(frame, spec, run_.file, f"estimate.reference_states.{state}")
         out[state] = np.interp(run_.t, t_file, values)
     return out
 

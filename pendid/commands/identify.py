@@ -34,7 +34,9 @@ from pendid.identify.writer import residual_tests, write_identification  # noqa:
 __all__ = ["run", "rerender", "run_identify", "residual_tests", "write_identification"]
 
 
-def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None) -> dict:
+def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None,
+                 fail_under: float | None = None) -> dict:
+    from pendid.checks import parse_checks_config, record_checks
     from pendid.identify import identify
 
     cfg = load_config(config)
@@ -46,6 +48,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
     if not any(pc.free for pc in cfg.parameters.values()):
         raise ConfigError(f"{cfg.path}: parameters: no parameter is free; mark at least one with free: true")
     run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the fit
+    checks = parse_checks_config(cfg, model, fail_under=fail_under)  # bad checks refused before the fit
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         result = identify(cfg, model, runs, log=log)
         if not np.isfinite(result.cost):  # nothing was fitted: refuse rather than write a result of None
@@ -54,6 +57,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
                 "the input scale and the integrator, or try identify.shooting: multiple)"
             )
         data = write_identification(tmp, cfg, model, runs, result)
+        record_checks(tmp, cfg, data, checks)  # result.json's "checks"
     return data
 
 
@@ -94,9 +98,12 @@ def run(args: argparse.Namespace) -> int:
         # progress on stdout: a failing run ends with its one error line alone on stderr
         print(msg, flush=True)
 
-    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log)
+    from pendid.checks import CheckOutputs, report_checks
+
+    outputs = CheckOutputs.from_args(args)  # --summary / --junit refused before the fit
+    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log, fail_under=getattr(args, "fail_under", None))
     _print_summary(data, args.out)
-    return 0
+    return report_checks(data, outputs, f"pendid identify {data.get('name') or data['model']}")
 
 
 def rerender(args: argparse.Namespace) -> int:
