@@ -93,8 +93,63 @@ def _model_class(title: str) -> type[BaseModel] | None:
     return found[0] if len(found) == 1 else None
 
 
+_BREAKS = "\0 \t\r\n\x85\u2028\u2029"
+
+
+def _bracket_group(scanner, at: int) -> int:
+    """Length of a ``[...]`` starting ``at`` characters ahead, closed on the same line with no ``, [ { }`` inside; 0 if none."""
+    k = at + 1
+    while True:
+        ch = scanner.peek(k)
+        if ch == "]":
+            return k + 1 - at
+        if ch in ",[{}" or ch in "\0\r\n\x85\u2028\u2029":
+            return 0
+        k += 1
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """A safe YAML loader that refuses a key given twice in one mapping."""
+    """A safe YAML loader that refuses a key given twice in one mapping, and reads a bracketed unit inside
+    a flow mapping as part of the name: ``{tau: torque [N m]}`` is ``{"tau": "torque [N m]"}``.
+
+    Plain YAML ends a name inside ``{...}`` at the ``[`` (an error there: a
+    sequence cannot follow a scalar without a comma), so the extension gives
+    a meaning only to text plain YAML refuses.  A name that starts with
+    ``[`` stays a sequence; commas still end a name.
+    """
+
+    def scan_plain(self):  # noqa: C901 - PyYAML's Scanner.scan_plain (MIT), with the bracket group added
+        chunks = []
+        start_mark = self.get_mark()
+        end_mark = start_mark
+        indent = self.indent + 1
+        spaces = []
+        while True:
+            length = 0
+            if self.peek() == "#":
+                break
+            while True:
+                ch = self.peek(length)
+                if self.flow_level and ch == "[" and (chunks or length):
+                    group = _bracket_group(self, length)
+                    if group:
+                        length += group
+                        continue
+                if ch in _BREAKS or (ch == ":" and self.peek(length + 1) in _BREAKS + (",[]{}" if self.flow_level else "")) \
+                        or (self.flow_level and ch in ",?[]{}"):
+                    break
+                length += 1
+            if length == 0:
+                break
+            self.allow_simple_key = False
+            chunks.extend(spaces)
+            chunks.append(self.prefix(length))
+            self.forward(length)
+            end_mark = self.get_mark()
+            spaces = self.scan_plain_spaces(indent, start_mark)
+            if not spaces or self.peek() == "#" or (not self.flow_level and self.column < indent):
+                break
+        return yaml.tokens.ScalarToken("".join(chunks), True, start_mark, end_mark)
 
 
 def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
@@ -159,7 +214,7 @@ def check_document(doc: object, where: str) -> None:
 def _check_yaml_depth(text: str, path: Path) -> None:
     """Refuse nesting deeper than MAX_CONFIG_DEPTH from the event stream, before any recursive construction."""
     depth = 0
-    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+    for event in yaml.parse(text, Loader=_UniqueKeyLoader):
         if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
             depth += 1
             if depth > MAX_CONFIG_DEPTH:
@@ -180,9 +235,10 @@ def read_yaml(path: Path) -> object:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        # inside {...} or [...] YAML ends a name at [ ] { } or a comma; on its own line it does not
-        hint = ("; a column name with brackets or commas inside {...} needs quotes ({q: \"angle [rad]\"}), "
-                "or write the mapping one key per line (q: angle [rad])") if "flow" in str(getattr(exc, "context", "")) else ""
+        # inside {...} or [...] a comma or a brace ends a name and a leading [ starts a list (a unit [..]
+        # after a word is part of the name: _UniqueKeyLoader); on its own line only the leading [ does
+        hint = ("; inside {...} a column name that starts with [ or holds a comma or braces needs quotes "
+                "({q: \"[rad] angle\"})") if "flow" in str(getattr(exc, "context", "")) else ""
         raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}{hint}") from None
     except RecursionError:
         raise ConfigError(

@@ -147,7 +147,7 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     base = config_path.parent if config_path is not None else Path.cwd()
     path = (base / run_cfg.file).resolve()
     where = f"{config_path or '<config>'}: runs[{index}].file"
-    frame = read_csv(path, where)
+    frame = read_csv(path, where, run_cfg.delimiter)
     t = time_values(frame, run_cfg, path, index)
     u, y, reference, ref_names, feedforward = _signal_columns(frame, run_cfg, model, t, path, index)
     if run_cfg.window is not None:

@@ -6,6 +6,7 @@ The model used is ``simple_pendulum`` (input ``tau``, output ``q``, states
 
 from __future__ import annotations
 
+import json
 import textwrap
 from pathlib import Path
 
@@ -256,3 +257,98 @@ def test_failed_command_leaves_no_output(tmp_path):
     cfg = write_config(tmp_path, BASE)
     assert main(["simulate", str(cfg), "--out", str(tmp_path / "out")]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exp.yaml", "run.csv"]
+
+
+# ------------------------------------------------------------ units, delimiter, column names
+CART = """\
+model: cart_pendulum
+preset: seed004
+parameters:
+  L: {{value: 0.151, free: true}}
+  zeta: {{value: 0.0, free: true}}
+identify: {{max_iterations: 50}}
+runs:
+  - name: release
+    file: {file}
+    initial_state: {{v_tan: 0.0}}
+{extra}"""
+
+
+def _cart_runs(tmp_path):
+    """The shipped cart-pendulum free swing, as shipped (rad, s, comma) and rewritten in deg, ms, mm and ';'
+    with bracketed column names; configs for both."""
+    import pandas as pd
+
+    from tests.paths import DATASETS
+
+    src = DATASETS / "cart_pendulum" / "release_small.csv"
+    frame = pd.read_csv(src, skipinitialspace=True)
+    converted = pd.DataFrame({
+        "time [ms]": frame["t"] * 1e3, "cart speed [mm/s]": frame["v_c"] * 1e3,
+        "cart [mm]": frame["x"] * 1e3, "theta [deg]": np.degrees(frame["theta"]),
+    })
+    converted.to_csv(tmp_path / "release_deg.csv", sep=";", index=False, float_format="%.17g")
+    plain = CART.format(file=src, extra="""\
+    inputs: {v_c: v_c}
+    outputs: {x: x, theta: theta}
+""")
+    # block style: the names with spaces and brackets need no quotes
+    units = CART.format(file="release_deg.csv", extra="""\
+    time: time [ms]
+    time_unit: ms
+    delimiter: ";"
+    inputs:
+      v_c: {column: cart speed [mm/s], unit: mm/s}
+    outputs:
+      x: {column: cart [mm], unit: mm}
+      theta:
+        column: theta [deg]
+        unit: deg
+""")
+    return write_config(tmp_path, plain, "plain.yaml"), write_config(tmp_path, units, "units.yaml")
+
+
+def test_deg_ms_mm_and_semicolon_load_and_fit_as_the_rad_s_comma_file(tmp_path):
+    plain, units = _cart_runs(tmp_path)
+    model = get_model("cart_pendulum")
+    (a,), (b,) = load_runs(load_config(plain), model), load_runs(load_config(units), model)
+    np.testing.assert_allclose(b.t, a.t, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b.u, a.u, rtol=1e-12, atol=1e-15)
+    assert b.dt == pytest.approx(a.dt, rel=1e-12)
+    results = []
+    for cfg in (plain, units):
+        out = tmp_path / f"out_{cfg.stem}"
+        assert main(["identify", str(cfg), "--out", str(out), "-q"]) == 0
+        results.append(json.loads((out / "result.json").read_text()))
+    (fit_a,), (fit_b,) = results[0]["fit"]["train"].values(), results[1]["fit"]["train"].values()
+    assert fit_b["theta"] == pytest.approx(fit_a["theta"], abs=1e-6)
+    for name in ("L", "zeta"):
+        assert results[1]["parameters"][name]["value"] == pytest.approx(results[0]["parameters"][name]["value"],
+                                                                       rel=1e-6)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("    inputs: {v_c: v_c}\n    outputs: {x: {column: x, unit: deg}}\n",
+     "runs[0].outputs.x.unit: 'deg' converts to rad, expected a unit of m (the model signal's unit): m, cm, mm"),
+    ("    time_unit: ms\n    time_scale: 0.001\n    inputs: {v_c: v_c}\n    outputs: {x: x}\n",
+     "runs[0]: give time_unit or time_scale, not both"),
+    ("    time_unit: min\n    inputs: {v_c: v_c}\n    outputs: {x: x}\n",
+     "runs[0].time_unit: Input should be 's', 'ms' or 'us' (found 'min')"),
+    ("    inputs: {v_c: v_c}\n    outputs: {theta: {column: theta, unit: grad}}\n",
+     "runs[0].outputs.theta.unit: Input should be"),
+])
+def test_bad_units_are_one_line_naming_the_key(tmp_path, capsys, extra, message):
+    from tests.paths import DATASETS
+
+    cfg = write_config(tmp_path, CART.format(file=DATASETS / "cart_pendulum" / "release_small.csv", extra=extra))
+    assert main(["simulate", str(cfg), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+
+
+def test_a_semicolon_file_read_as_comma_separated_says_which_delimiter(tmp_path):
+    _, units = _cart_runs(tmp_path)
+    text = units.read_text().replace('    delimiter: ";"\n', "")
+    with pytest.raises(DataError, match=r"looks separated by ';' \(give the run delimiter: ';'\)"):
+        load_runs(load_config(write_config(tmp_path, text, "nodelim.yaml")), get_model("cart_pendulum"))

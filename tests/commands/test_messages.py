@@ -55,12 +55,17 @@ def test_columns_with_spaces_and_brackets_as_written(tmp_path, capsys):
     cfg = _setup(tmp_path)
     assert main(["simulate", str(cfg), "--out", str(tmp_path / "out")]) == 0
     assert "fit q 100.0 %" in capsys.readouterr().out  # the run simulated with its own parameters
-    # inside {...} YAML itself needs the quotes: the error says so, and how to write it
+    # inside {...} too: a bracketed unit after a word is part of the name (pendid's YAML loader)
     flow = CONFIG.replace("    inputs:\n      tau: torque [N m]\n", "    inputs: {tau: torque [N m]}\n")
     (tmp_path / "flow").mkdir()
-    err = _error(capsys, ["simulate", str(_setup(tmp_path / "flow", flow)), "--out", str(tmp_path / "out_f")])
-    assert "not valid YAML at line 5" in err and 'needs quotes ({q: "angle [rad]"})' in err
-    assert "one key per line" in err and not (tmp_path / "out_f").exists()
+    assert main(["simulate", str(_setup(tmp_path / "flow", flow)), "--out", str(tmp_path / "out_f")]) == 0
+    assert "fit q 100.0 %" in capsys.readouterr().out
+    # a name that starts with [ is a list inside {...}: the error says how to write it
+    comma = flow.replace("torque [N m]}", "[N m] torque}")
+    (tmp_path / "comma").mkdir()
+    err = _error(capsys, ["simulate", str(_setup(tmp_path / "comma", comma)), "--out", str(tmp_path / "out_c")])
+    assert "not valid YAML at line 5" in err and 'needs quotes ({q: "[rad] angle"})' in err
+    assert not (tmp_path / "out_c").exists()
 
 
 def test_nan_in_a_column_is_shown_as_a_plain_number(tmp_path, capsys):
