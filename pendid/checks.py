@@ -35,7 +35,7 @@ from xml.etree import ElementTree as ET
 from pydantic import Field, ValidationError
 
 from pendid.config import StrictModel, format_validation_error
-from pendid.errors import ConfigError, have
+from pendid.errors import ConfigError, OutputError, have
 
 __all__ = [
     "ChecksConfig", "Check", "CheckReport", "CheckOutputs", "parse_checks_config", "evaluate", "drift",
@@ -384,8 +384,9 @@ class CheckOutputs:
             if path.exists() and not (out.overwrite and path.is_file()):
                 raise ConfigError(f"{option}: {path} exists (give --overwrite to replace it)"
                                   if path.is_file() else f"{option}: {path} exists and is not a file")
-            if not path.parent.is_dir():
-                raise ConfigError(f"{option}: expected an existing directory for {path}, found no {path.parent}")
+            for folder in (path.parent, *path.parent.parents):  # created when written; a file on the way is not
+                if folder.exists() and not folder.is_dir():
+                    raise ConfigError(f"{option}: expected a directory for {path}, found the file {folder}")
         return out
 
     def write(self, report: CheckReport, title: str, *, lines: list[str] = ()) -> list[Path]:
@@ -394,6 +395,12 @@ class CheckOutputs:
 
         written = []
         text = markdown(report, title, lines=lines)
+        for path in (self.summary, self.junit):
+            if path is not None:
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise OutputError(f"{path}: cannot create its directory ({exc.strerror})") from None
         if self.summary is not None:
             write_text(self.summary, text)
             written.append(self.summary)
@@ -402,8 +409,11 @@ class CheckOutputs:
             written.append(self.junit)
         step = os.environ.get("GITHUB_STEP_SUMMARY")
         if step:
-            with open(step, "a", encoding="utf-8") as fh:
-                fh.write(text + "\n")
+            try:
+                with open(step, "a", encoding="utf-8") as fh:
+                    fh.write(text + "\n")
+            except OSError as exc:
+                raise OutputError(f"$GITHUB_STEP_SUMMARY: cannot append to {step} ({exc.strerror})") from None
         return written
 
 
