@@ -111,7 +111,10 @@ def parse_checks_config(cfg, model, *, fail_under: float | None = None) -> Check
             raise ConfigError(f"{where}: checks.parameters: model {model.name} has no parameter {name!r} "
                               f"{have(name, model.parameter_names)}")
     if checks.reference is not None:
-        read_reference(cfg.resolve(checks.reference), f"{where}: checks.reference")
+        reference = read_reference(cfg.resolve(checks.reference), f"{where}: checks.reference")
+        if reference.get("model") != model.name:
+            raise ConfigError(f"{where}: checks.reference: expected a result of model {model.name}, found one of "
+                              f"{reference.get('model')}")
     empty = checks.min_fit is None and checks.max_drift is None and checks.max_lags_outside is None
     return None if empty else checks
 
@@ -295,9 +298,9 @@ def evaluate(checks: ChecksConfig | None, data: dict, reference: dict | None = N
         report.checks += drift_checks(reference, data, checks.max_drift, checks.parameters, report.notes)
     if checks.max_lags_outside is not None:
         report.checks += _whiteness_checks(checks, data)
-    if not report.checks:
-        report.notes.append("the checks found nothing to test (no run with a fit)")
-        report.checks.append(Check("fit", "fit", False, None, float("nan"), "no run with a fit to check"))
+    if not report.checks:  # a check that tests nothing must not pass silently
+        report.checks.append(Check("checks", "checks", False, None, float("nan"),
+                                   "the checks found nothing to test in this result (see the notes)"))
     return report
 
 
@@ -342,7 +345,7 @@ def _shown(kind: str, value: float | None, *, limit: bool = False) -> str:
         return f"{'>= ' if limit else ''}{value:.1f} %"
     if kind == "whiteness":
         return f"{'<= ' if limit else ''}{100 * value:.0f} %"
-    return f"{'<= ' if limit else ''}{value:+.2f}" if not limit else f"<= {value:g}"
+    return f"within ±{value:g}" if limit else f"{value:+.2f}"
 
 
 def junit_xml(report: CheckReport, suite: str) -> str:

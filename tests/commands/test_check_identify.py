@@ -176,3 +176,16 @@ def test_bad_checks_are_refused_before_the_fit(tmp_path, capsys):
     assert main(["identify", str(cfg), "--out", str(tmp_path / "out"), "--summary", str(tmp_path / "taken.md")]) == 2
     assert "--summary: " in capsys.readouterr().err and (tmp_path / "taken.md").read_text() == "keep me"
     assert main(["identify", str(cfg), "--out", str(tmp_path / "out"), "--fail-under", "120"]) == 2
+
+
+def test_a_reference_of_another_rig_is_refused_before_the_fit(tmp_path, capsys):
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "result.json").write_text('{"model": "furuta", "parameters": {}}')
+    cfg = write_day(tmp_path, "ref", "release_small", "release_large",
+                    "checks:\n  reference: other\n  max_drift: 1\n")
+    assert main(["check", str(cfg)]) == 2
+    assert main(["identify", str(cfg), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.endswith("checks.reference: expected a result of model cart_pendulum, "
+                                               "found one of furuta") for line in err)
+    assert not (tmp_path / "out").exists()
