@@ -120,7 +120,10 @@ def parse_checks_config(cfg, model, *, fail_under: float | None = None) -> Check
 
 
 def read_reference(path: Path, where: str) -> dict:
-    """A result.json given as the file or its directory, read and checked (:func:`pendid.identify.result_file.read_result`)."""
+    """A result.json given as the file or its directory, read and checked.
+
+    (:func:`pendid.identify.result_file.read_result`: one ConfigError line for a file that is not one.)
+    """
     from pendid.identify.result_file import read_result
 
     path = Path(path)
@@ -225,7 +228,8 @@ def _fit_checks(checks: ChecksConfig, data: dict, notes: list[str]) -> list[Chec
                 constant.append(f"{run} {output}")
                 continue
             ok = value is not None and value >= limit
-            found = f"{value:.1f} % {'>=' if ok else '<'}" if value is not None else "no fit (the simulation diverged) vs"
+            found = (f"{value:.1f} % {'>=' if ok else '<'}" if value is not None
+                     else "no fit (the simulation diverged) vs")
             out.append(Check("fit", f"fit {role} {run} {output}", ok, value, float(limit),
                              f"fit of {output} on {role} run {run}: {found} {limit:g} %"))
     if constant:

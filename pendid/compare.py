@@ -122,8 +122,8 @@ def comparison_markdown(cmp: dict) -> list[str]:
     for role, runs in cmp["fit"].items():
         for run, outs in runs.items():
             for o, v in outs.items():
-                out.append(f"| {role} | {run.replace('|', '/')} | {o} | {_num(v['a'], '.1f')} | {_num(v['b'], '.1f')} | "
-                           f"{_num(v['change'], '+.1f')} |")
+                out.append(f"| {role} | {run.replace('|', '/')} | {o} | {_num(v['a'], '.1f')} | "
+                           f"{_num(v['b'], '.1f')} | {_num(v['change'], '+.1f')} |")
     return out
 
 

@@ -97,7 +97,8 @@ _BREAKS = "\0 \t\r\n\x85\u2028\u2029"
 
 
 def _bracket_group(scanner, at: int) -> int:
-    """Length of a ``[...]`` starting ``at`` characters ahead, closed on the same line with no ``, [ { }`` inside; 0 if none."""
+    """Length of a ``[...]`` starting ``at`` characters ahead and closed on the same line with none of
+    ``, [ { }`` inside; 0 if there is none."""
     k = at + 1
     while True:
         ch = scanner.peek(k)
@@ -135,8 +136,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                     if group:
                         length += group
                         continue
-                if ch in _BREAKS or (ch == ":" and self.peek(length + 1) in _BREAKS + (",[]{}" if self.flow_level else "")) \
-                        or (self.flow_level and ch in ",?[]{}"):
+                ends_key = ch == ":" and self.peek(length + 1) in _BREAKS + (",[]{}" if self.flow_level else "")
+                if ch in _BREAKS or ends_key or (self.flow_level and ch in ",?[]{}"):
                     break
                 length += 1
             if length == 0:

@@ -101,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
     from pendid.checks import CheckOutputs, report_checks
 
     outputs = CheckOutputs.from_args(args)  # --summary / --junit refused before the fit
-    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log, fail_under=getattr(args, "fail_under", None))
+    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log,
+                        fail_under=getattr(args, "fail_under", None))
     _print_summary(data, args.out)
     return report_checks(data, outputs, f"pendid identify {data.get('name') or data['model']}")
 
