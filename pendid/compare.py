@@ -7,7 +7,7 @@ and per run and output both fits and the change (runs matched by name), with
 the mean fit per output over each role's runs (comparable when the two days'
 runs are named differently).  :func:`overlay_figures` re-simulates B's runs
 with A's and with B's parameters (B's config, one rollout:
-:func:`pendid.commands.simulate.simulate_run`) and draws both over the
+:func:`pendid.identify.estimator.simulate_runs`) and draws both over the
 measurement.  ``pendid compare --fail-drift K`` turns the drifts into checks
 (:func:`pendid.checks.drift_checks`).
 """
@@ -137,10 +137,12 @@ def overlay_figures(dir_a: Path, dir_b: Path, data_b: dict, out: Path) -> list[s
     parameters do not fit its model.
     """
     from pendid import plotting
-    from pendid.commands.simulate import fit_percent, simulate_run
     from pendid.config import config_model, load_config
+    from pendid.controllers import build_controller
     from pendid.data import load_runs
+    from pendid.identify.estimator import simulate_runs
     from pendid.io import run_file_stems
+    from pendid.metrics import fit_percent
     from pendid.parameters import config_parameter_values, run_parameter_values
 
     config = data_b.get("config")
@@ -155,18 +157,24 @@ def overlay_figures(dir_a: Path, dir_b: Path, data_b: dict, out: Path) -> list[s
     runs = load_runs(cfgs["B"], model)
     model = config_model(cfgs["B"], runs)
     stems = run_file_stems(cfgs["B"], runs)
+    simulated = {}
+    for label, cfg in cfgs.items():  # one rollout of every run with each result's parameters
+        p = config_parameter_values(cfg, model)
+        own = {run_.name: run_parameter_values(cfg, model, run_, p)[0] for run_ in runs}
+        loop = build_controller(cfg.controller, model, p) if cfg.simulation.closed_loop else None
+        simulated[label] = simulate_runs(model, p, runs, controller=loop, simulation=cfg.simulation,
+                                         run_parameters=own)
     written = []
     for run_ in runs:
         sims, fits = {}, {}
-        for label, cfg in cfgs.items():
-            p_run, _ = run_parameter_values(cfg, model, run_, config_parameter_values(cfg, model))
-            y = simulate_run(cfg, model, p_run, run_).y
+        for label in cfgs:
+            y = simulated[label][run_.name].y
             sims[label] = np.where(np.isfinite(y), y, np.nan)
-            fits[label] = {n: fit_percent(run_.y[:, i], y[:, i]) for i, n in enumerate(model.output_names)
+            fits[label] = {n: float(fit_percent(run_.y[:, i], y[:, i])) for i, n in enumerate(model.output_names)
                            if n in run_.measured}
         fig = plotting.plot_measured_vs_simulated(
             run_.t, run_.y, sims, model.output_names, [s.unit for s in model.outputs],
-            title=f"{model.name}: {run_.name}, A ({dir_a}) and B ({dir_b})", u=run_.u,
+            title=f"{model.name}: {run_.name}, A = {Path(dir_a).name}, B = {Path(dir_b).name}", u=run_.u,
             input_names=model.input_names, input_units=[s.unit for s in model.inputs], role=run_.role, fits=fits)
         name = f"fit_{stems[run_.name]}.png"
         plotting.save(fig, Path(out) / name)
