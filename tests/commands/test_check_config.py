@@ -11,9 +11,12 @@ import pytest
 from pendid.cli import build_parser, main
 from pendid.config import ExperimentConfig
 
-from tests.paths import CONFIGS
+from tests.paths import CONFIGS, SHARED_DATA
 
 
+@pytest.mark.shared
+@pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="../shared/data not present (fresh clone without the shared "
+                    "data): the configs of real recordings name files there")
 def test_every_shipped_config_checks_ok(capsys):
     configs = sorted(CONFIGS.glob("*.yaml"))
     assert main(["check", *map(str, configs)]) == 0
