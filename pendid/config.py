@@ -12,24 +12,28 @@ line: ``configs/x.yaml: runs[0].outputs.theta.scale: expected a number, found 'a
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from pendid.errors import ConfigError, did_you_mean, have, known_keys, shown
+from pendid.config_io import (  # noqa: F401 - re-exported: pendid.config is where callers import them from
+    check_document, file_sha256, format_validation_error, read_text, read_yaml,
+)
+from pendid.errors import ConfigError, have
 from pendid.executor import ExecutorConfig
-from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES, Substeps
+from pendid.limits import Substeps
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
 
 __all__ = [
     "StrictModel",
     "Column",
+    "COLUMN_UNITS",
+    "TIME_UNITS",
+    "check_column_unit",
     "RunConfig",
     "ParameterConfig",
     "ControllerConfig",
@@ -59,14 +63,34 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
-class Column(StrictModel):
-    """How one CSV column maps to a model signal: ``value = sign * scale * column + offset``."""
+#: a CSV column's ``unit`` -> (the model unit it converts to, the factor onto it)
+COLUMN_UNITS: dict[str, tuple[str, float]] = {
+    "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180), "rev": ("rad", 2 * math.pi),
+    "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180), "rpm": ("rad/s", 2 * math.pi / 60),
+    "m": ("m", 1.0), "cm": ("m", 1e-2), "mm": ("m", 1e-3),
+    "m/s": ("m/s", 1.0), "cm/s": ("m/s", 1e-2), "mm/s": ("m/s", 1e-3),
+}
+#: a run's ``time_unit`` -> seconds per unit
+TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 
-    column: str = Field(description="CSV column name")
-    scale: float = Field(1.0, description="multiplier (e.g. 2*pi/counts for encoder counts, pi/180 for degrees)")
+
+class Column(StrictModel):
+    """How one CSV column maps to a model signal: ``value = sign * scale * factor(unit) * column + offset``."""
+
+    column: str = Field(description="CSV column name (spaces and brackets allowed: theta [deg])")
+    unit: Literal[tuple(COLUMN_UNITS)] | None = Field(  # type: ignore[valid-type]
+        None, description="the column's unit, converted to the model signal's (deg -> rad, mm -> m, rpm -> rad/s, "
+        "...); default: already in the model's unit",
+    )
+    scale: float = Field(1.0, description="multiplier (e.g. 2*pi/counts for encoder counts)")
     offset: float = Field(0.0, description="added after scaling, in the model's unit")
     sign: Literal[1, -1] = Field(1, description="+1 or -1, e.g. a flipped motor polarity")
     unwrap: bool = Field(False, description="remove 2*pi jumps of an angle wrapped into (-pi, pi]")
+
+    @property
+    def factor(self) -> float:
+        """``scale`` times the unit's conversion factor: model value = sign * factor * column + offset."""
+        return self.scale * (COLUMN_UNITS[self.unit][1] if self.unit is not None else 1.0)
 
 
 def _column(value: Any) -> Any:
@@ -82,8 +106,14 @@ class RunConfig(StrictModel):
     name: str | None = Field(None, description="name in reports (default: file stem)")
     file: str = Field(description="CSV path, relative to the config file")
     role: Literal["train", "validation"] = Field("train", description="used for fitting or only for validation")
-    time: str = Field("t", description="name of the time column (s)")
-    time_scale: float = Field(1.0, description="multiplier turning the time column into seconds")
+    time: str = Field("t", description="name of the time column")
+    time_unit: Literal[tuple(TIME_UNITS)] | None = Field(  # type: ignore[valid-type]
+        None, description="unit of the time column: s (default), ms or us"
+    )
+    time_scale: float = Field(1.0, gt=0, description="multiplier turning the time column into seconds "
+                              "(for a unit time_unit does not name)")
+    delimiter: str = Field(",", min_length=1, max_length=1,
+                           description="the CSV file's column separator, e.g. ';' or a tab")
     dt: float | None = Field(None, gt=0, description="resample to this fixed step (s); default: the median step")
     window: tuple[float, float] | None = Field(None, description="[start, end] time window in s")
     split: float | None = Field(
@@ -114,9 +144,21 @@ class RunConfig(StrictModel):
             raise ValueError(f"expected start < end, found [{v[0]}, {v[1]}]")
         return v
 
+    @model_validator(mode="after")
+    def _one_time_unit(self):
+        if self.time_unit is not None and self.time_scale != 1.0:
+            raise ValueError(f"give time_unit or time_scale, not both (found time_unit {self.time_unit!r} and "
+                             f"time_scale {self.time_scale:g})")
+        return self
+
     @property
     def display_name(self) -> str:
         return self.name or Path(self.file).stem
+
+    @property
+    def seconds_per_unit(self) -> float:
+        """What one unit of the time column is in s (``time_unit`` or ``time_scale``)."""
+        return TIME_UNITS[self.time_unit] if self.time_unit is not None else self.time_scale
 
 
 class ParameterConfig(StrictModel):
@@ -218,6 +260,9 @@ class ExperimentConfig(StrictModel):
     diagnose: dict[str, Any] | None = None
     estimate: dict[str, Any] | None = None
     swingup: dict[str, Any] | None = None
+    checks: dict[str, Any] | None = Field(
+        None, description="what a good identification is (pendid.checks.ChecksConfig); identify exits 1 when one fails"
+    )
 
     # filled by load_config
     path: Path | None = Field(None, exclude=True)
@@ -228,185 +273,6 @@ class ExperimentConfig(StrictModel):
     def resolve(self, relative: str) -> Path:
         base = self.path.parent if self.path is not None else Path.cwd()
         return (base / relative).resolve()
-
-
-def _loc(loc: tuple) -> str:
-    """A key path as text, ``runs[0].outputs.theta``; control characters in keys shown escaped."""
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(part))
-    return out
-
-
-def format_validation_error(
-    path: Path | str,
-    err: ValidationError,
-    *,
-    section: str | None = None,
-    union_tags: tuple[str, ...] = (),
-    union_name: str = "type",
-) -> str:
-    """One line for a pydantic error: ``file: section.key.path: what was expected (found ...)``.
-
-    ``section`` prefixes the key path (a command's own config section);
-    ``union_tags`` are the type names of a discriminated union, dropped from
-    the path and listed when an unknown type is given.
-    """
-    errors = err.errors()
-    # a misspelt key also makes the intended key "missing": name the misspelling
-    first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
-    loc_parts = first["loc"]
-    # drop the tags pydantic puts in the path: validator wrappers and a discriminated union's type
-    parts = [
-        part
-        for i, part in enumerate(loc_parts)
-        if not (isinstance(part, str) and part in ("function-after", "str"))
-        and not (part in union_tags and i > 0 and isinstance(loc_parts[i - 1], int))
-    ]
-    loc = _loc(tuple(parts))
-    if section:
-        loc = section + ("." + loc if loc else "")
-    kind = first["type"]
-    found = first.get("input")
-    if kind == "extra_forbidden":
-        root = _model_class(err.title)
-        hint = did_you_mean(loc_parts[-1], known_keys(root, loc_parts)) if root is not None and loc_parts else ""
-        msg = "unknown key" + (f" ({hint})" if hint else "")
-    elif kind == "missing":
-        msg = "required key missing"
-    elif kind == "finite_number":
-        msg = f"expected a finite number, found {shown(found)}"
-    elif kind == "union_tag_invalid" and union_tags:
-        msg = f"unknown {union_name} {found.get('type')!r}" if isinstance(found, dict) else first["msg"]
-        msg += " (have: " + ", ".join(union_tags) + ")"
-    else:
-        msg = first["msg"].removeprefix("Value error, ")
-        if found is not None and not isinstance(found, (dict, list)):
-            msg += f" (found {shown(found)})"
-    more = f" (and {err.error_count() - 1} more problems)" if err.error_count() > 1 else ""
-    return f"{path}: {loc or '<top>'}: {msg}{more}"
-
-
-def _model_class(title: str) -> type[BaseModel] | None:
-    """The config model class a ValidationError's ``title`` names, when exactly one has that name."""
-    found, todo = [], [BaseModel]
-    while todo:
-        for sub in todo.pop().__subclasses__():
-            todo.append(sub)
-            if sub.__name__ == title and sub not in found:
-                found.append(sub)
-    return found[0] if len(found) == 1 else None
-
-
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """A safe YAML loader that refuses a key given twice in one mapping."""
-
-
-def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
-    seen: dict = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"key {key!r} given twice (first at line {seen[key] + 1})", key_node.start_mark
-            )
-        seen[key] = key_node.start_mark.line
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
-def read_text(path: Path, what: str = "file") -> str:
-    """A file's text, decoded as UTF-8; anything else is one ConfigError line naming the first bad byte."""
-    raw = path.read_bytes()
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(
-            f"{path}: expected a UTF-8 text {what}, found byte 0x{raw[exc.start]:02x} at line {line} "
-            f"(offset {exc.start})"
-        ) from None
-
-
-def check_document(doc: object, where: str) -> None:
-    """Refuse a parsed YAML/JSON document that is too deep, too large, or holds a NaN or inf number.
-
-    The walk is iterative (no recursion on hostile nesting); the caps are
-    :data:`pendid.limits.MAX_CONFIG_DEPTH` and :data:`pendid.limits.MAX_CONFIG_NODES`.
-
-    Raises
-    ------
-    ConfigError
-        ``where: key.path: expected a finite number, found nan`` and the like.
-    """
-    stack: list[tuple[object, tuple, int]] = [(doc, (), 0)]
-    seen = 0
-    while stack:
-        node, loc, depth = stack.pop()
-        seen += 1
-        if seen > MAX_CONFIG_NODES:
-            raise ConfigError(f"{where}: more than {MAX_CONFIG_NODES:,} values (pendid's fixed cap for one document)")
-        if depth > MAX_CONFIG_DEPTH:
-            raise ConfigError(
-                f"{where}: {_loc(loc[:3])}...: nested deeper than {MAX_CONFIG_DEPTH} levels "
-                "(pendid's fixed cap for one document)"
-            )
-        if isinstance(node, float) and not math.isfinite(node):
-            raise ConfigError(f"{where}: {_loc(loc) or '<top>'}: expected a finite number, found {node}")
-        if isinstance(node, dict):
-            stack.extend((v, loc + (str(k),), depth + 1) for k, v in node.items())
-        elif isinstance(node, list):
-            stack.extend((v, loc + (i,), depth + 1) for i, v in enumerate(node))
-
-
-def _check_yaml_depth(text: str, path: Path) -> None:
-    """Refuse nesting deeper than MAX_CONFIG_DEPTH from the event stream, before any recursive construction."""
-    depth = 0
-    for event in yaml.parse(text, Loader=yaml.SafeLoader):
-        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
-            depth += 1
-            if depth > MAX_CONFIG_DEPTH:
-                raise ConfigError(
-                    f"{path}: line {event.start_mark.line + 1}: nested deeper than {MAX_CONFIG_DEPTH} levels "
-                    "(pendid's fixed cap for one document)"
-                )
-        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
-            depth -= 1
-
-
-def read_yaml(path: Path) -> object:
-    """Parse a UTF-8 YAML file, refusing duplicate keys, NaN/inf numbers and hostile nesting (one ConfigError line)."""
-    text = read_text(path, "YAML file")
-    try:
-        _check_yaml_depth(text, path)
-        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        # inside {...} or [...] YAML ends a name at [ ] { } or a comma; on its own line it does not
-        hint = ("; a column name with brackets or commas inside {...} needs quotes ({q: \"angle [rad]\"}), "
-                "or write the mapping one key per line (q: angle [rad])") if "flow" in str(getattr(exc, "context", "")) else ""
-        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}{hint}") from None
-    except RecursionError:
-        raise ConfigError(
-            f"{path}: not valid YAML: nested deeper than {MAX_CONFIG_DEPTH} levels (pendid's fixed cap)"
-        ) from None
-    check_document(doc, str(path))
-    return doc
-
-
-def file_sha256(path: Path | str) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def load_config(path: str | Path, *, params: str | Path | None = None) -> ExperimentConfig:
@@ -493,6 +359,15 @@ def _check_per_run(cfg: ExperimentConfig, name: str, pc: ParameterConfig) -> Non
                           f"{len(train)}{' (' + ', '.join(train) + ')' if train else ''}; make it shared (drop per_run)")
 
 
+def check_column_unit(spec: Column, model_unit: str, where: str) -> None:
+    """A column's ``unit`` must convert to the model signal's unit (deg onto rad, not onto m)."""
+    if spec.unit is not None and COLUMN_UNITS[spec.unit][0] != model_unit:
+        raise ConfigError(f"{where}: {spec.unit!r} converts to {COLUMN_UNITS[spec.unit][0]}, expected a unit of "
+                          f"{model_unit} (the model signal's unit): "
+                          + (", ".join(u for u, (to, _) in COLUMN_UNITS.items() if to == model_unit)
+                             or "none is known, leave unit out and use scale"))
+
+
 def _check_against_model(cfg: ExperimentConfig) -> None:
     """Check names against the model: parameters, inputs, outputs, states, preset."""
     from pendid.parameters import config_result
@@ -538,6 +413,11 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
                     raise ConfigError(
                         f"{path}: runs[{i}].{key}.{name}: model {model.name} has no {kind} {name!r} {have(name, allowed)}"
                     )
+        for key, signals in (("inputs", model.inputs), ("outputs", model.outputs), ("feedforward", model.inputs)):
+            for signal in signals:
+                spec = getattr(run, key).get(signal.name)
+                if spec is not None:
+                    check_column_unit(spec, signal.unit, f"{path}: runs[{i}].{key}.{signal.name}.unit")
         missing = [n for n in model.input_names if n not in run.inputs]
         if missing and not cfg.simulation.closed_loop:
             raise ConfigError(f"{path}: runs[{i}].inputs: missing model input(s) {', '.join(missing)}")
