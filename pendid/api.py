@@ -22,26 +22,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 from pendid.config import ExperimentConfig, IdentifyConfig, SimulationConfig
 from pendid.data import Run
+from pendid._callable import callable_package  # noqa: F401  (re-exported: was defined here)
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 
 __all__ = ["Experiment", "load_experiment", "identify", "diagnose", "estimate", "swingup", "write_report",
            "callable_package"]
-
-
-def callable_package(module, function: Callable) -> None:
-    """Make the package ``module`` callable as ``function`` (``pendid.identify(model, runs, ...)``).
-
-    The package stays a package (``pendid.identify.Identifier``, ``import pendid.identify.problem``
-    and ``monkeypatch.setattr("pendid.identify....")`` keep working); a function of the same name
-    in ``pendid`` would be replaced by the package the first time it is imported.
-    """
-    import types
-
-    cls = type(f"CallablePackage_{module.__name__.replace('.', '_')}", (types.ModuleType,),
-               {"__call__": lambda self, *args, **kwargs: function(*args, **kwargs),
-                "__doc__": function.__doc__})
-    module.__class__ = cls
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from pendid.errors import ConfigError
 from pendid.models.base import Derived, PlantModel
@@ -198,4 +197,6 @@ def place_poles(lin: LinearModel, poles: Sequence[complex]) -> np.ndarray:
     poles = np.asarray(poles)
     if poles.size != lin.A.shape[0]:
         raise ConfigError(f"poles: expected {lin.A.shape[0]} poles, found {poles.size}")
+    import scipy.signal  # here, not at import: scipy.signal alone takes about a second
+
     return scipy.signal.place_poles(lin.A, lin.B, poles).gain_matrix

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal as _signal
 from scipy import stats as _stats
 
 from pendid.errors import DataError
@@ -298,6 +297,8 @@ def frequency_response(
     if nperseg is None:
         nperseg = max(8, 1 << int(np.floor(np.log2(max(8, min(u.size, 4096))))))
     nperseg = min(nperseg, u.size)
+    from scipy import signal as _signal  # here, not at import: scipy.signal alone takes about a second
+
     fs = 1.0 / dt
     f, Puu = _signal.welch(u - u.mean(), fs=fs, nperseg=nperseg)
     G = np.zeros((f.size, Y.shape[1]), dtype=complex)
@@ -334,6 +335,8 @@ def chirp_check(
     """
     f, Gm, coh = frequency_response(u, y, dt, nperseg=nperseg)
     _, Gs, _ = frequency_response(u, y_hat, dt, nperseg=nperseg)
+    from scipy import signal as _signal  # here, not at import (see frequency_response)
+
     uu = np.asarray(u, dtype=float).ravel()
     _, Puu = _signal.welch(uu - uu.mean(), fs=1.0 / dt, nperseg=min(len(f) * 2 - 2, uu.size))
     band = (Puu >= 1e-3 * Puu.max()) & (f > 0)

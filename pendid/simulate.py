@@ -394,3 +394,11 @@ def simulate_closed_loop(
         X, Y, U = fun(np.asarray(x0, dtype=float), c0, R.T, Uff.T, p, h[None, :])
         t = np.concatenate([[0.0], np.cumsum(h[:-1])])
     return SimulationResult(t=t, x=np.array(X).T, y=np.array(Y).T, u=np.array(U).T)
+
+
+# ``pendid.simulate`` is this module once anything imports it: callable as :func:`simulate` all the same
+import sys as _sys  # noqa: E402
+
+from pendid._callable import callable_package as _callable_package  # noqa: E402
+
+_callable_package(_sys.modules[__name__], simulate)

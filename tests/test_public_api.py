@@ -143,3 +143,37 @@ def test_swingup_function_gives_what_the_command_gives(tmp_path):
         expected.pop(key, None)
         metrics.pop(key, None)
     assert metrics == expected
+
+
+def _fresh(code: str) -> str:
+    """Run ``code`` in a new interpreter (this one has imported everything already); its standard output."""
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    return res.stdout.strip()
+
+
+def test_import_pendid_loads_neither_plotting_nor_scipy_signal():
+    """``import pendid`` (and the command line) is lazy: matplotlib and scipy.signal only where used (issue 16)."""
+    heavy = ("matplotlib", "scipy.signal", "pendid.plotting")
+    for statement in ("import pendid", "import pendid.cli", "import pendid.commands.identify"):
+        loaded = _fresh(f"import sys; {statement}; print(sorted(m for m in sys.modules if m in {heavy!r}))")
+        assert loaded == "[]", (statement, loaded)
+    # nor CasADi, pandas or the models: the package itself is the version and the errors
+    assert _fresh("import sys, pendid; print(sorted(m for m in sys.modules if m.startswith(('casadi', 'pandas', "
+                  "'pendid.models'))))") == "[]"
+
+
+def test_public_names_resolve_whoever_imports_their_module_first():
+    """``pendid.identify`` / ``.simulate`` stay callable when a submodule import bound the module first."""
+    code = ("import pendid.simulate, pendid.identify.problem, pendid\n"
+            "import pendid.diagnose.engine, pendid.estimate.ekf\n"
+            "assert all(callable(m) for m in (pendid.simulate, pendid.identify, pendid.diagnose, pendid.estimate))\n"
+            "assert pendid.simulate.simulate_closed_loop is pendid.simulate_closed_loop\n"
+            "from pendid import Identifier, IdentificationResult, get_model, linearize, plotting\n"
+            "assert pendid.identify.Identifier is Identifier\n"
+            "missing = [n for n in pendid.__all__ if not hasattr(pendid, n)]\n"
+            "assert not missing, missing\n"
+            "try:\n    pendid.no_such_name\nexcept AttributeError as e:\n    print(e)\n")
+    assert _fresh(code) == "module 'pendid' has no attribute 'no_such_name'"

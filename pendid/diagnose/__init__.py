@@ -37,3 +37,10 @@ __all__ = [
     "score_tests",
     "base_linearization",
 ]
+
+# pendid.diagnose is also the function pendid.api.diagnose, whoever imports the package first
+import sys as _sys  # noqa: E402
+
+from pendid._callable import callable_package as _callable_package  # noqa: E402
+
+_callable_package(_sys.modules[__name__], "pendid.api:diagnose")

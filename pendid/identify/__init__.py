@@ -35,3 +35,10 @@ __all__ = [
     "parameter_uncertainty",
     "covariance_factor",
 ]
+
+# pendid.identify is also the function pendid.api.identify, whoever imports the package first
+import sys as _sys  # noqa: E402
+
+from pendid._callable import callable_package as _callable_package  # noqa: E402
+
+_callable_package(_sys.modules[__name__], "pendid.api:identify")

@@ -64,7 +64,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy import signal, stats
+from scipy import stats
 
 __all__ = [
     "Uncertainty",
@@ -253,6 +253,8 @@ def robust_covariance(
         L = bartlett_bandwidth(h)
         bandwidth.append(L)
         if L > 0:
+            from scipy import signal  # here, not at import: scipy.signal alone takes about a second
+
             w = 1.0 - np.abs(np.arange(-L, L + 1)) / (L + 1.0)
             hw = signal.fftconvolve(h, w[:, None], mode="same", axes=0)  # sum_l w_l h[t + l]
         else:
