@@ -12,6 +12,10 @@ Every command takes ``-q`` (only errors: nothing on standard output) and
 ``-v`` (each phase, with the seconds since start, on standard output, or on
 standard error beside ``--json``: loading the modules, reading the config and
 the runs, compiling, each figure, the result complete).
+The progress of long work (:mod:`pendid.progress`: building and compiling,
+fitting, figures, diagnosis candidates, swing-up steps) goes to standard
+error: bars on a terminal, plain lines elsewhere (every step of it with
+``-v``, nothing with ``-q``).
 A command that writes a result directory says what it starts before it loads
 its modules.
 """
@@ -179,6 +183,11 @@ def build_parser() -> argparse.ArgumentParser:
         if name != "identify":
             q.add_argument("--params", metavar="RESULT_JSON",
                            help=PARAMS_HELP + " (replaces the config's parameters_from)")
+        if name != "record":
+            q.add_argument("--no-figures", action="store_true",
+                           help="draw no figures (the results and reports are written all the same and say so)")
+        if name == "swingup":
+            q.add_argument("--no-animation", action="store_true", help="draw no GIF animations (the other figures are)")
         q.set_defaults(func=func, announce=True)
         return q
 
@@ -258,12 +267,16 @@ def _verbosity_of(args: argparse.Namespace) -> Iterator[None]:
     logger = logging.getLogger("pendid")
     level, propagate = logger.level, logger.propagate
     handler = None
+    stack = contextlib.ExitStack()
     try:
         if getattr(args, "quiet", False):
             logger.setLevel(logging.ERROR)
             with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
                 yield
             return
+        from pendid import progress
+
+        stack.enter_context(progress.reporting(progress.Terminal(args.command, verbose=getattr(args, "verbose", False))))
         if getattr(args, "verbose", False):
             # with --json, standard output is the answer: the phases go beside it
             handler = logging.StreamHandler(sys.stderr if getattr(args, "json", False) else sys.stdout)
@@ -273,6 +286,7 @@ def _verbosity_of(args: argparse.Namespace) -> Iterator[None]:
             logger.propagate = False
         yield
     finally:
+        stack.close()
         if handler is not None:
             logger.removeHandler(handler)
         logger.setLevel(level)

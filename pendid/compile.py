@@ -35,6 +35,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from pendid import progress
 from pendid.errors import ConfigError
 
 __all__ = ["jit_options", "compile_function", "compile_copy", "ZeroCopy", "evaluate"]
@@ -97,7 +98,8 @@ def compile_function(
         t0 = time.perf_counter()
         log.info("compiling %s to machine code (gcc -O2)", name)
         try:
-            fun = ca.Function(name, list(ins), list(outs), *named, jit_options())
+            with progress.phase(f"compiling {name}"):
+                fun = ca.Function(name, list(ins), list(outs), *named, jit_options())
             log.info("compiled %s in %.1f s", name, time.perf_counter() - t0)
             return fun, time.perf_counter() - t0
         except Exception as exc:  # compiler missing or failing, or no C code for the function

@@ -16,6 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from pendid import progress  # noqa: E402
+
 __all__ = ["plot_measured_vs_simulated", "save", "plt"]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -29,6 +31,7 @@ def save(fig, path: Path) -> Path:
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
     tmp.replace(path)
+    progress.update(info=path.name)  # one more figure of the open phase (pendid.progress)
     return path
 
 
@@ -412,6 +415,7 @@ def animate_rig(
         stamp.set_text(f"t = {t[k]:.2f} s")
         ax.draw_artist(stamp)
         images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+        progress.update()  # one more frame of the open phase
     plt.close(fig)
     tmp = path.with_name(f".{path.stem}.tmp.gif")
     images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)

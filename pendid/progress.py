@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import os
 import sys
 import threading
 import time
@@ -201,7 +202,7 @@ class Terminal:
         self.interval = interval
         self.bars = _isatty(self.stream) if bars is None else bars
         self._names: list[str] = []  # the open phases, outermost first
-        self._last_line = 0.0
+        self._last_line = time.monotonic()
         self._bar = None  # tqdm of the outermost phase (bars only)
         self._lock = threading.Lock()
         self._ticker: threading.Thread | None = None
@@ -253,16 +254,19 @@ class Terminal:
         elif ev.kind == "end" and self._bar is not None:
             bar, self._bar = self._bar, None
             bar.update(ev.done - bar.n)
-            bar.set_postfix_str(ev.info if ev.ok else "failed", refresh=False)
+            plain = ev.info in ("done", _position(ev))  # the bar shows that already
+            bar.set_postfix_str("failed" if not ev.ok else "" if plain else ev.info, refresh=False)
             bar.close()
 
     def _open_bar(self, ev: Event) -> None:
         from tqdm import tqdm  # only on a terminal: a command in CI never imports it
 
-        counted = "{percentage:3.0f}%|{bar:16}| {n_fmt}/{total_fmt}" if ev.total else "{n_fmt} " + (ev.unit or "")
+        counted = ("{percentage:3.0f}%|{bar:16}| {n_fmt}/{total_fmt} " if ev.total else
+                   "{n_fmt} " + ev.unit + " " if ev.unit else "")
+        width = _columns(self.stream)  # a terminal of unknown size (0 columns) gets 100
         self._bar = tqdm(total=ev.total, desc=self.prefix + ev.phase, unit=ev.unit or "it", file=self.stream,
-                         leave=True, dynamic_ncols=True, mininterval=0.2,
-                         bar_format="{desc}: " + counted + " [{elapsed}{postfix}]")
+                         leave=True, dynamic_ncols=width > 0, ncols=None if width > 0 else 100, mininterval=0.2,
+                         bar_format="{desc}: " + counted + "[{elapsed}{postfix}]")
         if self._ticker is None:  # the elapsed time moves on while a step (a compilation) takes long
             self._ticker = threading.Thread(target=self._tick, name="pendid-progress", daemon=True)
             self._ticker.start()
@@ -281,6 +285,13 @@ class Terminal:
             if self._bar is not None:
                 self._bar.close()
                 self._bar = None
+
+
+def _columns(stream: IO) -> int:
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, ValueError, OSError):
+        return 0
 
 
 def _position(ev: Event) -> str:

@@ -66,8 +66,13 @@ def is_figure_name(name: Any) -> bool:
     return isinstance(name, str) and _FIGURE_NAME.fullmatch(name) is not None and ".." not in name
 
 
-def figure_lines(figures: Any) -> list[str]:
-    """The ``## Figures`` section: one image line per figure name (others, such as paths, left out)."""
+def figure_lines(figures: Any, skipped: Any = False) -> list[str]:
+    """The ``## Figures`` section: one image line per figure name (others, such as paths, left out).
+
+    ``skipped`` (a result's ``figures_skipped``): the section says no figures were drawn.
+    """
+    if skipped is True:
+        return ["## Figures", "", "None drawn: figures were skipped on request (`--no-figures`).", ""]
     names = [f for f in (figures if isinstance(figures, list) else []) if is_figure_name(f)]
     lines = ["## Figures", ""] if names else []
     for name in names:
@@ -229,7 +234,7 @@ def render_markdown(result: dict, figures: list[str] | None = None) -> str:
                 lines.append(f"| {md_text(run)} | {md_text(out)} | {_pct(100 * t.get('auto_outside', float('nan')))} "
                              f"| {_pct(100 * t.get('cross_outside', float('nan')))} | {_num(t.get('white'))} |")
         lines.append("")
-    lines += figure_lines(figures)
+    lines += figure_lines(figures, result.get("figures_skipped", False))
     return "\n".join(lines) + "\n"
 
 

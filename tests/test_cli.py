@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -100,7 +101,10 @@ def test_verbose_prints_the_phases(tmp_path, capsys):
     assert phases == ["loading pendid.commands.simulate", "running", f"reading the config {cfg}",
                       "read 1 run(s), 100 samples", "figure run.png", f"result complete in {tmp_path / 'out'}",
                       "done"], out
-    assert err == ""
+    # the progress (pendid.progress) on stderr: plain lines (not a terminal); -v adds each start and update
+    lines = err.splitlines()
+    assert lines[:2] == ["pendid simulate: figures ...", "pendid simulate: figures: 1/1 figures, run.png"], err
+    assert len(lines) == 3 and re.fullmatch(r"pendid simulate: figures: 1/1 figures \(\d+\.\d s\)", lines[2]), err
     # the default prints the command's own lines, no phases
     assert main(["simulate", str(cfg), "--out", str(tmp_path / "out2")]) == 0
     assert "pendid simulate [" not in capsys.readouterr().out

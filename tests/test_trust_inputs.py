@@ -68,11 +68,21 @@ def cli(capsys, *args) -> tuple[int, str, str]:
     return rc, captured.out, captured.err
 
 
+#: a plain progress line of pendid.progress: a phase that ended (with its seconds), or one still running
+PROGRESS_END = re.compile(r"^pendid [a-z]+: (?!error: )([^:]+): .*\(\d+\.\d s\)$")
+
+
+def phases_ended(err: str) -> list[str]:
+    """The names of the phases whose end line is on stderr, in order (update lines, timed, left out)."""
+    return [m.group(1) for m in map(PROGRESS_END.match, err.splitlines()) if m]
+
+
 def assert_refused(rc: int, err: str, pattern: str) -> None:
-    """Exit 2, exactly one line on stderr, no traceback, and the line matches ``pattern``."""
+    """Exit 2, exactly one line on stderr besides the progress of the phases that ended, no traceback,
+    and the line matches ``pattern``."""
     assert rc == 2, err
     assert "Traceback" not in err
-    lines = err.strip().splitlines()
+    lines = [line for line in err.strip().splitlines() if not PROGRESS_END.match(line)]
     assert len(lines) == 1, err
     assert re.search(pattern, lines[0]), lines[0]
 
@@ -236,8 +246,11 @@ def test_an_error_after_the_fit_started_is_the_only_line_on_stderr(tmp_path, cap
 
     monkeypatch.setattr(command, "write_identification", fail)
     rc, printed, err = cli(capsys, "identify", write(tmp_path, BASE), "--out", tmp_path / "out")
+    # the progress (pendid.progress) is on stderr, one plain line per finished phase; the error is the last line
     assert_refused(rc, err, r"^pendid identify: error: writing failed after the fit$")
-    assert "trial   1:" in printed  # the progress went to stdout
+    assert err.strip().splitlines()[-1].startswith("pendid identify: error:")
+    assert phases_ended(err) == ["building and compiling", "fitting", "intervals and validation"], err
+    assert printed.splitlines() == [f"pendid identify: {tmp_path / 'exp.yaml'} -> {tmp_path / 'out'}"]  # only the start
 
 
 # ------------------------------------------------------- physical bounds
@@ -335,8 +348,12 @@ def identified(tmp_path_factory) -> dict:
 def test_a_successful_identification_and_report_print_nothing_on_stderr(identified, capsys):
     assert identified["rc"] == 0
     assert identified["warnings"] == []  # no RuntimeWarning from numpy
-    assert identified["err"] == ""  # and no progress lines
-    assert "trial   1:" in identified["out"] and f"wrote {identified['dir']}" in identified["out"]
+    # on stderr only the progress: one plain line per phase (not a terminal), no error, no warning
+    assert phases_ended(identified["err"]) == ["building and compiling", "fitting", "intervals and validation",
+                                               "figures"], identified["err"]
+    assert all(line.startswith("pendid identify: ") and ": error" not in line and "arning" not in line
+               for line in identified["err"].splitlines()), identified["err"]
+    assert f"wrote {identified['dir']}" in identified["out"]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rc, printed, err = cli(capsys, "report", identified["dir"])

@@ -31,8 +31,9 @@ from pendid.io import config_inputs, output_dir, provenance, run_file_stems, to_
 __all__ = ["run", "run_diagnose", "write_diagnosis"]
 
 
-def write_diagnosis(directory: Path, cfg, runs, diagnosis) -> dict:
-    """Write diagnosis.json, the figures and the reports of ``diagnosis`` into ``directory``."""
+def write_diagnosis(directory: Path, cfg, runs, diagnosis, *, figures: bool = True) -> dict:
+    """Write diagnosis.json, the figures (unless not ``figures``) and the reports of ``diagnosis`` into ``directory``."""
+    from pendid import progress
     from pendid.diagnose.report import write_figures, write_reports
 
     data = diagnosis.to_dict()
@@ -44,14 +45,19 @@ def write_diagnosis(directory: Path, cfg, runs, diagnosis) -> dict:
                           "notes": list(r.notes)} for r in runs},
         **provenance(cfg, runs),
     })
-    data["figures"] = write_figures(diagnosis, directory)
+    if figures:
+        with progress.phase("figures", unit="figures"):
+            data["figures"] = write_figures(diagnosis, directory)
+    else:
+        data.update(figures=[], figures_skipped=True)
     data = to_jsonable(data)
     write_json(directory / "diagnosis.json", data)
     write_reports(directory, data)
     return data
 
 
-def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None, params=None) -> dict:
+def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None, params=None,
+                 figures: bool = True) -> dict:
     """Load the config and its runs, diagnose, write ``out``; returns the diagnosis.json dict."""
     from pendid.diagnose import diagnose, parse_diagnose_config
 
@@ -63,16 +69,14 @@ def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False
     run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the search
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         diagnosis = diagnose(cfg, model, runs, options, log=log)
-        data = write_diagnosis(tmp, cfg, runs, diagnosis)
+        data = write_diagnosis(tmp, cfg, runs, diagnosis, figures=figures)
     return data
 
 
 def run(args: argparse.Namespace) -> int:
-    def log(msg: str) -> None:
-        # progress on stdout, as identify's: a failing run ends with its one error line alone on stderr
-        print(msg, flush=True)
-
-    data = run_diagnose(args.config, args.out, overwrite=args.overwrite, params=args.params, log=log)
+    # the search's progress (candidates k of n, refits) goes to the listener of pendid.progress, on stderr
+    data = run_diagnose(args.config, args.out, overwrite=args.overwrite, params=args.params,
+                        figures=not getattr(args, "no_figures", False))
     print(data["verdict"])
     for rung in data["ladder"]:
         fits = ", ".join(f"{k} {v:.1f} %" if v is not None else f"{k} –" for k, v in rung["mean_validation_fit"].items())

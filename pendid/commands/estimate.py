@@ -91,10 +91,19 @@ def _rmse(a: np.ndarray, b: np.ndarray, keep: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a[keep] - b[keep]) ** 2)))
 
 
-def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
-    """Filter every run of ``config`` and write the result directory ``out`` (see the module docstring)."""
+def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None,
+                 figures: bool = True) -> dict:
+    """Filter every run of ``config`` and write the result directory ``out`` (see the module docstring).
+
+    ``figures`` False: none drawn, whatever ``estimate.figures`` says (``--no-figures``).
+    """
+    from pendid import progress
+
     cfg = load_config(config, params=params)  # params: --params result.json
     est = parse_estimate_config(cfg)
+    skipped = est.figures and not figures
+    if skipped:
+        est = est.model_copy(update={"figures": False})
     model = config_model(cfg)
     p = config_parameter_values(cfg, model)
     p, parameters_file = read_parameters_from(cfg, est, model, p)
@@ -122,8 +131,10 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
         },
         "runs": {},
         **provenance(cfg, runs),
+        **({"figures_skipped": True} if skipped else {}),
     }
-    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
+    with (output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp,
+          progress.phase("filtering", total=len(runs), unit="runs") as ph):
         for index, run_ in enumerate(runs):
             key = (round(run_.dt, 12), run_.measured)  # median steps differ in the last digits
             if key not in filters:
@@ -156,6 +167,7 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
             _write_csv(tmp / f"{stems[run_.name]}.csv", model, run_, res, res_lin, refs, baseline)
             if est.figures:
                 _figures(plotting, tmp / stems[run_.name], model, run_, est, res, res_lin, refs, baseline, direct)
+            ph.update(info=run_.name)
         write_json(tmp / "estimate.json", summary)
     return summary
 
@@ -276,7 +288,8 @@ def _figures(plotting, stem: Path, model, run_: Run, est, res: FilterResult, res
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_estimate(args.config, args.out, overwrite=args.overwrite, params=args.params)
+    summary = run_estimate(args.config, args.out, overwrite=args.overwrite, params=args.params,
+                           figures=not getattr(args, "no_figures", False))
     for name, info in summary["runs"].items():
         nis = info["nis"]
         text = (

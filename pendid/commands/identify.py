@@ -34,7 +34,8 @@ from pendid.identify.writer import residual_tests, write_identification  # noqa:
 __all__ = ["run", "rerender", "run_identify", "residual_tests", "write_identification"]
 
 
-def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None) -> dict:
+def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None,
+                 figures: bool = True) -> dict:
     from pendid.identify import identify
 
     cfg = load_config(config)
@@ -53,7 +54,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
                 f"{cfg.path}: {result.status}: {result.message}; nothing was fitted (check the initial values, "
                 "the input scale and the integrator, or try identify.shooting: multiple)"
             )
-        data = write_identification(tmp, cfg, model, runs, result)
+        data = write_identification(tmp, cfg, model, runs, result, figures=figures)
     return data
 
 
@@ -90,11 +91,8 @@ def _print_summary(data: dict, out: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    def log(msg: str) -> None:
-        # progress on stdout: a failing run ends with its one error line alone on stderr
-        print(msg, flush=True)
-
-    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log)
+    # the fit's progress (iterations, cost, step) goes to the listener of pendid.progress, on stderr
+    data = run_identify(args.config, args.out, overwrite=args.overwrite, figures=not getattr(args, "no_figures", False))
     _print_summary(data, args.out)
     return 0
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pendid import progress
 from pendid.config import load_config
 from pendid.io import config_inputs, file_stems, output_dir
 from pendid.record import Recording, parse_record_config, record, write_recording
@@ -26,8 +27,11 @@ def run_record(config: str | Path, out: str | Path, *, overwrite: bool = False, 
                clean=False, reserved=("truth.yaml", "README.md"))
     # the runs' files are what this command writes, not inputs that --overwrite must keep
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, run_files=False)) as tmp:
-        recording = record(cfg, rec)
-        write_recording(cfg, recording, tmp)
+        with progress.phase("recording", total=len(cfg.runs), unit="runs") as ph:
+            recording = record(cfg, rec)
+            ph.done = len(recording.runs)
+        with progress.phase("writing"):
+            write_recording(cfg, recording, tmp)
     return recording
 
 

@@ -76,7 +76,8 @@ def _joined(pieces: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
     return tuple(joined)
 
 
-def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
+def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None,
+                 figures: bool = True) -> dict:
     cfg = load_config(config, params=params)  # params: --params result.json
     model = config_model(cfg)
     p = config_parameters(cfg, model)
@@ -84,7 +85,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
     stems = run_file_stems(cfg, runs)
     figure_stems = run_file_stems(cfg, runs, series=True)  # one figure per recorded run
     series: dict[str, tuple[str, list]] = {}
-    from pendid import plotting
+    from pendid import progress
 
     summary: dict = {
         "model": model.name,
@@ -94,6 +95,7 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
         "closed_loop": cfg.simulation.closed_loop,
         "runs": {},
         **provenance(cfg, runs),
+        **({} if figures else {"figures_skipped": True}),
     }
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         for run_ in runs:
@@ -121,20 +123,30 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
             }
             y_plot = np.where(np.isfinite(res.y), res.y, np.nan)
             series.setdefault(run_.series or run_.name, (run_.role, []))[1].append((t, run_.y, y_plot, res.u))
-        for name, (role, pieces) in series.items():
-            t, y, y_sim, u = _joined(pieces)
-            fig = plotting.plot_measured_vs_simulated(
-                t, y, {"simulated": y_sim}, model.output_names, [s.unit for s in model.outputs],
-                title=f"{model.name}: {name}", u=u, input_names=model.input_names,
-                input_units=[s.unit for s in model.inputs], role=role,
-            )
-            plotting.save(fig, tmp / f"{figure_stems[name]}.png")
+        if figures:
+            with progress.phase("figures", total=len(series), unit="figures"):
+                _figures(model, series, figure_stems, tmp)
         write_json(tmp / "simulate.json", summary)
     return summary
 
 
+def _figures(model: PlantModel, series: dict, figure_stems: dict, tmp: Path) -> None:
+    """``<run>.png`` of each recorded run: measured against simulated (a split run's pieces joined)."""
+    from pendid import plotting
+
+    for name, (role, pieces) in series.items():
+        t, y, y_sim, u = _joined(pieces)
+        fig = plotting.plot_measured_vs_simulated(
+            t, y, {"simulated": y_sim}, model.output_names, [s.unit for s in model.outputs],
+            title=f"{model.name}: {name}", u=u, input_names=model.input_names,
+            input_units=[s.unit for s in model.inputs], role=role,
+        )
+        plotting.save(fig, tmp / f"{figure_stems[name]}.png")
+
+
 def run(args: argparse.Namespace) -> int:
-    summary = run_simulate(args.config, args.out, overwrite=args.overwrite, params=args.params)
+    summary = run_simulate(args.config, args.out, overwrite=args.overwrite, params=args.params,
+                           figures=not getattr(args, "no_figures", False))
     for name, info in summary["runs"].items():
         fits = ", ".join(f"{k} {v:.1f} %" for k, v in info["fit_percent"].items())
         flag = " DIVERGED" if info["diverged"] else ""

@@ -20,17 +20,23 @@ from pendid.nmpc.results import SWINGUP_FILES, run_swingup_experiment, write_swi
 __all__ = ["run", "run_swingup"]
 
 
-def run_swingup(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None) -> dict:
-    """Run every controller of ``config`` and write the results into ``out``; returns swingup.json's content."""
+def run_swingup(config: str | Path, out: str | Path, *, overwrite: bool = False, params=None,
+                figures: bool = True, animation: bool = True) -> dict:
+    """Run every controller of ``config`` and write the results into ``out``; returns swingup.json's content.
+
+    ``figures`` False: no PNG and no GIF (``--no-figures``); ``animation`` False: no GIF (``--no-animation``).
+    """
     cfg = load_config(config, params=params)  # params: --params result.json
     sw = parse_swingup_config(cfg)
+    if sw.animation and not (figures and animation):
+        sw = sw.model_copy(update={"animation": False})
     file_stems([(Path(rc.file).name, f"{cfg.path}: runs[{i}].file") for i, rc in enumerate(cfg.runs)],
                clean=False, reserved=SWINGUP_FILES)
     setup = setup_swingup(cfg, sw)
     # the runs' files are what this command writes, not inputs that --overwrite must keep
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, run_files=False)) as tmp:
         outcome = run_swingup_experiment(setup)
-        write_swingup(tmp, setup, outcome)
+        write_swingup(tmp, setup, outcome, figures=figures)
     return outcome.summary
 
 
@@ -39,7 +45,9 @@ def _fmt(value, unit: str = "", digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_swingup(args.config, args.out, overwrite=args.overwrite, params=args.params)
+    summary = run_swingup(args.config, args.out, overwrite=args.overwrite, params=args.params,
+                          figures=not getattr(args, "no_figures", False),
+                          animation=not getattr(args, "no_animation", False))
     print(f"{summary['model']} swing-up on the {summary['plant']['preset']} plant "
           f"({', '.join(summary['plant']['effects']) or 'no effects'}), observer {summary['observer']['type']}")
     for name, entry in summary["controllers"].items():

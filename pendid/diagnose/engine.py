@@ -42,6 +42,7 @@ from typing import Callable
 
 import numpy as np
 
+from pendid import progress
 from pendid.diagnose.choice import Choice, WidthRefit, choose, width_refit
 from pendid.diagnose.config import DiagnoseConfig
 from pendid.diagnose.refit import Context, Fit, refit
@@ -317,6 +318,7 @@ def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: St
     for name in names:
         test = tests[name]
         step.candidates.append(Candidate(step=k, name=name, score=test))
+        progress.update(info=f"{name}: {test.status}")
         say(f"step {k}: score {name}: {test.status} p = {test.p_value:.3g} ({test.note or test.variant})")
 
 
@@ -358,13 +360,16 @@ def _refit_ranked(
                                f"{100 * kept[0].score.explained:.0f} %)")
                 continue
             starts, from_start = _refit_start(ctx, current, cand, opts)
+            progress.update(0, f"refitting {cand.name}")
             try:
                 cand.fit = refit(ctx, current, cand.name, starts, from_start=from_start)
             except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
                 cand.refit_error = str(exc).splitlines()[0][:200]
                 cand.reason = f"refit failed: {cand.refit_error}"
+                progress.update(1, f"{cand.name}: refit failed")
                 continue
             _decide(ctx, cand, current, opts)
+            progress.update(1, f"{cand.name}: {'kept' if cand.kept else 'not kept'}")
             say(f"step {k}: refit {cand.name}: {cand.reason} ({cand.fit.seconds:.1f} s)")
             done += 1
             if cand.kept:
@@ -391,7 +396,7 @@ def search(
     log: Callable[[str], None] | None = None,
 ) -> list[Step]:
     """Run the diagnosis loop from the base fit; returns the steps (the ladder is each step's start + the last chosen)."""
-    say = log or (lambda msg: None)
+    say = log or progress.note  # each score and refit: a detail line of the open phase (shown by -v)
     steps: list[Step] = []
     current = base
     for k in range(1, opts.max_effects + 2):
@@ -405,7 +410,8 @@ def search(
         if k > opts.max_effects:
             step.stop_reason = f"max_effects = {opts.max_effects} effects added"
             break
-        _score_candidates(ctx, current, opts, step, say)
+        with progress.phase(f"step {k}: scoring candidates", unit="candidates"):
+            _score_candidates(ctx, current, opts, step, say)
         # a reversed sign is a discrete alternative: try it directly (one simulation each)
         flips = _flip_checks(ctx, current, step.candidates)
         # Bonferroni over the candidates tested at this step: family-wise level alpha
@@ -417,7 +423,10 @@ def search(
             (c for c in step.candidates if _admissible(c.score, opts.alpha) or c.name in flips),
             key=lambda c: (c.name not in flips, c.score.log10_p, -c.score.explained),
         )
-        kept = _refit_ranked(ctx, current, opts, ranked, k, say)
+        with progress.phase(f"step {k}: refitting candidates", total=min(len(ranked), opts.max_refits),
+                            unit="candidates") as ph:
+            kept = _refit_ranked(ctx, current, opts, ranked, k, say)
+            ph.summary = f"{ph.done} refitted, kept {', '.join(c.name for c in kept) or 'none'}"
         step.seconds = time.perf_counter() - t0
         if not kept:
             step.stop_reason = _no_gain_reason(step, opts)

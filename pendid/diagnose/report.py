@@ -50,7 +50,7 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
     lines += _effect_parameter_lines(data)
     lines += _step_lines(data)
     lines += _residual_lines(data)
-    lines += figure_lines(figures)
+    lines += figure_lines(figures, data.get("figures_skipped", False))
     lines += _provenance_lines(data)
     return "\n".join(lines) + "\n"
 

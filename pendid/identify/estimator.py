@@ -15,6 +15,7 @@ from pendid.identify.per_run import mean_weights, training_entries, validation_r
 from pendid.identify.problem import Problem
 from pendid.identify.runs import controller_initial_state, run_reference
 from pendid.identify.result import IdentificationResult, RunFit
+from pendid import progress
 from pendid.identify.solvers import gauss_newton, nlp_solve
 from pendid.identify.uncertainty import combination_intervals, problem_uncertainty
 from pendid.metrics import fit_percent, noise_variance, nrmse
@@ -222,7 +223,8 @@ class Identifier:
         self
         """
         problem, params, runs, weights, outcome, initial_cost, build_time = self._solve(runs)
-        self.result_ = self._result(problem, params, runs, weights, outcome, initial_cost, build_time)
+        with progress.phase("intervals and validation"):
+            self.result_ = self._result(problem, params, runs, weights, outcome, initial_cost, build_time)
         return self
 
     def fit_values(self, runs: Sequence[Run]) -> tuple[np.ndarray, list[str]]:
@@ -263,17 +265,18 @@ class Identifier:
                                     effects=self.effects)
         weights = output_weights(model, train, opts.weights)
         t_build = time.perf_counter()
-        problem = Problem.build(
-            model, params, train,
-            weights=weights,
-            estimate_initial_state=opts.estimate_initial_state,
-            shooting=opts.shooting,
-            segment_length=opts.segment_length,
-            controller=self.controller,
-            method=self.simulation.integrator,
-            substeps=self.simulation.substeps,
-            jit=self.jit,
-        )
+        with progress.phase("building and compiling"):
+            problem = Problem.build(
+                model, params, train,
+                weights=weights,
+                estimate_initial_state=opts.estimate_initial_state,
+                shooting=opts.shooting,
+                segment_length=opts.segment_length,
+                controller=self.controller,
+                method=self.simulation.integrator,
+                substeps=self.simulation.substeps,
+                jit=self.jit,
+            )
         build_time = time.perf_counter() - t_build
         self.problem_ = problem
         z0 = problem.initial_z()

@@ -25,6 +25,10 @@
     ``hess_lag`` function (constraint curvature neglected: the constrained
     Gauss-Newton method).
 
+The step subproblems are :mod:`pendid.identify.steps`.  Both solvers report
+their iterations (cost and step) as the ``fitting`` phase of
+:mod:`pendid.progress`.
+
 Every solver reports why it stopped, as text: ``converged``,
 ``iteration limit``, ``step too small``, ``simulation diverged`` (the
 simulation at the start gave NaN/inf, or every trial step did), or
@@ -39,9 +43,9 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import lsq_linear
-
+from pendid import progress
 from pendid.identify.problem import Evaluation, Problem
+from pendid.identify.steps import _DenseSteps, _KKTSteps, _dot, _tall_qr_r  # noqa: F401  (_tall_qr_r: used from here)
 
 __all__ = ["SolverOutcome", "gauss_newton", "nlp_solve", "STATUSES"]
 
@@ -68,144 +72,8 @@ class SolverOutcome:
     evaluation: Evaluation | None = None
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    """``a . b`` without BLAS: a multithreaded OpenBLAS makes such small calls slow when a core is busy."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return float(np.einsum("i,i->", a, b))
-
-
-def _matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A @ x`` for a tall dense ``A``, without BLAS (see :func:`_dot`)."""
-    return np.einsum("ij,j->i", A, x)
-
-
 def _finite(ev: Evaluation) -> bool:
     return bool(np.all(np.isfinite(ev.r)) and np.all(np.isfinite(ev.defects)))
-
-
-def _bounded_step(R, a, D, lam, lo, hi) -> np.ndarray:
-    """argmin ||a + R d||^2 + lam ||D d||^2 over lo <= d <= hi (solved in the variables D d)."""
-    n = R.shape[1]
-    A = np.vstack([R / D, np.sqrt(lam) * np.eye(n)])
-    b = np.concatenate([-a, np.zeros(n)])
-    if np.all(np.isinf(lo)) and np.all(np.isinf(hi)):
-        return np.linalg.lstsq(A, b, rcond=None)[0] / D
-    lo = np.minimum(lo, 0.0)
-    hi = np.maximum(hi, 0.0)
-    # lsq_linear wants lo < hi strictly; a variable pinned at both bounds cannot move
-    pinned = ~(lo < hi)
-    if pinned.any():
-        d = np.zeros(n)
-        keep = ~pinned
-        if keep.any():
-            d[keep] = _bounded_step(R[:, keep], a, D[keep], lam, lo[keep], hi[keep])
-        return d
-    sol = lsq_linear(A, b, bounds=(lo * D, hi * D), method="bvls", tol=1e-12, max_iter=None)
-    return np.clip(sol.x / D, lo, hi)
-
-
-def _tall_qr_r(A: np.ndarray, block: int = 512) -> np.ndarray:
-    """R factor of a tall matrix by blocks (TSQR): QR of each block, then of the stacked R's.
-
-    With ``A = [J, r]`` the last column of ``R`` holds ``Q^T r`` (no ``Q`` is formed).
-    Small blocks also keep clear of a multithreaded OpenBLAS whose QR of a
-    few thousand rows can take seconds instead of milliseconds.
-    """
-    n = A.shape[1]
-    while A.shape[0] > 2 * block:
-        A = np.vstack([np.linalg.qr(A[i : i + block], mode="r") for i in range(0, A.shape[0], block)])
-    R = np.linalg.qr(A, mode="r")
-    if R.shape[0] < n:  # fewer rows than columns
-        R = np.vstack([R, np.zeros((n - R.shape[0], n))])
-    return R
-
-
-class _DenseSteps:
-    """Single shooting: bounded LM steps from the QR factor of the dense Jacobian."""
-
-    def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
-        self.J = problem.dense_jacobian(ev)
-        self.finite = bool(np.all(np.isfinite(self.J)))
-        self.dmax = np.maximum(dmax, np.linalg.norm(self.J, axis=0)) if self.finite else dmax
-        top = float(self.dmax.max()) if self.dmax.size else 1.0
-        self.D = np.maximum(self.dmax, 1e-12 * (top if top > 0 else 1.0))
-        self.D = np.where(self.D > 0, self.D, 1.0)
-        if self.finite:
-            n = self.J.shape[1]
-            Raug = _tall_qr_r(np.column_stack([self.J, ev.r]))
-            self.R, self.a = Raug[:n, :n], Raug[:n, n]
-        self.lo, self.hi = lo, hi
-
-    def step(self, lam: float):
-        d = _bounded_step(self.R, self.a, self.D, lam, self.lo, self.hi)
-        return d, _matvec(self.J, d), 0.0
-
-
-class _KKTSteps:
-    """Multiple shooting: constrained Gauss-Newton steps from the sparse KKT system.
-
-    ``min 0.5 ||r + J dw||^2 + 0.5 lam ||D dw||^2  s.t.  d + G dw = 0,  lo <= dw <= hi``;
-    the bounds (on parameters only) by a primal active-set loop, each
-    equality-constrained subproblem by a sparse LU of its KKT matrix.
-    """
-
-    def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
-        from scipy import sparse
-
-        self.sparse = sparse
-        self.J, self.G = problem.sparse_system(ev)
-        self.finite = bool(np.all(np.isfinite(self.J.data)) and np.all(np.isfinite(self.G.data)))
-        self.H = (self.J.T @ self.J).tocsc()
-        self.g = self.J.T @ ev.r
-        self.d = ev.defects
-        diag = np.sqrt(np.abs(self.H.diagonal()))
-        self.dmax = np.maximum(dmax, diag) if self.finite else dmax
-        top = float(self.dmax.max()) if self.dmax.size else 1.0
-        self.D = np.maximum(self.dmax, 1e-12 * (top if top > 0 else 1.0))
-        self.D = np.where(self.D > 0, self.D, 1.0)
-        self.lo, self.hi = lo, hi
-        self.bounded = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
-
-    def _solve(self, lam: float, active: dict[int, float]):
-        from scipy.sparse.linalg import splu
-
-        sp = self.sparse
-        n, m = self.H.shape[0], self.G.shape[0]
-        idx = sorted(active)
-        E = sp.csr_matrix((np.ones(len(idx)), (np.arange(len(idx)), idx)), shape=(len(idx), n))
-        A = sp.vstack([self.G, E]).tocsr()
-        Hl = self.H + sp.diags(lam * self.D**2)
-        K = sp.bmat([[Hl, A.T], [A, None]], format="csc")
-        rhs = np.concatenate([-self.g, -self.d, [active[i] for i in idx]])
-        sol = splu(K).solve(rhs)
-        return sol[:n], sol[n : n + m], dict(zip(idx, sol[n + m :]))
-
-    def step(self, lam: float):
-        active: dict[int, float] = {}
-        dw = np.zeros(self.H.shape[0])
-        mu = np.zeros(self.G.shape[0])
-        for _ in range(2 * self.bounded.size + 2):
-            dw, mu, eta = self._solve(lam, active)
-            tol = 1e-12 * (1.0 + np.abs(dw))
-            low = [i for i in self.bounded if i not in active and dw[i] < self.lo[i] - tol[i]]
-            high = [i for i in self.bounded if i not in active and dw[i] > self.hi[i] + tol[i]]
-            if low or high:
-                for i in low:
-                    active[i] = float(self.lo[i])
-                for i in high:
-                    active[i] = float(self.hi[i])
-                continue
-            # release bounds whose multiplier has the wrong sign (they pull inward)
-            wrong = {
-                i: abs(v) for i, v in eta.items()
-                if (active[i] == self.lo[i] and v > 0) or (active[i] == self.hi[i] and v < 0)
-            }
-            if wrong:
-                del active[max(wrong, key=wrong.get)]
-                continue
-            break
-        dw = np.clip(dw, np.minimum(self.lo, 0.0), np.maximum(self.hi, 0.0))
-        return dw, self.J @ dw, float(np.max(np.abs(mu))) if mu.size else 0.0
 
 
 @dataclass
@@ -394,7 +262,8 @@ def gauss_newton(
     initial_damping : float
         Initial ``lambda`` (dimensionless: the damping term is ``lambda ||D d||^2``).
     log : callable, optional
-        Called with one line per trial step.
+        Called with one line per trial step (default: the notes of the
+        ``fitting`` phase, :mod:`pendid.progress`, when someone listens).
     final_jacobian : bool
         False: the returned ``evaluation`` may lack the linearisation (``lin``
         None) when it is not needed otherwise; for a fit whose intervals are
@@ -412,27 +281,11 @@ def gauss_newton(
     if problem.n_z == 0:
         return SolverOutcome(z, "converged", "nothing to estimate", 0, 1, history=[ev.cost],
                              solve_time=time.perf_counter() - t0, evaluation=ev)
-    cost0 = max(ev.cost, 1e-300)
-    multiple = problem.shooting == "multiple"
-    Steps = _KKTSteps if multiple else _DenseSteps
-    alphas = [0.5**k for k in range(11)] if multiple else [1.0]
     it = _Iterate(z=z, ev=ev, lam=float(initial_damping), dmax=np.zeros(problem.n_z), history=[ev.cost])
-    max_trials = 10 * max_iterations + 50
-    done: tuple[str, str] | None = None
-    recompute = True
-    while done is None:
-        if recompute:
-            done = _linearise(problem, it, Steps, lb, ub, tolerance)
-            if done is not None:
-                break
-            recompute = False
-        trial = _line_search(problem, it, lb, ub, alphas, cost0, multiple, log)
-        if trial.accepted:
-            done = _accept(problem, it, trial, tolerance, max_iterations, final_jacobian)
-            recompute = True
-        else:
-            done = _reject(it, max_trials)
-    status, message = done
+    with progress.phase("fitting", unit="iterations") as ph:
+        ph.update(0, f"cost {ev.cost:.6g}")
+        status, message = _iterate(problem, it, lb, ub, max_iterations, tolerance, log, final_jacobian, ph)
+        ph.summary = _summary(status, it.iterations, it.ev.cost)
     return SolverOutcome(
         z=it.z,
         status=status,
@@ -444,6 +297,39 @@ def gauss_newton(
         solve_time=time.perf_counter() - t0,
         evaluation=it.ev,
     )
+
+
+def _summary(status: str, iterations: int, cost: float) -> str:
+    """The last line of a fit's progress phase."""
+    return f"{status} after {iterations} iteration{'s' if iterations != 1 else ''}, cost {cost:.6g}"
+
+
+def _iterate(problem: Problem, it: _Iterate, lb, ub, max_iterations: int, tolerance: float, log,
+             final_jacobian: bool, ph: progress.Phase) -> tuple[str, str]:
+    """Step from ``it`` until the solver stops; ``(status, message)``.  Each accepted step is one unit of ``ph``."""
+    cost0 = max(it.ev.cost, 1e-300)
+    multiple = problem.shooting == "multiple"
+    Steps = _KKTSteps if multiple else _DenseSteps
+    alphas = [0.5**k for k in range(11)] if multiple else [1.0]
+    max_trials = 10 * max_iterations + 50
+    if log is None and progress.active():
+        log = ph.note  # the trial lines of a verbose listener
+    recompute = True
+    while True:
+        if recompute:
+            done = _linearise(problem, it, Steps, lb, ub, tolerance)
+            if done is not None:
+                return done
+            recompute = False
+        trial = _line_search(problem, it, lb, ub, alphas, cost0, multiple, log)
+        if trial.accepted:
+            done = _accept(problem, it, trial, tolerance, max_iterations, final_jacobian)
+            ph.update(1, f"cost {it.ev.cost:.6g}, step {it.step:.2g}, lambda {it.lam:.1e}")
+            recompute = True
+        else:
+            done = _reject(it, max_trials)
+        if done is not None:
+            return done
 
 
 # ----------------------------------------------------------------------- nlpsol
@@ -467,7 +353,11 @@ def nlp_solve(
     tolerance: float = 1e-9,
     verbose: bool = False,
 ) -> SolverOutcome:
-    """Solve with CasADi ``nlpsol`` (``sqp``: sqpmethod + qrqp; ``ipopt``) and a Gauss-Newton Hessian."""
+    """Solve with CasADi ``nlpsol`` (``sqp``: sqpmethod + qrqp; ``ipopt``) and a Gauss-Newton Hessian.
+
+    Each iteration is one unit of the ``fitting`` phase (:mod:`pendid.progress`),
+    with its cost and step, when someone listens.
+    """
     t0 = time.perf_counter()
     lb, ub = problem.bounds()
     z0 = np.clip(np.asarray(z0, dtype=float), lb, ub)
@@ -475,19 +365,57 @@ def nlp_solve(
     if not _finite(ev0):
         return SolverOutcome(z0, "simulation diverged", "the simulation at the initial values gives NaN or inf", 0, 1,
                              solve_time=time.perf_counter() - t0)
+    f_ref = max(0.5 * ev0.cost, 1e-300)
     w = ca.MX.sym("w", problem.n_z)
     r, g = problem.symbolic(w)
-    f_ref = max(0.5 * ev0.cost, 1e-300)
-    f = 0.5 * ca.sumsqr(r) / f_ref
+    ng = g.numel()
+    with progress.phase(f"fitting ({solver})", unit="iterations") as ph:
+        ph.update(0, f"cost {ev0.cost:.6g}")
+        report = _Iterations(problem.n_z, ng, 2.0 * f_ref, ph) if progress.active() else None
+        name, opts = _nlp_options(w, r, g, f_ref, solver, max_iterations, tolerance, verbose, report)
+        S = ca.nlpsol("pendid_identify", name, {"x": w, "f": 0.5 * ca.sumsqr(r) / f_ref, "g": g}, opts)
+        try:
+            sol = S(x0=z0, lbx=lb, ubx=ub, lbg=np.zeros(ng), ubg=np.zeros(ng))
+            z = np.array(sol["x"]).ravel()
+            stats = S.stats()
+        except RuntimeError as exc:
+            return SolverOutcome(z0, "failed: " + str(exc).splitlines()[0][:200], str(exc)[:500], 0, 1,
+                                 solve_time=time.perf_counter() - t0)
+        rs = str(stats.get("return_status", ""))
+        status = "converged" if stats.get("success", False) else _IPOPT_STATUS.get(rs, f"failed: {rs}")
+        if status == "converged" and rs not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            status = _IPOPT_STATUS.get(rs, "converged")
+        z = np.clip(z, lb, ub)
+        ev = problem.evaluate(z, jacobian=True)
+        if not _finite(ev):
+            status = "simulation diverged"
+        iterations = int(stats.get("iter_count", 0))
+        ph.done = iterations
+        ph.summary = _summary(status, iterations, ev.cost)
+    return SolverOutcome(
+        z=z,
+        status=status,
+        message=f"{name}: {rs}",
+        iterations=iterations,
+        evaluations=int(stats.get("n_call_nlp_f", 0)) if "n_call_nlp_f" in stats else 0,
+        history=[ev0.cost, ev.cost],
+        solve_time=time.perf_counter() - t0,
+        evaluation=ev,
+    )
+
+
+def _nlp_options(w, r, g, f_ref: float, solver: str, max_iterations: int, tolerance: float, verbose: bool,
+                 report) -> tuple[str, dict]:
+    """The ``nlpsol`` plugin name and options: the Gauss-Newton Hessian ``lam_f J^T J`` as ``hess_lag``."""
     J = ca.jacobian(r, w)
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", g.numel())
     p = ca.MX.sym("p", 0)
     H = lam_f * ca.mtimes(J.T, J) / f_ref
-    nlp = {"x": w, "f": f, "g": g}
+    extra = {"iteration_callback": report} if report is not None else {}
     if solver == "sqp":
         hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["H"])
-        opts = {
+        return "sqpmethod", {
             "hess_lag": hess,
             "qpsol": "qrqp",
             "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
@@ -501,11 +429,11 @@ def nlp_solve(
             "tol_du": max(tolerance, 1e-14),
             "min_step_size": 1e-14,
             "error_on_fail": False,
+            **extra,
         }
-        name = "sqpmethod"
-    elif solver == "ipopt":
+    if solver == "ipopt":
         hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"], ["H"])
-        opts = {
+        return "ipopt", {
             "hess_lag": hess,
             "print_time": False,
             "show_eval_warnings": verbose,  # IPOPT cuts the step back from a NaN trial point (invalid number)
@@ -515,34 +443,46 @@ def nlp_solve(
             "ipopt.max_iter": int(max_iterations),
             "ipopt.tol": max(tolerance, 1e-14),
             "ipopt.acceptable_iter": 0,
+            **extra,
         }
-        name = "ipopt"
-    else:  # pragma: no cover - checked by the caller
-        raise ValueError(solver)
-    S = ca.nlpsol("pendid_identify", name, nlp, opts)
-    ng = g.numel()
-    try:
-        sol = S(x0=z0, lbx=lb, ubx=ub, lbg=np.zeros(ng), ubg=np.zeros(ng))
-        z = np.array(sol["x"]).ravel()
-        stats = S.stats()
-    except RuntimeError as exc:
-        return SolverOutcome(z0, "failed: " + str(exc).splitlines()[0][:200], str(exc)[:500], 0, 1,
-                             solve_time=time.perf_counter() - t0)
-    rs = str(stats.get("return_status", ""))
-    status = "converged" if stats.get("success", False) else _IPOPT_STATUS.get(rs, f"failed: {rs}")
-    if status == "converged" and rs not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        status = _IPOPT_STATUS.get(rs, "converged")
-    z = np.clip(z, lb, ub)
-    ev = problem.evaluate(z, jacobian=True)
-    if not _finite(ev):
-        status = "simulation diverged"
-    return SolverOutcome(
-        z=z,
-        status=status,
-        message=f"{name}: {rs}",
-        iterations=int(stats.get("iter_count", 0)),
-        evaluations=int(stats.get("n_call_nlp_f", 0)) if "n_call_nlp_f" in stats else 0,
-        history=[ev0.cost, ev.cost],
-        solve_time=time.perf_counter() - t0,
-        evaluation=ev,
-    )
+    raise ValueError(solver)  # pragma: no cover - checked by the caller
+
+
+class _Iterations(ca.Callback):
+    """``nlpsol``'s iteration callback: each iteration one unit of the progress phase, with its cost and step."""
+
+    def __init__(self, nx: int, ng: int, cost_scale: float, ph: progress.Phase):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.cost_scale, self.ph = nx, ng, cost_scale, ph
+        self.previous: np.ndarray | None = None
+        self.construct("pendid_iterations", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        x = np.array(arg[ca.nlpsol_out().index("x")]).ravel()
+        cost = float(arg[ca.nlpsol_out().index("f")]) * self.cost_scale  # f = 0.5 ||r||^2 / f_ref
+        step = float(np.max(np.abs(x - self.previous))) if self.previous is not None and x.size else 0.0
+        first, self.previous = self.previous is None, x
+        self.ph.update(0 if first else 1, f"cost {cost:.6g}, step {step:.2g}")  # the first call: the start
+        return [0]

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pendid import progress
 from pendid.io import provenance, run_file_stems, to_jsonable, write_json
 from pendid.report import write_reports
 
@@ -173,8 +174,8 @@ def _per_run_files(data: dict, runs) -> None:
             per.update(files.get(series, {}))
 
 
-def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
-    """Write result.json, figures and reports of an identification into ``tmp``.
+def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool = True) -> dict:
+    """Write result.json, figures (unless not ``figures``: ``figures_skipped`` then) and reports of an identification into ``tmp``.
 
     ``cfg`` may be None (an identification made in Python, :func:`pendid.api.write_report`):
     no config name or hash then, and figure names from the run names.
@@ -195,7 +196,11 @@ def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
     })
     stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
              file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
-    data["figures"] = _figures(result, model, tmp, stems)
+    if figures:
+        with progress.phase("figures", unit="figures"):
+            data["figures"] = _figures(result, model, tmp, stems)
+    else:
+        data.update(figures=[], figures_skipped=True)
     write_json(tmp / "result.json", data)
     write_reports(tmp, to_jsonable(data))
     return data

@@ -43,6 +43,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from pendid import progress
 from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 from pendid.nmpc.ocp import NMPC, ReducedDynamics, wrap_angle
@@ -364,6 +365,7 @@ class SwingupController:
 
     def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The catch's input once engaged (module docstring), else the swing-up policy's."""
+        progress.update()  # one more step of the open phase (pendid.progress)
         if self.catch is not None:
             err = self._angle_error(x)
             if self.mode == "swing" and err <= self.switch_angle:

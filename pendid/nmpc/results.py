@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pendid import progress
 from pendid.io import provenance, write_json, write_text
 from pendid.models.base import PlantModel
 from pendid.nmpc.experiment import SEED002_SWINGUP, SwingupSetup, run_controller, seed002_row
@@ -63,12 +64,19 @@ def run_swingup_experiment(setup: SwingupSetup) -> SwingupOutcome:
     return SwingupOutcome(summary=summary, results=results)
 
 
-def write_swingup(directory: str | Path, setup: SwingupSetup, outcome: SwingupOutcome) -> None:
-    """Write the trajectories, solve logs, ``swingup.json`` and figures of ``outcome`` into ``directory``."""
+def write_swingup(directory: str | Path, setup: SwingupSetup, outcome: SwingupOutcome, *, figures: bool = True) -> None:
+    """Write the trajectories, solve logs, ``swingup.json`` and figures of ``outcome`` into ``directory``.
+
+    ``figures`` False: no PNG and no GIF, and ``swingup.json`` says ``figures_skipped``
+    (``setup.sw.animation`` False: the PNGs without the GIFs).
+    """
     directory = Path(directory)
     _write_tables(directory, setup.model, outcome.results)
+    if not figures:
+        outcome.summary["figures_skipped"] = True
     write_json(directory / "swingup.json", outcome.summary)
-    _write_plots(directory, setup, outcome.summary, outcome.results)
+    if figures:
+        _write_plots(directory, setup, outcome.summary, outcome.results)
 
 
 def trajectory_table(model: PlantModel, res: ClosedLoopResult) -> tuple[list[str], np.ndarray]:
@@ -125,9 +133,11 @@ def _run_controllers(setup: SwingupSetup, summary: dict) -> dict:
     """Run each controller of ``cfg.runs``; fills ``summary["controllers"]`` (and seed 002's table), returns name -> (run config, result)."""
     cfg, sw = setup.cfg, setup.sw
     results = {}
+    steps = int(round(sw.duration / sw.dt)) + 1  # one controller step per sample (pendid.nmpc.harness.closed_loop)
     for run_cfg in cfg.runs:
         name = run_cfg.display_name
-        res, metrics = run_controller(setup, name)
+        with progress.phase(f"swing-up {name}", total=steps, unit="steps"):  # SwingupController.step reports
+            res, metrics = run_controller(setup, name)
         results[name] = (run_cfg, res)
         section = getattr(sw.controllers, name)
         summary["controllers"][name] = {"settings": section.model_dump(), "metrics": metrics}
@@ -156,8 +166,26 @@ def _write_plots(directory: Path, setup: SwingupSetup, summary: dict, results: d
     from pendid.nmpc.geometry import rig_drawing
 
     sw, model = setup.sw, setup.model
-    t = next(iter(results.values()))[1].t
     title = f"{model.name} swing-up ({summary['plant']['preset']} plant, {sw.observer.type})"
+    with progress.phase("figures", unit="figures"):
+        _write_figures(directory, setup, results, title)
+    if sw.animation:
+        for name, (run_cfg, res) in results.items():
+            ok = np.all(np.isfinite(res.x), axis=1)
+            drawing = rig_drawing(model, setup.p, res.x[ok])
+            with progress.phase(f"animation {name}", unit="frames"):  # pendid.plotting.animate_rig reports
+                plotting.animate_rig(
+                    directory / f"{Path(run_cfg.file).stem}.gif", res.t[ok], drawing.lines, drawing.fixed,
+                    drawing.xlim, drawing.ylim, title=f"{model.name}: {name}", labels=drawing.labels,
+                )
+
+
+def _write_figures(directory: Path, setup: SwingupSetup, results: dict, title: str) -> None:
+    """states.png, input.png and (NMPC) solve_time.png."""
+    from pendid import plotting
+
+    sw, model = setup.sw, setup.model
+    t = next(iter(results.values()))[1].t
     units = [s.unit for s in model.states]
     fig = plotting.plot_swingup_states(
         t, {n: r.x for n, (_, r) in results.items()}, model.state_names, units, title=title,
@@ -176,11 +204,3 @@ def _write_plots(directory: Path, setup: SwingupSetup, summary: dict, results: d
         period = sw.controllers.nmpc.dt
         fig = plotting.plot_solve_times(solves, period, title=f"{model.name}: NMPC solve time per step")
         plotting.save(fig, directory / "solve_time.png")
-    if sw.animation:
-        for name, (run_cfg, res) in results.items():
-            ok = np.all(np.isfinite(res.x), axis=1)
-            drawing = rig_drawing(model, setup.p, res.x[ok])
-            plotting.animate_rig(
-                directory / f"{Path(run_cfg.file).stem}.gif", res.t[ok], drawing.lines, drawing.fixed,
-                drawing.xlim, drawing.ylim, title=f"{model.name}: {name}", labels=drawing.labels,
-            )

@@ -1,0 +1,158 @@
+"""The steps of :func:`pendid.identify.solvers.gauss_newton`: damped, bounded Gauss-Newton subproblems.
+
+``_DenseSteps`` (single shooting) solves
+
+    min_d ||r + J d||^2 + lambda ||D d||^2   s.t.  lo <= d <= hi
+
+on the QR factor of the dense Jacobian (``scipy.optimize.lsq_linear``,
+method ``bvls``); ``_KKTSteps`` (multiple shooting) solves the damped
+subproblem subject to the linearised continuity constraints by a sparse KKT
+system, the bounds by an active set.  Both take the step generator's
+scaling ``D`` (Moré: the largest column norm of ``J`` seen so far) from the
+solver and return ``(step, J step, largest continuity multiplier)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import lsq_linear
+
+from pendid.identify.problem import Evaluation, Problem
+
+__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_dot", "_matvec"]
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` without BLAS: a multithreaded OpenBLAS makes such small calls slow when a core is busy."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(np.einsum("i,i->", a, b))
+
+
+def _matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A @ x`` for a tall dense ``A``, without BLAS (see :func:`_dot`)."""
+    return np.einsum("ij,j->i", A, x)
+
+
+def _bounded_step(R, a, D, lam, lo, hi) -> np.ndarray:
+    """argmin ||a + R d||^2 + lam ||D d||^2 over lo <= d <= hi (solved in the variables D d)."""
+    n = R.shape[1]
+    A = np.vstack([R / D, np.sqrt(lam) * np.eye(n)])
+    b = np.concatenate([-a, np.zeros(n)])
+    if np.all(np.isinf(lo)) and np.all(np.isinf(hi)):
+        return np.linalg.lstsq(A, b, rcond=None)[0] / D
+    lo = np.minimum(lo, 0.0)
+    hi = np.maximum(hi, 0.0)
+    # lsq_linear wants lo < hi strictly; a variable pinned at both bounds cannot move
+    pinned = ~(lo < hi)
+    if pinned.any():
+        d = np.zeros(n)
+        keep = ~pinned
+        if keep.any():
+            d[keep] = _bounded_step(R[:, keep], a, D[keep], lam, lo[keep], hi[keep])
+        return d
+    sol = lsq_linear(A, b, bounds=(lo * D, hi * D), method="bvls", tol=1e-12, max_iter=None)
+    return np.clip(sol.x / D, lo, hi)
+
+
+def _tall_qr_r(A: np.ndarray, block: int = 512) -> np.ndarray:
+    """R factor of a tall matrix by blocks (TSQR): QR of each block, then of the stacked R's.
+
+    With ``A = [J, r]`` the last column of ``R`` holds ``Q^T r`` (no ``Q`` is formed).
+    Small blocks also keep clear of a multithreaded OpenBLAS whose QR of a
+    few thousand rows can take seconds instead of milliseconds.
+    """
+    n = A.shape[1]
+    while A.shape[0] > 2 * block:
+        A = np.vstack([np.linalg.qr(A[i : i + block], mode="r") for i in range(0, A.shape[0], block)])
+    R = np.linalg.qr(A, mode="r")
+    if R.shape[0] < n:  # fewer rows than columns
+        R = np.vstack([R, np.zeros((n - R.shape[0], n))])
+    return R
+
+
+class _DenseSteps:
+    """Single shooting: bounded LM steps from the QR factor of the dense Jacobian."""
+
+    def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
+        self.J = problem.dense_jacobian(ev)
+        self.finite = bool(np.all(np.isfinite(self.J)))
+        self.dmax = np.maximum(dmax, np.linalg.norm(self.J, axis=0)) if self.finite else dmax
+        top = float(self.dmax.max()) if self.dmax.size else 1.0
+        self.D = np.maximum(self.dmax, 1e-12 * (top if top > 0 else 1.0))
+        self.D = np.where(self.D > 0, self.D, 1.0)
+        if self.finite:
+            n = self.J.shape[1]
+            Raug = _tall_qr_r(np.column_stack([self.J, ev.r]))
+            self.R, self.a = Raug[:n, :n], Raug[:n, n]
+        self.lo, self.hi = lo, hi
+
+    def step(self, lam: float):
+        d = _bounded_step(self.R, self.a, self.D, lam, self.lo, self.hi)
+        return d, _matvec(self.J, d), 0.0
+
+
+class _KKTSteps:
+    """Multiple shooting: constrained Gauss-Newton steps from the sparse KKT system.
+
+    ``min 0.5 ||r + J dw||^2 + 0.5 lam ||D dw||^2  s.t.  d + G dw = 0,  lo <= dw <= hi``;
+    the bounds (on parameters only) by a primal active-set loop, each
+    equality-constrained subproblem by a sparse LU of its KKT matrix.
+    """
+
+    def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
+        from scipy import sparse
+
+        self.sparse = sparse
+        self.J, self.G = problem.sparse_system(ev)
+        self.finite = bool(np.all(np.isfinite(self.J.data)) and np.all(np.isfinite(self.G.data)))
+        self.H = (self.J.T @ self.J).tocsc()
+        self.g = self.J.T @ ev.r
+        self.d = ev.defects
+        diag = np.sqrt(np.abs(self.H.diagonal()))
+        self.dmax = np.maximum(dmax, diag) if self.finite else dmax
+        top = float(self.dmax.max()) if self.dmax.size else 1.0
+        self.D = np.maximum(self.dmax, 1e-12 * (top if top > 0 else 1.0))
+        self.D = np.where(self.D > 0, self.D, 1.0)
+        self.lo, self.hi = lo, hi
+        self.bounded = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
+
+    def _solve(self, lam: float, active: dict[int, float]):
+        from scipy.sparse.linalg import splu
+
+        sp = self.sparse
+        n, m = self.H.shape[0], self.G.shape[0]
+        idx = sorted(active)
+        E = sp.csr_matrix((np.ones(len(idx)), (np.arange(len(idx)), idx)), shape=(len(idx), n))
+        A = sp.vstack([self.G, E]).tocsr()
+        Hl = self.H + sp.diags(lam * self.D**2)
+        K = sp.bmat([[Hl, A.T], [A, None]], format="csc")
+        rhs = np.concatenate([-self.g, -self.d, [active[i] for i in idx]])
+        sol = splu(K).solve(rhs)
+        return sol[:n], sol[n : n + m], dict(zip(idx, sol[n + m :]))
+
+    def step(self, lam: float):
+        active: dict[int, float] = {}
+        dw = np.zeros(self.H.shape[0])
+        mu = np.zeros(self.G.shape[0])
+        for _ in range(2 * self.bounded.size + 2):
+            dw, mu, eta = self._solve(lam, active)
+            tol = 1e-12 * (1.0 + np.abs(dw))
+            low = [i for i in self.bounded if i not in active and dw[i] < self.lo[i] - tol[i]]
+            high = [i for i in self.bounded if i not in active and dw[i] > self.hi[i] + tol[i]]
+            if low or high:
+                for i in low:
+                    active[i] = float(self.lo[i])
+                for i in high:
+                    active[i] = float(self.hi[i])
+                continue
+            # release bounds whose multiplier has the wrong sign (they pull inward)
+            wrong = {
+                i: abs(v) for i, v in eta.items()
+                if (active[i] == self.lo[i] and v > 0) or (active[i] == self.hi[i] and v < 0)
+            }
+            if wrong:
+                del active[max(wrong, key=wrong.get)]
+                continue
+            break
+        dw = np.clip(dw, np.minimum(self.lo, 0.0), np.maximum(self.hi, 0.0))
+        return dw, self.J @ dw, float(np.max(np.abs(mu))) if mu.size else 0.0
