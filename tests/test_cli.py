@@ -160,3 +160,24 @@ def test_verbose_with_json_keeps_stdout_the_answer(capsys):
     out, err = capsys.readouterr()
     assert json.loads(out)["equilibrium"] == "upright"
     assert "pendid linearize [" in err and "linearising furuta at upright" in err
+
+
+@pytest.mark.parametrize("command", ["simulate", "identify", "diagnose", "estimate", "swingup"])
+def test_every_command_that_draws_takes_no_figures(command):
+    from pendid.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(_args(command) + ["--no-figures"]).no_figures
+    assert not parser.parse_args(_args(command)).no_figures
+    assert parser.parse_args(["swingup", "c.yaml", "--out", "o", "--no-animation"]).no_animation
+
+
+def test_simulate_no_figures_writes_the_results_and_says_so(tmp_path, capsys):
+    cfg = _pendulum_config(tmp_path)
+    out = tmp_path / "out"
+    assert main(["simulate", str(cfg), "--out", str(out), "--no-figures", "-q"]) == 0
+    assert capsys.readouterr() == ("", "")  # -q: nothing on either stream
+    assert not list(out.glob("*.png"))
+    data = json.loads((out / "simulate.json").read_text())
+    assert data["figures_skipped"] is True and data["runs"]["run"]["fit_percent"]["q"] > 99
+    assert (out / "run.csv").is_file()

@@ -426,7 +426,7 @@ def search(
         with progress.phase(f"step {k}: refitting candidates", total=min(len(ranked), opts.max_refits),
                             unit="candidates") as ph:
             kept = _refit_ranked(ctx, current, opts, ranked, k, say)
-            ph.summary = f"{ph.done} refitted, kept {', '.join(c.name for c in kept) or 'none'}"
+            ph.summary = f"{ph.done} refitted, {', '.join(c.name for c in kept) or 'none'} improving the fit"
         step.seconds = time.perf_counter() - t0
         if not kept:
             step.stop_reason = _no_gain_reason(step, opts)

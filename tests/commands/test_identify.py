@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -91,14 +92,42 @@ def test_identify_writes_result_report_and_figures(identified, tmp_path, capsys)
 
 
 @pytest.mark.xdist_group("identified")
-def test_identify_same_config_same_numbers(identified, tmp_path):
-    """Reproducible: the same config and data give the same numbers."""
+def test_identify_same_config_same_numbers(identified, tmp_path, capsys):
+    """Reproducible: the same config and data give the same numbers; -q prints nothing, not even progress."""
     experiment, first = identified
-    assert main(["identify", str(experiment), "--out", str(tmp_path / "r2")]) == 0
+    assert main(["identify", str(experiment), "--out", str(tmp_path / "r2"), "-q"]) == 0
+    assert capsys.readouterr() == ("", "")
     a = json.loads((first / "result.json").read_text())
     b = json.loads((tmp_path / "r2" / "result.json").read_text())
     for key in ("parameters", "fit", "cost", "iterations", "status"):
         assert a[key] == b[key], key
+
+
+PHASE_END = re.compile(r"^pendid identify: ([^:]+): (.*) \((\d+\.\d) s\)$")
+
+
+@pytest.mark.xdist_group("identified")
+def test_no_figures_writes_result_and_report_and_the_phases_on_stderr(identified, tmp_path, capsys):
+    """--no-figures: no PNG, result.json and the reports all the same (saying so); the phases in order on stderr."""
+    experiment, first = identified
+    out = tmp_path / "nofig"
+    assert main(["identify", str(experiment), "--out", str(out), "--no-figures"]) == 0
+    printed, err = capsys.readouterr()
+    data = json.loads((out / "result.json").read_text())
+    assert data["figures"] == [] and data["figures_skipped"] is True and not list(out.glob("*.png"))
+    assert data["parameters"] == json.loads((first / "result.json").read_text())["parameters"]
+    md = (out / "report.md").read_text()
+    assert "None drawn: figures were skipped on request (`--no-figures`)." in md
+    assert "<img" not in (out / "report.html").read_text()
+    # stderr is not a terminal here: plain lines, no carriage return, one per phase that ended (no figures phase)
+    assert "\r" not in err and "trial" not in printed
+    ended = [m.groups() for m in map(PHASE_END.match, err.splitlines()) if m]
+    assert [name for name, _, _ in ended] == ["building and compiling", "fitting", "intervals and validation"], err
+    assert ended[1][1] == f"{data['status']} after {data['iterations']} iterations, cost {data['cost']:.6g}"
+    # pendid report re-renders the same note from result.json
+    (out / "report.md").unlink()
+    assert main(["report", str(out)]) == 0
+    assert (out / "report.md").read_text() == md
 
 
 def test_identify_refuses_no_free_parameter_and_existing_dir(experiment, tmp_path, capsys):

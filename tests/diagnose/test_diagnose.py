@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 
 import numpy as np
@@ -365,6 +366,29 @@ def test_cli_writes_diagnosis_json_reports_and_figures(tmp_path, capsys):
     assert "data:image/png;base64" in (out / "diagnosis.html").read_text()
     # an existing output directory is refused
     assert main(["diagnose", str(ex.cfg.path), "--out", str(out)]) == 2
+
+
+def test_cli_no_figures_reports_the_search_on_stderr(tmp_path, capsys):
+    """--no-figures: diagnosis.json and the reports (saying so), no PNG; scoring and refits as phases on stderr."""
+    spec = pendulum_spec([{"name": "coulomb_friction:pendulum", "values": {"Fc_pendulum": 0.05}}], seed=3)
+    spec["diagnose"] = {"jit": False, "max_effects": 2}
+    ex = virtual_experiment(tmp_path / "lab", spec)
+    out = tmp_path / "out"
+    assert main(["diagnose", str(ex.cfg.path), "--out", str(out), "--no-figures"]) == 0
+    printed, err = capsys.readouterr()
+    data = json.loads((out / "diagnosis.json").read_text())
+    assert data["cause"] == ["coulomb_friction:pendulum"] and data["verdict"] in printed
+    assert data["figures"] == [] and data["figures_skipped"] is True and not list(out.glob("*.png"))
+    assert "None drawn: figures were skipped on request (`--no-figures`)." in (out / "diagnosis.md").read_text()
+    # not a terminal: one plain line per phase that ended, in order; the refits name what they kept
+    ended = [m.group(1) for m in re.finditer(r"^pendid diagnose: (.*) \(\d+\.\d s\)$", err, re.M)]
+    steps = [e for e in ended if e.startswith("step ")]
+    tested = sum(1 for c in data["candidates"] if c["step"] == 1)
+    assert steps[0] == f"step 1: scoring candidates: {tested} candidates", ended
+    refits = sum(1 for c in data["candidates"] if c["step"] == 1 and c.get("train_fit") is not None)
+    assert steps[1].startswith(f"step 1: refitting candidates: {refits} refitted, ") and steps[1].endswith(
+        " improving the fit") and "coulomb_friction:pendulum" in steps[1], ended
+    assert any(e.startswith("fitting: converged after") for e in ended[: ended.index(steps[0])]), ended  # the base fit
 
 
 def test_base_result_json_is_reused(tmp_path, monkeypatch):

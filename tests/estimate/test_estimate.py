@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -396,6 +397,19 @@ def test_cli_estimate_writes_estimates_innovations_and_figures(tmp_path, capsys)
     # the EKF beats the derivative on a large swing (measured 0.018 against 0.14 rad/s)
     assert rmse["ekf"] < rmse["derivative_lowpass"] / 3
     assert summary["config_sha256"] and summary["data"]["r1"]["sha256"]
+
+
+def test_cli_estimate_no_figures_filters_and_writes_all_but_the_figures(tmp_path, capsys):
+    _write_run(tmp_path)
+    cfg = _config(tmp_path, BASE_ESTIMATE)
+    out = tmp_path / "out"
+    assert main(["estimate", str(cfg), "--out", str(out), "--no-figures"]) == 0
+    printed, err = capsys.readouterr()
+    assert "r1 (600 samples): NIS inside its 95 % band" in printed
+    assert not list(out.glob("*.png")) and (out / "r1.csv").is_file()
+    assert json.loads((out / "estimate.json").read_text())["figures_skipped"] is True
+    # the progress on stderr (not a terminal: plain lines): the filtering phase, one run of one
+    assert re.fullmatch(r"pendid estimate: filtering: 1/1 runs \(\d+\.\d s\)\n", err), err
 
 
 def test_cli_estimate_parameters_from_result_json(tmp_path):

@@ -7,6 +7,7 @@ grids and the other rigs are in ``scripts/bench_swingup.py``.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -264,6 +265,24 @@ def test_cli_writes_trajectories_metrics_figures_and_animation(tmp_path, capsys)
     # an existing directory is refused
     assert main(["swingup", str(path), "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def test_cli_no_animation_and_no_figures(tmp_path, capsys):
+    """--no-animation: the PNGs without the GIFs; --no-figures: neither, swingup.json says so; steps on stderr."""
+    path = _config(tmp_path, "swingup_furuta_srv02_seedsim.yaml", swingup={"duration": 1.0})
+    assert main(["swingup", str(path), "--out", str(tmp_path / "a"), "--no-animation"]) == 0
+    _, err = capsys.readouterr()
+    assert (tmp_path / "a" / "states.png").is_file() and not list((tmp_path / "a").glob("*.gif"))
+    # not a terminal: a plain line per controller's run, all its steps (1 s at 2 ms: 501 samples), and the figures
+    ended = [m.group(1) for m in re.finditer(r"^pendid swingup: (.*) \(\d+\.\d s\)$", err, re.M)]
+    assert "swing-up nmpc: 501/501 steps" in ended and "swing-up energy: 501/501 steps" in ended, err
+    assert ended[-1] == "figures: 3 figures", err
+    assert main(["swingup", str(path), "--out", str(tmp_path / "b"), "--no-figures", "-q"]) == 0
+    assert capsys.readouterr() == ("", "")
+    assert not list((tmp_path / "b").glob("*.png")) and not list((tmp_path / "b").glob("*.gif"))
+    doc = json.loads((tmp_path / "b" / "swingup.json").read_text())
+    assert doc["figures_skipped"] is True and set(doc["controllers"]) == {"nmpc", "energy"}
+    assert (tmp_path / "b" / "nmpc.csv").is_file()
 
 
 def test_gauss_newton_residuals_are_the_cost():
