@@ -31,7 +31,7 @@ def save(fig, path: Path) -> Path:
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
     tmp.replace(path)
-    progress.update(info=path.name)  # one more figure of the open phase (pendid.progress)
+    progress.update(info=path.name, unit="figures")  # one more figure of an open figures phase (pendid.progress)
     return path
 
 
@@ -415,7 +415,7 @@ def animate_rig(
         stamp.set_text(f"t = {t[k]:.2f} s")
         ax.draw_artist(stamp)
         images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
-        progress.update()  # one more frame of the open phase
+        progress.update(unit="frames")  # one more frame of an open phase counting frames
     plt.close(fig)
     tmp = path.with_name(f".{path.stem}.tmp.gif")
     images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)

@@ -8,7 +8,7 @@ Library code says what it is doing and stays silent unless someone listens::
         for k in ...:
             ph.update(info=f"cost {cost:.4g}, step {step:.2g}")   # one more iteration done
         ph.summary = f"{k} iterations, cost {cost:.6g}"
-    progress.update()        # the innermost open phase, from code that holds no handle
+    progress.update(unit="figures")   # the innermost open phase if it counts figures (code without the handle)
 
 A listener is any callable taking an :class:`Event`; :func:`reporting`
 installs one for a block (per thread / task: a :mod:`contextvars` variable).
@@ -131,10 +131,14 @@ def _counted(ph: Phase) -> str:
     return f"{ph.done} {ph.unit}".rstrip() if ph.done else "done"
 
 
-def update(n: int = 1, info: str | None = None) -> None:
-    """:meth:`Phase.update` of the innermost open phase (nothing when none is open)."""
+def update(n: int = 1, info: str | None = None, *, unit: str | None = None) -> None:
+    """:meth:`Phase.update` of the innermost open phase (nothing when none is open).
+
+    ``unit``: only a phase counting that unit moves (a figure saved inside a
+    phase that counts runs does not count as a run).
+    """
     stack = _open.get()
-    if stack:
+    if stack and (unit is None or stack[-1].unit == unit):
         stack[-1].update(n, info)
 
 

@@ -67,6 +67,14 @@ def test_a_failed_phase_ends_without_a_line_and_the_listener_is_removed():
     assert not progress.active()
 
 
+def test_an_update_for_another_unit_leaves_the_phase_alone():
+    with progress.phase("filtering", total=1, unit="runs") as ph:
+        progress.update(info="fit.png", unit="figures")  # a figure saved while runs are counted
+        assert ph.done == 0
+        progress.update(unit="runs")
+    assert ph.done == 1
+
+
 def test_without_a_listener_nothing_is_written(capsys):
     with progress.phase("fitting", total=3) as ph:
         ph.update()

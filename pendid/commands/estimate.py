@@ -166,7 +166,8 @@ def run_estimate(config: str | Path, out: str | Path, *, overwrite: bool = False
             summary["runs"][run_.name] = info
             _write_csv(tmp / f"{stems[run_.name]}.csv", model, run_, res, res_lin, refs, baseline)
             if est.figures:
-                _figures(plotting, tmp / stems[run_.name], model, run_, est, res, res_lin, refs, baseline, direct)
+                with progress.phase("figures", unit="figures"):  # inside filtering: its detail
+                    _figures(plotting, tmp / stems[run_.name], model, run_, est, res, res_lin, refs, baseline, direct)
             ph.update(info=run_.name)
         write_json(tmp / "estimate.json", summary)
     return summary

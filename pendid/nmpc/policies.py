@@ -365,7 +365,7 @@ class SwingupController:
 
     def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The catch's input once engaged (module docstring), else the swing-up policy's."""
-        progress.update()  # one more step of the open phase (pendid.progress)
+        progress.update(unit="steps")  # one more step of an open phase counting steps (pendid.progress)
         if self.catch is not None:
             err = self._angle_error(x)
             if self.mode == "swing" and err <= self.switch_angle:

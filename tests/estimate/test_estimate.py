@@ -367,6 +367,11 @@ BASE_ESTIMATE = {
 }
 
 
+def phases_ended(err: str) -> list[str]:
+    """The end lines of the progress phases on stderr, without their seconds (a line while one runs is timed: left out)."""
+    return re.findall(r"^pendid estimate: (.*) \(\d+\.\d s\)$", err, re.M)
+
+
 def test_cli_estimate_writes_estimates_innovations_and_figures(tmp_path, capsys):
     _write_run(tmp_path)
     est = {
@@ -379,8 +384,10 @@ def test_cli_estimate_writes_estimates_innovations_and_figures(tmp_path, capsys)
     cfg = _config(tmp_path, est)
     out = tmp_path / "out"
     assert main(["estimate", str(cfg), "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
+    printed, err = capsys.readouterr()
     assert "r1 (600 samples): NIS inside its 95 % band" in printed
+    # the figures of a run are the detail of the filtering phase: they do not count as runs
+    assert phases_ended(err) == ["filtering: 1/1 runs"], err
     for name in ("r1.csv", "r1_outputs.png", "r1_velocities.png", "r1_nis.png", "r1_augmented.png", "estimate.json"):
         assert (out / name).is_file(), name
     table = pd.read_csv(out / "r1.csv")
@@ -409,7 +416,7 @@ def test_cli_estimate_no_figures_filters_and_writes_all_but_the_figures(tmp_path
     assert not list(out.glob("*.png")) and (out / "r1.csv").is_file()
     assert json.loads((out / "estimate.json").read_text())["figures_skipped"] is True
     # the progress on stderr (not a terminal: plain lines): the filtering phase, one run of one
-    assert re.fullmatch(r"pendid estimate: filtering: 1/1 runs \(\d+\.\d s\)\n", err), err
+    assert phases_ended(err) == ["filtering: 1/1 runs"], err
 
 
 def test_cli_estimate_parameters_from_result_json(tmp_path):
