@@ -9,6 +9,7 @@ controller.  The last tests check the configs and datasets the repo ships.
 from __future__ import annotations
 
 import math
+import re
 import textwrap
 from pathlib import Path
 
@@ -240,9 +241,13 @@ def test_quantisation_steps_equal_two_pi_over_counts(tmp_path):
         assert np.max(np.abs(q - r.y_true[:, 0])) <= STEP_4096 / 2 + 1e-15
 
 
-def test_csv_follows_the_recording_conventions(tmp_path):
+def test_csv_follows_the_recording_conventions(tmp_path, capsys):
     cfg = pendulum_config(tmp_path)
     assert main(["record", str(cfg), "--out", str(tmp_path / "lab")]) == 0
+    # the progress on stderr (not a terminal: one plain line per phase that ended)
+    ended = re.findall(r"^pendid record: (.*) \(\d+\.\d s\)$", capsys.readouterr().err, re.M)
+    runs = len(yaml.safe_load(cfg.read_text())["runs"])
+    assert ended == [f"recording: {runs}/{runs} runs", "writing: done"], ended
     text = (tmp_path / "lab" / "swing.csv").read_text()
     lines = text.splitlines()
     assert lines[0] == "t, tau, q"
