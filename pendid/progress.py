@@ -257,6 +257,8 @@ class Terminal:
             self._bar.write(f"{self.prefix}{ev.phase}: {ev.info}", file=self.stream)
         elif ev.kind == "end" and self._bar is not None:
             bar, self._bar = self._bar, None
+            if ev.total is not None:
+                bar.total = ev.total  # the phase may end before its first estimate of the work
             bar.update(ev.done - bar.n)
             plain = ev.info in ("done", _position(ev))  # the bar shows that already
             bar.set_postfix_str("failed" if not ev.ok else "" if plain else ev.info, refresh=False)

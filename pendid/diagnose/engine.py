@@ -427,6 +427,7 @@ def search(
                             unit="candidates") as ph:
             kept = _refit_ranked(ctx, current, opts, ranked, k, say)
             ph.summary = f"{ph.done} refitted, {', '.join(c.name for c in kept) or 'none'} improving the fit"
+            ph.total = ph.done  # the rest of the ranking was not needed
         step.seconds = time.perf_counter() - t0
         if not kept:
             step.stop_reason = _no_gain_reason(step, opts)
@@ -435,7 +436,9 @@ def search(
         step.chosen = best = next(c for c in kept if c.chosen)
         if step.choice.note:
             say(f"step {k}: choice: {step.choice.note}")
-        step.width = width_refit(ctx, best, opts, lambda m: say(f"step {k}: {m}"))
+        with progress.phase(f"step {k}: width refit") as ph:
+            step.width = width_refit(ctx, best, opts, lambda m: say(f"step {k}: {m}"))
+            ph.summary = f"{best.name} refitted with its width free" if step.width is not None else "not needed"
         step.seconds = time.perf_counter() - t0
         current = step.rung
     return steps
