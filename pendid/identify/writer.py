@@ -175,7 +175,9 @@ def _per_run_files(data: dict, runs) -> None:
 
 
 def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool = True) -> dict:
-    """Write result.json, figures (unless not ``figures``: ``figures_skipped`` then) and reports of an identification into ``tmp``.
+    """Write result.json, figures and reports of an identification into ``tmp``.
+
+    ``figures`` False (``--no-figures``): none drawn; result.json says ``figures_skipped`` and so does the report.
 
     ``cfg`` may be None (an identification made in Python, :func:`pendid.api.write_report`):
     no config name or hash then, and figure names from the run names.
