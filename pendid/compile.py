@@ -62,6 +62,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from pendid import progress
 from pendid.errors import ConfigError
 
 __all__ = [
@@ -209,7 +210,8 @@ def _compiled(vm: ca.Function, notes: list[str] | None) -> tuple[ca.Function | N
     t0 = time.perf_counter()
     log.info("compiling %s to machine code", vm.name())
     try:
-        fun = machine_code(vm)
+        with progress.phase(f"compiling {vm.name()}"):
+            fun = machine_code(vm)
     except Exception as exc:  # compiler missing or failing, or no C code for the function (a CVODES step)
         reason = str(exc).strip().splitlines()
         reason = reason[-1][:160] if reason else type(exc).__name__

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -100,7 +101,10 @@ def test_verbose_prints_the_phases(tmp_path, capsys):
     assert phases == ["loading pendid.commands.simulate", "running", f"reading the config {cfg}",
                       "read 1 run(s), 100 samples", "figure run.png", f"result complete in {tmp_path / 'out'}",
                       "done"], out
-    assert err == ""
+    # the progress (pendid.progress) on stderr: plain lines (not a terminal); -v adds each start and update
+    lines = err.splitlines()
+    assert lines[:2] == ["pendid simulate: figures ...", "pendid simulate: figures: 1/1 figures, run.png"], err
+    assert len(lines) == 3 and re.fullmatch(r"pendid simulate: figures: 1/1 figures \(\d+\.\d s\)", lines[2]), err
     # the default prints the command's own lines, no phases
     assert main(["simulate", str(cfg), "--out", str(tmp_path / "out2")]) == 0
     assert "pendid simulate [" not in capsys.readouterr().out
@@ -156,3 +160,24 @@ def test_verbose_with_json_keeps_stdout_the_answer(capsys):
     out, err = capsys.readouterr()
     assert json.loads(out)["equilibrium"] == "upright"
     assert "pendid linearize [" in err and "linearising furuta at upright" in err
+
+
+@pytest.mark.parametrize("command", ["simulate", "identify", "diagnose", "estimate", "swingup"])
+def test_every_command_that_draws_takes_no_figures(command):
+    from pendid.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(_args(command) + ["--no-figures"]).no_figures
+    assert not parser.parse_args(_args(command)).no_figures
+    assert parser.parse_args(["swingup", "c.yaml", "--out", "o", "--no-animation"]).no_animation
+
+
+def test_simulate_no_figures_writes_the_results_and_says_so(tmp_path, capsys):
+    cfg = _pendulum_config(tmp_path)
+    out = tmp_path / "out"
+    assert main(["simulate", str(cfg), "--out", str(out), "--no-figures", "-q"]) == 0
+    assert capsys.readouterr() == ("", "")  # -q: nothing on either stream
+    assert not list(out.glob("*.png"))
+    data = json.loads((out / "simulate.json").read_text())
+    assert data["figures_skipped"] is True and data["runs"]["run"]["fit_percent"]["q"] > 99
+    assert (out / "run.csv").is_file()

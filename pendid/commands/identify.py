@@ -36,7 +36,7 @@ __all__ = ["run", "rerender", "run_identify", "residual_tests", "write_identific
 
 def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None,
                  workers: int | None = None, scheduler: str | None = None,
-                 fail_under: float | None = None) -> dict:
+                 fail_under: float | None = None, figures: bool = True) -> dict:
     from pendid.checks import parse_checks_config, record_checks
     from pendid.executor import Executor
     from pendid.identify import identify
@@ -59,7 +59,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
                 f"{cfg.path}: {result.status}: {result.message}; nothing was fitted (check the initial values, "
                 "the input scale and the integrator, or try identify.shooting: multiple)"
             )
-        data = write_identification(tmp, cfg, model, runs, result)
+        data = write_identification(tmp, cfg, model, runs, result, figures=figures)
         record_checks(tmp, cfg, data, checks)  # result.json's "checks"
     return data
 
@@ -97,16 +97,13 @@ def _print_summary(data: dict, out: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    def log(msg: str) -> None:
-        # progress on stdout: a failing run ends with its one error line alone on stderr
-        print(msg, flush=True)
-
     from pendid.checks import CheckOutputs, report_checks
 
     outputs = CheckOutputs.from_args(args)  # --summary / --junit refused before the fit
-    data = run_identify(args.config, args.out, overwrite=args.overwrite, log=log,
+    # the fit's progress (iterations, cost, step) goes to the listener of pendid.progress, on stderr
+    data = run_identify(args.config, args.out, overwrite=args.overwrite,
                         workers=getattr(args, "workers", None), scheduler=getattr(args, "scheduler", None),
-                        fail_under=getattr(args, "fail_under", None))
+                        fail_under=getattr(args, "fail_under", None), figures=not getattr(args, "no_figures", False))
     _print_summary(data, args.out)
     return report_checks(data, outputs, f"pendid identify {data.get('name') or data['model']}")
 

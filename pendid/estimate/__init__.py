@@ -49,3 +49,10 @@ __all__ = [
     "nis_band",
     "rts_backward",
 ]
+
+# pendid.estimate is also the function pendid.api.estimate, whoever imports the package first
+import sys as _sys  # noqa: E402
+
+from pendid._callable import callable_package as _callable_package  # noqa: E402
+
+_callable_package(_sys.modules[__name__], "pendid.api:estimate")

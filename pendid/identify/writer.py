@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pendid import progress
 from pendid.io import provenance, run_file_stems, to_jsonable, write_json
 from pendid.report import write_reports
 
@@ -275,8 +276,10 @@ def _run_entries(runs) -> dict:
                      "series": r.series or r.name, "notes": list(r.notes)} for r in runs}
 
 
-def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
+def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool = True) -> dict:
     """Write result.json, the config's copy, figures and reports of an identification into ``tmp``.
+
+    ``figures`` False (``--no-figures``): none drawn; result.json says ``figures_skipped`` and so does the report.
 
     The starting model is simulated once here (:meth:`IdentificationResult.simulate_start`),
     so result.json holds its fit (``initial_fit``) beside the identified one.
@@ -303,7 +306,11 @@ def write_identification(tmp: Path, cfg, model, runs, result) -> dict:
         data["config_copy"] = copy
     stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
              file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
-    data["figures"] = _figures(result, model, tmp, stems)
+    if figures:
+        with progress.phase("figures", unit="figures"):
+            data["figures"] = _figures(result, model, tmp, stems)
+    else:
+        data.update(figures=[], figures_skipped=True)
     write_json(tmp / "result.json", data)
     write_reports(tmp, to_jsonable(data))
     return data

@@ -13,6 +13,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from pendid import progress  # noqa: E402
+
 __all__ = ["plt", "save"]
 
 log = logging.getLogger("pendid.plotting")  # phases for `pendid -v`
@@ -26,4 +28,5 @@ def save(fig, path: Path) -> Path:
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
     tmp.replace(path)
+    progress.update(info=path.name, unit="figures")  # one more figure of an open figures phase (pendid.progress)
     return path

@@ -7,6 +7,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from pendid import progress
 from pendid.plotting.base import plt
 
 
@@ -167,6 +168,7 @@ def animate_rig(
         stamp.set_text(f"t = {t[k]:.2f} s")
         ax.draw_artist(stamp)
         images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+        progress.update(unit="frames")  # one more frame of an open phase counting frames
     plt.close(fig)
     tmp = path.with_name(f".{path.stem}.tmp.gif")
     images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)

@@ -270,7 +270,7 @@ def render_markdown(result: dict, figures: list[str] | None = None, *, present: 
     lines += multistart_lines(result)
     lines += bootstrap_lines(result)
     lines += _residual_lines(result)
-    lines += figure_lines(figures)
+    lines += figure_lines(figures, result.get("figures_skipped", False))
     return "\n".join(lines) + "\n"
 
 
