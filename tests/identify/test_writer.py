@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import shutil
 
 import pytest
@@ -148,9 +149,10 @@ def test_a_config_changed_during_the_run_is_refused_and_nothing_is_written(tmp_p
         return real(self, model, runs)
 
     monkeypatch.setattr(IdentificationResult, "simulate_start", edit_then_simulate)
-    assert main(["identify", str(cfg), "--out", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith(f"pendid identify: error: {cfg}: changed while pendid ran (sha256 ") and "\n" not in err
+    from tests.test_trust_inputs import assert_refused
+
+    rc = main(["identify", str(cfg), "--out", str(tmp_path / "out")])
+    assert_refused(rc, capsys.readouterr().err, rf"^pendid identify: error: {re.escape(str(cfg))}: changed while pendid ran \(sha256 ")
     assert not (tmp_path / "out").exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
