@@ -44,6 +44,7 @@ __all__ = [
     "simulate",
     "simulate_closed_loop",
     "SimulationResult",
+    "departure",
 ]
 
 
@@ -306,6 +307,46 @@ class SimulationResult:
     @property
     def diverged(self) -> bool:
         return not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.y)))
+
+
+def departure(t: np.ndarray, y_sim: np.ndarray, y_measured: np.ndarray, names: Sequence[str],
+              recorded: np.ndarray | None = None) -> dict[str, str]:
+    """Outputs whose simulation left what the run recorded: output name -> when and how (empty: none did).
+
+    A simulated output *departs* when it stops being finite, or when it
+    leaves the recorded range ``[min, max]`` of that output by more than the
+    range's own width (``max - min``): a pendulum balanced within +-0.05 rad
+    that the model lets fall leaves it at once, a model that is merely off
+    by a few per cent does not.  Outputs not measured (all NaN) are not judged.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times, s.
+    y_sim, y_measured : ndarray, shape (N, ny)
+    names : sequence of str
+        Output names, model order.
+    recorded : ndarray, shape (M, ny), optional
+        The measurements whose range counts (default ``y_measured``): the
+        whole recorded run for one piece of a split run.
+    """
+    out: dict[str, str] = {}
+    rec = y_measured if recorded is None else recorded
+    for i, name in enumerate(names):
+        ym = rec[:, i]
+        ym = ym[np.isfinite(ym)]
+        if ym.size == 0:
+            continue
+        lo, hi = float(ym.min()), float(ym.max())
+        width = hi - lo
+        ys = y_sim[:, i]
+        bad = ~np.isfinite(ys) | (ys < lo - width) | (ys > hi + width)
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            what = "is no longer finite" if not np.isfinite(ys[k]) else (
+                f"reaches {ys[k]:.4g}, outside the recorded range [{lo:.4g}, {hi:.4g}] by more than its width")
+            out[name] = f"{what} at t = {t[k] - t[0]:.4g} s"
+    return out
 
 
 def simulate(

@@ -8,7 +8,10 @@ as a file name, :func:`pendid.io.safe_file_name`) ``<run>.csv`` (time,
 simulated outputs, the input that drove the model), ``<run>.png``
 (measured against simulated; one per recorded run, a split run's pieces
 joined with a gap between them) and ``simulate.json`` (fit per output, whether
-the simulation diverged, provenance).  With ``--params`` a parameter the
+the simulation diverged, provenance).  ``diverged`` is true when the
+simulation stops being finite or an output leaves the recorded range by
+more than the range's width (:func:`pendid.simulate.departure`: a balanced
+pendulum the model lets fall); ``departed`` says which output, when and how.  With ``--params`` a parameter the
 result fitted per run takes that run's own value when the run's data file
 is one the result saw, else the mean (:func:`pendid.parameters.run_parameter_values`;
 ``simulate.json`` says which, per run).
@@ -27,7 +30,7 @@ from pendid.data import Run, load_runs
 from pendid.io import config_inputs, output_dir, provenance, run_file_stems, write_json, write_text
 from pendid.models.base import PlantModel
 from pendid.parameters import config_parameter_values, run_parameter_values
-from pendid.simulate import SimulationResult, simulate, simulate_closed_loop
+from pendid.simulate import SimulationResult, departure, simulate, simulate_closed_loop
 
 __all__ = ["run", "run_simulate", "simulate_run", "config_parameters", "fit_percent"]
 
@@ -95,6 +98,9 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
         "runs": {},
         **provenance(cfg, runs),
     }
+    recorded: dict[str, list] = {}  # a split run's pieces are judged against the whole recorded run's range
+    for run_ in runs:
+        recorded.setdefault(run_.series or run_.name, []).append(run_.y)
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
         for run_ in runs:
             # a parameter --params fitted per run: this run's own value when the result saw its data file
@@ -110,11 +116,15 @@ def run_simulate(config: str | Path, out: str | Path, *, overwrite: bool = False
                 for i, name in enumerate(model.output_names)
                 if name in run_.measured
             }
+            # diverged: not finite, or an output left the recorded range by more than its width (a fallen pendulum)
+            departed = departure(t, res.y, run_.y, model.output_names,
+                                 np.vstack(recorded[run_.series or run_.name]))
             summary["runs"][run_.name] = {
                 "role": run_.role,
                 "samples": run_.n_samples,
                 "dt": run_.dt,
-                "diverged": res.diverged,
+                "diverged": bool(res.diverged or departed),
+                "departed": departed,
                 "fit_percent": fits,
                 "notes": list(run_.notes),
                 **({"per_run_parameters": per_run} if per_run else {}),

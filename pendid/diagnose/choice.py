@@ -51,7 +51,6 @@ every friction candidate's refit.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -67,7 +66,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pendid.diagnose.engine import Candidate
     from pendid.diagnose.refit import Context, Fit
 
-__all__ = ["Choice", "Tie", "WidthRefit", "choose", "separating_experiment", "width_refit",
+__all__ = ["Choice", "Tie", "WidthRefit", "choose", "confounded_lead", "separating_experiment", "width_refit",
            "SEPARATING_EXPERIMENTS", "WIDTH_PRECISION"]
 
 #: a freed width is kept when its Gauss-Newton 95 % half-interval is at most this fraction of its value
@@ -253,6 +252,27 @@ def choose(ctx: "Context", kept: Sequence["Candidate"], opts: "DiagnoseConfig") 
     return out
 
 
+def confounded_lead(candidates: Sequence["Candidate"], chosen: "Candidate", opts: "DiagnoseConfig") -> "Candidate | None":
+    """A significant candidate the runs cannot tell from base parameters, with evidence comparable to ``chosen``'s.
+
+    When the score test's strongest evidence at a step belongs to an effect
+    whose signature the base parameters reproduce (``confounded_with``,
+    :data:`pendid.diagnose.score.CONFOUND_TOLERANCE`: a gain error on the
+    voltage and a motor resistance, or with Rm fixed the arm inertia), the
+    effect the refits keep instead may only stand in for it.  Returns that
+    candidate when its ``log10 p`` is lower than ``chosen``'s and at least
+    ``evidence_ratio`` times it ... i.e. comparable or stronger; None otherwise (or when it is ``chosen`` itself).
+    The step then names the confounded pair and no third effect.
+    """
+    lead = [c for c in candidates if c is not chosen and c.score.status == "tested" and c.score.confounded_with
+            and c.score.p_adjusted < opts.alpha and c.score.log10_p <= opts.evidence_ratio * chosen.score.log10_p
+            and not c.kept  # a kept refit determined it despite the likeness: the runs did tell it apart
+            and chosen.name not in c.score.twins]  # the same signature as the chosen (a gain and a sign): no rival
+    if not lead:
+        return None
+    return min(lead, key=lambda c: c.score.log10_p)
+
+
 def _width_decision(wr: WidthRefit, fixed: "Fit", opts: "DiagnoseConfig") -> None:
     """Accept the freed width or say why not (the rule of the module docstring)."""
     fit = wr.fit
@@ -294,8 +314,7 @@ def width_refit(ctx: "Context", cand: "Candidate", opts: "DiagnoseConfig",
     refit (:func:`pendid.diagnose.refit.refit`'s, or the delay refit's on a
     model with an input delay).
     """
-    from pendid.diagnose.refit import _identify, _parameter_specs, consistent_runs, fit_from_result
-    from pendid.identify.parameters import ParameterSet
+    from pendid.diagnose.refit import refit_freeing
 
     fit = cand.fit
     names = [n for n in effect_info(cand.name, fit.model).smoothing if n not in fit.free]
@@ -303,18 +322,8 @@ def width_refit(ctx: "Context", cand: "Candidate", opts: "DiagnoseConfig",
         return None
     t0 = time.perf_counter()
     wr = WidthRefit(names=names)
-    start = dataclasses.replace(fit, free=list(fit.free) + names)
-    model = fit.model
     try:
-        if model.input_delay is not None:
-            from pendid.diagnose.delay_refit import least_squares_fit
-
-            wr.fit = least_squares_fit(ctx, start, model, fit.effects, {}, t0)
-        else:
-            specs = _parameter_specs(ctx, start, model, {n: fit.value(n) for n in names})
-            runs = consistent_runs(ctx, model, ParameterSet.build(model, parameters=specs, preset=ctx.preset).values)
-            result = _identify(ctx, model, specs, runs, cand.name)
-            wr.fit = fit_from_result(ctx, model, result, fit.effects, time.perf_counter() - t0)
+        wr.fit = refit_freeing(ctx, fit, names, cand.name)
     except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
         wr.reason = f"kept at its fixed value: the refit with it free failed: {str(exc).splitlines()[0][:200]}"
         return wr

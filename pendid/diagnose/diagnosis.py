@@ -15,7 +15,9 @@ from pendid.data import Run
 from pendid.diagnose.config import DiagnoseConfig, parse_diagnose_config
 from pendid.diagnose.engine import Step, search
 from pendid.diagnose.refit import Context, Fit, fit_from_result, simulate_fit, assemble_fit
-from pendid.diagnose.verdict import choice_sentences, effect_sentence, no_cause_sentence
+from pendid.diagnose.plausibility import fit_warnings
+from pendid.diagnose.verdict import (caution_sentences, choice_sentences, confounded_sentence, effect_sentence,
+                                     no_cause_sentence, unseen_items, unseen_sentence)
 from pendid.effects import effect_info
 from pendid.errors import ConfigError
 from pendid.identify import Identifier, output_weights
@@ -84,7 +86,9 @@ class Diagnosis:
         """The plain sentence(s), one per kept effect."""
         rungs = self.ladder
         if len(rungs) == 1:
-            return no_cause_sentence(self.steps, self.options.alpha)
+            first = (confounded_sentence(self.steps[0], self.model) if self.steps[0].confounded is not None
+                     else no_cause_sentence(self.steps, self.options.alpha))
+            return " ".join([first] + self._honesty_sentences())
         chosen = [s for s in self.steps if s.chosen is not None]
         parts = []
         for k, step in enumerate(chosen):
@@ -93,15 +97,37 @@ class Diagnosis:
                 text = "Then: " + text[0].lower() + text[1:]
             parts.append(text)
             parts += choice_sentences(step)
+            parts += caution_sentences(step, self.model)
         last = self.steps[-1]
-        if last.chosen is None and last.stop_reason:
+        if last.confounded is not None:
+            parts.append("Then: " + confounded_sentence(last, self.model))
+        elif last.chosen is None and last.stop_reason:
             if last.analysis.white:
                 parts.append("The residuals that remain are white.")
             elif "significant" in last.stop_reason:
                 parts.append(f"No further effect is needed: {last.stop_reason}.")
             else:
                 parts.append(f"Nothing further explains what remains: {last.stop_reason}.")
-        return " ".join(parts)
+        return " ".join(parts + self._honesty_sentences())
+
+    @property
+    def base_warnings(self) -> list[str]:
+        """What makes the base fit's numbers unusable as they stand (:func:`pendid.diagnose.plausibility.fit_warnings`)."""
+        return fit_warnings(self.context, self.ladder[0])
+
+    @property
+    def unseen(self) -> list[dict]:
+        """The base model's candidates these runs cannot show, with why (:func:`pendid.diagnose.verdict.unseen_items`)."""
+        return unseen_items(self.steps[0], self.model) if self.steps else []
+
+    def _honesty_sentences(self) -> list[str]:
+        parts = []
+        if self.base_warnings:
+            parts.append(f"The base fit is not final: {'; '.join(self.base_warnings)}.")
+        chosen = {s.chosen.name for s in self.steps if s.chosen is not None}
+        chosen |= {s.confounded.name for s in self.steps if s.confounded is not None}  # said already
+        text = unseen_sentence([i for i in self.unseen if i["name"] not in chosen], self.options.alpha)
+        return parts + ([text] if text else [])
 
     def parameter_estimate(self, effect: str) -> dict:
         """Parameters of a kept effect in the final fit: name -> {value, std, ci95, unit}."""
@@ -177,6 +203,7 @@ class Diagnosis:
                     })
                 if c.reason:
                     entry["decision"] = c.reason
+                entry["warnings"] = list(c.warnings)
                 candidates.append(entry)
         ladder = [self._fit_entry(f) for f in self.ladder]
         effects_found = {name: self._fit_entry(self.final, name)["parameters"] for name in self.cause}
@@ -187,8 +214,12 @@ class Diagnosis:
             "candidates": candidates,
             "ladder": ladder,
             "effects_found": effects_found,
+            "unseen": self.unseen,
+            "base_warnings": self.base_warnings,
             "steps": [
                 {"step": s.index, "start": s.start.label, "chosen": s.chosen.name if s.chosen else None,
+                 "confounded": ({"name": s.confounded.name, "with": list(s.confounded.score.confounded_with)}
+                                if s.confounded is not None else None),
                  "choice": s.choice.to_dict() if s.choice is not None else None,
                  "width_refit": _width_dict(self, s),
                  "stop_reason": s.stop_reason, "seconds": _num(s.seconds), "residuals": s.analysis.to_dict()}
@@ -305,6 +336,10 @@ def diagnose(
     if not any(r.role != "train" for r in runs):
         raise ConfigError("diagnose: no validation runs (a kept effect must improve them)")
     ctx = make_context(cfg, model, runs, opts)
+    if ctx.controller is not None:  # a recorded loop the controller cannot have produced: refused
+        from pendid.diagnose.loop_check import check_recorded_loop
+
+        check_recorded_loop(model, ctx.controller, runs, ctx.p_start)
     tb = time.perf_counter()
     # the top-level parameters_from (--params) wins over diagnose.base_result, its older alias
     base_result = cfg.parameters_from if cfg.parameters_from is not None else opts.base_result

@@ -42,11 +42,12 @@ from typing import Callable
 
 import numpy as np
 
-from pendid.diagnose.choice import Choice, WidthRefit, choose, width_refit
+from pendid.diagnose.choice import Choice, WidthRefit, choose, confounded_lead, width_refit
 from pendid.diagnose.config import DiagnoseConfig
+from pendid.diagnose.plausibility import REBUILDS, fit_warnings
 from pendid.diagnose.refit import Context, Fit, refit
 from pendid.diagnose.residuals import ResidualAnalysis, residual_analysis
-from pendid.diagnose.score import ScoreTest, base_linearization, score_test, score_tests
+from pendid.diagnose.score import ScoreTest, base_linearization, mark_twins, score_test, score_tests
 from pendid.effects import candidate_effects, effect_info
 from pendid.errors import PendidError
 
@@ -68,6 +69,7 @@ class Candidate:
     contribution: float = float("nan")
     delta_criterion: float = float("nan")
     refit_error: str = ""
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -83,6 +85,7 @@ class Step:
     seconds: float = 0.0
     choice: Choice | None = None
     width: WidthRefit | None = None
+    confounded: Candidate | None = None
 
     @property
     def rung(self) -> Fit | None:
@@ -191,6 +194,9 @@ def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -
     stretched = _stretched(fit, cand.name)
     if stretched:
         reasons.append(stretched)
+    # an unconverged or implausible refit is said (pendid.diagnose.plausibility); one that rebuilds the base is not kept
+    cand.warnings = fit_warnings(ctx, fit, current)
+    reasons += [w for w in cand.warnings if w.startswith(REBUILDS)]
     if not (np.isfinite(gain) and gain >= opts.min_validation_gain):
         if not np.isfinite(gain):
             reasons.append("validation SSE not finite")
@@ -215,6 +221,9 @@ def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -
     cand.reason = "; ".join(reasons) if reasons else (
         f"validation SSE -{100 * gain:.1f} %, {opts.criterion.upper()} {cand.delta_criterion:+.1f}"
     )
+    flags = [w for w in cand.warnings if w not in reasons]
+    if flags:
+        cand.reason += " (note: " + "; ".join(flags) + ")"
 
 
 def _flip_checks(ctx: Context, current: Fit, candidates: list[Candidate]) -> set[str]:
@@ -314,6 +323,7 @@ def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: St
                 tests[name] = score_test(name, lin, correction=opts.correction)
             except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
                 tests[name] = ScoreTest(name, status="failed", note=str(exc).splitlines()[0][:200])
+    mark_twins(tests)  # candidates that these runs cannot tell from each other
     for name in names:
         test = tests[name]
         step.candidates.append(Candidate(step=k, name=name, score=test))
@@ -423,7 +433,16 @@ def search(
             step.stop_reason = _no_gain_reason(step, opts)
             break
         step.choice = choose(ctx, kept, opts)
-        step.chosen = best = next(c for c in kept if c.chosen)
+        best = next(c for c in kept if c.chosen)
+        step.confounded = confounded_lead(step.candidates, best, opts)
+        if step.confounded is not None:  # the strongest evidence is a pair the runs cannot separate: no third name
+            best.chosen = False
+            who = ", ".join(step.confounded.score.confounded_with)
+            step.stop_reason = (f"the strongest evidence ({step.confounded.name}, p = {step.confounded.score.p_value:.2g}) "
+                                f"is for an effect these runs cannot tell from {who}; {best.name} is not named for it")
+            say(f"step {k}: {step.stop_reason}")
+            break
+        step.chosen = best
         if step.choice.note:
             say(f"step {k}: choice: {step.choice.note}")
         step.width = width_refit(ctx, best, opts, lambda m: say(f"step {k}: {m}"))

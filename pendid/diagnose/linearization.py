@@ -105,6 +105,7 @@ class BaseLinearization:
     controller: object = None
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     jit: bool | str = False
+    estimated_states: tuple = ()
 
     def sensitivities(self, model: PlantModel, p, directions: np.ndarray) -> list[RunSensitivity]:
         """The training runs on ``model`` (the base model or one extended from it) at ``p``, along ``directions``."""
@@ -197,5 +198,5 @@ def base_linearization(
     return BaseLinearization(
         model=model, p=np.asarray(p, dtype=float), runs=list(runs), x0=dict(x0), weights=np.asarray(weights, dtype=float),
         r=rs, index=idxs, J=Js, labels=labels, sens=sens, Q=Q, Q_all=Q_all, controller=controller, simulation=sim,
-        jit=jit,
+        jit=jit, estimated_states=tuple(estimated_states),
     )

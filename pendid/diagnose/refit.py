@@ -45,7 +45,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pendid.controllers import Controller
     from pendid.identify import IdentificationResult
 
-__all__ = ["Context", "Fit", "fit_from_result", "assemble_fit", "residual_groups", "refit",
+__all__ = ["Context", "Fit", "fit_from_result", "assemble_fit", "residual_groups", "refit", "refit_freeing",
            "simulate_fit", "consistent_runs", "reconcile_x0"]
 
 
@@ -336,6 +336,26 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
         runs = consistent_runs(ctx, model, values)
     result = _identify(ctx, model, specs, runs, effect)
     return fit_from_result(ctx, model, result, effects, time.perf_counter() - t0)
+
+
+def refit_freeing(ctx: Context, fit: Fit, names: Sequence[str], effect: str) -> Fit:
+    """Refit ``fit``'s own model with its free parameters and ``names`` free, started at ``fit``'s values.
+
+    The same fitter as :func:`refit` (the delay refit's on a model with an
+    input delay); ``effect`` names the refit in error messages.  Used to free
+    a kept friction's smoothing width (:func:`pendid.diagnose.choice.width_refit`).
+    """
+    t0 = time.perf_counter()
+    start = dataclasses.replace(fit, free=list(fit.free) + [n for n in names if n not in fit.free])
+    model = fit.model
+    if model.input_delay is not None:
+        from pendid.diagnose.delay_refit import least_squares_fit
+
+        return least_squares_fit(ctx, start, model, fit.effects, {}, t0)
+    specs = _parameter_specs(ctx, start, model, {n: fit.value(n) for n in names})
+    runs = consistent_runs(ctx, model, ParameterSet.build(model, parameters=specs, preset=ctx.preset).values)
+    result = _identify(ctx, model, specs, runs, effect)
+    return fit_from_result(ctx, model, result, fit.effects, time.perf_counter() - t0)
 
 
 def _identify(ctx: Context, model: PlantModel, specs: dict, runs: Sequence[Run], effect: str,

@@ -48,6 +48,7 @@ def render_markdown(data: dict, figures: list[str] | None = None) -> str:
     lines = _summary_lines(data)
     lines += _ladder_lines(data)
     lines += _effect_parameter_lines(data)
+    lines += _unseen_lines(data)
     lines += _step_lines(data)
     lines += _residual_lines(data)
     lines += figure_lines(figures)
@@ -118,6 +119,25 @@ def _effect_parameter_lines(data: dict) -> list[str]:
         lines += [f"- {md_code(k)} = {_num(v.get('value'))} {md_text(v.get('unit', ''))}" + (
             f" ± {_num(v.get('std'), 2)}" if v.get("std") is not None else "") for k, v in final.get("parameters", {}).items()]
         lines.append("")
+    return lines
+
+
+def _unseen_lines(data: dict) -> list[str]:
+    """What these runs cannot show (candidates they cannot see or tell apart) and a base fit not to be trusted."""
+    lines: list[str] = []
+    if data.get("base_warnings"):
+        lines += ["## The base fit is not final", ""]
+        lines += [f"- {md_text(w)}" for w in data["base_warnings"]] + [""]
+    refits = [c for c in data.get("candidates", []) if c.get("warnings")]
+    if refits:
+        lines += ["## Refits not to be used as they stand", ""]
+        lines += [f"- {md_code(c['name'])} (step {_num(c.get('step'))}): {md_text('; '.join(c['warnings']))}"
+                  for c in refits] + [""]
+    if data.get("unseen"):
+        lines += ["## What these runs cannot show", "",
+                  "Candidates the base model's runs cannot see, or cannot tell from a base parameter or from "
+                  "each other (the score test's columns, pendid.diagnose.score), with what would tell them apart.", ""]
+        lines += [f"- {md_code(i['name'])}: {md_text(i['why'])}" for i in data["unseen"]] + [""]
     return lines
 
 

@@ -108,6 +108,10 @@ __all__ = [
 DUPLICATE_TOLERANCE = 1e-6
 #: a column below this fraction of the residual norm (per unit parameter scale) does not act on the outputs
 ZERO_TOLERANCE = 1e-12
+#: a candidate whose every column keeps less than this fraction of its norm outside span(J_theta) is *confounded*
+#: with the base parameters: at least 99.5 % of its signature (1 - 0.07^2 of the squared norm) is something the
+#: base parameters already do, so these runs cannot tell the two apart even when the test finds it significant
+CONFOUND_TOLERANCE = 0.07
 
 
 # ------------------------------------------------------------ the test
@@ -159,6 +163,10 @@ class ScoreTest:
     p_adjusted: float = 1.0
     direction: list = field(default_factory=list)
     starts: list = field(default_factory=list)
+    independent: float = float("nan")
+    confounded_with: list = field(default_factory=list)
+    twins: list = field(default_factory=list)
+    signature: np.ndarray | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
         return {
@@ -174,6 +182,9 @@ class ScoreTest:
             "note": self.note,
             "start": dict(self.start),
             "bandwidth": self.bandwidth,
+            "independent": self.independent if math.isfinite(self.independent) else None,
+            "confounded_with": list(self.confounded_with),
+            "twins": list(self.twins),
         }
 
 
@@ -201,6 +212,7 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
     seeds = sorted({ext.parameter_index(t) for entries in slots.values() for *_, tangents in entries for t in tangents})
     D = np.zeros((nz, len(seeds)))
     D[[nx + i for i in seeds], np.arange(len(seeds))] = 1.0
+    _consistent_starts(base, ext, p_ext, D)
     parts: dict[tuple, dict[int, list]] = {}
     for j, entries in sorted(slots.items()):
         p_pt = p_ext.copy()
@@ -231,6 +243,53 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
             if blocks:
                 out[(name, vi)] = [np.concatenate([blk[r] for blk in blocks], axis=2) for r in range(len(base.runs))]
     return out
+
+
+def _consistent_starts(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarray, D: np.ndarray) -> None:
+    """Add to each seed of ``D`` the change of the initial state that keeps the first sample where it was recorded.
+
+    A run's initial state takes a state that an output measures from that
+    output's first sample (:func:`pendid.diagnose.refit.consistent_runs` does
+    the same for a refit): an output effect's parameter then moves the start
+    too, ``dx_j = -(dh_o/dp) / (dh_o/dx_j)``.  Without it a theta sensor offset
+    in closed loop looks testable, when its start moves with it and the
+    controller, seeing the same reading, does the same: no output changes.
+    Applied where every training run agrees on that change (an offset; a
+    sign's change depends on each run's start) and the state is not
+    estimated (then its own column takes it).
+    """
+    import casadi as ca
+
+    from pendid.identify.runs import output_state_map
+
+    smap = output_state_map(base.model)
+    estimated = {base.model.state_index(n) for n in base.estimated_states}
+    if not smap or not base.runs:
+        return
+    nx = ext.nx
+    jac = ca.Function("hjac", [ext.x, ext.p], [ca.jacobian(ext.y, ext.x), ca.jacobian(ext.y, ext.p)])
+    for j, o in smap.items():
+        if j in estimated:
+            continue
+        change = None
+        for run in base.runs:
+            x0 = np.asarray(base.x0.get(run.name, run.x0), dtype=float)
+            y0 = run.y[0, o]
+            if ext.output_names[o] not in run.measured or not np.isfinite(y0) or \
+                    abs(run.x0[j] - y0) > 1e-12 * max(1.0, abs(y0)):
+                change = None  # this run's start was not read from the first sample
+                break
+            hx, hp = (np.array(v) for v in jac(x0, p_ext))
+            if abs(hx[o, j]) < 1e-12:
+                change = None
+                break
+            c = -(hp[o] @ D[nx:, :]) / hx[o, j]
+            if change is not None and not np.allclose(c, change, rtol=1e-9, atol=1e-12):
+                change = None
+                break
+            change = c
+        if change is not None:
+            D[j, :] += change
 
 
 def _rows(base: BaseLinearization, cols_runs: list[np.ndarray]) -> np.ndarray:
@@ -337,9 +396,66 @@ def score_tests(names: Sequence[str], base: BaseLinearization, *, correction: st
     return {n: results[n] for n in names}
 
 
+def mark_twins(tests: dict[str, ScoreTest]) -> None:
+    """Record, on each tested candidate, the others whose signature in these runs is the same (``twins``).
+
+    Two candidates are twins when the parts of their linearised steps the base
+    parameters cannot reproduce (``signature``, unit norm) are parallel to within
+    :data:`CONFOUND_TOLERANCE` (the sine of the angle between them): whatever
+    one explains in these runs the other explains as well.
+    """
+    tested = [t for t in tests.values() if t.status == "tested" and t.signature is not None]
+    for i, a in enumerate(tested):
+        for b in tested[i + 1:]:
+            if a.signature.shape != b.signature.shape:
+                continue
+            cos = abs(float(a.signature @ b.signature))
+            if math.sqrt(max(0.0, 1.0 - cos * cos)) < CONFOUND_TOLERANCE:
+                a.twins.append(b.name)
+                b.twins.append(a.name)
+
+
 def score_test(name: str, base: BaseLinearization, *, correction: str = "prewhiten") -> ScoreTest:
     """Score test of one effect ``name`` at the base fit (:func:`score_tests` for several at once)."""
     return score_tests([name], base, correction=correction)[name]
+
+
+def confounders(base: BaseLinearization, col: np.ndarray, *, most: int = 4) -> list[str]:
+    """The fewest base parameters (at most ``most``) that reproduce the unit column ``col`` as well as all do.
+
+    Greedy (orthogonal matching pursuit over ``base.J`` by groups: each free
+    parameter is a group, each estimated initial state with its columns of
+    every run another): add the group most aligned with what is left, until
+    what is left is within 0.05 (of the unit norm) of what the whole base
+    span leaves.  The free parameters are tried first, the initial states
+    only when the parameters alone do not get there.  Returns parameter
+    names, and ``theta(0) of every run`` for a state, the most aligned first.
+    """
+    J = base.J
+    if not J.size:
+        return []
+    Qa = base.Q_all
+    floor = float(np.linalg.norm(col - Qa @ (Qa.T @ col))) + 0.05
+    groups: dict[str, list[int]] = {}
+    for i, label in enumerate(base.labels):
+        groups.setdefault(label.split(" of ")[0] + (" of every run" if " of " in label else ""), []).append(i)
+    params = [g for g in groups if " of " not in g]
+
+    def greedy(pool: list[str]) -> tuple[list[str], float]:
+        chosen: list[str] = []
+        left = col.copy()
+        while len(chosen) < min(most, len(pool)) and float(np.linalg.norm(left)) > floor:
+            best = max((g for g in pool if g not in chosen),
+                       key=lambda g: float(np.linalg.norm(J[:, groups[g]].T @ left)))
+            chosen.append(best)
+            B = J[:, [i for g in chosen for i in groups[g]]]
+            left = col - B @ np.linalg.lstsq(B, col, rcond=None)[0]
+        return chosen, float(np.linalg.norm(left))
+
+    chosen, left = greedy(params)
+    if left > floor:  # the parameters alone do not reproduce it: the initial states take part
+        chosen, _ = greedy(list(groups))
+    return chosen
 
 
 def _test_one(name: str, base: BaseLinearization, variants: list[Variant], columns: dict, correction: str) -> ScoreTest:
@@ -369,13 +485,11 @@ def _test_one(name: str, base: BaseLinearization, variants: list[Variant], colum
         left_all = np.linalg.norm(Js - Qa @ (Qa.T @ Js), axis=0)
         dup = (left_all < DUPLICATE_TOLERANCE) & ~zero
         if np.all(dup | zero):
-            # which base parameters it duplicates: the base columns most aligned with it
-            col = Js[:, np.argmax(norms)]
-            cos = np.abs(base.J.T @ col) if base.J.size else np.zeros(0)
-            who = [base.labels[i] for i in np.argsort(-cos)[:3] if cos[i] > 0.05]
-            return ScoreTest(name, status="duplicate",
+            who = confounders(base, Js[:, np.argmax(norms)])
+            return ScoreTest(name, status="duplicate", independent=float(np.max(left_all)), confounded_with=who,
                              note="duplicates free base parameter(s) " + ", ".join(who) if who else "duplicates the base model")
         keep = ~(dup | zero)
+        independent = float(np.max(left_all[keep]))
         signs = tuple(np.array(variant.signs)[keep]) if variant.signs else ()
         stat, p, lp, explained, coef_s, L = _lm(base, Jt[:, keep], signs, correction)
         # coefficients in parameter units: Jt columns were scaled by 1/norm; the coefficient of the
@@ -386,8 +500,14 @@ def _test_one(name: str, base: BaseLinearization, variants: list[Variant], colum
         lp_adj = min(0.0, lp + math.log10(n_var))
         cand = ScoreTest(
             name, statistic=stat, dof=int(keep.sum()), p_value=p_adj, log10_p=lp_adj, explained=explained,
-            variant=variant.label, bandwidth=L,
+            variant=variant.label, bandwidth=L, independent=independent,
         )
+        if independent < CONFOUND_TOLERANCE:
+            cand.confounded_with = confounders(base, Js[:, keep][:, int(np.argmax(left_all[keep]))])
+        # the signature the base parameters cannot reproduce, unit norm (comparing candidates with each other)
+        sig = Jt[:, keep] @ coef_s if np.any(coef_s) else Jt[:, keep][:, 0]
+        nrm = float(np.linalg.norm(sig))
+        cand.signature = sig / nrm if nrm > 0 else None
         if variant.starts is not None:
             try:
                 cand.start = {k: float(v) for k, v in variant.starts(coef).items()}

@@ -24,7 +24,8 @@ import math
 from pendid.diagnose.choice import percent_pair
 from pendid.effects import effect_info
 
-__all__ = ["symptom", "effect_phrase", "effect_sentence", "choice_sentences", "no_cause_sentence", "format_value"]
+__all__ = ["symptom", "effect_phrase", "effect_sentence", "choice_sentences", "no_cause_sentence", "format_value",
+           "confound_text", "unseen_items", "unseen_sentence", "caution_sentences", "confounded_sentence"]
 
 _SYMPTOMS = {
     "coulomb_friction": "The {target} stops earlier than the model predicts once the drive stops pushing it",
@@ -197,3 +198,112 @@ def no_cause_sentence(steps, alpha: float) -> str:
     return (f"No effect of the library explains the misfit: of {len(refitted)} refitted candidates none both "
             f"improves the validation runs and lowers the information criterion (closest: {best.name}: "
             f"{best.reason}){remains}.")
+
+
+# ------------------------------------------------------------------ what the runs cannot show
+def _subject(name: str, model) -> str:
+    """The effect as the thing a control engineer would check: ``a gain error on the motor voltage V``."""
+    info = effect_info(name, model)
+    if info.kind in ("input_gain", "input_offset", "input_sign") and model is not None and model.nu:
+        sig = model.inputs[model.input_index(info.target)] if info.target else model.inputs[0]
+        what = f"the {sig.description} {sig.name}" if sig.description else f"the input {sig.name}"
+        return {"input_gain": f"a gain error on {what}", "input_offset": f"an offset on {what}",
+                "input_sign": f"a reversed sign of {what}"}[info.kind]
+    return effect_phrase(name)
+
+
+def confound_text(name: str, who, model) -> str:
+    """``a gain error on the motor voltage V or a wrong Rm (...): these runs cannot tell them apart; ...``.
+
+    ``who``: the base columns that reproduce the effect's signature (labels of
+    :attr:`pendid.diagnose.score.BaseLinearization.labels`): parameter names,
+    or ``state(0) of run`` for an estimated initial state.
+    """
+    params = [w for w in who if " of " not in w]
+    states = sorted({w.split(" of ")[0] for w in who if " of " in w})
+    parts = []
+    for n in params:
+        desc = ""
+        if model is not None and n in model.parameter_names:
+            desc = model.parameters[model.parameter_index(n)].description
+        parts.append(f"a wrong {n}" + (f" ({desc})" if desc else ""))
+    if states:
+        parts.append("a different start value " + " or ".join(states) + " (estimated per run)")
+    if not parts:
+        return f"{_subject(name, model)} does what the base model already does in these runs"
+    text = f"{_subject(name, model)} or {' or '.join(parts)}: these runs cannot tell them apart"
+    if params:
+        text += "; measure one of them on the bench"
+    if states:
+        text += "; a run that starts from a known, measured " + " and ".join(s.removesuffix("(0)") for s in states) + \
+            " would tell"
+    return text
+
+
+def unseen_items(step, model) -> list[dict]:
+    """Candidates of ``step`` these runs cannot show, each ``{name, why, p_value}``, in the step's order.
+
+    A duplicate (its signature lies in the base parameters' span), a
+    candidate confounded with base parameters (:data:`pendid.diagnose.score.CONFOUND_TOLERANCE`:
+    significant or not, the base parameters reproduce 99.5 % of it), one the
+    outputs of these runs do not depend on, and twins (two candidates with the
+    same signature).
+    """
+    out = []
+    for c in step.candidates:
+        t = c.score
+        if c.kept:
+            continue  # its refit determined it: the runs did tell it apart
+        if t.status == "duplicate" or (t.status == "tested" and t.confounded_with):
+            why = confound_text(c.name, t.confounded_with, model)
+            if t.status == "tested":
+                why += f" (the score test sees it, p = {t.p_value:.2g}, but {' and '.join(t.confounded_with)} " \
+                       f"reproduce its signature to within {100 * t.independent:.2g} %)"
+            out.append({"name": c.name, "why": why, "p_value": t.p_value if t.status == "tested" else None,
+                        "p_adjusted": t.p_adjusted if t.status == "tested" else None})
+        elif t.status == "not testable":
+            out.append({"name": c.name, "why": f"{_subject(c.name, model)} cannot be seen: {t.note or 'no design'}",
+                        "p_value": None, "p_adjusted": None})
+        elif t.status == "tested" and t.twins:
+            twins = " or ".join(effect_phrase(n) for n in t.twins)
+            out.append({"name": c.name, "why": f"{_subject(c.name, model)} or {twins}: the same signature in "
+                        "these runs, so they cannot tell them apart", "p_value": t.p_value, "p_adjusted": t.p_adjusted})
+    return out
+
+
+def unseen_sentence(items, alpha: float = 1.0) -> str:
+    """One sentence over :func:`unseen_items` ('' when the runs can see every candidate).
+
+    Duplicates and candidates that cannot be seen are always said; a tested
+    candidate (confounded, twin) only when its Bonferroni p-value is below ``alpha``.
+    """
+    items = [i for i in items if i["p_value"] is None or i.get("p_adjusted", 0.0) < alpha]
+    if not items:
+        return ""
+    return "What these runs cannot show: " + "; ".join(f"{i['name']}: {i['why']}" for i in items) + "."
+
+
+def caution_sentences(step, model) -> list[str]:
+    """After a chosen effect's sentence: what the runs cannot tell it from, and a refit not to be trusted as it stands."""
+    out = []
+    chosen = step.chosen
+    if chosen is None:
+        return out
+    if chosen.score.confounded_with:
+        who = " and ".join(chosen.score.confounded_with)
+        out.append(f"Its signature in these runs is all but {100 * chosen.score.independent:.2g} % what {who} do: "
+                   f"its value rests on that remainder, and a bench measurement of {chosen.score.confounded_with[0]} "
+                   "would confirm it.")
+    if chosen.warnings:
+        out.append(f"Its refit is not final: {'; '.join(chosen.warnings)}.")
+    return out
+
+
+def confounded_sentence(step, model) -> str:
+    """The step's conclusion when its strongest evidence is an effect the runs cannot tell from base parameters."""
+    c = step.confounded
+    t = c.score
+    return (f"The strongest evidence in these runs (score test p = {t.p_value:.2g}) is for "
+            f"{confound_text(c.name, t.confounded_with, model)}. No other effect is named in its place: "
+            f"{' and '.join(t.confounded_with)} reproduce its signature to within {100 * t.independent:.2g} %, so an "
+            f"effect kept instead may only stand in for it.")
