@@ -13,7 +13,8 @@ the base model (the effect's own parameters are judged by the engine's
     rebuilt                 value / reference outside [1 / REBUILD_FACTOR, REBUILD_FACTOR]
                             against both the fit it extends and the config's start value
                             (the preset with parameters.<name>.value), for parameters that
-                            cannot change sign (lower bound >= 0)
+                            cannot change sign (lower bound >= 0), and the move larger than
+                            3 standard deviations (Gauss-Newton) of the fit it extends
 
 ``REBUILD_FACTOR`` is 3: an effect that explains a misfit moves the base
 parameters by a few per cent to tens of per cent (the benchmark's kept
@@ -22,7 +23,11 @@ issue 14); a factor 3 against both the base fit and the datasheet is a
 parameter absorbing something the model lacks.  Damping coefficients of
 the base fit itself often sit a factor 20-50 below their preset (the QUBE's
 Br), which is why the base rung is compared with its start only for bounds
-and the iteration limit.
+and the iteration limit; and a damping the base fit hardly determines may
+move by a large factor without meaning anything (a spring refit on unedited
+closed-loop QUBE runs, 1-7 s, moved the pendulum's Bp from 6.3e-5 to
+8.1e-6 N m s/rad), which is why the move must also exceed three of the
+base fit's standard deviations.
 """
 
 from __future__ import annotations
@@ -62,6 +67,10 @@ def rebuilt(ctx: "Context", fit: "Fit", reference: "Fit") -> list[str]:
         if not (v > 0 and all(r > 0 for r in refs)):
             continue  # a value at zero is a bound (fit_warnings says so), not a factor
         ratios = [v / r for r in refs]
+        j = reference.model.parameter_index(name)
+        std = reference.std_determined(j) if name in reference.free else float("nan")
+        if np.isfinite(std) and abs(v - refs[0]) <= 3.0 * std:
+            continue  # within what the fit it extends knows of it: a poorly determined damping, not a rebuild
         if all(not (1 / REBUILD_FACTOR <= q <= REBUILD_FACTOR) for q in ratios):
             q = fit.model.parameters[i]
             out.append(f"{name} = {v:.4g} {q.unit} ({_factor(ratios[0])} the fit it extends, "
