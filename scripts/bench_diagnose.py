@@ -22,7 +22,13 @@ default options.  The rigs (``--rig``) and their experiments
 A draw is a *detection* when the cause is exactly that effect, and *covered*
 when every planted parameter lies in the reported 95 % interval; *other cause
 named* counts the draws whose cause holds an effect that was not planted (a
-misattribution, worse than naming nothing).  Clean runs
+misattribution, worse than naming nothing).  *Confounded, named as a pair*:
+of the draws where these runs cannot tell the planted effect from a base
+parameter or another candidate (its score test a duplicate, confounded or a
+twin, :mod:`pendid.diagnose.score`), those whose diagnosis names it with its
+partner (in the verdict's "cannot show" list, as the step's confounded lead,
+or chosen with its likeness said).  *Refits at the iteration limit*: of all
+refits (friction widths included), those that stopped there.  Clean runs
 (no effect) over many draws give the false-alarm rate (any cause at all),
 with the whiteness stop on (the default) and off (every score test runs).
 
@@ -174,6 +180,7 @@ def one(task: dict) -> dict:
         seconds = time.perf_counter() - t0
     out = {**task, "cause": dg.cause, "seconds": seconds, "verdict": dg.verdict,
            "delta_criterion": [s.chosen.delta_criterion for s in dg.steps if s.chosen is not None]}
+    out.update(honesty(dg, effect))
     if effect is not None:
         out["detected"] = dg.cause == [effect]
         out["first"] = bool(dg.cause) and dg.cause[0] == effect
@@ -184,6 +191,22 @@ def one(task: dict) -> dict:
                 est[k]["ci95"] is not None and est[k]["ci95"][0] <= v <= est[k]["ci95"][1] for k, v in values.items()
             )
         out["covered"] = covered
+    return out
+
+
+def honesty(dg, effect: str | None) -> dict:
+    """Whether a confounded planted effect was named as a pair, and how many refits stopped at their iteration limit."""
+    fits = [c.fit for s in dg.steps for c in s.candidates if c.fit is not None]
+    fits += [s.width.fit for s in dg.steps if s.width is not None and s.width.fit is not None]
+    out = {"refits": len(fits), "refits_at_limit": sum(f.status == "iteration limit" for f in fits),
+           "confounded": None, "named_as_pair": None}
+    first = {c.name: c for c in dg.steps[0].candidates} if dg.steps else {}
+    cand = first.get(effect)
+    if cand is not None and (cand.score.status == "duplicate" or cand.score.confounded_with or cand.score.twins):
+        out["confounded"] = True
+        unseen = {i["name"] for i in dg.unseen}
+        out["named_as_pair"] = (effect in unseen or any(s.confounded is cand for s in dg.steps)
+                                or (cand.chosen and bool(cand.score.confounded_with or cand.score.twins)))
     return out
 
 
@@ -211,8 +234,8 @@ def tasks(seeds: int, quick: bool, clean_draws: int, rig: str = "furuta", *, rea
 
 def table(results: list[dict], unit: str = "rad") -> str:
     lines = [f"| effect | size | noise ({unit}) | draws | detected (exact) | found first | 95 % interval covers "
-             "| other cause named | s per diagnosis |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| other cause named | confounded, named as a pair | refits at the iteration limit | s per diagnosis |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = []
     for r in results:
         if r["effect"] is None:
@@ -229,15 +252,18 @@ def table(results: list[dict], unit: str = "rad") -> str:
         other = sorted({c for r in rs for c in r["cause"] if c != name})
         n_other = sum(1 for r in rs if any(c != name for c in r["cause"]))
         values = ", ".join(f"{a} = {b:.4g}" for a, b in rs[0]["values"].items())
+        conf = [r for r in rs if r.get("confounded")]
+        pairs = f"{sum(bool(r['named_as_pair']) for r in conf)}/{len(conf)}" if conf else "–"
+        limit = f"{sum(r.get('refits_at_limit', 0) for r in rs)}/{sum(r.get('refits', 0) for r in rs)}"
         lines.append(
             f"| `{k[0]}` | {k[1]} ({values}) | {k[2]:g} | {len(rs)} | {det}/{len(rs)} | {first}/{len(rs)} "
             f"| {sum(cov)}/{len(cov)} | {n_other}/{len(rs)}{' (' + ', '.join(other) + ')' if other else ''} "
-            f"| {statistics.median(r['seconds'] for r in rs):.1f} |"
+            f"| {pairs} | {limit} | {statistics.median(r['seconds'] for r in rs):.1f} |"
         )
     if not any(r["effect"] is None for r in results):
         return "\n".join(lines)
-    lines += ["", f"| clean runs | noise ({unit}) | draws | false alarms | causes named | s per diagnosis |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", f"| clean runs | noise ({unit}) | draws | false alarms | causes named | refits at the iteration limit "
+              "| s per diagnosis |", "|---|---|---|---|---|---|---|"]
     for noise in sorted({r["noise"] for r in results if r["effect"] is None}):
         for stop in (True, False):
             rs = [r for r in results if r["effect"] is None and r["noise"] == noise and r.get("stop_when_white") == stop]
@@ -245,9 +271,10 @@ def table(results: list[dict], unit: str = "rad") -> str:
                 continue
             alarms = [r for r in rs if r["cause"]]
             named = sorted({c for r in alarms for c in r["cause"]})
+            limit = f"{sum(r.get('refits_at_limit', 0) for r in rs)}/{sum(r.get('refits', 0) for r in rs)}"
             lines.append(
                 f"| whiteness stop {'on' if stop else 'off'} | {noise:g} | {len(rs)} | {len(alarms)}/{len(rs)} "
-                f"| {', '.join(named) or '–'} | {statistics.median(r['seconds'] for r in rs):.1f} |"
+                f"| {', '.join(named) or '–'} | {limit} | {statistics.median(r['seconds'] for r in rs):.1f} |"
             )
     return "\n".join(lines)
 
