@@ -54,11 +54,15 @@ def loop_mismatch(model: PlantModel, controller, run: Run, p: np.ndarray) -> tup
     policy = controller.policy(model, run.dt, reference=reference, feedforward=run.feedforward)
     if policy.function.sparsity_jac(2, 1).nnz() > 0:
         return None  # the controller reads the state, which the run does not record
-    y = np.nan_to_num(run.y, nan=0.0)
+    n = run.n_samples
     r0 = reference[0] if reference is not None else None
-    policy.c0 = np.asarray(controller.initial_state(model, p, run.x0, r0), dtype=float)
-    policy.reset()
-    u = np.array([policy.step(k, run.t[k], y[k], run.x0) for k in range(run.n_samples)])
+    c0 = np.asarray(controller.initial_state(model, p, run.x0, r0), dtype=float)
+    # the controller's step over the whole run in one CasADi call (its state carried from sample to sample)
+    steps = policy.function.mapaccum("loop_check", n)
+    R = np.zeros((n, controller.n_reference(model))) if reference is None else reference
+    F = np.zeros((n, model.nu)) if run.feedforward is None else run.feedforward
+    _, U = steps(c0, np.nan_to_num(run.y, nan=0.0).T, np.tile(run.x0, (n, 1)).T, np.asarray(R).T, np.asarray(F).T)
+    u = np.array(U).T
     k0 = max(1, int(SETTLE * run.n_samples))
     diff = run.u[k0:] - u[k0:]
     scale = float(np.sqrt(np.mean(run.u[k0:] ** 2)))
