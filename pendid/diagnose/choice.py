@@ -66,7 +66,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pendid.diagnose.engine import Candidate
     from pendid.diagnose.refit import Context, Fit
 
-__all__ = ["Choice", "Tie", "WidthRefit", "choose", "confounded_lead", "separating_experiment", "width_refit",
+__all__ = ["Choice", "Tie", "WidthRefit", "choose", "confounded_rivals", "separating_experiment", "width_refit",
            "SEPARATING_EXPERIMENTS", "WIDTH_PRECISION"]
 
 #: a freed width is kept when its Gauss-Newton 95 % half-interval is at most this fraction of its value
@@ -252,25 +252,30 @@ def choose(ctx: "Context", kept: Sequence["Candidate"], opts: "DiagnoseConfig") 
     return out
 
 
-def confounded_lead(candidates: Sequence["Candidate"], chosen: "Candidate", opts: "DiagnoseConfig") -> "Candidate | None":
-    """A significant candidate the runs cannot tell from base parameters, with evidence comparable to ``chosen``'s.
+def confounded_rivals(candidates: Sequence["Candidate"], chosen: "Candidate", opts: "DiagnoseConfig") -> list["Candidate"]:
+    """Significant candidates the runs cannot tell from base parameters, with evidence comparable to ``chosen``'s.
 
-    When the score test's strongest evidence at a step belongs to an effect
+    When the score test's strong evidence at a step belongs to an effect
     whose signature the base parameters reproduce (``confounded_with``,
     :data:`pendid.diagnose.score.CONFOUND_TOLERANCE`: a gain error on the
     voltage and a motor resistance, or with Rm fixed the arm inertia), the
-    effect the refits keep instead may only stand in for it.  Returns that
-    candidate when its ``log10 p`` is lower than ``chosen``'s and at least
-    ``evidence_ratio`` times it ... i.e. comparable or stronger; None otherwise (or when it is ``chosen`` itself).
-    The step then names the confounded pair and no third effect.
+    effect the refits keep instead may only stand in for it.  Returns such
+    candidates, strongest first, when significant (``p_adjusted < alpha``),
+    their evidence is comparable to ``chosen``'s (``log10 p`` at most
+    ``evidence_ratio`` times the chosen's: on real QUBE runs with the voltage
+    scaled by 0.8 and Rm fixed, the gain's log10 p is -51, a spring's on the
+    pendulum -71), their own refit was not kept (a kept refit shows the runs
+    determine it despite the likeness: a gain planted in the virtual lab is
+    96 % Jarm, Br, Bp and Jp and still comes back) and they are not twins of
+    ``chosen``.  The engine then tests each again at the chosen fit: one
+    still significant there is something the chosen effect does not explain,
+    and the step names that pair and no third effect
+    (:func:`pendid.diagnose.engine.search`).
     """
-    lead = [c for c in candidates if c is not chosen and c.score.status == "tested" and c.score.confounded_with
-            and c.score.p_adjusted < opts.alpha and c.score.log10_p <= opts.evidence_ratio * chosen.score.log10_p
-            and not c.kept  # a kept refit determined it despite the likeness: the runs did tell it apart
-            and chosen.name not in c.score.twins]  # the same signature as the chosen (a gain and a sign): no rival
-    if not lead:
-        return None
-    return min(lead, key=lambda c: c.score.log10_p)
+    rivals = [c for c in candidates if c is not chosen and c.score.status == "tested" and c.score.confounded_with
+              and c.score.p_adjusted < opts.alpha and c.score.log10_p <= opts.evidence_ratio * chosen.score.log10_p
+              and not c.kept and chosen.name not in c.score.twins]
+    return sorted(rivals, key=lambda c: c.score.log10_p)
 
 
 def _width_decision(wr: WidthRefit, fixed: "Fit", opts: "DiagnoseConfig") -> None:

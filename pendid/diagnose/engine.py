@@ -42,9 +42,9 @@ from typing import Callable
 
 import numpy as np
 
-from pendid.diagnose.choice import Choice, WidthRefit, choose, confounded_lead, width_refit
+from pendid.diagnose.choice import Choice, WidthRefit, choose, confounded_rivals, width_refit
 from pendid.diagnose.config import DiagnoseConfig
-from pendid.diagnose.plausibility import REBUILDS, fit_warnings
+from pendid.diagnose.plausibility import fit_warnings
 from pendid.diagnose.refit import Context, Fit, refit
 from pendid.diagnose.residuals import ResidualAnalysis, residual_analysis
 from pendid.diagnose.score import ScoreTest, base_linearization, mark_twins, score_test, score_tests
@@ -194,9 +194,8 @@ def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -
     stretched = _stretched(fit, cand.name)
     if stretched:
         reasons.append(stretched)
-    # an unconverged or implausible refit is said (pendid.diagnose.plausibility); one that rebuilds the base is not kept
+    # an unconverged or implausible refit is said wherever it is reported (pendid.diagnose.plausibility)
     cand.warnings = fit_warnings(ctx, fit, current)
-    reasons += [w for w in cand.warnings if w.startswith(REBUILDS)]
     if not (np.isfinite(gain) and gain >= opts.min_validation_gain):
         if not np.isfinite(gain):
             reasons.append("validation SSE not finite")
@@ -221,9 +220,8 @@ def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -
     cand.reason = "; ".join(reasons) if reasons else (
         f"validation SSE -{100 * gain:.1f} %, {opts.criterion.upper()} {cand.delta_criterion:+.1f}"
     )
-    flags = [w for w in cand.warnings if w not in reasons]
-    if flags:
-        cand.reason += " (note: " + "; ".join(flags) + ")"
+    if cand.warnings:
+        cand.reason += " (note: " + "; ".join(cand.warnings) + ")"
 
 
 def _flip_checks(ctx: Context, current: Fit, candidates: list[Candidate]) -> set[str]:
@@ -382,6 +380,35 @@ def _refit_ranked(
     return kept
 
 
+def _confounded_lead(ctx: Context, step: Step, best: Candidate, opts: DiagnoseConfig, n_tested: int) -> Candidate | None:
+    """The confounded rival of ``best`` (:func:`pendid.diagnose.choice.confounded_rivals`) still significant at its fit.
+
+    Each rival is score-tested again at ``best``'s refit (Bonferroni over the
+    step's ``n_tested``): if ``best`` explains what the rival saw, the rival's
+    evidence is gone; if not, ``best`` may only stand in for it.
+    """
+    rivals = confounded_rivals(step.candidates, best, opts)
+    if not rivals:
+        return None
+    fit = best.fit
+    lin = base_linearization(
+        fit.model, fit.values, ctx.train, free=fit.free, estimated_states=ctx.identify.estimate_initial_state,
+        x0=fit.x0, weights=ctx.weights, at_bound=[n for n in fit.free if fit.at_bound[fit.model.parameter_index(n)]],
+        controller=ctx.controller, simulation=ctx.simulation,
+    )
+    for rival in rivals:
+        try:
+            again = score_test(rival.name, lin, correction=opts.correction)
+        except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError):
+            continue
+        p = min(1.0, again.p_value * n_tested)
+        rival.score.note = (rival.score.note + "; " if rival.score.note else "") + (
+            f"at the fit with {best.name}: p = {again.p_value:.3g} (x {n_tested} = {p:.3g})")
+        if again.status == "tested" and p < opts.alpha:
+            return rival
+    return None
+
+
 def _no_gain_reason(step: Step, opts: DiagnoseConfig) -> str:
     """Why a step that kept no candidate ends the search."""
     tested = [c for c in step.candidates if c.score.status == "tested"]
@@ -434,7 +461,7 @@ def search(
             break
         step.choice = choose(ctx, kept, opts)
         best = next(c for c in kept if c.chosen)
-        step.confounded = confounded_lead(step.candidates, best, opts)
+        step.confounded = _confounded_lead(ctx, step, best, opts, n_tested)
         if step.confounded is not None:  # the strongest evidence is a pair the runs cannot separate: no third name
             best.chosen = False
             who = ", ".join(step.confounded.score.confounded_with)

@@ -16,6 +16,12 @@ the base model (the effect's own parameters are judged by the engine's
                             cannot change sign (lower bound >= 0), and the move larger than
                             3 standard deviations (Gauss-Newton) of the fit it extends
 
+These are reported, in the verdict, ``diagnosis.md`` and ``diagnosis.json``
+(``base_warnings``, each candidate's ``warnings``), not used to refuse a
+refit: a base fit distorted by the effect it lacks is corrected by the
+refit that adds it (a 17.5 ms input delay hidden in the virtual lab left
+the base fit's Jp at its lower bound, and its refit moved Bp by a factor 3.4).
+
 ``REBUILD_FACTOR`` is 3: an effect that explains a misfit moves the base
 parameters by a few per cent to tens of per cent (the benchmark's kept
 effects: at most 30 %, the arm inertia absorbing a too narrow friction band,
@@ -78,8 +84,8 @@ def rebuilt(ctx: "Context", fit: "Fit", reference: "Fit") -> list[str]:
     return out
 
 
-#: the words that mark a rebuilt fit in :func:`fit_warnings` (the engine does not keep such a refit)
-REBUILDS = "the refit rebuilds the base model rather than correcting it"
+#: the words that mark a rebuilt fit in :func:`fit_warnings`
+REBUILDS = "the refit moves the base model far rather than correcting it"
 
 
 def _factor(ratio: float) -> str:

@@ -295,7 +295,7 @@ def caution_sentences(step, model) -> list[str]:
                    f"its value rests on that remainder, and a bench measurement of {chosen.score.confounded_with[0]} "
                    "would confirm it.")
     if chosen.warnings:
-        out.append(f"Its refit is not final: {'; '.join(chosen.warnings)}.")
+        out.append(f"Treat its refit's numbers with care: {'; '.join(chosen.warnings)}.")
     return out
 
 

@@ -250,7 +250,7 @@ def test_a_refit_at_its_iteration_limit_is_said_in_the_verdict_and_the_report(tm
     md = render_markdown(data)
     assert "## The base fit is not final" in md and "## Refits not to be used as they stand" in md
     if fric.chosen:
-        assert "Its refit is not final: the fit stopped at its iteration limit" in dg.verdict
+        assert "Treat its refit's numbers with care: the fit stopped at its iteration limit" in dg.verdict
 
 
 # ------------------------------------------------------------------ a simulated pendulum that falls
