@@ -69,6 +69,9 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["Choice", "Tie", "WidthRefit", "choose", "confounded_rivals", "separating_experiment", "width_refit",
            "SEPARATING_EXPERIMENTS", "WIDTH_PRECISION"]
 
+#: a chosen effect that lowers the validation SSE by at least this fraction has no confounded rivals
+EXPLAINS_MOST = 0.5
+
 #: a freed width is kept when its Gauss-Newton 95 % half-interval is at most this fraction of its value
 WIDTH_PRECISION = 0.5
 
@@ -267,11 +270,18 @@ def confounded_rivals(candidates: Sequence["Candidate"], chosen: "Candidate", op
     pendulum -71), their own refit was not kept (a kept refit shows the runs
     determine it despite the likeness: a gain planted in the virtual lab is
     96 % Jarm, Br, Bp and Jp and still comes back) and they are not twins of
-    ``chosen``.  The engine then tests each again at the chosen fit: one
+    ``chosen``.  A chosen effect that removes at least
+    :data:`EXPLAINS_MOST` of the validation SSE explains the runs rather than
+    standing in for something (the pendulum sign reversed with its
+    controller, closed loop on real QUBE runs, beside a spring on the arm
+    confounded with Rm; the spring that stood in for the gain error above
+    removed 18 %): then there are no rivals.  The engine then tests each again at the chosen fit: one
     still significant there is something the chosen effect does not explain,
     and the step names that pair and no third effect
     (:func:`pendid.diagnose.engine.search`).
     """
+    if np.isfinite(chosen.validation_gain) and chosen.validation_gain >= EXPLAINS_MOST:
+        return []
     rivals = [c for c in candidates if c is not chosen and c.score.status == "tested" and c.score.confounded_with
               and c.score.p_adjusted < opts.alpha and c.score.log10_p <= opts.evidence_ratio * chosen.score.log10_p
               and not c.kept and chosen.name not in c.score.twins]
