@@ -51,7 +51,6 @@ every friction candidate's refit.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -67,8 +66,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from pendid.diagnose.engine import Candidate
     from pendid.diagnose.refit import Context, Fit
 
-__all__ = ["Choice", "Tie", "WidthRefit", "choose", "separating_experiment", "width_refit",
+__all__ = ["Choice", "Tie", "WidthRefit", "choose", "confounded_rivals", "separating_experiment", "width_refit",
            "SEPARATING_EXPERIMENTS", "WIDTH_PRECISION"]
+
+#: a chosen effect that lowers the validation SSE by at least this fraction has no confounded rivals
+EXPLAINS_MOST = 0.5
 
 #: a freed width is kept when its Gauss-Newton 95 % half-interval is at most this fraction of its value
 WIDTH_PRECISION = 0.5
@@ -253,6 +255,39 @@ def choose(ctx: "Context", kept: Sequence["Candidate"], opts: "DiagnoseConfig") 
     return out
 
 
+def confounded_rivals(candidates: Sequence["Candidate"], chosen: "Candidate", opts: "DiagnoseConfig") -> list["Candidate"]:
+    """Significant candidates the runs cannot tell from base parameters, with evidence comparable to ``chosen``'s.
+
+    When the score test's strong evidence at a step belongs to an effect
+    whose signature the base parameters reproduce (``confounded_with``,
+    :data:`pendid.diagnose.score.CONFOUND_TOLERANCE`: a gain error on the
+    voltage and a motor resistance, or with Rm fixed the arm inertia), the
+    effect the refits keep instead may only stand in for it.  Returns such
+    candidates, strongest first, when significant (``p_adjusted < alpha``),
+    their evidence is comparable to ``chosen``'s (``log10 p`` at most
+    ``evidence_ratio`` times the chosen's: on real QUBE runs with the voltage
+    scaled by 0.8 and Rm fixed, the gain's log10 p is -51, a spring's on the
+    pendulum -71), their own refit was not kept (a kept refit shows the runs
+    determine it despite the likeness: a gain planted in the virtual lab is
+    96 % Jarm, Br, Bp and Jp and still comes back) and they are not twins of
+    ``chosen``.  A chosen effect that removes at least
+    :data:`EXPLAINS_MOST` of the validation SSE explains the runs rather than
+    standing in for something (the pendulum sign reversed with its
+    controller, closed loop on real QUBE runs, beside a spring on the arm
+    confounded with Rm; the spring that stood in for the gain error above
+    removed 18 %): then there are no rivals.  The engine then tests each again at the chosen fit: one
+    still significant there is something the chosen effect does not explain,
+    and the step names that pair and no third effect
+    (:func:`pendid.diagnose.engine.search`).
+    """
+    if np.isfinite(chosen.validation_gain) and chosen.validation_gain >= EXPLAINS_MOST:
+        return []
+    rivals = [c for c in candidates if c is not chosen and c.score.status == "tested" and c.score.confounded_with
+              and c.score.p_adjusted < opts.alpha and c.score.log10_p <= opts.evidence_ratio * chosen.score.log10_p
+              and not c.kept and chosen.name not in c.score.twins]
+    return sorted(rivals, key=lambda c: c.score.log10_p)
+
+
 def _width_decision(wr: WidthRefit, fixed: "Fit", opts: "DiagnoseConfig") -> None:
     """Accept the freed width or say why not (the rule of the module docstring)."""
     fit = wr.fit
@@ -294,8 +329,7 @@ def width_refit(ctx: "Context", cand: "Candidate", opts: "DiagnoseConfig",
     refit (:func:`pendid.diagnose.refit.refit`'s, or the delay refit's on a
     model with an input delay).
     """
-    from pendid.diagnose.refit import _identify, _parameter_specs, consistent_runs, fit_from_result
-    from pendid.identify.parameters import ParameterSet
+    from pendid.diagnose.refit import refit_freeing
 
     fit = cand.fit
     names = [n for n in effect_info(cand.name, fit.model).smoothing if n not in fit.free]
@@ -303,18 +337,8 @@ def width_refit(ctx: "Context", cand: "Candidate", opts: "DiagnoseConfig",
         return None
     t0 = time.perf_counter()
     wr = WidthRefit(names=names)
-    start = dataclasses.replace(fit, free=list(fit.free) + names)
-    model = fit.model
     try:
-        if model.input_delay is not None:
-            from pendid.diagnose.delay_refit import least_squares_fit
-
-            wr.fit = least_squares_fit(ctx, start, model, fit.effects, {}, t0)
-        else:
-            specs = _parameter_specs(ctx, start, model, {n: fit.value(n) for n in names})
-            runs = consistent_runs(ctx, model, ParameterSet.build(model, parameters=specs, preset=ctx.preset).values)
-            result = _identify(ctx, model, specs, runs, cand.name)
-            wr.fit = fit_from_result(ctx, model, result, fit.effects, time.perf_counter() - t0)
+        wr.fit = refit_freeing(ctx, fit, names, cand.name)
     except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
         wr.reason = f"kept at its fixed value: the refit with it free failed: {str(exc).splitlines()[0][:200]}"
         return wr
