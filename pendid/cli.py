@@ -77,13 +77,23 @@ def cmd_models(args: argparse.Namespace) -> int:
         print(f"  inputs:     {', '.join(f'{s.name} [{s.unit}]' for s in m.inputs)}")
         print(f"  outputs:    {', '.join(f'{s.name} [{s.unit}]' for s in m.outputs)}")
         print(f"  joints:     {', '.join(j.name for j in m.joints)}")
-        print(f"  equilibria: {', '.join(m.equilibria)}")
+        print(f"  equilibria: {_equilibria_text(m)}")
         print(f"  presets:    {', '.join(m.presets)} (default {m.default_preset})")
         print("  parameters:")
         for q in m.parameters:
             print(f"    {q.name:<12} {q.nominal:<12.6g} [{q.lower:g}, {q.upper:g}] {q.unit:<10} {q.source}")
         print()
     return 0
+
+
+def _equilibria_text(model) -> str:
+    """Each equilibrium with its angles, which say the rig's angle convention (``upright (alpha = 0 rad)``)."""
+    angles = [i for i, s in enumerate(model.states) if s.unit == "rad"]
+    parts = []
+    for name, eq in model.equilibria.items():
+        values = ", ".join(f"{model.states[i].name} = {eq.x[i]:.4g} rad" for i in angles if i < len(eq.x))
+        parts.append(f"{name} ({values})" if values else name)
+    return ", ".join(parts)
 
 
 def _lazy(module: str, func: str) -> Callable[[argparse.Namespace], int]:

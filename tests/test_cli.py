@@ -17,6 +17,18 @@ from pendid.cli import main
 from pendid.models import model_names
 
 
+def test_models_text_says_each_rigs_angle_convention(capsys):
+    """The equilibria carry their angles: furuta's alpha is 0 upright (pendid/models/furuta.py, seed 003 measured it
+    from hanging), the simple pendulum's q and the cart pendulum's theta are 0 hanging (seed 004 eq. 6)."""
+    assert main(["models", "furuta", "simple_pendulum", "cart_pendulum"]) == 0
+    lines = [line.strip() for line in capsys.readouterr().out.splitlines() if "equilibria:" in line]
+    assert lines == [
+        "equilibria: down (theta = 0 rad, alpha = 3.142 rad), upright (theta = 0 rad, alpha = 0 rad)",
+        "equilibria: down (q = 0 rad), upright (q = 3.142 rad)",
+        "equilibria: down (theta = 0 rad), upright (theta = 3.142 rad)",
+    ]
+
+
 def test_models_json_lists_every_rig_with_presets(capsys):
     assert main(["models", "--json"]) == 0
     models = {m["name"]: m for m in json.loads(capsys.readouterr().out)}
