@@ -26,7 +26,7 @@ import numpy as np
 from pendid.config import config_model, load_config
 from pendid.data import load_runs
 from pendid.errors import ConfigError, IdentificationError
-from pendid.io import config_inputs, output_dir, run_file_stems
+from pendid.io import config_inputs, output_dir, run_file_stems, to_jsonable
 from pendid.report import write_reports
 
 from pendid.identify.writer import residual_tests, write_identification  # noqa: F401  (re-exported)
@@ -91,8 +91,10 @@ def _print_summary(data: dict, out: str) -> None:
         for run_name, fits in data["fit"].get(role, {}).items():
             text = ", ".join(f"{k} {_num(v, '.1f')} %" for k, v in fits.items())
             print(f"  fit {role:<10} {run_name}: {text}")
-    for w in data.get("warnings", []):
-        print(f"  warning: {w}")
+    from pendid.report.verdict import summary_lines
+
+    for line in summary_lines(to_jsonable(data)):  # merged per parameter, as report.md's verdict
+        print(f"  {line}")
     print(f"wrote {out}")
 
 

@@ -411,3 +411,24 @@ def verdict_lines(result: dict, findings: list[Finding]) -> list[str]:
         lines += ["", "What is wrong (one line per parameter under Parameters):", ""] + problems
     lines += ["", "What to run next:", ""] + _next_steps(result, findings, bad, role) + [""]
     return lines
+
+
+def _plain(markdown: str) -> str:
+    """A Markdown line as terminal text: bold, code and list marks removed."""
+    return markdown.replace("**", "").replace("`", "").removeprefix("- ").strip()
+
+
+def summary_lines(result: dict) -> list[str]:
+    """The verdict for a terminal: the headline, one line per parameter with findings, the warnings
+    those lines do not restate, and what to run next (the report's words, without Markdown)."""
+    role = "validation" if _dict(_dict(result.get("fit")).get("validation")) else "train"
+    n_free = sum(1 for p in _dict(result.get("parameters")).values() if isinstance(p, dict) and p.get("free"))
+    findings = parameter_findings(result)
+    bad, _ = _not_white(result)
+    lines = [_plain(_headline(result, role, findings, bad, n_free))]
+    lines += [_plain(finding_line(f)) for f in findings]
+    warnings = [w for w in result.get("warnings", []) if isinstance(w, str)]
+    lines += [f"warning: {w}" for w in warnings if not restated(w, findings)]
+    lines += [f"next: {_plain(step)}" for step in _next_steps(result, findings, bad, role)]
+    return lines
+

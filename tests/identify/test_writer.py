@@ -41,6 +41,21 @@ def quickstart(tmp_path_factory):
     return out, json.loads((out / "result.json").read_text()), drawn
 
 
+@pytest.mark.xdist_group("quickstart")
+def test_the_terminal_summary_merges_the_warnings_per_parameter_as_the_report_does(quickstart):
+    """pendid identify's stdout ends with the verdict: one line per parameter with findings, not every warning."""
+    from pendid.report.verdict import summary_lines
+
+    _, data, _ = quickstart
+    lines = summary_lines(data)
+    assert lines[0].startswith("Poor fit on the validation runs")  # chirp: theta -21.9 %, alpha 4.3 % (measured)
+    br = [line for line in lines if line.startswith("Br:")]
+    assert len(br) == 1 and "upper bound" in br[0] and "not identifiable" in br[0]
+    assert not any("Br" in line for line in lines if line.startswith("warning:"))  # restated, so not repeated
+    assert any(line.startswith("next: Run pendid diagnose") for line in lines)
+    assert len(lines) < len(data["warnings"]) + 2  # 16 warnings became a headline, 7 parameter lines and 2 steps
+
+
 def _verdict(md: str) -> str:
     return md[md.index("## Verdict"):md.index("## Data")]
 
