@@ -50,6 +50,8 @@ def write_diagnosis(directory: Path, cfg, runs, diagnosis, *, figures: bool = Tr
             data["figures"] = write_figures(diagnosis, directory)
     else:
         data.update(figures=[], figures_skipped=True)
+    if diagnosis.discovery is not None:  # the smoothed force per run and joint, with its std
+        data["discovery"]["force_files"] = [f.name for f in diagnosis.discovery.write_forces(directory)]
     data = to_jsonable(data)
     write_json(directory / "diagnosis.json", data)
     write_reports(directory, data)

@@ -88,6 +88,10 @@ class DiagnoseConfig(StrictModel):
     )
     max_lag: int | None = Field(None, ge=1, description="residual tests: largest lag in samples")
     jit: Literal["auto"] | bool = Field("auto", description="JIT-compile the identification functions")
+    discover: bool = Field(
+        False, description="when no library effect explains what remains, estimate the force each joint lacks "
+        "(EKF with a random-walk force, RTS smoother) and look for a sparse physical term in it (pendid.discover)"
+    )
 
     @field_validator("refit")
     @classmethod

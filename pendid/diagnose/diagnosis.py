@@ -111,6 +111,11 @@ class Diagnosis:
         return " ".join(parts + self._honesty_sentences())
 
     @property
+    def discovery(self):
+        """The search beyond the library (:class:`pendid.discover.Discovery`), when ``discover`` asked for it and it ran."""
+        return getattr(self.steps[-1], "discovery", None) if self.steps else None
+
+    @property
     def base_warnings(self) -> list[str]:
         """What makes the base fit's numbers unusable as they stand (:func:`pendid.diagnose.plausibility.fit_warnings`)."""
         return fit_warnings(self.context, self.ladder[0])
@@ -121,7 +126,7 @@ class Diagnosis:
         return unseen_items(self.steps[0], self.model) if self.steps else []
 
     def _honesty_sentences(self) -> list[str]:
-        parts = []
+        parts = [self.discovery.verdict()] if self.discovery is not None else []
         if self.base_warnings:
             parts.append(f"The base fit is not final: {'; '.join(self.base_warnings)}.")
         chosen = {s.chosen.name for s in self.steps if s.chosen is not None}
@@ -215,6 +220,7 @@ class Diagnosis:
             "ladder": ladder,
             "effects_found": effects_found,
             "unseen": self.unseen,
+            "discovery": self.discovery.to_dict() if self.discovery is not None else None,
             "base_warnings": self.base_warnings,
             "steps": [
                 {"step": s.index, "start": s.start.label, "chosen": s.chosen.name if s.chosen else None,

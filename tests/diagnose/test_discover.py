@@ -190,3 +190,26 @@ def test_clean_furuta_runs_raise_nothing(tmp_path):
     # the smoothed force is zero within its band: every joint's force beyond the free parameters' is below
     # its smoother's standard deviation (measured: 0.48 times it on both joints)
     assert all(f.snr < 1.0 for f in dg.findings)
+
+
+def test_pendid_diagnose_with_discover_names_the_drag_in_its_verdict_json_files_and_figures(tmp_path, capsys):
+    """``diagnose: {discover: true}``: the command's verdict ends with the discovered term, diagnosis.json carries
+    it (cause, coefficient, forces), the smoothed forces are written per run and the force figure drawn."""
+    import json
+
+    from pendid.cli import main
+
+    spec = pendulum_spec([{"name": "quadratic_drag:pendulum", "values": {"Cd_pendulum": 0.1}}])
+    spec["diagnose"] = {"jit": False, "discover": True}
+    ex = virtual_experiment(tmp_path / "lab", spec)
+    out = tmp_path / "out"
+    assert main(["diagnose", str(ex.cfg.path), "--out", str(out)]) == 0
+    data = json.loads((out / "diagnosis.json").read_text())
+    assert data["cause"] == [] and data["discovery"]["cause"] == "discovered_term:pendulum:v_abs_v"
+    assert "Discovered, not taken from the library: a force on joint pendulum" in data["verdict"]
+    assert data["verdict"] in capsys.readouterr().out
+    files = data["discovery"]["force_files"]
+    assert files == [f"forces_{name}.csv" for name in data["runs"]] and all((out / f).is_file() for f in files)
+    assert "force_pendulum.png" in data["figures"] and (out / "force_pendulum.png").stat().st_size > 0
+    header = (out / files[0]).read_text().splitlines()[0]
+    assert header == "t,force_pendulum,std_pendulum"
