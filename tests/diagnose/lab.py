@@ -34,6 +34,8 @@ __all__ = [
     "pendulum_spec",
     "cart_spec",
     "double_pendulum_spec",
+    "QUBE_RUNS",
+    "real_qube",
 ]
 
 
@@ -312,3 +314,43 @@ def double_pendulum_spec(effects, *, free=("I1", "I2", "Kref"), fixed=None, seed
             },
         },
     }
+
+
+#: two real closed-loop QUBE-Servo 2 runs (../shared/data/qube_servo2_closed_loop): training, validation
+QUBE_RUNS = [("train", "qube_20230828T150615_434_696_394.csv"), ("validation", "qube_20230828T162807_494_586_378.csv")]
+
+
+def real_qube(tmp_path: Path, plant=None, edit=None, *, window=(1.0, 5.0),
+              config: str = "configs/identify_qube_servo2.yaml"):
+    """The two :data:`QUBE_RUNS` with ``config``'s mapping and loop, edited in ``tmp_path``: ``(cfg, model, runs)``.
+
+    ``plant(frame)`` edits each recording (a planted effect), ``edit(doc)``
+    the config document; ``window`` (s) is each run's window.
+    """
+    import copy
+
+    import pandas as pd
+
+    from tests.paths import REPO, SHARED_DATA
+
+    base = yaml.safe_load((REPO / config).read_text())
+    if edit is not None:
+        edit(base)
+    template = base["runs"][0]
+    runs = []
+    for role, fname in QUBE_RUNS:
+        frame = pd.read_csv(SHARED_DATA / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
+        frame.columns = [c.strip() for c in frame.columns]
+        if plant is not None:
+            plant(frame)
+        frame.to_csv(tmp_path / fname, index=False)
+        r = copy.deepcopy(template)
+        r.update({"name": role, "role": role, "file": fname, "window": list(window)})
+        runs.append(r)
+    base["runs"] = runs
+    path = tmp_path / "qube.yaml"
+    path.write_text(yaml.safe_dump(base, sort_keys=False))
+    cfg = load_config(path)
+    model = config_model(cfg)
+    return cfg, model, load_runs(cfg, model)
+

@@ -19,19 +19,17 @@ import re
 import shutil
 
 import numpy as np
-import pandas as pd
 import pytest
 import yaml
 
 from pendid.cli import main
 from pendid.config import load_config
-from pendid.data import load_runs
-from pendid.config import config_model
 from pendid.diagnose import DiagnoseConfig, diagnose, parse_diagnose_config
 from pendid.diagnose.score import long_run_covariance
 from pendid.errors import ConfigError
 
-from tests.diagnose.lab import cart_spec, double_pendulum_spec, furuta_spec, pendulum_spec, virtual_experiment
+from tests.diagnose.lab import (cart_spec, double_pendulum_spec, furuta_spec, pendulum_spec, real_qube,
+                                 virtual_experiment)
 from tests.paths import REPO, SHARED_DATA
 
 needs_shared = pytest.mark.skipif(
@@ -437,32 +435,9 @@ def test_bad_diagnose_sections_are_refused_in_one_line(tmp_path, section, match)
 
 
 # ------------------------------------------------------------------ real QUBE data with a planted effect
-QUBE_RUNS = [("train", "qube_20230828T150615_434_696_394.csv"), ("validation", "qube_20230828T162807_494_586_378.csv")]
-
-
 def qube_planted(tmp_path, plant, edit=None, window=(1.0, 5.0), config="configs/identify_qube_servo2.yaml"):
     """Two real QUBE runs (``config``'s mapping; default closed loop), edited by ``plant`` in tmp_path."""
-    import copy
-
-    base = yaml.safe_load((REPO / config).read_text())
-    if edit is not None:
-        edit(base)
-    template = base["runs"][0]
-    runs = []
-    for role, fname in QUBE_RUNS:
-        frame = pd.read_csv(SHARED_DATA / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
-        frame.columns = [c.strip() for c in frame.columns]
-        plant(frame)
-        frame.to_csv(tmp_path / fname, index=False)
-        r = copy.deepcopy(template)
-        r.update({"name": role, "role": role, "file": fname, "window": list(window)})
-        runs.append(r)
-    base["runs"] = runs
-    path = tmp_path / "qube.yaml"
-    path.write_text(yaml.safe_dump(base, sort_keys=False))
-    cfg = load_config(path)
-    model = config_model(cfg)
-    return cfg, model, load_runs(cfg, model)
+    return real_qube(tmp_path, plant, edit, window=window, config=config)
 
 
 @pytest.mark.shared

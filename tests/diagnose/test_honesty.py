@@ -12,17 +12,12 @@ candidates few where the test's point allows, to keep the file cheap.
 
 from __future__ import annotations
 
-import copy
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
-import yaml
 
 from pendid.cli import main
-from pendid.config import config_model, load_config
-from pendid.data import load_runs
 from pendid.diagnose import DiagnoseConfig, diagnose
 from pendid.diagnose.loop_check import MISMATCH, loop_mismatch
 from pendid.diagnose.report import render_markdown
@@ -32,39 +27,21 @@ from pendid.identify.estimator import config_controller
 from pendid.identify.parameters import ParameterSet
 from pendid.simulate import departure
 
-from tests.paths import REPO, SHARED_DATA
+from tests.diagnose.lab import QUBE_RUNS, real_qube
+from tests.paths import SHARED_DATA
 
 needs_shared = pytest.mark.skipif(
     not SHARED_DATA.is_dir(), reason=f"real recordings not found at {SHARED_DATA} (the shared data folder beside the repo)"
 )
 shared = [pytest.mark.shared, needs_shared]
 
-RUNS = [("train", "qube_20230828T150615_434_696_394.csv"), ("validation", "qube_20230828T162807_494_586_378.csv")]
 CLOSED = "configs/identify_qube_servo2.yaml"
 OPEN = "configs/diagnose_qube_servo2_open_loop.yaml"
 
 
 def qube(tmp_path, plant=lambda f: None, edit=None, *, config=CLOSED, window=(2.0, 5.0)):
     """One training and one validation QUBE run (``config``'s mapping and loop), edited by ``plant`` and ``edit``."""
-    base = yaml.safe_load((REPO / config).read_text())
-    if edit is not None:
-        edit(base)
-    template = base["runs"][0]
-    runs = []
-    for role, fname in RUNS:
-        frame = pd.read_csv(SHARED_DATA / "qube_servo2_closed_loop" / fname, skipinitialspace=True)
-        frame.columns = [c.strip() for c in frame.columns]
-        plant(frame)
-        frame.to_csv(tmp_path / fname, index=False)
-        r = copy.deepcopy(template)
-        r.update({"name": role, "role": role, "file": fname, "window": list(window)})
-        runs.append(r)
-    base["runs"] = runs
-    path = tmp_path / "qube.yaml"
-    path.write_text(yaml.safe_dump(base, sort_keys=False))
-    cfg = load_config(path)
-    model = config_model(cfg)
-    return cfg, model, load_runs(cfg, model)
+    return real_qube(tmp_path, plant, edit, window=window, config=config)
 
 
 def options(*candidates, **kw):
@@ -220,7 +197,7 @@ def test_a_pendulum_column_reversed_without_its_controller_is_refused_in_one_lin
     cfg, model, runs = qube(tmp_path, reverse_alpha, window=(1.0, 4.0))
     with pytest.raises(DataError, match=r"cannot come from the config's controller") as err:
         diagnose(cfg, model, runs, options("output_sign:alpha"))
-    assert "\n" not in str(err.value) and RUNS[0][1] in str(err.value)
+    assert "\n" not in str(err.value) and QUBE_RUNS[0][1] in str(err.value)
     out = tmp_path / "out"
     assert main(["diagnose", str(cfg.path), "--out", str(out)]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
