@@ -67,7 +67,7 @@ from pendid.errors import ConfigError
 
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
-    "compile_function", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
+    "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -158,51 +158,6 @@ def machine_code(fun: ca.Function, *, flag: str | None = None) -> ca.Function:
         return ca.external(fun.name(), str(target))
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
-
-def compile_function(
-    name: str,
-    ins: Sequence,
-    outs: Sequence,
-    *,
-    jit: bool = True,
-    notes: list[str] | None = None,
-    names_in: Sequence[str] | None = None,
-    names_out: Sequence[str] | None = None,
-) -> tuple[ca.Function, float]:
-    """A CasADi function of symbols ``ins`` -> expressions ``outs``, compiled (:func:`machine_code`) when ``jit``.
-
-    Parameters
-    ----------
-    name : str
-        Function name.
-    ins, outs : sequence of casadi.SX or casadi.MX
-        Inputs (symbols) and outputs (expressions).
-    jit : bool
-        Compile to machine code (otherwise CasADi's virtual machine).
-    notes : list of str, optional
-        Where a failed compilation is reported, the virtual machine then used;
-        without it a failed compilation raises.
-    names_in, names_out : sequence of str, optional
-        Names of the inputs and outputs.
-
-    Returns
-    -------
-    fun : casadi.Function
-    compile_time : float
-        Wall time of the compilation, s (0 when not compiled).
-
-    Raises
-    ------
-    ConfigError
-        Compilation failed and no ``notes`` list was given.
-    """
-    named = () if names_in is None else (list(names_in), list(names_out))
-    vm = ca.Function(name, list(ins), list(outs), *named)
-    if not jit:
-        return vm, 0.0
-    fun, seconds = _compiled(vm, notes)
-    return (vm, 0.0) if fun is None else (fun, seconds)
 
 
 def _compiled(vm: ca.Function, notes: list[str] | None) -> tuple[ca.Function | None, float]:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import pendid.compile as compile_
-from pendid.compile import ZeroCopy, compile_copy, compile_function, evaluate
+from pendid.compile import OnDemand, ZeroCopy, compile_copy, evaluate
 from pendid.errors import ConfigError
 from pendid.models import get_model
 from pendid.models.base import Derived
@@ -51,12 +51,15 @@ def test_evaluate_and_zero_copy_equal_the_ordinary_call():
 def test_a_failing_compiler_gives_the_vm_with_a_note_or_a_config_error(monkeypatch, cache):
     monkeypatch.setenv("CC", "/nonexistent/cc")
     x = ca.SX.sym("x", 2)
+    f = ca.Function("pendid_broken", [x], [x**2])
     notes: list[str] = []
-    fun, seconds = compile_function("pendid_broken", [x], [x**2], notes=notes)
-    assert seconds == 0.0 and len(notes) == 1 and "JIT compilation of pendid_broken failed" in notes[0]
-    np.testing.assert_array_equal(np.array(fun([1.5, -2.0])).ravel(), [2.25, 4.0])
+    caller = OnDemand(f, 1, True, notes)  # asked to compile now: it fails, the VM is kept, nothing was compiled
+    assert not caller.compiled and caller.compile_time == 0.0
+    assert len(notes) == 1 and "JIT compilation of pendid_broken failed" in notes[0]
+    np.testing.assert_array_equal(caller(np.array([1.5, -2.0]))[0], [2.25, 4.0])
+    assert compile_copy(f, notes=notes) is f and len(notes) == 2
     with pytest.raises(ConfigError, match="jit: compiling pendid_broken to machine code failed"):
-        compile_function("pendid_broken", [x], [x**2])
+        compile_copy(f)
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
