@@ -113,7 +113,7 @@ class Diagnosis:
     @property
     def discovery(self):
         """The search beyond the library (:class:`pendid.discover.Discovery`), when ``discover`` asked for it and it ran."""
-        return getattr(self.steps[-1], "discovery", None) if self.steps else None
+        return self.steps[-1].discovery if self.steps else None
 
     @property
     def base_warnings(self) -> list[str]:

@@ -395,10 +395,16 @@ def _next_steps(result: dict, findings: list[Finding], bad: list[str], role: str
     return lines
 
 
-def verdict_lines(result: dict, findings: list[Finding]) -> list[str]:
-    """The ``## Verdict`` section: a headline, the fit per output, what is wrong, and what to run next."""
+def _role_and_free(result: dict) -> tuple[str, int]:
+    """The runs the verdict judges (validation when there are any, else training) and the number of free parameters."""
     role = "validation" if _dict(_dict(result.get("fit")).get("validation")) else "train"
     n_free = sum(1 for p in _dict(result.get("parameters")).values() if isinstance(p, dict) and p.get("free"))
+    return role, n_free
+
+
+def verdict_lines(result: dict, findings: list[Finding]) -> list[str]:
+    """The ``## Verdict`` section: a headline, the fit per output, what is wrong, and what to run next."""
+    role, n_free = _role_and_free(result)
     bad, tested = _not_white(result)
     lines = ["## Verdict", "", _headline(result, role, findings, bad, n_free), ""]
     lines += [f"Fit on the {'validation' if role == 'validation' else 'training'} runs, per output (good from "
@@ -421,8 +427,7 @@ def _plain(markdown: str) -> str:
 def summary_lines(result: dict) -> list[str]:
     """The verdict for a terminal: the headline, one line per parameter with findings, the warnings
     those lines do not restate, and what to run next (the report's words, without Markdown)."""
-    role = "validation" if _dict(_dict(result.get("fit")).get("validation")) else "train"
-    n_free = sum(1 for p in _dict(result.get("parameters")).values() if isinstance(p, dict) and p.get("free"))
+    role, n_free = _role_and_free(result)
     findings = parameter_findings(result)
     bad, _ = _not_white(result)
     lines = [_plain(_headline(result, role, findings, bad, n_free))]
