@@ -115,7 +115,7 @@ relaxes with the armature time constant ``La / Ra`` (0.13 ms).  Since
 ``|sat| < I_max``, a current that starts within the limit never leaves it.
 A saturation after the electrical lag (on the torque-producing current, as a
 Simulink block may sit) differs from this only within that 0.13 ms.  ``sat``
-is the smooth clamp :func:`smooth_clamp` (see there for the choice).  The
+is the smooth clamp :func:`pendid.models.smooth.smooth_clamp` (see there for the choice).  The
 ±10 V range of the tacho loop (Figure 4.2 caption) is not modelled.
 
 The motor's fast electrical pole makes the model stiff (eigenvalues about
@@ -175,11 +175,10 @@ import math
 import casadi as ca
 
 from pendid.models.base import ModelBuilder, PlantModel
+from pendid.models.smooth import smooth_clamp, smooth_sign
 
 __all__ = [
     "build",
-    "smooth_clamp",
-    "smooth_sign",
     "GRAVITY",
     "FRICTION_SMOOTHING",
     "CLAMP_SHARPNESS",
@@ -201,66 +200,13 @@ tacho loop's damping (2900 N s/m), so it adds no pole faster than the motor's ow
 """
 
 CLAMP_SHARPNESS = 2.0
-"""Sharpness ``k`` (1/A) of the current limiter's smooth clamp :func:`smooth_clamp`.
+"""Sharpness ``k`` (1/A) of the current limiter's smooth clamp :func:`pendid.models.smooth.smooth_clamp`.
 
 The clamp is within ``ln(2) / (2 k)`` = 0.17 A (2 % of 8 A) of the hard
 saturation at its knee and its slope is within 4e-4 of 1 for currents more
 than 2 A inside the limit (``(1 - tanh(k * 2 A)) / 2`` = 3.4e-4), so it is the
 seed's hard ±8 A saturation except for a 0.5 A wide rounded knee.
 """
-
-
-def _softplus(y: ca.SX) -> ca.SX:
-    """``ln(1 + exp(y))`` without overflow: ``max(y, 0) + ln(1 + exp(-|y|))``.
-
-    The two parts are not smooth alone, but their sum is; automatic
-    differentiation gives its exact derivative ``1 / (1 + exp(-y))`` for every
-    ``y != 0`` (and 1/2 or the one-sided value at ``y = 0`` exactly).
-    """
-    return ca.fmax(y, 0.0) + ca.log1p(ca.exp(-ca.fabs(y)))
-
-
-def smooth_clamp(z: ca.SX, limit: ca.SX, sharpness: float = CLAMP_SHARPNESS) -> ca.SX:
-    """Smooth saturation of ``z`` to ``(-limit, limit)``: a softplus clamp.
-
-    ``sat(z) = z - (softplus(2 k (z - L)) - softplus(-2 k (z + L))) / (2 k)``,
-    the same function as ``(ln cosh(k (z + L)) - ln cosh(k (z - L))) / (2 k)``,
-    written so that it is exact to rounding inside the limit and does not
-    overflow for large demands.
-
-    Why this form and not ``L tanh(z / L)``: the seed's limiter is a hard
-    saturation (a Simulink saturation block, seed 001 Appendix D.1), linear up
-    to the limit; ``tanh`` bends early (``8 tanh(4/8) = 3.70`` A for a 4 A
-    demand, 24 % low at the knee), which would bias the identified amplifier
-    gains.  The softplus clamp has slope ``(tanh(k(z+L)) - tanh(k(z-L))) / 2``:
-    1 to within ``exp(-2 k (L - |z|))`` inside the limit, strictly positive
-    (monotone), and ``|sat(z)| < L`` for every ``z``; it is within
-    ``ln(2) / (2 k)`` of the hard clamp at the knee.  It is infinitely
-    differentiable in ``z`` and in ``L`` (Gauss-Newton needs both), never
-    divides by ``L`` and is exactly 0 for ``L = 0`` (amplifier off: with
-    ``2 k`` a power of two the two softplus terms cancel to ``z`` exactly).
-
-    Parameters
-    ----------
-    z : casadi.SX
-        Value to clamp (here the demanded current, A).
-    limit : casadi.SX
-        Limit ``L >= 0`` (A).
-    sharpness : float
-        ``k`` in 1/z-units; the knee is about ``1 / k`` wide.
-
-    Returns
-    -------
-    casadi.SX
-        The clamped value, in the units of ``z``.
-    """
-    k2 = 2.0 * float(sharpness)
-    return z - (_softplus(k2 * (z - limit)) - _softplus(-k2 * (z + limit))) / k2
-
-
-def smooth_sign(v: ca.SX, scale: float = FRICTION_SMOOTHING) -> ca.SX:
-    """Smoothed ``sign(v)``: ``tanh(v / scale)`` (``scale`` in the units of ``v``)."""
-    return ca.tanh(v / scale)
 
 
 def _belt_drive_inertia() -> float:
@@ -458,14 +404,14 @@ def build() -> PlantModel:
     motor_speed = gear * x_dot  # rad/s
     u_amp = Kref * Ktacho * U - Keta * Ktacho * motor_speed  # amplifier output, eq. 3.8 (V)
     i_cmd = (u_amp - Ke * motor_speed) / Ra  # current the loop demands (A)
-    di_dt = (Ra / La) * (smooth_clamp(i_cmd, I_max) - current)  # eq. 3.12 with the limiter
+    di_dt = (Ra / La) * (smooth_clamp(i_cmd, I_max, CLAMP_SHARPNESS) - current)  # eq. 3.12 with the limiter
 
     # -------------------------------------------------- generalised forces
     theta3_dot = theta2_dot - theta1_dot
-    upper_joint_friction = Kd2 * smooth_sign(theta3_dot) + Kv2 * theta3_dot  # torque opposing theta3_dot
+    upper_joint_friction = Kd2 * smooth_sign(theta3_dot, FRICTION_SMOOTHING) + Kv2 * theta3_dot  # torque opposing theta3_dot
     Q = ca.vertcat(
-        gear * (Kt * current - Kdm * smooth_sign(x_dot) - Kvm * motor_speed) + tau_cart,
-        -Kd1 * smooth_sign(theta1_dot) - Kv1 * theta1_dot + upper_joint_friction + tau_link1,
+        gear * (Kt * current - Kdm * smooth_sign(x_dot, FRICTION_SMOOTHING) - Kvm * motor_speed) + tau_cart,
+        -Kd1 * smooth_sign(theta1_dot, FRICTION_SMOOTHING) - Kv1 * theta1_dot + upper_joint_friction + tau_link1,
         -upper_joint_friction + tau_link2,
     )
     qdd = ca.solve(M, Q - coriolis - gravity)

@@ -13,11 +13,12 @@ from pendid import get_model
 from pendid.errors import ConfigError
 from pendid.linear import linearize
 from pendid.models.double_pendulum_cart import (
+    CLAMP_SHARPNESS,
     FRICTION_SMOOTHING,
     GRAVITY,
     MOTOR_INERTIA_SEED001,
-    smooth_clamp,
 )
+from pendid.models.smooth import smooth_clamp
 from pendid.simulate import simulate
 
 G = GRAVITY
@@ -345,7 +346,7 @@ def test_positive_cart_push_from_upright_seed_3_7_1(model):
 def test_smooth_clamp_properties():
     z = ca.SX.sym("z")
     lim = ca.SX.sym("L")
-    sat = smooth_clamp(z, lim)
+    sat = smooth_clamp(z, lim, CLAMP_SHARPNESS)
     fun = ca.Function("sat", [z, lim], [sat, ca.jacobian(sat, z)])
     zs = np.concatenate([np.linspace(-700, 700, 281), np.linspace(-12, 12, 241)])
     vals, slopes = (np.array(v).ravel() for v in fun.map(zs.size)(zs, 8.0))
