@@ -298,7 +298,7 @@ def write_figures(diagnosis, directory: Path) -> list[str]:
     files += _residual_figures(diagnosis, directory)
     files += _spectrum_figures(diagnosis, directory)
     if diagnosis.discovery is not None:  # beyond the library: the estimated force against the term, or its map
-        from pendid.plotting_force import write_discovery_figures
+        from pendid.plotting.forces import write_discovery_figures
 
         files += [f.name for f in write_discovery_figures(diagnosis.discovery, directory)]
     return files

@@ -12,7 +12,7 @@
 * :mod:`pendid.discover.locate`: when nothing sparse explains the force,
   where the model is wrong (joint, region of position and velocity, size).
 
-Figures: :mod:`pendid.plotting_force`.
+Figures: :mod:`pendid.plotting.forces`.
 """
 
 from pendid.discover.forces import RunForces, estimate_forces

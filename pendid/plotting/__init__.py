@@ -4,7 +4,7 @@ Computation modules never import this one: they hand arrays to these
 functions, which return the figure, and :func:`save` writes it as PNG.
 One module per kind of work: :mod:`~pendid.plotting.identification`,
 :mod:`~pendid.plotting.estimation`, :mod:`~pendid.plotting.swingup`,
-:mod:`~pendid.plotting.diagnosis`; :mod:`~pendid.plotting.base` holds
+:mod:`~pendid.plotting.diagnosis`, :mod:`~pendid.plotting.forces`; :mod:`~pendid.plotting.base` holds
 ``plt`` and :func:`save`.
 """
 

@@ -110,7 +110,7 @@ def test_quadratic_drag_on_the_pendulum_is_discovered(drag, tmp_path):
     dg = discover(ctx, fit, FAST)
     assert_discovered(dg, "discovered_term:pendulum:v_abs_v", "v_abs_v", -0.1)
     assert "quadratic (air or fluid) drag" in dg.verdict()
-    from pendid.plotting_force import write_discovery_figures
+    from pendid.plotting.forces import write_discovery_figures
 
     files = write_discovery_figures(dg, tmp_path)
     assert [f.name for f in files] == ["force_pendulum.png"] and files[0].stat().st_size > 0
@@ -157,7 +157,7 @@ def test_a_force_whose_terms_are_not_kept_is_located(drag, tmp_path):
     verdict = dg.verdict()
     assert verdict.startswith("Nothing sparse explains the missing force; the model lacks a force on joint pendulum")
     assert "no refit passes the library's rule" in verdict and "BIC falls by only" in verdict
-    from pendid.plotting_force import write_discovery_figures
+    from pendid.plotting.forces import write_discovery_figures
 
     assert [f.name for f in write_discovery_figures(dg, tmp_path)] == ["force_map_pendulum.png"]
 

@@ -1,6 +1,6 @@
 """Figures of the force a model lacks (:mod:`pendid.discover`): against the discovered term, and over the state.
 
-Beside :mod:`pendid.plotting` (its :func:`~pendid.plotting.save` and Agg
+Part of :mod:`pendid.plotting` (its :func:`~pendid.plotting.save` and Agg
 backend); computation modules never import this one, they hand it arrays
 (:meth:`pendid.discover.Discovery.term_forces`, :meth:`~pendid.discover.Discovery.force_map`).
 """
@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from pendid.plotting import plt, save
+from pendid.plotting.base import plt, save
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.discover import Discovery, Location
