@@ -74,6 +74,56 @@ COLUMN_UNITS: dict[str, tuple[str, float]] = {
 TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 
 
+class OutputMask(StrictModel):
+    """Samples of a measured output that its sensor did not measure (:mod:`pendid.masks`).
+
+    A masked sample is NaN in the run (weight 0 in every residual, left out
+    of fit %).  The ranges and repeats are read on the column as recorded in
+    the file, before ``scale``, ``unit``, ``sign``, ``offset`` and ``unwrap``:
+    they describe the sensor's readings.
+    """
+
+    exclude: list[tuple[float, float]] = Field(
+        default_factory=list,
+        description="ranges [low, high] of the recorded column whose readings are not measurements "
+        "(a sensor's dead zone: [[1.10, 1.20]])",
+    )
+    stale: int | None = Field(
+        None, description="a reading repeated on this many consecutive samples or more (at least 2; true: 2) is "
+        "measured once: its repeats are masked",
+    )
+    measured: str | None = Field(
+        None, description="a column of 1 (measured) and 0 (not measured), or true/false, per sample",
+    )
+
+    @field_validator("exclude")
+    @classmethod
+    def _ranges_ordered(cls, v):
+        for k, (low, high) in enumerate(v):
+            if not low < high:
+                raise ValueError(f"range {k}: expected low < high, found [{low:g}, {high:g}]")
+        return v
+
+    @field_validator("stale", mode="before")
+    @classmethod
+    def _stale_count(cls, v):
+        if v is True:
+            return 2
+        if v is False or v is None:
+            return None
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        if not isinstance(v, int) or v < 2:
+            raise ValueError(f"expected true or a number of samples >= 2, found {v!r}")
+        return v
+
+    @model_validator(mode="after")
+    def _something(self):
+        if not self.exclude and self.stale is None and self.measured is None:
+            raise ValueError("expected at least one of exclude, stale, measured")
+        return self
+
+
 class Column(StrictModel):
     """How one CSV column maps to a model signal: ``value = sign * scale * factor(unit) * column + offset``."""
 
@@ -86,6 +136,8 @@ class Column(StrictModel):
     offset: float = Field(0.0, description="added after scaling, in the model's unit")
     sign: Literal[1, -1] = Field(1, description="+1 or -1, e.g. a flipped motor polarity")
     unwrap: bool = Field(False, description="remove 2*pi jumps of an angle wrapped into (-pi, pi]")
+    mask: OutputMask | None = Field(None, description="outputs only: samples the sensor did not measure "
+                                    "(excluded from residuals and fit %)")
 
     @property
     def factor(self) -> float:
@@ -143,6 +195,15 @@ class RunConfig(StrictModel):
         if v is not None and not v[0] < v[1]:
             raise ValueError(f"expected start < end, found [{v[0]}, {v[1]}]")
         return v
+
+    @model_validator(mode="after")
+    def _masks_on_outputs(self):
+        for key in ("inputs", "reference", "feedforward"):
+            for name, spec in getattr(self, key).items():
+                if spec.mask is not None:
+                    raise ValueError(f"{key}.{name}.mask: a mask applies to outputs only (samples a sensor did "
+                                     f"not measure); found one on {key}")
+        return self
 
     @model_validator(mode="after")
     def _one_time_unit(self):

@@ -150,12 +150,18 @@ def load_run(run_cfg: "RunConfig", model: PlantModel, config_path: Path | None, 
     frame = read_csv(path, where, run_cfg.delimiter)
     t = time_values(frame, run_cfg, path, index)
     u, y, reference, ref_names, feedforward = _signal_columns(frame, run_cfg, model, t, path, index)
+    mask_notes = _mask_outputs(frame, run_cfg, model, y, path, index)
     if run_cfg.window is not None:
         t, u, y, reference, feedforward = _window(run_cfg, t, u, y, reference, feedforward, path, index)
     t, u, y, reference, feedforward, dt, resampled, irregular, notes = _regular_grid(
         run_cfg, t, u, y, reference, feedforward, config_path, index)
     if t.size < 2:
         raise DataError(f"{path}: runs[{index}]: expected at least 2 samples after resampling, found {t.size}")
+    for name in run_cfg.outputs:
+        if not np.any(np.isfinite(y[:, model.output_index(name)])):
+            raise DataError(f"{path}: runs[{index}].outputs.{name}: no measured sample left after the mask, "
+                            "window and resampling; expected at least one")
+    notes = mask_notes + notes
     x0 = _initial_state(model, run_cfg, y, dt)
     return Run(
         name=run_cfg.display_name,
@@ -225,6 +231,23 @@ def _signal_columns(frame: pd.DataFrame, run_cfg: "RunConfig", model: PlantModel
     )
     feedforward = block(run_cfg.feedforward, model.input_names, "feedforward", False)
     return u, y, reference, ref_names, feedforward
+
+
+def _mask_outputs(frame: pd.DataFrame, run_cfg: "RunConfig", model: PlantModel, y: np.ndarray, path: Path,
+                  index: int) -> list[str]:
+    """Set the samples each output's ``mask`` names to NaN (not measured), in place; notes for the report."""
+    from pendid.masks import mask_note, unmeasured_samples
+
+    notes = []
+    for name, spec in run_cfg.outputs.items():
+        if spec.mask is None:
+            continue
+        masked, counts = unmeasured_samples(frame, spec.column, spec.mask, path,
+                                            f"runs[{index}].outputs.{name}.mask")
+        y[masked, model.output_index(name)] = np.nan
+        notes.append(f"{name}: {int(masked.sum())} of {masked.size} samples masked as not measured "
+                     f"({mask_note(counts)})")
+    return notes
 
 
 def _window(run_cfg: "RunConfig", t, u, y, reference, feedforward, path: Path, index: int):

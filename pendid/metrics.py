@@ -118,7 +118,8 @@ def noise_variance(y: np.ndarray) -> np.ndarray | float:
     ``20 E[x^2 | x^2 <= c^2]`` with ``c`` the 95 % normal quantile, estimates the
     noise variance.  It is floored at the quantisation noise ``q^2 / 12`` of a
     signal on a grid of step ``q`` (:func:`quantization_step`), and at
-    ``1e-12`` times the signal's variance.
+    ``1e-12`` times the signal's variance.  NaN samples (not measured) are
+    skipped: only differences of four consecutive measured samples count.
     """
     Y = _columns(y, "y")
     c = float(_stats.norm.ppf(0.975))
@@ -127,9 +128,13 @@ def noise_variance(y: np.ndarray) -> np.ndarray | float:
     out = np.full(Y.shape[1], np.nan)
     for j in range(Y.shape[1]):
         col = Y[np.isfinite(Y[:, j]), j]
-        if col.size < 8:
+        # third differences of consecutive samples only: one across a NaN (a masked sample) would join
+        # samples apart in time and count the signal's change as noise
+        d3 = np.diff(Y[:, j], 3)
+        d3 = d3[np.isfinite(d3)]
+        if col.size < 8 or d3.size < 1:
             continue
-        d2 = np.sort(np.diff(col, 3) ** 2)
+        d2 = np.sort(d3**2)
         keep = d2[: max(1, int(0.95 * d2.size))]
         est = float(np.mean(keep)) / (20.0 * trunc)
         q = quantization_step(col)

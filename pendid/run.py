@@ -47,7 +47,8 @@ class Run:
     u : ndarray, shape (N, nu)
         Inputs, zero-order hold.
     y : ndarray, shape (N, ny)
-        Outputs; columns of outputs the run does not measure are NaN.
+        Outputs; NaN where not measured: the columns of outputs the run does
+        not measure, and the samples a mask excludes (:mod:`pendid.masks`).
     measured : tuple of str
         Names of the outputs this run measures.
     x0 : ndarray, shape (nx,)
@@ -261,7 +262,12 @@ def infer_initial_state(model: PlantModel, measured, given, y: np.ndarray, dt: f
         row = J[i]
         nz = np.flatnonzero(np.abs(row) > 1e-12)
         if nz.size == 1 and abs(row[nz[0]] - 1.0) < 1e-12 and abs(yr[i, 0] - xr[nz[0]]) < 1e-9:
-            x0[nz[0]] = y[0, i]
+            if np.isfinite(y[0, i]):
+                x0[nz[0]] = y[0, i]
+            else:  # the first sample is masked (not measured): the local fit's value at the first instant
+                value = _local_fit(y[:, i], dt, _velocity_window(dt, y.shape[0]))[0]
+                finite = y[np.isfinite(y[:, i]), i]
+                x0[nz[0]] = value if np.isfinite(value) else (finite[0] if finite.size else 0.0)
             known[nz[0]] = True
             position_of[nz[0]] = i
     # joint velocities: slope of a quadratic fit over the first samples of the position
@@ -271,13 +277,32 @@ def infer_initial_state(model: PlantModel, measured, given, y: np.ndarray, dt: f
             continue
         jp, jv = names.index(joint.position), names.index(joint.velocity)
         if jp in position_of and not known[jv]:
-            # about 50 ms of samples (at least 11): short enough for curvature, long enough for noise
-            n = min(max(11, int(round(0.05 / dt)) + 1), y.shape[0])
+            n = _velocity_window(dt, y.shape[0])
             if n >= 5:
-                tt = np.arange(n) * dt
-                coef = np.polyfit(tt, y[:n, position_of[jp]], 2)
-                x0[jv] = coef[1]
-                known[jv] = True
+                slope = _local_fit(y[:, position_of[jp]], dt, n)[1]
+                if np.isfinite(slope):
+                    x0[jv] = slope
+                    known[jv] = True
     for name, value in given.items():
         x0[model.state_index(name)] = value
     return x0
+
+
+def _velocity_window(dt: float, n_samples: int) -> int:
+    """Samples of the local fit at a run's start: about 50 ms (at least 11), short enough for curvature,
+    long enough for noise; at most the run."""
+    return min(max(11, int(round(0.05 / dt)) + 1), n_samples)
+
+
+def _local_fit(column: np.ndarray, dt: float, n: int) -> tuple[float, float]:
+    """Value and slope (per s) at the first instant of a quadratic fit over the first ``n`` measured samples.
+
+    Samples that are NaN (masked: not measured, :mod:`pendid.masks`) are
+    skipped; with all of the first ``n`` measured this is the fit over
+    ``column[:n]``.  NaN when fewer than 3 samples are measured.
+    """
+    idx = np.flatnonzero(np.isfinite(column))[:n]
+    if idx.size < 3:
+        return float("nan"), float("nan")
+    coef = np.polyfit(idx * dt, column[idx], 2)
+    return float(coef[2]), float(coef[1])

@@ -55,7 +55,9 @@ def state_guess(model: PlantModel, run: Run) -> np.ndarray:
 
     A state that an output measures directly is that output; the velocity of a
     joint whose position is measured is the derivative of a local quadratic
-    (Savitzky-Golay) fit over about 20 ms.
+    (Savitzky-Golay) fit over about 20 ms (at least 5 samples).  A sample a
+    mask excludes (NaN, :mod:`pendid.masks`) leaves the state NaN there, and
+    the velocity NaN wherever its fit window holds one.
     """
     from scipy.signal import savgol_filter
 
@@ -64,19 +66,24 @@ def state_guess(model: PlantModel, run: Run) -> np.ndarray:
     measured = run.output_mask(model)
     smap = {j: i for j, i in output_state_map(model).items() if measured[i]}
     for j, i in smap.items():
-        col = run.y[:, i]
-        if np.all(np.isfinite(col)):
-            guess[:, j] = col
+        guess[:, j] = run.y[:, i]
     names = model.state_names
     window = max(5, 2 * int(round(0.01 / run.dt)) + 1)
     for joint in model.joints:
         if joint.velocity not in names or joint.position not in names:
             continue
         jp, jv = names.index(joint.position), names.index(joint.velocity)
-        if jp in smap and np.all(np.isfinite(guess[:, jp])) and np.all(np.isnan(guess[:, jv])):
+        known = np.isfinite(guess[:, jp]) if jp in smap else np.zeros(n, dtype=bool)
+        if known.sum() >= 2 and np.all(np.isnan(guess[:, jv])):
             w = min(window, n if n % 2 == 1 else n - 1)
             if w >= 3:
-                guess[:, jv] = savgol_filter(guess[:, jp], w, min(2, w - 1), deriv=1, delta=run.dt)
+                k = np.arange(n)
+                position = np.interp(k, k[known], guess[known, jp])  # bridges masked samples for the filter
+                velocity = savgol_filter(position, w, min(2, w - 1), deriv=1, delta=run.dt)
+                if not known.all():
+                    near_masked = np.convolve((~known).astype(float), np.ones(w), mode="same") > 0
+                    velocity[near_masked] = np.nan
+                guess[:, jv] = velocity
     return guess
 
 
