@@ -28,6 +28,7 @@ __all__ = [
     "fit_percent",
     "nrmse",
     "noise_variance",
+    "measured_residual",
     "quantization_step",
     "CorrelationTest",
     "residual_autocorrelation",
@@ -197,6 +198,18 @@ def _xcorr(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     pos = full[: max_lag + 1]
     neg = full[nfft - max_lag :] if max_lag > 0 else full[:0]
     return np.concatenate([neg, pos])
+
+
+def measured_residual(y: np.ndarray, y_hat: np.ndarray) -> np.ndarray:
+    """``y - y_hat`` where ``y`` is measured, 0 where it is NaN (not measured: a masked sample).
+
+    For the residual correlations: a sample that was not measured adds
+    nothing to a sum of lagged products and keeps the lags in time (the
+    diagnosis' residual tests do the same).  A NaN ``y_hat`` at a measured
+    sample (a diverged simulation) stays NaN.
+    """
+    y = np.asarray(y, dtype=float)
+    return np.where(np.isfinite(y), y - np.asarray(y_hat, dtype=float), 0.0)
 
 
 def _clean(e, name):

@@ -20,7 +20,7 @@ __all__ = ["residual_tests", "write_identification"]
 
 def residual_tests(result, model, max_lag: int | None = None) -> dict:
     """Residual autocorrelation and residual-input cross-correlation per run and output."""
-    from pendid.metrics import residual_autocorrelation, residual_input_crosscorrelation
+    from pendid.metrics import measured_residual, residual_autocorrelation, residual_input_crosscorrelation
 
     out: dict = {}
     for rf in result.runs:
@@ -30,7 +30,7 @@ def residual_tests(result, model, max_lag: int | None = None) -> dict:
         for i, name in enumerate(model.output_names):
             if name not in rf.measured:
                 continue
-            e = rf.y[:, i] - rf.y_sim[:, i]
+            e = measured_residual(rf.y[:, i], rf.y_sim[:, i])  # 0 at a masked sample
             auto = residual_autocorrelation(e, max_lag, dt=float(rf.t[1] - rf.t[0]))
             cross = [residual_input_crosscorrelation(e, rf.u[:, j], max_lag) for j in range(model.nu)
                      if np.ptp(rf.u[:, j]) > 0]
@@ -119,7 +119,7 @@ def _correlation_figure(rf, model, resid: np.ndarray, measured: list[int], path:
     names = model.output_names
     auto, cross, band, lags = {}, {}, 0.0, None
     joined = np.isfinite(rf.t)  # a split run's pieces without the gap rows
-    resid, u = resid[joined], rf.u[joined]
+    resid, u = np.nan_to_num(resid[joined], nan=0.0), rf.u[joined]  # a masked sample: 0 (measured_residual)
     for i in measured:
         a = residual_autocorrelation(resid[:, i])
         auto[names[i]] = a.values
@@ -145,6 +145,8 @@ def _frequency_figure(rf, model, measured: list[int], path: Path) -> str | None:
 
     dt = _median_step(rf.t)
     if rf.pieces != 1 or model.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
+        return None
+    if not np.all(np.isfinite(rf.y[:, measured])):  # masked samples: the spectra need every sample
         return None
     names = model.output_names
     check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
@@ -196,7 +198,7 @@ def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
         if rf.diverged:
             continue
         measured = [i for i, n in enumerate(names) if n in rf.measured]
-        resid = rf.y - rf.y_sim
+        resid = rf.y - rf.y_sim  # NaN (a gap in the plot) where not measured
         fig = plotting.plot_residuals(rf.t, resid[:, measured], [names[i] for i in measured],
                                       [units[i] for i in measured], title=f"residuals: {rf.name} ({rf.role})")
         files.append(plotting.save(fig, tmp / f"residuals_{stem}.png").name)
@@ -221,6 +223,8 @@ def _chirp_summary(result, model) -> dict:
         if rf.diverged or model.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
             continue
         measured = [i for i, n in enumerate(model.output_names) if n in rf.measured]
+        if not np.all(np.isfinite(rf.y[:, measured])):  # masked samples: the spectra need every sample
+            continue
         check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
         out[rf.name] = {model.output_names[i]: float(check.mismatch_db[k]) for k, i in enumerate(measured)}
     return out

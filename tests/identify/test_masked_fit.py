@@ -11,6 +11,7 @@ J, m_cx and Fv are fitted from the preset's values.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from pendid.cli import main
 from pendid.config import config_model, load_config
 from pendid.data import load_runs
 from pendid.identify import identify
@@ -110,3 +112,18 @@ def test_unmasked_fit_is_biased_by_the_dead_zone(lab):
     assert abs(res.values[j] - TRUTH["J"]) > 4 * abs(masked.values[j] - TRUTH["J"])
     for name in PULSES:
         assert res.fit["train"][name]["q"] < 92.0
+
+
+def test_identify_writes_its_residual_tests_and_figures_with_masked_samples(lab):
+    """The residual correlations take a masked sample as 0 (metrics.measured_residual), so pendid
+    identify writes them (before, a NaN residual stopped the command at its residual tests)."""
+    _fit(lab, masked=True)  # writes the config
+    out = lab / "result_masked"
+    assert main(["identify", str(lab / "identify_masked.yaml"), "--out", str(out)]) == 0
+    data = json.loads((out / "result.json").read_text())
+    for name in PULSES:
+        tests = data["residual_tests"][name]["q"]
+        assert 0.0 <= tests["auto_outside"] <= 1.0
+    assert (out / "correlation_a.png").is_file() and (out / "residuals_a.png").is_file()
+    # the masked samples are named in the report
+    assert "samples masked as not measured (exclude" in (out / "report.md").read_text()
