@@ -380,6 +380,27 @@ class Problem(ChunkChain):
         """Residuals ``r(w)`` and scaled continuity defects ``g(w)`` as CasADi MX expressions (for ``nlpsol``)."""
         return symbolic_residuals(self, w)
 
+    def continuity_growth(self, ev: Evaluation) -> dict[str, float]:
+        """Multiple shooting: per run, the factor its linearised continuity multiplies a state error by.
+
+        The 2-norm of the product of the run's segment transition matrices
+        (scaled loop states, from ``ev``'s linearisation); empty without one.
+        Over an unstable stretch it grows geometrically (the balanced
+        cart-pole: about 23 per 0.5 s segment, 1e6-1e7 over a run): a step
+        that joins the segments then moves the later segment states by that
+        factor times the defects it closes.
+        """
+        if self.shooting != "multiple" or ev.lin is None:
+            return {}
+        out = {}
+        for s, lins in zip(self.runs, ev.lin):
+            product = np.eye(self.n_loop_states)
+            for lin in lins:
+                if lin.As is not None:
+                    product = lin.As @ product
+            out[s.run.name] = float(np.linalg.norm(product, 2)) if np.all(np.isfinite(product)) else float("inf")
+        return out
+
     # ------------------------------------------------------------ Jacobians
     def dense_jacobian(self, ev: Evaluation) -> np.ndarray:
         """Single shooting: Jacobian ``(n_res, n_z)`` of the residuals w.r.t. the scaled ``z``."""
