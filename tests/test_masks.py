@@ -199,3 +199,19 @@ def test_cli_refuses_a_bad_mask_with_exit_2_and_no_result(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "mask.measured" in err[0] and "Traceback" not in err[0]
     assert not out.exists()
+
+
+def test_simulate_reports_fit_on_the_measured_samples(tmp_path):
+    q = _swing()
+    _write(tmp_path, q)
+    path = _config(tmp_path, "{column: q, mask: {exclude: [[0.1, 0.2]]}}")
+    out = tmp_path / "sim"
+    assert main(["simulate", str(path), "--out", str(out), "--no-figures"]) == 0
+    import json
+
+    summary = json.loads((out / "simulate.json").read_text())
+    fit = summary["runs"]["run"]["fit_percent"]["q"]
+    simulated = np.loadtxt(out / "run.csv", delimiter=",", skiprows=1)[:, 1]
+    kept = ~((q >= 0.1) & (q <= 0.2))
+    assert fit is not None and np.isfinite(fit)
+    assert fit == pytest.approx(fit_percent(np.where(kept, q, np.nan), simulated), abs=1e-6)

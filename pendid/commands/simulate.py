@@ -36,13 +36,13 @@ __all__ = ["run", "run_simulate", "simulate_run", "config_parameters", "fit_perc
 
 
 def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
-    """``100 (1 - ||y - y_hat|| / ||y - mean(y)||)`` (seed 002 eq. A2)."""
-    denom = np.linalg.norm(y - np.mean(y))
+    """``100 (1 - ||y - y_hat|| / ||y - mean(y)||)`` (seed 002 eq. A2, :func:`pendid.metrics.fit_percent`:
+    samples where ``y`` is NaN, not measured, are left out); ``-inf`` for a diverged simulation."""
+    from pendid import metrics
+
     if not np.all(np.isfinite(y_hat)):
         return float("-inf")
-    if denom == 0:
-        return float("nan")
-    return float(100.0 * (1.0 - np.linalg.norm(y - y_hat) / denom))
+    return float(metrics.fit_percent(y, y_hat))
 
 
 def config_parameters(cfg, model: PlantModel) -> np.ndarray:
