@@ -114,7 +114,7 @@ class OutputMask(StrictModel):
         if isinstance(v, float) and v.is_integer():
             v = int(v)
         if not isinstance(v, int) or v < 2:
-            raise ValueError(f"expected true or a number of samples >= 2, found {v!r}")
+            raise ValueError("expected true or a whole number of samples >= 2")  # the caller adds what was found
         return v
 
     @model_validator(mode="after")

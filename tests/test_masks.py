@@ -159,8 +159,9 @@ def test_resampling_leaves_samples_interpolated_from_masked_ones_unmeasured(tmp_
     "q_spec, inputs, match",
     [
         ("{column: q, mask: {exclude: [[0.2, 0.1]]}}", "{tau: tau}", r"outputs\.q\.mask\.exclude.*low < high"),
-        ("{column: q, mask: {stale: 1}}", "{tau: tau}", r"outputs\.q\.mask\.stale.*>= 2, found 1"),
-        ("{column: q, mask: {stale: 2.5}}", "{tau: tau}", r"mask\.stale.*found 2\.5"),
+        ("{column: q, mask: {stale: 1}}", "{tau: tau}",
+         r"outputs\.q\.mask\.stale: expected true or a whole number of samples >= 2 \(found 1\)$"),
+        ("{column: q, mask: {stale: 2.5}}", "{tau: tau}", r"mask\.stale: .* >= 2 \(found 2\.5\)$"),
         ("{column: q, mask: {exclud: [[0.1, 0.2]]}}", "{tau: tau}", r"mask\.exclud: unknown key.*exclude"),
         ("{column: q, mask: {}}", "{tau: tau}", r"mask.*at least one of exclude, stale, measured"),
         ("q", "{tau: {column: tau, mask: {stale: 3}}}", r"inputs\.tau\.mask: a mask applies to outputs only"),
