@@ -143,7 +143,8 @@ class Run:
         u : array, shape (N, nu) or (N,), or mapping input name -> array (N,)
             Inputs in the model's units, model input order; a mapping must name every input.
         y : array, shape (N, ny) or (N,), or mapping output name -> array (N,)
-            Measured outputs in the model's units; a mapping may leave outputs out (not measured).
+            Measured outputs in the model's units; a mapping may leave outputs out (not measured), and a
+            NaN sample is one the sensor did not measure (as a config's ``mask`` makes it, :mod:`pendid.masks`).
         model : PlantModel
         name : str
         role : {"train", "validation"}

@@ -216,3 +216,16 @@ def test_simulate_reports_fit_on_the_measured_samples(tmp_path):
     kept = ~((q >= 0.1) & (q <= 0.2))
     assert fit is not None and np.isfinite(fit)
     assert fit == pytest.approx(fit_percent(np.where(kept, q, np.nan), simulated), abs=1e-6)
+
+
+def test_a_run_from_arrays_takes_nan_samples_as_not_measured():
+    from pendid.run import Run
+
+    model = get_model("simple_pendulum")
+    t = np.arange(N) * DT
+    q = 0.2 - 0.3 * t  # moving at -0.3 rad/s
+    q[:2] = np.nan
+    run = Run.from_arrays(t, u=np.zeros(N), y=q, model=model)
+    assert run.measured == ("q",)
+    assert run.x0[model.state_index("q")] == pytest.approx(0.2, abs=1e-9)
+    assert run.x0[model.state_index("q_dot")] == pytest.approx(-0.3, abs=1e-9)
