@@ -38,9 +38,11 @@ __all__ = [
     "ParameterConfig",
     "ControllerConfig",
     "SimulationConfig",
+    "FleetConfig",
     "IdentifyConfig",
     "ExperimentConfig",
     "load_config",
+    "expand_run_files",
     "config_model",
     "config_model_source",
     "config_base_model",
@@ -104,7 +106,12 @@ class RunConfig(StrictModel):
     """One recorded run: a CSV file and how its columns map to the model."""
 
     name: str | None = Field(None, description="name in reports (default: file stem)")
-    file: str = Field(description="CSV path, relative to the config file")
+    file: str | None = Field(None, description="CSV path, relative to the config file")
+    files: str | None = Field(
+        None, description="instead of file: a glob pattern (relative to the config file, e.g. episodes/*.csv); "
+        "one run per matching file, named by its stem, in name order with numbers compared as numbers "
+        "(Experiment-2 before Experiment-10), every other key shared",
+    )
     role: Literal["train", "validation"] = Field("train", description="used for fitting or only for validation")
     time: str = Field("t", description="name of the time column")
     time_unit: Literal[tuple(TIME_UNITS)] | None = Field(  # type: ignore[valid-type]
@@ -145,6 +152,16 @@ class RunConfig(StrictModel):
         return v
 
     @model_validator(mode="after")
+    def _one_file(self):
+        if (self.file is None) == (self.files is None):
+            raise ValueError("expected file (one CSV) or files (a glob pattern), "
+                             + ("found both" if self.file is not None else "found neither"))
+        if self.files is not None and self.name is not None:
+            raise ValueError(f"the runs of files: are named by their file stems; name {self.name!r} would name "
+                             "them all (drop name)")
+        return self
+
+    @model_validator(mode="after")
     def _one_time_unit(self):
         if self.time_unit is not None and self.time_scale != 1.0:
             raise ValueError(f"give time_unit or time_scale, not both (found time_unit {self.time_unit!r} and "
@@ -153,7 +170,7 @@ class RunConfig(StrictModel):
 
     @property
     def display_name(self) -> str:
-        return self.name or Path(self.file).stem
+        return self.name or Path(self.file or self.files).stem
 
     @property
     def seconds_per_unit(self) -> float:
@@ -218,6 +235,21 @@ class SimulationConfig(StrictModel):
     closed_loop: bool = Field(False, description="simulate with the controller in the loop")
 
 
+class FleetConfig(StrictModel):
+    """``identify.fleet``: each run refitted alone for its own parameters; the population reported.
+
+    Stage 1 is the config's identification on its training runs (a fleet
+    parameter marked ``per_run: true`` gets one value per training run, else
+    one shared value); stage 2 refits every run of the config, training and
+    validation, for the fleet parameters alone, every other parameter fixed
+    at its stage-1 value (:mod:`pendid.identify.fleet`).
+    """
+
+    parameters: list[str] = Field(min_length=1, description="free parameters refitted on each run alone")
+    outlier_z: float = Field(3.5, gt=0, description="a run is outlying when the robust z-score of one of its "
+                             "values, (value - median) / (1.4826 MAD), exceeds this in magnitude")
+
+
 class IdentifyConfig(StrictModel):
     """Options of ``pendid identify``."""
 
@@ -236,6 +268,10 @@ class IdentifyConfig(StrictModel):
     starts: int = Field(1, ge=1, description="multi-start: fits from space-filling starts, the best kept")
     bootstrap: int = Field(0, ge=0, description="refits on resamples of the runs (or of one run's pieces)")
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig, description="where parallel fits run")
+    fleet: FleetConfig | None = Field(
+        None, description="refit every run alone for these parameters, the others fixed at the joint fit, and "
+        "report the population (pendid.identify.fleet)",
+    )
 
 
 class ExperimentConfig(StrictModel):
@@ -296,12 +332,42 @@ def load_config(path: str | Path, *, params: str | Path | None = None) -> Experi
     except ValidationError as err:
         raise ConfigError(format_validation_error(path, err)) from None
     cfg = cfg.model_copy(update={"path": path.resolve(), "sha256": file_sha256(path)})
+    cfg = cfg.model_copy(update={"runs": expand_run_files(cfg.runs, path.resolve().parent, path)})
     if params is not None:
         if not Path(params).is_file():
             raise ConfigError(f"--params: file not found: {params}")
         cfg = cfg.model_copy(update={"parameters_from": str(Path(params).resolve())})
     _check_against_model(cfg)
     return cfg
+
+
+def _natural_key(path: Path) -> list:
+    """Sort key of a file name with its numbers compared as numbers (``run-2`` before ``run-10``)."""
+    import re
+
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)] + [str(path)]
+
+
+def expand_run_files(runs: list[RunConfig], base: Path, where: Path | str) -> list[RunConfig]:
+    """The runs with every ``files:`` glob replaced by one run per matching file (``file`` relative to ``base``).
+
+    Raises
+    ------
+    ConfigError
+        A pattern that matches no file: ``<config>: runs[1].files: 'x/*.csv' matches no file in <dir>``.
+    """
+    import os
+
+    out: list[RunConfig] = []
+    for i, rc in enumerate(runs):
+        if rc.files is None:
+            out.append(rc)
+            continue
+        matches = sorted((p for p in base.glob(rc.files) if p.is_file()), key=_natural_key)
+        if not matches:
+            raise ConfigError(f"{where}: runs[{i}].files: {rc.files!r} matches no file in {base}")
+        out.extend(rc.model_copy(update={"file": os.path.relpath(p, base), "files": None}) for p in matches)
+    return out
 
 
 def config_base_dir(cfg: ExperimentConfig) -> Path:
@@ -359,6 +425,20 @@ def _check_per_run(cfg: ExperimentConfig, name: str, pc: ParameterConfig) -> Non
                           f"{len(train)}{' (' + ', '.join(train) + ')' if train else ''}; make it shared (drop per_run)")
 
 
+def _check_fleet(cfg: ExperimentConfig, names: list[str]) -> None:
+    """``identify.fleet.parameters``: free parameters of the model, each once; at least one run."""
+    where = f"{cfg.path}: identify.fleet.parameters"
+    for name in cfg.identify.fleet.parameters:
+        if name not in names:
+            raise ConfigError(f"{where}: model has no parameter {name!r} {have(name, names)}")
+        pc = cfg.parameters.get(name)
+        if pc is None or not pc.free:
+            raise ConfigError(f"{where}: {name!r} is refitted on each run, which needs parameters.{name}.free: true "
+                              f"(found {'tied to ' + repr(pc.tie) if pc is not None and pc.tie else 'fixed'})")
+    if len(set(cfg.identify.fleet.parameters)) != len(cfg.identify.fleet.parameters):
+        raise ConfigError(f"{where}: a parameter is named twice ({', '.join(cfg.identify.fleet.parameters)})")
+
+
 def check_column_unit(spec: Column, model_unit: str, where: str) -> None:
     """A column's ``unit`` must convert to the model signal's unit (deg onto rad, not onto m)."""
     if spec.unit is not None and COLUMN_UNITS[spec.unit][0] != model_unit:
@@ -401,6 +481,8 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
                 raise ConfigError(f"{path}: parameters.{pname}.tie: expected a free parameter, {pc.tie!r} is not free")
         if pc.per_run:
             _check_per_run(cfg, pname, pc)
+    if cfg.identify.fleet is not None:
+        _check_fleet(cfg, names)
     for i, run in enumerate(cfg.runs):
         for key, allowed, kind in (
             ("inputs", model.input_names, "input"),

@@ -454,9 +454,14 @@ def identify(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run], **
     (its gain designed, if asked, on the model with the start parameters).
     Extra keyword arguments go to :class:`Identifier` (``jit``, ``log``);
     ``executor`` (a :class:`pendid.executor.Executor`) runs the fits of
-    ``identify.starts`` and ``identify.bootstrap`` (:mod:`pendid.identify.multistart`).
+    ``identify.starts`` and ``identify.bootstrap`` (:mod:`pendid.identify.multistart`)
+    and the refits of ``identify.fleet`` (:mod:`pendid.identify.fleet`).
     """
     executor = kwargs.pop("executor", None)
+    if cfg.identify.fleet is not None:  # every run refitted alone after the joint fit (pendid.identify.fleet)
+        from pendid.identify.fleet import identify_fleet
+
+        return identify_fleet(cfg, model, runs, executor=executor, **kwargs)
     if cfg.identify.starts > 1 or cfg.identify.bootstrap > 0:
         from pendid.identify.multistart import identify_parallel
 

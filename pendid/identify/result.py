@@ -173,6 +173,8 @@ class IdentificationResult:
     multistart: dict | None = None
     #: ``identify.bootstrap`` > 0: the refits' intervals (:mod:`pendid.identify.bootstrap`)
     bootstrap: dict | None = None
+    #: ``identify.fleet``: every run refitted alone, and the population (:mod:`pendid.identify.fleet`)
+    fleet: dict | None = None
     #: the identified PlantModel (set by :func:`pendid.api.identify`): units in figures, reports without a config
     plant: Any = field(default=None, repr=False, compare=False)
     #: the runs it was fitted and validated on (set by :func:`pendid.api.identify`), for :func:`pendid.write_report`
@@ -446,6 +448,8 @@ class IdentificationResult:
             out["multistart"] = self.multistart
         if self.bootstrap is not None:
             out["bootstrap"] = self.bootstrap
+        if self.fleet is not None:
+            out["fleet"] = self.fleet
         seg = {r.name: {k: _num(v) for k, v in r.fit_segments.items()} for r in self.runs if r.fit_segments is not None}
         if seg:
             out["fit_segments"] = seg

@@ -209,6 +209,10 @@ def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
         fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.entry_names,
                                                undetermined=undetermined, notes=notes)
         files.append(plotting.save(fig, tmp / "parameter_correlation.png").name)
+    if result.fleet is not None:  # each run's own values over run order (pendid.identify.fleet)
+        from pendid.identify.fleet import fleet_figure
+
+        files.append(fleet_figure(result.fleet, tmp / "fleet.png", f"{model.name}: fleet of {len(result.fleet['members'])} runs"))
     return files
 
 

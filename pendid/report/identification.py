@@ -259,6 +259,7 @@ def render_markdown(result: dict, figures: list[str] | None = None, *, present: 
     (the header then says whether the config's copy is there).
     """
     from pendid.identify.bootstrap import bootstrap_lines
+    from pendid.identify.fleet import fleet_lines
     from pendid.identify.multistart import multistart_lines
 
     figures = list(result.get("figures", [])) if figures is None else figures
@@ -269,6 +270,7 @@ def render_markdown(result: dict, figures: list[str] | None = None, *, present: 
     lines += _parameter_lines(result)
     lines += multistart_lines(result)
     lines += bootstrap_lines(result)
+    lines += fleet_lines(result)
     lines += _residual_lines(result)
     lines += figure_lines(figures, result.get("figures_skipped", False))
     return "\n".join(lines) + "\n"
