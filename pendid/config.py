@@ -356,6 +356,7 @@ def expand_run_files(runs: list[RunConfig], base: Path, where: Path | str) -> li
     ConfigError
         A pattern that matches no file: ``<config>: runs[1].files: 'x/*.csv' matches no file in <dir>``.
     """
+    import glob
     import os
 
     out: list[RunConfig] = []
@@ -363,7 +364,8 @@ def expand_run_files(runs: list[RunConfig], base: Path, where: Path | str) -> li
         if rc.files is None:
             out.append(rc)
             continue
-        matches = sorted((p for p in base.glob(rc.files) if p.is_file()), key=_natural_key)
+        pattern = os.path.join(base, os.path.expanduser(rc.files))  # an absolute pattern stays itself
+        matches = sorted((Path(p) for p in glob.glob(pattern) if Path(p).is_file()), key=_natural_key)
         if not matches:
             raise ConfigError(f"{where}: runs[{i}].files: {rc.files!r} matches no file in {base}")
         out.extend(rc.model_copy(update={"file": os.path.relpath(p, base), "files": None}) for p in matches)

@@ -91,8 +91,11 @@ def _print_summary(data: dict, out: str) -> None:
         for run_name, fits in data["fit"].get(role, {}).items():
             text = ", ".join(f"{k} {_num(v, '.1f')} %" for k, v in fits.items())
             print(f"  fit {role:<10} {run_name}: {text}")
+    from pendid.identify.fleet import fleet_summary_lines
     from pendid.report.verdict import summary_lines
 
+    for line in fleet_summary_lines(data):  # identify.fleet: the population in a few lines
+        print(f"  {line}")
     for line in summary_lines(to_jsonable(data)):  # merged per parameter, as report.md's verdict
         print(f"  {line}")
     print(f"wrote {out}")

@@ -49,7 +49,7 @@ import numpy as np
 from pendid.errors import PendidError
 
 __all__ = ["USED", "MAD_SCALE", "MEAN_AD_SCALE", "member_parameters", "fit_member", "population",
-           "identify_fleet", "fleet_lines", "fleet_figure"]
+           "identify_fleet", "fleet_lines", "fleet_summary_lines", "fleet_figure"]
 
 #: statuses of a run's refit whose values enter the population
 USED = ("converged",)
@@ -353,11 +353,32 @@ def fleet_figure(fleet: dict, path, title: str) -> str:
         outlying={n: [n in m["outlying"] for m in members] for n in names},
         median={n: pops[n]["median"] for n in names}, spread={n: pops[n]["robust_spread"] for n in names},
         outlier_z=float(fleet["outlier_z"]),
-        drift={n: (pops[n]["drift"]["slope"], *pops[n]["drift"]["through"]) if pops[n]["drift"]["slope"] is not None
-               else None for n in names},
+        drift={n: (pops[n]["drift"]["slope"], *pops[n]["drift"]["through"], pops[n]["drift"]["significant"])
+               if pops[n]["drift"]["slope"] is not None else None for n in names},
         title=title,
     )
     return plotting.save(fig, path).name
+
+
+def fleet_summary_lines(result: dict) -> list[str]:
+    """The terminal summary's fleet lines (``pendid identify``) from result.json's ``fleet``; empty without one."""
+    fleet = result.get("fleet")
+    if not isinstance(fleet, dict) or not isinstance(fleet.get("members"), list):
+        return []
+    n, left = len(fleet["members"]), fleet["not_converged"]
+    lines = [f"fleet: {n} runs refitted alone, {n - len(left)} converged"
+             + (f" (left out: {', '.join(left)})" if left else "")]
+    for name, pop in fleet["population"].items():
+        if not pop["runs"]:
+            lines.append(f"  {name}: no converged run")
+            continue
+        drift = pop["drift"]
+        trend = ("no drift estimated" if drift["slope"] is None else
+                 f"drift {drift['slope']:.4g} per run [{drift['ci95'][0]:.4g}, {drift['ci95'][1]:.4g}] "
+                 f"({'' if drift['significant'] else 'not '}significant)")
+        lines.append(f"  {name}: median {pop['median']:.6g}, 1.4826 MAD {pop['robust_spread']:.4g} "
+                     f"{fleet['units'].get(name, '')}; outlying: {', '.join(pop['outlying']) or 'none'}; {trend}")
+    return lines
 
 
 def _interval(ci) -> str:
@@ -390,12 +411,14 @@ def _member_lines(fleet: dict) -> list[str]:
     from pendid.report.markdown import md_text, number, percent
 
     names = fleet["parameters"]
-    lines = ["| # | run | role | status | " + " | ".join(f"{md_text(n)} [95 %] | z" for n in names)
+    lines = ["| # | run | role | status | " + " | ".join(f"{md_text(n)} ± 95 % | z" for n in names)
              + " | fit % | outlying |", "|---:|---|---|---|" + "---|---:|" * len(names) + "---|---|"]
     for m in fleet["members"]:
         cells = []
         for n in names:
-            cells.append(f"{number(m['values'].get(n))} {_interval(m['ci95'].get(n))}")
+            ci = m["ci95"].get(n) or [None, None]
+            half = None if None in ci else (ci[1] - ci[0]) / 2
+            cells.append(f"{number(m['values'].get(n), 5)} ± {number(half, 2)}")
             cells.append(number(m["robust_z"].get(n), 3))
         fits = m.get("fit_segments") or m.get("fit") or {}
         fit = ", ".join(f"{md_text(k)} {percent(v)}" for k, v in fits.items()) or "–"

@@ -23,7 +23,7 @@ def plot_fleet(
     median: Mapping[str, float | None],
     spread: Mapping[str, float | None],
     outlier_z: float,
-    drift: Mapping[str, tuple[float, float, float] | None],
+    drift: Mapping[str, tuple[float, float, float, bool] | None],
     title: str,
 ):
     """One panel per parameter: the runs' values with 95 % intervals over run order, the population around them.
@@ -45,7 +45,7 @@ def plot_fleet(
         The population's median and robust spread (1.4826 MAD): a line and the
         band ``median +- outlier_z * spread``.
     outlier_z : float
-    drift : mapping parameter -> (slope per run, mean position, mean value) or None
+    drift : mapping parameter -> (slope per run, mean position, mean value, significant) or None
         The drift line through the runs' mean, drawn when given.
     title : str
     """
@@ -72,11 +72,12 @@ def plot_fleet(
                 ax.axhspan(median[name] - band, median[name] + band, color="k", alpha=0.07,
                            label=f"median ± {outlier_z:g} × 1.4826 MAD")
         if drift.get(name) is not None:
-            slope, x0, y0 = drift[name]
-            ax.plot(x[[0, -1]], y0 + slope * (x[[0, -1]] - x0), "k--", lw=1.0, label="drift (least squares)")
+            slope, x0, y0, significant = drift[name]
+            ax.plot(x[[0, -1]], y0 + slope * (x[[0, -1]] - x0), "k--", lw=1.0,
+                    label=f"drift {slope:.3g} per run ({'' if significant else 'not '}significant)")
         ax.set_ylabel(f"{name} [{units.get(name, '')}]")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=7)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)  # beside: no run hidden
     ax = axes[-1, 0]
     ax.set_xlabel("run (fleet order)")
     if x.size <= 30:

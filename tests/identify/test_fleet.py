@@ -125,8 +125,14 @@ def test_the_report_and_the_figure_show_the_fleet(lab, fitted):
     rows = [line for line in section.splitlines() if line.startswith("| ") and line.split("|")[2].strip() in NAMES]
     assert len(rows) == 7 and "| u_offset [N m] | 7 |" in section and "| r3 |" in section
     assert "7 of 7 refits converged" in section and "significant" in section
+    assert "| 3 | r3 | validation | converged | 0.2" in section
     assert "fleet.png" in fitted["figures"] and (lab / "fit" / "fleet.png").stat().st_size > 10_000
     assert main(["report", str(lab / "fit")]) == 0  # re-rendered from result.json
+    from pendid.identify.fleet import fleet_summary_lines
+
+    head, line = fleet_summary_lines(fitted)
+    assert head == "fleet: 7 runs refitted alone, 7 converged"
+    assert "outlying: r3;" in line and line.endswith("(significant)")
 
 
 def test_two_workers_give_the_same_bits(lab, fitted):
