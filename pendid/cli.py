@@ -261,7 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     q = with_config("identify", "fit the free parameters by the simulation error method",
                     _lazy("pendid.commands.identify", "run"))
     q.add_argument("--workers", type=int, metavar="N",
-                   help="worker processes for identify.starts and identify.bootstrap (default: identify.executor.workers, 1)")
+                   help="worker processes for identify.starts, identify.bootstrap and the refits of identify.fleet "
+                        "(default: identify.executor.workers, 1)")
     q.add_argument("--scheduler", metavar="ADDRESS",
                    help="run those fits on a Dask scheduler (tcp://host:8786, or 'local'); needs pendid[dask]")
     q.add_argument("--fail-under", type=float, metavar="PERCENT",

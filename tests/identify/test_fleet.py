@@ -139,8 +139,7 @@ def test_two_workers_give_the_same_bits(lab, fitted):
     path = lab / "fleet.yaml"
     serial, pooled = _fit(path, Executor()), _fit(path, Executor(workers=2))
     assert np.array_equal(serial.values, pooled.values)
-    strip = [{k: v for k, v in m.items() if k != "warnings"} for m in serial.fleet["members"]]
-    assert strip == [{k: v for k, v in m.items() if k != "warnings"} for m in pooled.fleet["members"]]
+    assert serial.fleet["members"] == pooled.fleet["members"]
     assert serial.fleet["population"] == pooled.fleet["population"]
     assert [m["values"] for m in serial.fleet["members"]] == [m["values"] for m in fitted["fleet"]["members"]]
     assert "2 worker processes" in pooled.fleet["executor"]
