@@ -84,7 +84,7 @@ def identify(
     **options
         A config's ``identify:`` keys: ``solver``, ``shooting``, ``segment_length``, ``weights``,
         ``estimate_initial_state``, ``max_iterations``, ``tolerance``, ``starts``, ``bootstrap``,
-        ``seed`` (several fits run in this process).
+        ``seed``, ``fleet`` (several fits run in this process).
 
     Returns
     -------
@@ -94,7 +94,13 @@ def identify(
     from pendid.identify.estimator import Identifier
 
     opts, sim = _options(IdentifyConfig, options, "identify"), _simulation(simulation)
-    if opts.starts > 1 or opts.bootstrap > 0:  # several fits: pendid.identify.multistart, in this process
+    if opts.fleet is not None:  # every run refitted alone after the joint fit: pendid.identify.fleet, here
+        from pendid.identify.fleet import identify_fleet
+
+        cfg = _session_config(model, free=free, parameters=parameters, preset=preset, simulation=sim,
+                              identify_options=opts)
+        result = identify_fleet(cfg, model, runs, controller=controller, log=log)
+    elif opts.starts > 1 or opts.bootstrap > 0:  # several fits: pendid.identify.multistart, in this process
         from pendid.identify.multistart import identify_parallel
 
         cfg = _session_config(model, free=free, parameters=parameters, preset=preset, simulation=sim,

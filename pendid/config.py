@@ -427,9 +427,9 @@ def _check_per_run(cfg: ExperimentConfig, name: str, pc: ParameterConfig) -> Non
                           f"{len(train)}{' (' + ', '.join(train) + ')' if train else ''}; make it shared (drop per_run)")
 
 
-def _check_fleet(cfg: ExperimentConfig, names: list[str]) -> None:
-    """``identify.fleet.parameters``: free parameters of the model, each once; at least one run."""
-    where = f"{cfg.path}: identify.fleet.parameters"
+def check_fleet(cfg: ExperimentConfig, names: list[str]) -> None:
+    """``identify.fleet.parameters``: free parameters of the model (``names``), each named once."""
+    where = (f"{cfg.path}: " if cfg.path is not None else "") + "identify.fleet.parameters"
     for name in cfg.identify.fleet.parameters:
         if name not in names:
             raise ConfigError(f"{where}: model has no parameter {name!r} {have(name, names)}")
@@ -484,7 +484,7 @@ def _check_against_model(cfg: ExperimentConfig) -> None:
         if pc.per_run:
             _check_per_run(cfg, pname, pc)
     if cfg.identify.fleet is not None:
-        _check_fleet(cfg, names)
+        check_fleet(cfg, names)
     for i, run in enumerate(cfg.runs):
         for key, allowed, kind in (
             ("inputs", model.input_names, "input"),

@@ -269,7 +269,7 @@ def _summary(cfg, model, result, members: list[dict], firsts: list, executor) ->
     }
 
 
-def identify_fleet(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
+def identify_fleet(cfg, model, runs, *, executor=None, controller=None, jit: bool | str = "auto",
                    log: Callable[[str], None] | None = None):
     """Identify a fleet: stage 1 on the training runs, then every run refitted alone (see the module docstring).
 
@@ -285,6 +285,9 @@ def identify_fleet(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
         Where the refits (and stage 1's starts and bootstrap refits) run;
         default ``identify.executor``.  A config without a file runs them in
         this process.
+    controller : Controller, optional
+        A config without a file: the controller in the loop (default: the
+        config's, :func:`pendid.identify.estimator.config_controller`).
     jit, log
         As for :class:`pendid.identify.Identifier`.
 
@@ -294,13 +297,20 @@ def identify_fleet(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
         Stage 1's result (training runs only) with ``fleet`` set.
     """
     from pendid import progress
+    from pendid.config import check_fleet
     from pendid.executor import Executor
-    from pendid.identify.estimator import config_controller, identify
-    from pendid.identify.multistart import _CONTEXTS
+    from pendid.identify.estimator import config_controller
+    from pendid.identify.multistart import _CONTEXTS, identify_parallel
 
+    check_fleet(cfg, model.parameter_names)  # a config built in Python was not checked on loading
     executor = executor or Executor.from_options(cfg.identify.executor)
     stage1 = cfg.model_copy(update={"identify": cfg.identify.model_copy(update={"fleet": None})})
-    result = identify(stage1, model, [r for r in runs if r.role == "train"], executor=executor, jit=jit, log=log)
+    train = [r for r in runs if r.role == "train"]
+    result = identify_parallel(stage1, model, train, executor=executor, controller=controller, jit=jit, log=log)
+    if not np.isfinite(result.cost):  # nothing was fitted: no shared values to refit the runs from
+        return result
+    if controller is None or cfg.path is not None:  # a worker builds the config's controller
+        controller = config_controller(cfg, model)
     if cfg.path is None:  # built in Python: no file a worker could load it from
         key = ("<memory>", str(id(cfg)))
         if executor.kind != "serial":
@@ -317,7 +327,7 @@ def identify_fleet(cfg, model, runs, *, executor=None, jit: bool | str = "auto",
             for k, r in enumerate(firsts)]
     if log:
         log(f"fleet: {len(jobs)} runs refitted for {', '.join(names)} {executor.describe()}")
-    _CONTEXTS[key] = (cfg, model, list(runs), config_controller(cfg, model))
+    _CONTEXTS[key] = (cfg, model, list(runs), controller)
     try:
         with progress.phase("fleet refits", total=len(jobs), unit="runs") as ph:
             members = executor.map(fit_member, jobs)

@@ -25,6 +25,7 @@ import yaml
 from pendid.cli import main
 from pendid.config import config_model, expand_run_files, load_config
 from pendid.data import load_runs
+from pendid.errors import ConfigError
 from pendid.executor import Executor
 from pendid.identify import identify
 from pendid.identify.fleet import MAD_SCALE, MEAN_AD_SCALE, Z95, population
@@ -145,6 +146,20 @@ def test_two_workers_give_the_same_bits(lab, fitted):
     assert "2 worker processes" in pooled.fleet["executor"]
 
 
+def test_the_python_api_runs_the_same_fleet_in_this_process(lab, fitted):
+    import pendid
+
+    cfg = load_config(lab / "fleet.yaml")
+    model = config_model(cfg)
+    runs = load_runs(cfg, model)
+    result = pendid.identify(config_model(cfg, runs), runs, parameters=fleet_config()["parameters"], preset="dfki",
+                             simulation=cfg.simulation, **cfg.identify.model_dump(exclude={"executor"}))
+    assert [m["values"] for m in result.fleet["members"]] == [m["values"] for m in fitted["fleet"]["members"]]
+    with pytest.raises(ConfigError, match="^identify.fleet.parameters: 'J' is refitted on each run, which needs"):
+        pendid.identify(config_model(cfg, runs), runs, parameters={"m_cx": {"free": True}}, preset="dfki",
+                        fleet={"parameters": ["J"]})
+
+
 @pytest.mark.slow
 def test_a_dask_local_cluster_gives_the_same_bits(lab, fitted):
     pytest.importorskip("distributed")
@@ -162,6 +177,22 @@ def test_a_run_whose_refit_fails_is_named_and_left_out(lab):
     assert fleet["not_converged"] == NAMES and all(not m["used"] for m in fleet["members"])
     assert fleet["population"]["u_offset"]["runs"] == 0 and fleet["population"]["u_offset"]["mean"] is None
     assert sum("fleet: run r" in w and "left out of the population" in w for w in result.warnings) == 7
+
+
+def test_a_split_runs_pieces_are_one_member(lab, fitted):
+    """``split: 2.0`` cuts each 4 s run in two pieces, each from its own initial state: still one member per run."""
+    spec = fleet_config()
+    spec["identify"]["estimate_initial_state"] = ["q", "q_dot"]  # each piece starts from its own estimated state
+    for entry in spec["runs"]:
+        entry["split"] = 2.0
+    result = _fit(write_config(lab, spec, "split.yaml"), Executor())
+    members = result.fleet["members"]
+    assert [m["run"] for m in members] == NAMES
+    assert [m["samples"] for m in members] == [m["samples"] for m in fitted["fleet"]["members"]]
+    for m, truth in zip(members, OFFSETS):
+        low, high = m["ci95"]["u_offset"]
+        assert m["used"] and low <= truth <= high, (m["run"], truth, low, high)
+    assert result.fleet["population"]["u_offset"]["outlying"] == ["r3"]
 
 
 # ------------------------------------------------------------------------------- the statistics alone
