@@ -7,7 +7,8 @@ makes ``pendid identify`` a two-stage fit:
    (:func:`pendid.identify.identify`, with its multi-start and bootstrap if
    asked): every free parameter, a fleet parameter marked ``per_run: true``
    with one value per training run (:mod:`pendid.identify.per_run`), else one
-   value shared by them.  That is the result's ``parameters`` and fits.
+   value shared by them, validated on the config's other runs as any
+   identification is.  That is the result's ``parameters``, fits and verdict.
 2. **Each run alone.**  Every run of the config, training and validation (a
    ``split`` run's pieces together), is refitted for the fleet parameters
    only, every other parameter fixed at its stage-1 value, started at the
@@ -271,7 +272,7 @@ def _summary(cfg, model, result, members: list[dict], firsts: list, executor) ->
 
 def identify_fleet(cfg, model, runs, *, executor=None, controller=None, jit: bool | str = "auto",
                    log: Callable[[str], None] | None = None):
-    """Identify a fleet: stage 1 on the training runs, then every run refitted alone (see the module docstring).
+    """Identify a fleet: stage 1 (fitted on the training runs), then every run refitted alone (see the module docstring).
 
     Parameters
     ----------
@@ -294,7 +295,7 @@ def identify_fleet(cfg, model, runs, *, executor=None, controller=None, jit: boo
     Returns
     -------
     IdentificationResult
-        Stage 1's result (training runs only) with ``fleet`` set.
+        Stage 1's result (fitted on the training runs, validated on the others) with ``fleet`` set.
     """
     from pendid import progress
     from pendid.config import check_fleet
@@ -305,8 +306,9 @@ def identify_fleet(cfg, model, runs, *, executor=None, controller=None, jit: boo
     check_fleet(cfg, model.parameter_names)  # a config built in Python was not checked on loading
     executor = executor or Executor.from_options(cfg.identify.executor)
     stage1 = cfg.model_copy(update={"identify": cfg.identify.model_copy(update={"fleet": None})})
-    train = [r for r in runs if r.role == "train"]
-    result = identify_parallel(stage1, model, train, executor=executor, controller=controller, jit=jit, log=log)
+    # stage 1 is the config's own identification, validation runs included, so its report and verdict judge the
+    # shared values on them as any identification would
+    result = identify_parallel(stage1, model, list(runs), executor=executor, controller=controller, jit=jit, log=log)
     if not np.isfinite(result.cost):  # nothing was fitted: no shared values to refit the runs from
         return result
     if controller is None or cfg.path is not None:  # a worker builds the config's controller

@@ -96,8 +96,8 @@ def test_every_run_recovers_its_own_offset_inside_its_interval(fitted):
         assert high - low < 0.01  # far narrower than the planted spread
         assert len(m["sha256"]) == 64 and m["file"].endswith(f"{m['run']}.csv")
     assert fleet["not_converged"] == []
-    # stage 1's result covers the training runs only; the fleet every run
-    assert set(fitted["fit"]["train"]) == set(NAMES[:3]) and not fitted["fit"].get("validation")
+    # stage 1 is fitted on the training runs and validated on the others, as any identification
+    assert set(fitted["fit"]["train"]) == set(NAMES[:3]) and set(fitted["fit"]["validation"]) == set(NAMES[3:])
 
 
 def test_a_training_runs_refit_is_its_joint_fit(fitted):
