@@ -4,7 +4,8 @@ Split from :mod:`pendid.config` (which re-exports every name here): a YAML
 file is read as UTF-8 (:func:`read_text`), parsed with a loader that refuses
 a key given twice and hostile nesting (:func:`read_yaml`), checked for NaN,
 inf and size (:func:`check_document`); a pydantic ``ValidationError`` becomes
-one line naming the file and the key (:func:`format_validation_error`).
+one line naming the file and the key (:func:`format_validation_error`);
+:class:`StrictModel` is the one base of every config section.
 """
 
 from __future__ import annotations
@@ -14,12 +15,23 @@ import math
 from pathlib import Path
 
 import yaml
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from pendid.errors import ConfigError, did_you_mean, known_keys, shown
 from pendid.limits import MAX_CONFIG_DEPTH, MAX_CONFIG_NODES
 
-__all__ = ["format_validation_error", "read_text", "read_yaml", "check_document", "file_sha256"]
+__all__ = ["StrictModel", "format_validation_error", "read_text", "read_yaml", "check_document", "file_sha256"]
+
+
+
+class StrictModel(BaseModel):
+    """Base of every config section: unknown keys refused, frozen, defaults validated, numbers finite.
+
+    ``allow_inf_nan=False``: a number in a config is finite (NaN or inf given
+    as text is refused too).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 def _loc(loc: tuple) -> str:

@@ -42,7 +42,7 @@ import pandas as pd
 from pendid.errors import DataError, shown
 
 if TYPE_CHECKING:  # pragma: no cover
-    from pendid.config import OutputMask
+    from pendid.config_runs import OutputMask
 
 __all__ = ["unmeasured_samples", "held_repeats", "mask_note"]
 

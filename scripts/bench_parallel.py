@@ -57,7 +57,7 @@ def _entries(config: Path, doc: dict) -> list[dict]:
     """The config's runs with absolute paths, a ``files:`` glob expanded into one entry per file (natural order)."""
     import glob
 
-    from pendid.config import _natural_key
+    from pendid.config_runs import _natural_key
 
     out = []
     for run in doc["runs"]:
