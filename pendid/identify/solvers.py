@@ -45,7 +45,9 @@ import casadi as ca
 import numpy as np
 from pendid import progress
 from pendid.identify.problem import Evaluation, Problem
-from pendid.identify.steps import _DenseSteps, _KKTSteps, _dot, _tall_qr_r  # noqa: F401  (_tall_qr_r: used from here)
+from pendid.identify.steps import (  # noqa: F401  (_tall_qr_r: used from here)
+    _DenseSteps, _KKTSteps, _dot, _tall_qr_r, continuity_hint,
+)
 
 __all__ = ["SolverOutcome", "gauss_newton", "nlp_solve", "STATUSES", "continuity_hint"]
 
@@ -55,8 +57,6 @@ STATUSES = ("converged", "iteration limit", "step too small", "simulation diverg
 FEASIBILITY_TOLERANCE = 1e-8
 #: costs above this multiple of the initial cost are treated like a diverged simulation
 HUGE_COST_FACTOR = 1e12
-#: a multiple-shooting fit that fails names a run whose continuity grows a state error more than this
-CONTINUITY_GROWTH_HINT = 1e4
 
 
 @dataclass
@@ -72,30 +72,6 @@ class SolverOutcome:
     history: list[float] = field(default_factory=list)
     solve_time: float = 0.0
     evaluation: Evaluation | None = None
-
-
-def continuity_hint(problem, ev: Evaluation | None) -> str:
-    """Why a multiple-shooting fit cannot join its segments, when a run's continuity is that unstable; else "".
-
-    Appended to the message of a fit that did not converge: over a run whose
-    linearised continuity multiplies a state error by more than
-    :data:`CONTINUITY_GROWTH_HINT` (:meth:`Problem.continuity_growth`), the
-    constrained Gauss-Newton step moves the later segment states by as much,
-    and the simulation from them diverges.  Such a run (an unstable plant
-    held by a controller that is not simulated) is fitted in short pieces.
-    """
-    growth_of = getattr(problem, "continuity_growth", None)
-    if ev is None or ev.lin is None or growth_of is None:
-        return ""
-    growth = growth_of(ev)
-    if not growth:
-        return ""
-    name, factor = max(growth.items(), key=lambda item: item[1])
-    if not factor > CONTINUITY_GROWTH_HINT:
-        return ""
-    return (f"; the linearised continuity multiplies a state error by {factor:.2g} over run {name} (an unstable "
-            "stretch simulated open loop), so a step joining its segments moves the later segment states as "
-            "much: fit short pieces instead (the runs' split with identify.estimate_initial_state)")
 
 
 def _finite(ev: Evaluation) -> bool:

@@ -9,7 +9,8 @@ method ``bvls``); ``_KKTSteps`` (multiple shooting) solves the damped
 subproblem subject to the linearised continuity constraints by a sparse KKT
 system, the bounds by an active set.  Both take the step generator's
 scaling ``D`` (Moré: the largest column norm of ``J`` seen so far) from the
-solver and return ``(step, J step, largest continuity multiplier)``.
+solver and return ``(step, J step, largest continuity multiplier)``.  :func:`continuity_hint`
+says why a multiple-shooting step could not join a run's segments.
 """
 
 from __future__ import annotations
@@ -19,7 +20,11 @@ from scipy.optimize import lsq_linear
 
 from pendid.identify.problem import Evaluation, Problem
 
-__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_dot", "_matvec"]
+__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_dot", "_matvec", "continuity_hint",
+           "CONTINUITY_GROWTH_HINT"]
+
+#: a multiple-shooting fit that fails names a run whose continuity grows a state error more than this
+CONTINUITY_GROWTH_HINT = 1e4
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -156,3 +161,27 @@ class _KKTSteps:
             break
         dw = np.clip(dw, np.minimum(self.lo, 0.0), np.maximum(self.hi, 0.0))
         return dw, self.J @ dw, float(np.max(np.abs(mu))) if mu.size else 0.0
+
+
+def continuity_hint(problem, ev: Evaluation | None) -> str:
+    """Why a multiple-shooting fit cannot join its segments, when a run's continuity is that unstable; else "".
+
+    Appended to the message of a fit that did not converge: over a run whose
+    linearised continuity multiplies a state error by more than
+    :data:`CONTINUITY_GROWTH_HINT` (:meth:`Problem.continuity_growth`), the
+    constrained Gauss-Newton step moves the later segment states by as much,
+    and the simulation from them diverges.  Such a run (an unstable plant
+    held by a controller that is not simulated) is fitted in short pieces.
+    """
+    growth_of = getattr(problem, "continuity_growth", None)
+    if ev is None or ev.lin is None or growth_of is None:
+        return ""
+    growth = growth_of(ev)
+    if not growth:
+        return ""
+    name, factor = max(growth.items(), key=lambda item: item[1])
+    if not factor > CONTINUITY_GROWTH_HINT:
+        return ""
+    return (f"; the linearised continuity multiplies a state error by {factor:.2g} over run {name} (an unstable "
+            "stretch simulated open loop), so a step joining its segments moves the later segment states as "
+            "much: fit short pieces instead (the runs' split with identify.estimate_initial_state)")
