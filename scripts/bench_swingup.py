@@ -14,9 +14,15 @@ simulation conditions): the NMPC and seed 002's energy baseline on the same plan
 
 the success rate of each.
 
+Part 3 (``double``, seed 001's double pendulum on a cart, issue #18): each ``--double`` config's
+NMPC on a true plant whose m1, m2, I1, I2, l1cm, l2cm, Kdm, Kref are off by -10 % and +10 %, one
+at a time, and all at once in 20 seeded random draws (each factor uniform in [0.9, 1.1]); the
+controller keeps the preset's values.  Per run: success, swing-up time, peak motor current, peak
+|x| (track use), the solve times per step against the 50 ms period.
+
 Usage::
 
-    python scripts/bench_swingup.py [--out results/bench_swingup] [--quick] [--parts rigs robustness]
+    python scripts/bench_swingup.py [--out results/bench_swingup] [--quick] [--parts rigs robustness double]
 
 Writes ``bench_swingup.json`` and ``bench_swingup.md`` into ``--out`` and prints the tables.
 Timings depend on the machine and its load; the 2-core CI machine is the reference.
@@ -50,6 +56,10 @@ RIGS = [
 # ratio, known exactly) and eta_g (x1.2 would exceed 1; it enters only multiplied by eta_m kt / Rm,
 # which are perturbed) are left out.
 PERTURBED = ["mp", "lp", "r", "Jp", "Jarm", "Br", "Bp", "Rm", "kt", "km", "eta_m"]
+# Double pendulum on a cart (issue #18): the true plant's parameters off by +-10 %.
+DOUBLE = ["swingup_double_pendulum_cart.yaml"]
+DOUBLE_PERTURBED = ["m1", "m2", "I1", "I2", "l1cm", "l2cm", "Kdm", "Kref"]
+DOUBLE_SEED = 18
 
 
 def _summary(m: dict) -> dict:
@@ -183,14 +193,79 @@ def _robust_table(rates: dict) -> str:
     return "\n".join(lines)
 
 
+def _double_row(s, name: str) -> dict:
+    """One double-pendulum run: the summary plus peak current and track use."""
+    t0 = time.perf_counter()
+    res, m = run_controller(s, name)
+    i = res.x[:, s.model.state_index("i")]
+    x = res.x[:, s.model.state_index("x")]
+    return {**_summary(m), "wall": time.perf_counter() - t0, "peak_current": float(np.max(np.abs(i))),
+            "track_use": float(np.max(np.abs(x)))}
+
+
+def double_cases(quick: bool) -> list[dict]:
+    """The plant factors of part 3: nominal, one at a time +-10 %, and the seeded random draws."""
+    cases = [{"case": "nominal", "plant_scale": {}}]
+    for pname in (DOUBLE_PERTURBED[:2] if quick else DOUBLE_PERTURBED):
+        for factor in (0.9, 1.1):
+            cases.append({"case": "one_at_a_time", "plant_scale": {pname: factor}})
+    rng = np.random.default_rng(DOUBLE_SEED)
+    for k in range(2 if quick else 20):
+        cases.append({"case": "all_at_once", "draw": k,
+                      "plant_scale": {p: float(rng.uniform(0.9, 1.1)) for p in DOUBLE_PERTURBED}})
+    return cases
+
+
+def run_double(config: str, quick: bool) -> dict:
+    """Part 3 for one config: every case of :func:`double_cases`, rows and rates."""
+    cfg = load_config(ROOT / "configs" / config)
+    sw = parse_swingup_config(cfg)
+    rows = []
+    for case in double_cases(quick):
+        s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
+        row = {**case, "controller": "nmpc", **_double_row(s, "nmpc")}
+        rows.append(row)
+        print(f"{config} {case['case']} {case['plant_scale'] if case['case'] != 'all_at_once' else case['draw']}: "
+              f"{'ok' if row['success'] else 'FAIL'} t={_s(row['swingup_time'])} |i| {row['peak_current']:.2f} A "
+              f"|x| {row['track_use']:.3f} m solve {_ms(row['solve_median'])}/{_ms(row['solve_p95'])}/"
+              f"{_ms(row['solve_max'])} ms ({row['wall']:.0f} s)", flush=True)
+    rates = {}
+    for part in ("nominal", "one_at_a_time", "all_at_once"):
+        sel = [r for r in rows if r["case"] == part]
+        ok = [r for r in sel if r["success"]]
+        rates[part] = {
+            "runs": len(sel),
+            "success": len(ok),
+            "median_swingup_time": float(np.median([r["swingup_time"] for r in ok])) if ok else None,
+            "max_peak_current": max(r["peak_current"] for r in sel),
+            "max_track_use": max(r["track_use"] for r in sel),
+            "solve_median": float(np.median([r["solve_median"] for r in sel if r["solve_median"] is not None])),
+            "solve_p95_max": max(r["solve_p95"] or 0.0 for r in sel),
+            "solve_max": max(r["solve_max"] or 0.0 for r in sel),
+        }
+    return {"rows": rows, "rates": rates, "perturbed": DOUBLE_PERTURBED, "seed": DOUBLE_SEED}
+
+
+def _double_table(results: dict) -> str:
+    lines = ["| config | study | success | median swing-up time [s] | max peak current [A] | max track use [m] | "
+             "solve median / worst p95 / max [ms] |", "|---|---|---|---|---|---|---|"]
+    for config, doc in results.items():
+        for part, r in doc["rates"].items():
+            lines.append(f"| {config} | {part} | {r['success']}/{r['runs']} | {_s(r['median_swingup_time'])} | "
+                         f"{r['max_peak_current']:.2f} | {r['max_track_use']:.3f} | {_ms(r['solve_median'])} / "
+                         f"{_ms(r['solve_p95_max'])} / {_ms(r['solve_max'])} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "results" / "bench_swingup"))
     parser.add_argument("--quick", action="store_true", help="a few grid points only")
-    parser.add_argument("--parts", nargs="+", default=["rigs", "robustness"], choices=["rigs", "robustness"])
+    parser.add_argument("--parts", nargs="+", default=["rigs", "robustness"], choices=["rigs", "robustness", "double"])
     parser.add_argument("--rigs", nargs="+", default=RIGS, help="config file names under configs/")
     parser.add_argument("--robust", nargs="+", default=["swingup_furuta_srv02.yaml", "swingup_furuta_srv02_seedsim.yaml"],
                         help="Furuta configs for the robustness grids")
+    parser.add_argument("--double", nargs="+", default=DOUBLE, help="double-pendulum configs for part 3")
     args = parser.parse_args(argv)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -209,6 +284,11 @@ def main(argv=None) -> int:
             table = _robust_table(rob["rates"])
             print(table)
             md += [f"## Robustness: configs/{config}", "", table, ""]
+    if "double" in args.parts:
+        doc["double"] = {config: run_double(config, args.quick) for config in args.double}
+        table = _double_table(doc["double"])
+        print(table)
+        md += ["## Double pendulum on a cart: true plant off by +-10 %", "", table, ""]
     (out_dir / "bench_swingup.json").write_text(json.dumps(to_jsonable(doc), indent=2) + "\n")
     (out_dir / "bench_swingup.md").write_text("\n".join(md) + "\n")
     print(f"wrote {out_dir / 'bench_swingup.json'} and bench_swingup.md")

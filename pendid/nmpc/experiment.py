@@ -103,7 +103,8 @@ def controller_parameters(cfg, sw, model: PlantModel, scale: Mapping[str, float]
     return p
 
 
-def setup_swingup(cfg, sw, *, x0: Sequence[float] | None = None, scale: Mapping[str, float] | None = None) -> SwingupSetup:
+def setup_swingup(cfg, sw, *, x0: Sequence[float] | None = None, scale: Mapping[str, float] | None = None,
+                  plant_scale: Mapping[str, float] | None = None) -> SwingupSetup:
     """Build the controller model, its parameters and the true plant of a config.
 
     Parameters
@@ -112,12 +113,21 @@ def setup_swingup(cfg, sw, *, x0: Sequence[float] | None = None, scale: Mapping[
         True initial state (default: ``start`` with ``initial_state`` applied).
     scale : dict, optional
         Parameter factors replacing ``controller_model.scale`` (robustness studies).
+    plant_scale : dict, optional
+        Factors on the true plant's parameter values (a rig that is not the model; the
+        controller keeps its own values).
     """
     from pendid.config import config_model
 
     model = config_model(cfg)
     p = controller_parameters(cfg, sw, model, scale)
     plant = true_plant(cfg, sw)
+    if plant_scale:
+        values = dict(sw.plant.parameters)
+        for name, factor in plant_scale.items():
+            values[name] = float(plant.p[plant.model.parameter_index(name)]) * float(factor)
+        sw = sw.model_copy(update={"plant": sw.plant.model_copy(update={"parameters": values})})
+        plant = true_plant(cfg, sw)
     if x0 is None:
         x0 = np.array(model.equilibrium(sw.start).x, dtype=float)
         for name, value in sw.initial_state.items():
