@@ -8,17 +8,25 @@ section's ``duration``, ``hessian``, ``max_iter``, ``terminal_scale``, ``input_l
 from the config's initial state, starting from ``plan.guess`` (or ``--guess``), and writes the
 states and inputs at the plan's nodes with the solver's status in ``#`` lines.
 
+``plan.solver: gauss-newton`` solves it by Gauss-Newton SQP on the structured problem
+(:func:`pendid.nmpc.experiment.build_planner`): the double pendulum's 80 intervals of 40 RK4
+steps in about 130 MB (IPOPT on the inlined problem: 12 GB with the exact Hessian, 2.3 GB
+with Gauss-Newton's).  It converges from a nearby plan, e.g. the earlier plan of a rig
+re-identified since (``swingup.controller_model.result``; ``--guess`` the old reference), not
+from a poor guess.  The peak memory (RSS) of the run is printed.
+
 Usage::
 
     python scripts/plan_swingup.py configs/swingup_double_pendulum_cart.yaml [--out FILE] [--guess CSV]
 
 Without ``--out`` the file is the config's ``plan.reference``.  Exits 1 (writing nothing) when
-IPOPT does not converge, unless ``--keep-unconverged``.
+the solver does not converge, unless ``--keep-unconverged``.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 from pathlib import Path
@@ -34,6 +42,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", help="CSV to write (default: the config's plan.reference)")
     parser.add_argument("--guess", help="CSV to start from (default: the config's plan.guess)")
     parser.add_argument("--keep-unconverged", action="store_true", help="write the last iterate even if not converged")
+    parser.add_argument("--force", action="store_true", help="replace an existing output file")
     args = parser.parse_args(argv)
     cfg = load_config(args.config)
     sw = parse_swingup_config(cfg)
@@ -45,6 +54,9 @@ def main(argv=None) -> int:
     if out is None:
         print(f"{args.config}: give --out (the plan section names no reference file)", file=sys.stderr)
         return 2
+    if out.exists() and not args.force:
+        print(f"{out}: exists (an earlier plan); give another --out, or --force to replace it", file=sys.stderr)
+        return 2
     setup = setup_swingup(cfg, sw)
     t0 = time.perf_counter()
     planner = build_planner(setup, nc)
@@ -53,8 +65,10 @@ def main(argv=None) -> int:
     step = planner.solve(setup.x0, guess=guess)
     total = time.perf_counter() - t0
     gap = reference_gap(planner, step.X, step.U)
-    print(f"plan: {step.status}, {step.iterations} iterations, IPOPT {step.solve_time:.1f} s ({total:.1f} s with "
-          f"building the problem), largest continuity gap {gap:.2e}")
+    solver = "Gauss-Newton SQP" if nc.plan.solver == "gauss-newton" else "IPOPT"
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+    print(f"plan: {step.status}, {step.iterations} iterations, {solver} {step.solve_time:.1f} s ({total:.1f} s with "
+          f"building the problem), largest continuity gap {gap:.2e}, peak memory {rss:.0f} MB")
     if not step.success and not args.keep_unconverged:
         print("not converged: nothing written (--keep-unconverged writes the last iterate)", file=sys.stderr)
         return 1
@@ -62,7 +76,8 @@ def main(argv=None) -> int:
     margin = nc.plan.constraint_margin if nc.plan.constraint_margin is not None else nc.constraint_margin
     comments = [
         f"{cfg.model} swing-up planned offline by scripts/plan_swingup.py {Path(args.config).name}",
-        f"planner: IPOPT, hessian {nc.plan.hessian}, {planner.N} intervals of {nc.dt:g} s, {nc.substeps} RK4 steps each, "
+        f"planner: {solver}" + (f", hessian {nc.plan.hessian}" if solver == "IPOPT" else f", tol {nc.plan.tol:g}") +
+        f", {planner.N} intervals of {nc.dt:g} s, {nc.substeps} RK4 steps each, "
         f"input bound {limits}, state margin {margin:g}",
         f"start: {Path(guess_path).name if guess_path else 'the planner own cold guess'}",
         f"result: {step.status} after {step.iterations} iterations ({step.solve_time:.0f} s); largest continuity gap {gap:.1e}",

@@ -206,10 +206,15 @@ class PlanConfig(StrictModel):
 
     duration: float = Field(gt=0, description="planning horizon, s (a whole number of NMPC intervals)")
     terminal_scale: float = Field(10.0, gt=0, description="factor on the planner's terminal cost")
-    max_iter: int = Field(3000, ge=1, description="IPOPT iterations of the plan")
+    max_iter: int = Field(3000, ge=1, description="iterations of the plan (IPOPT's or Gauss-Newton's)")
     hessian: Literal["exact", "limited-memory", "gauss-newton"] = Field(
         "exact", description="IPOPT's Hessian for the plan"
     )
+    solver: Literal["ipopt", "gauss-newton"] = Field(
+        "ipopt", description="ipopt: IPOPT on the inlined (SX) problem; gauss-newton: full Gauss-Newton SQP steps, "
+        "one sparse QP each, iterated to tol on the structured (MX) problem, from plan.guess or the planner's guess"
+    )
+    tol: float = Field(1e-6, gt=0, description="gauss-newton: largest step and continuity gap at convergence")
     guess: str | None = Field(
         None, description="CSV (t and the planned states and inputs by name, e.g. a trajectory this command wrote) "
         "to start the first plan from, relative to the config"

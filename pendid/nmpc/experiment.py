@@ -221,7 +221,13 @@ def _plan_intervals(nc) -> int:
 
 
 def build_planner(s: SwingupSetup, nc=None) -> NMPC:
-    """The long-horizon problem of ``nmpc.plan`` (IPOPT, the plan's Hessian and iterations)."""
+    """The long-horizon problem of ``nmpc.plan``: IPOPT with the plan's Hessian, or Gauss-Newton SQP.
+
+    ``plan.solver: gauss-newton`` transcribes the plan structured (MX, the step called
+    per interval, :class:`~pendid.nmpc.ocp.NMPC`'s ``structured``) and iterates full
+    Gauss-Newton steps to ``plan.tol`` (``converge``) when given a guess; without one its
+    cold solve is IPOPT's on the same structured problem.
+    """
     nc = nc or s.sw.controllers.nmpc
     if nc is None or nc.plan is None:
         raise ConfigError("swingup.controllers.nmpc.plan: not in the config")
@@ -231,15 +237,20 @@ def build_planner(s: SwingupSetup, nc=None) -> NMPC:
         settings["u_limits"] = list(limit) if isinstance(limit, list) else [float(limit)] * s.model.nu
     if nc.plan.constraint_margin is not None:
         settings["constraint_margin"] = nc.plan.constraint_margin
+    gn = nc.plan.solver == "gauss-newton"
+    if gn:
+        settings["tol"] = nc.plan.tol
     return NMPC(
         s.model,
         s.p,
         horizon=_plan_intervals(nc),
         terminal_scale=nc.plan.terminal_scale,
-        solver="ipopt",
+        solver="rti" if gn else "ipopt",
         max_iter=nc.plan.max_iter,
         first_max_iter=nc.plan.max_iter,
-        hessian=nc.plan.hessian,
+        hessian="gauss-newton" if gn else nc.plan.hessian,
+        structured=gn,
+        converge=gn,
         **settings,
     )
 

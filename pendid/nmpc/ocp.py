@@ -162,6 +162,14 @@ class NMPC:
         Sine guess amplitude, fraction of the input limit.
     guess_frequency : float
         Sine guess frequency, Hz.
+    structured : bool
+        Transcribe in MX with the step ``F`` called once per interval instead of
+        inlined in SX (:func:`pendid.nmpc.transcription.transcribe`): a long plan
+        of a stiff rig (the double pendulum's 80 intervals of 40 RK4 steps) in
+        little memory.
+    converge : bool
+        ``rti``: iterate the Gauss-Newton steps to convergence (``tol``, at most
+        ``max_iter``): the Gauss-Newton SQP of an offline or re-solved plan.
     """
 
     def __init__(
@@ -193,6 +201,8 @@ class NMPC:
         guess_frequency: float = 1.0,
         energy_weight: float = 0.0,
         hessian: str = "exact",
+        structured: bool = False,
+        converge: bool = False,
     ):
         self.model = model
         self.p = np.asarray(p, dtype=float)
@@ -232,7 +242,8 @@ class NMPC:
                 lo[i], hi[i] = a + constraint_margin, b - constraint_margin
         self.x_lo, self.x_hi = lo, hi
 
-        nlp, R, self.P_terminal = transcribe(self, energy_weight, terminal, terminal_scale, terminal_weights)
+        nlp, R, self.P_terminal = transcribe(self, energy_weight, terminal, terminal_scale, terminal_weights,
+                                             sym=ca.MX if structured else ca.SX)
         params = nlp["p"]
         self._nw = nlp["x"].shape[0]
         self._ng = nlp["g"].shape[0]
@@ -248,6 +259,8 @@ class NMPC:
         self._solvers: dict = {}
         self._solver_args = {"cold": ("ipopt", qp_solver, first_max_iter, tol, False),
                              "warm": (solver, qp_solver, max_iter, tol, True)}
+        self._expand = not structured
+        self._converge = bool(converge)
         self._nlp = nlp
         self._g_fun = ca.Function("g", [nlp["x"], params], [nlp["g"]])
         self.reset()
@@ -257,7 +270,7 @@ class NMPC:
             kind, qp_solver, max_iter, tol, warm = self._solver_args[which]
             self._solvers[which] = nlp_solver(
                 self._nlp, kind, qp_solver, max_iter, tol, warm=warm, hessian=self.hessian,
-                gn_hessian=self._gn_hessian, residual=self._residual,
+                gn_hessian=self._gn_hessian, residual=self._residual, expand=self._expand, converge=self._converge,
             )
         return self._solvers[which]
 

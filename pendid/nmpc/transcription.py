@@ -25,17 +25,21 @@ __all__ = ["transcribe", "gauss_newton_hessians"]
 
 
 def transcribe(nmpc: "NMPC", energy_weight: float, terminal: str, terminal_scale: float,
-               terminal_weights: Mapping[str, float] | None) -> tuple[dict, ca.SX, np.ndarray | None]:
+               terminal_weights: Mapping[str, float] | None, sym=ca.SX) -> tuple[dict, ca.SX, np.ndarray | None]:
     """The multiple-shooting NLP ``{x, f, g, p}``, the residuals ``R`` with ``f = |R|^2``, the LQR ``P`` (or None).
 
     Parameters of the NLP: model parameters, state references (N+1 nodes), input references (N).
+    ``sym``: ``casadi.SX`` inlines the step ``F`` into every interval (fast to evaluate; the
+    graph, and the memory its derivatives take, grow with horizon x substeps), ``casadi.MX``
+    calls ``F`` (and CasADi's AD of it) as a function once per interval (a long plan in
+    little memory).
     """
     nx, nu, q, r = nmpc.nx, nmpc.nu, nmpc.q, nmpc.r
-    X = [ca.SX.sym(f"x{k}", nx) for k in range(nmpc.N + 1)]
-    U = [ca.SX.sym(f"u{k}", nu) for k in range(nmpc.N)]
-    P = ca.SX.sym("p", nmpc.model.np_)
-    XR = [ca.SX.sym(f"xr{k}", nx) for k in range(nmpc.N + 1)]
-    UR = [ca.SX.sym(f"ur{k}", nu) for k in range(nmpc.N)]
+    X = [sym.sym(f"x{k}", nx) for k in range(nmpc.N + 1)]
+    U = [sym.sym(f"u{k}", nu) for k in range(nmpc.N)]
+    P = sym.sym("p", nmpc.model.np_)
+    XR = [sym.sym(f"xr{k}", nx) for k in range(nmpc.N + 1)]
+    UR = [sym.sym(f"ur{k}", nu) for k in range(nmpc.N)]
     energy_cost = _energy_cost(nmpc, energy_weight, P)
     energy_residual = _energy_residual(nmpc, energy_weight, P)
     J = 0
@@ -113,7 +117,7 @@ def _energy_cost(nmpc: "NMPC", weight: float, P: ca.SX):
 def _energy_residual(nmpc: "NMPC", weight: float, P: ca.SX):
     """``sqrt(w) (E(x) - E_ref) / E_ref``, whose square is :func:`_energy_cost`'s term."""
     if weight == 0.0:
-        return lambda x: ca.SX(0, 1)
+        return lambda x: ca.DM.zeros(0, 1)
     E = nmpc.model.energy_function
     E_ref = float(E(nmpc.x_ref_full, nmpc.p))
     scale = abs(E_ref) if abs(E_ref) > 0 else 1.0
@@ -146,8 +150,9 @@ def gauss_newton_hessians(nlp: dict, R: ca.SX) -> dict:
     convexification is needed.  ``sqpmethod`` takes the whole symmetric
     matrix, IPOPT its upper triangle.
     """
-    lam_f = ca.SX.sym("lam_f")
-    lam_g = ca.SX.sym("lam_g", nlp["g"].shape[0])
+    sym = type(nlp["x"])  # SX or MX, as transcribed
+    lam_f = sym.sym("lam_f")
+    lam_g = sym.sym("lam_g", nlp["g"].shape[0])
     JR = ca.jacobian(R, nlp["x"])
     H = 2.0 * lam_f * ca.mtimes(JR.T, JR)
     return {

@@ -31,3 +31,42 @@ def test_plant_scale_changes_the_true_plant_and_not_the_controller(double_config
         assert off.plant.p[i] == pytest.approx(factor * nominal.plant.p[i], rel=1e-12)
     np.testing.assert_array_equal(off.p, nominal.p)
     assert nominal.p[nominal.model.parameter_index("m2")] == pytest.approx(0.21)
+
+
+def _pendulum_problem(**kw):
+    """A 2 s swing-up of the DFKI pendulum (preset dfki) inside 0.6 N m: 50 intervals of 40 ms."""
+    from pendid.models import get_model
+    from pendid.nmpc.ocp import NMPC
+    from pendid.parameters import parameter_values
+
+    model = get_model("simple_pendulum")
+    p = parameter_values(model, preset="dfki")
+    up, down = model.equilibrium("upright"), model.equilibrium("down")
+    nmpc = NMPC(model, p, dt=0.04, horizon=50, substeps=4, weights={"q": 10.0, "q_dot": 0.1, "tau": 1.0},
+                x_ref=up.x, u_ref=up.u, angles=["q"], u_limits=[0.6], terminal="lqr", terminal_scale=10.0,
+                guess="energy", guess_amplitude=1.0, first_max_iter=500, **kw)
+    return nmpc, np.array(down.x, dtype=float)
+
+
+def test_gauss_newton_planner_reaches_ipopts_optimum_from_a_disturbed_start():
+    """The structured (MX) Gauss-Newton SQP, iterated to convergence, finds the plan IPOPT finds (exact Hessian).
+
+    Both solve the same NLP; started from IPOPT's plan with its inputs moved by 0.05 N m and its
+    states by 0.05 rad (continuity gaps of that size) the Gauss-Newton steps with their
+    line search must come back to it: inputs within 1e-4 N m, gaps below the 1e-8 tolerance.
+    """
+    ipopt, x0 = _pendulum_problem(solver="ipopt")
+    ref = ipopt.solve(x0)
+    assert ref.success
+    gn, _ = _pendulum_problem(solver="rti", hessian="gauss-newton", structured=True, converge=True,
+                              max_iter=100, tol=1e-8)
+    rng = np.random.default_rng(3)
+    X = ref.X + 0.05 * rng.standard_normal(ref.X.shape)
+    X[0] = x0
+    U = np.clip(ref.U + 0.05 * rng.standard_normal(ref.U.shape), -0.6, 0.6)
+    step = gn.solve(x0, guess=(X, U))
+    assert step.success, step.status
+    assert 1 < step.iterations < 100
+    np.testing.assert_allclose(step.U, ref.U, atol=1e-4)
+    gaps = [np.max(np.abs(np.array(gn.F(step.X[k], step.U[k], gn.p)).ravel() - step.X[k + 1])) for k in range(50)]
+    assert max(gaps) < 1e-8
