@@ -57,7 +57,7 @@ RIGS = [
 # which are perturbed) are left out.
 PERTURBED = ["mp", "lp", "r", "Jp", "Jarm", "Br", "Bp", "Rm", "kt", "km", "eta_m"]
 # Double pendulum on a cart (issue #18): the true plant's parameters off by +-10 %.
-DOUBLE = ["swingup_double_pendulum_cart.yaml"]
+DOUBLE = ["swingup_double_pendulum_cart.yaml", "swingup_double_pendulum_cart_robust.yaml"]
 DOUBLE_PERTURBED = ["m1", "m2", "I1", "I2", "l1cm", "l2cm", "Kdm", "Kref"]
 DOUBLE_SEED = 18
 

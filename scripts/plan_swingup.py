@@ -18,6 +18,12 @@ from a poor guess.  The peak memory (RSS) of the run is printed.
 Usage::
 
     python scripts/plan_swingup.py configs/swingup_double_pendulum_cart.yaml [--out FILE] [--guess CSV]
+        [--continuation NAME=V1,V2,...]
+
+``--continuation`` plans first with the plan model's parameter ``NAME`` at ``V1``, then at
+``V2`` from that plan, and so on, before the config's own value (a homotopy: a plan inside a
+current limit 1.5 A lower than the one of the plan it starts from is too far for Gauss-Newton,
+0.25 A steps are not).  An intermediate plan is kept when its continuity gaps are below 1e-3.
 
 Without ``--out`` the file is the config's ``plan.reference``.  Exits 1 (writing nothing) when
 the solver does not converge, unless ``--keep-unconverged``.
@@ -32,6 +38,7 @@ import time
 from pathlib import Path
 
 from pendid.config import load_config
+from pendid.errors import ConfigError
 from pendid.nmpc import parse_swingup_config, setup_swingup
 from pendid.nmpc.experiment import build_planner, read_trajectory_guess, reference_gap, write_plan
 
@@ -43,6 +50,7 @@ def main(argv=None) -> int:
     parser.add_argument("--guess", help="CSV to start from (default: the config's plan.guess)")
     parser.add_argument("--keep-unconverged", action="store_true", help="write the last iterate even if not converged")
     parser.add_argument("--force", action="store_true", help="replace an existing output file")
+    parser.add_argument("--continuation", help="NAME=V1,V2,...: plan at these values of NAME first (see above)")
     args = parser.parse_args(argv)
     cfg = load_config(args.config)
     sw = parse_swingup_config(cfg)
@@ -62,6 +70,27 @@ def main(argv=None) -> int:
     planner = build_planner(setup, nc)
     guess_path = args.guess or (str(cfg.resolve(nc.plan.guess)) if nc.plan.guess else None)
     guess = read_trajectory_guess(guess_path, planner) if guess_path else None
+    if args.continuation:
+        try:
+            name, values = args.continuation.split("=")
+            index = setup.model.parameter_index(name.strip())
+            values = [float(v) for v in values.split(",")]
+        except (ValueError, ConfigError) as exc:
+            print(f"--continuation: expected NAME=V1,V2,... of a model parameter, found {args.continuation!r} "
+                  f"({exc})", file=sys.stderr)
+            return 2
+        final = float(planner.p[index])
+        for value in values:
+            planner.p[index] = value
+            planner.reset()
+            step = planner.solve(setup.x0, guess=guess)
+            gap = reference_gap(planner, step.X, step.U)
+            print(f"continuation {name} = {value:g}: {step.status}, {step.iterations} iterations, "
+                  f"{step.solve_time:.1f} s, largest gap {gap:.1e}", flush=True)
+            if gap < 1e-3 and not step.used_fallback:
+                guess = (step.X, step.U)
+        planner.p[index] = final
+        planner.reset()
     step = planner.solve(setup.x0, guess=guess)
     total = time.perf_counter() - t0
     gap = reference_gap(planner, step.X, step.U)
@@ -79,7 +108,8 @@ def main(argv=None) -> int:
         f"planner: {solver}" + (f", hessian {nc.plan.hessian}" if solver == "IPOPT" else f", tol {nc.plan.tol:g}") +
         f", {planner.N} intervals of {nc.dt:g} s, {nc.substeps} RK4 steps each, "
         f"input bound {limits}, state margin {margin:g}",
-        f"start: {Path(guess_path).name if guess_path else 'the planner own cold guess'}",
+        f"start: {Path(guess_path).name if guess_path else 'the planner own cold guess'}"
+        + (f", continued through {args.continuation}" if args.continuation else ""),
         f"result: {step.status} after {step.iterations} iterations ({step.solve_time:.0f} s); largest continuity gap {gap:.1e}",
     ]
     write_plan(out, setup, step.X, step.U, comments)

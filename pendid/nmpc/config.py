@@ -118,6 +118,10 @@ class EKFConfig(StrictModel):
         default_factory=dict, description="state -> variance added per sample, unit^2"
     )
     substeps: Substeps = Field(2, description="integrator steps of the filter's prediction per sample")
+    method: Literal["rk4", "collocation", "cvodes"] | None = Field(
+        None, description="integrator of the prediction (default: the filter's own, implicit for a stiff model; "
+        "rk4 with enough substeps where Radau's Newton fails at a clamp)"
+    )
     jit: bool = Field(False, description="compile the filter step with the C compiler")
 
 
@@ -215,6 +219,10 @@ class PlanConfig(StrictModel):
         "one sparse QP each, iterated to tol on the structured (MX) problem, from plan.guess or the planner's guess"
     )
     tol: float = Field(1e-6, gt=0, description="gauss-newton: largest step and continuity gap at convergence")
+    parameters: dict[str, float] = Field(
+        default_factory=dict, description="the plan's model values overriding the controller's, e.g. {I_max: 6.5}: "
+        "a plan inside a lower current limit than the rig's leaves the tracking NMPC authority to correct"
+    )
     guess: str | None = Field(
         None, description="CSV (t and the planned states and inputs by name, e.g. a trajectory this command wrote) "
         "to start the first plan from, relative to the config"

@@ -226,7 +226,8 @@ def build_planner(s: SwingupSetup, nc=None) -> NMPC:
     ``plan.solver: gauss-newton`` transcribes the plan structured (MX, the step called
     per interval, :class:`~pendid.nmpc.ocp.NMPC`'s ``structured``) and iterates full
     Gauss-Newton steps to ``plan.tol`` (``converge``) when given a guess; without one its
-    cold solve is IPOPT's on the same structured problem.
+    cold solve is IPOPT's on the same structured problem.  ``plan.parameters`` replace the
+    controller model's values in the plan only (the tracking NMPC keeps the rig's).
     """
     nc = nc or s.sw.controllers.nmpc
     if nc is None or nc.plan is None:
@@ -240,9 +241,15 @@ def build_planner(s: SwingupSetup, nc=None) -> NMPC:
     gn = nc.plan.solver == "gauss-newton"
     if gn:
         settings["tol"] = nc.plan.tol
+    p = s.p.copy()
+    for name, value in nc.plan.parameters.items():
+        if name not in s.model.parameter_names:
+            raise ConfigError(f"swingup.controllers.nmpc.plan.parameters.{name}: model {s.model.name} has no such "
+                              f"parameter")
+        p[s.model.parameter_index(name)] = float(value)
     return NMPC(
         s.model,
-        s.p,
+        p,
         horizon=_plan_intervals(nc),
         terminal_scale=nc.plan.terminal_scale,
         solver="rti" if gn else "ipopt",

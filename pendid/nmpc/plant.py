@@ -161,19 +161,21 @@ class EKFObserver:
         Integrator steps of the prediction.
     jit : bool
         Compile the filter step.
+    method : {"rk4", "collocation", "cvodes"}, optional
+        Integrator of the prediction (default: the filter's, implicit for a stiff model).
     """
 
     name = "ekf"
 
     def __init__(self, model, p, dt, measurement_variance, *, input_variance=None, process_variance=None,
-                 substeps=2, jit=False):
+                 substeps=2, jit=False, method=None):
         from pendid.estimate import ExtendedKalmanFilter
 
         self.model = model
         self.p = np.asarray(p, dtype=float)
         self.kf = ExtendedKalmanFilter(
             model, self.p, dt, measurement_variance=measurement_variance, input_variance=input_variance,
-            process_variance=process_variance, substeps=substeps, jit=jit,
+            process_variance=process_variance, substeps=substeps, jit=jit, method=method,
         )
         self.step = self.kf.compiled_step
         self.rows = list(self.kf.output_rows)
@@ -231,5 +233,5 @@ def make_observer(sw, model: PlantModel, p: Sequence[float]):
         model, p, sw.dt, sensor_variances(sw, model),
         input_variance={k: v**2 for k, v in ekf.input_std.items()},
         process_variance=dict(ekf.process_variance),
-        substeps=ekf.substeps, jit=ekf.jit,
+        substeps=ekf.substeps, jit=ekf.jit, method=ekf.method,
     )

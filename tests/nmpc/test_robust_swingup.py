@@ -70,3 +70,47 @@ def test_gauss_newton_planner_reaches_ipopts_optimum_from_a_disturbed_start():
     np.testing.assert_allclose(step.U, ref.U, atol=1e-4)
     gaps = [np.max(np.abs(np.array(gn.F(step.X[k], step.U[k], gn.p)).ravel() - step.X[k + 1])) for k in range(50)]
     assert max(gaps) < 1e-8
+
+
+def test_plan_parameters_change_the_plan_model_only(double_config, tmp_path):
+    """plan.parameters (the robust config's I_max 7 A) reach the planner; the tracking NMPC keeps 8 A."""
+    import yaml
+
+    from pendid.errors import ConfigError
+    from pendid.nmpc.experiment import build_planner
+
+    raw = yaml.safe_load((CONFIGS / "swingup_double_pendulum_cart_robust.yaml").read_text())
+    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_robust.yaml")
+    sw = parse_swingup_config(cfg)
+    s = setup_swingup(cfg, sw)
+    i = s.model.parameter_index("I_max")
+    assert raw["swingup"]["controllers"]["nmpc"]["plan"]["parameters"] == {"I_max": 7.0}
+    planner = build_planner(s)
+    assert planner.p[i] == 7.0 and s.p[i] == 8.0  # seed 001 §3.7.2: the amplifier's 8 A
+    assert planner.solver_name == "rti" and planner.N == 80
+    raw["swingup"]["controllers"]["nmpc"]["plan"]["parameters"] = {"I_maxx": 7.0}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(raw))
+    cfg = load_config(bad)
+    with pytest.raises(ConfigError, match="plan.parameters.I_maxx"):
+        build_planner(setup_swingup(cfg, parse_swingup_config(cfg)))
+
+
+def test_ekf_observer_takes_the_configured_integrator(tmp_path):
+    """observer.ekf.method reaches the filter: RK4 with 8 substeps (0.25 ms, inside the current's 7700 1/s pole).
+
+    The filter's default for this stiff model (Radau collocation) fails at the current clamp.
+    """
+    import yaml
+
+    from pendid.nmpc.plant import make_observer
+
+    raw = yaml.safe_load((CONFIGS / "swingup_double_pendulum_cart.yaml").read_text())
+    raw["swingup"]["observer"] = {"type": "ekf", "ekf": {"method": "rk4", "substeps": 8}}
+    path = tmp_path / "ekf.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    cfg = load_config(path)
+    sw = parse_swingup_config(cfg)
+    s = setup_swingup(cfg, sw)
+    obs = make_observer(sw, s.model, s.p)
+    assert (obs.kf.method, obs.kf.substeps) == ("rk4", 8)
