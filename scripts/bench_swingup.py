@@ -42,6 +42,7 @@ import numpy as np
 from pendid.config import load_config
 from pendid.io import to_jsonable
 from pendid.nmpc import parse_swingup_config, run_controller, setup_swingup
+from pendid.nmpc.experiment import build_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 RIGS = [
@@ -193,10 +194,13 @@ def _robust_table(rates: dict) -> str:
     return "\n".join(lines)
 
 
-def _double_row(s, name: str) -> dict:
+def _double_row(s, name: str, controller=None) -> dict:
     """One double-pendulum run: the summary plus peak current and track use."""
+    if controller is not None:  # a controller reused: its solve records are per run
+        controller.swing.solves.clear()
+        controller.swing.plans.clear()
     t0 = time.perf_counter()
-    res, m = run_controller(s, name)
+    res, m = run_controller(s, name, controller=controller)
     i = res.x[:, s.model.state_index("i")]
     x = res.x[:, s.model.state_index("x")]
     return {**_summary(m), "wall": time.perf_counter() - t0, "peak_current": float(np.max(np.abs(i))),
@@ -221,9 +225,11 @@ def run_double(config: str, quick: bool) -> dict:
     cfg = load_config(ROOT / "configs" / config)
     sw = parse_swingup_config(cfg)
     rows = []
+    controller = None  # built once: only the plant changes from case to case (each run starts it afresh)
     for case in double_cases(quick):
         s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
-        row = {**case, "controller": "nmpc", **_double_row(s, "nmpc")}
+        controller = controller or build_controller(s, "nmpc")
+        row = {**case, "controller": "nmpc", **_double_row(s, "nmpc", controller)}
         rows.append(row)
         print(f"{config} {case['case']} {case['plant_scale'] if case['case'] != 'all_at_once' else case['draw']}: "
               f"{'ok' if row['success'] else 'FAIL'} t={_s(row['swingup_time'])} |i| {row['peak_current']:.2f} A "
