@@ -17,9 +17,14 @@
 # time-varying LQR along the 8 A plan (50 ms gains from the same RK4 Jacobians, the NMPC's weights) did
 # not swing up even the nominal plant.
 #
-# The plan: scripts/plan_swingup.py this config --continuation I_max=7.75,7.5,7.25 lowers the
-# plan's current limit from the 8 A plan step by step, Gauss-Newton SQP from the previous plan each time
-# (plan.solver gauss-newton; see scripts/plan_swingup.py for the memory and times).
+# The plan: the 8 A plan's current limit lowered step by step (7.75, 7.5, 7.25, 7 A), Gauss-Newton SQP from
+# the previous plan each time (plan.solver gauss-newton; about 3 minutes and 130 MB in all), as
+# scripts/plan_swingup.py this config --continuation I_max=7.75,7.5,7.25 does.  The shipped reference came
+# from that planner driven by a session script; the script's own run departs from it at 7.25 A and its
+# plan fails the nominal plant (the reference CSV's header says which is which).
+#
+# Measured (README, Swing-up results): the target is not reached.  On the +-10 % grid this controller
+# succeeds 2/16 one at a time and 2/20 all at once, today's 1/16 and 1/20.
 name: swingup_double_pendulum_cart_robust
 model: double_pendulum_cart
 preset: seed001
