@@ -114,3 +114,21 @@ def test_ekf_observer_takes_the_configured_integrator(tmp_path):
     s = setup_swingup(cfg, sw)
     obs = make_observer(sw, s.model, s.p)
     assert (obs.kf.method, obs.kf.substeps) == ("rk4", 8)
+
+
+def test_robust_plan_swings_up_a_plant_with_m1_ten_percent_light():
+    """The 7 A plan tracked by the RTI swings up the m1 -10 % plant, which today's 8 A plan does not.
+
+    scripts/bench_swingup.py --parts double (2026-12-18): swing-up after 4.27 s, |x| 0.425 m,
+    peak current 8.00 A (the tracker uses the rig's limit); today's config on the same plant runs
+    the cart to |x| 1.99 m.
+    """
+    from pendid.nmpc import run_controller
+
+    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_robust.yaml")
+    sw = parse_swingup_config(cfg)
+    s = setup_swingup(cfg, sw, plant_scale={"m1": 0.9})
+    res, m = run_controller(s, "nmpc")
+    assert m["success"], m["final_angle_error"]
+    assert m["swingup_time"] == pytest.approx(4.27, abs=0.1)
+    assert np.max(np.abs(res.x[:, s.model.state_index("i")])) <= 8.0 + 1e-6
