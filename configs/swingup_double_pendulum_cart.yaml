@@ -27,6 +27,8 @@
 # closed loop swings up from the hanging state and from +-0.03 rad off it, but not with a plant
 # differing from the model by 5 % in m2 or 20 % in Kdm (the tracking NMPC has only 0.5 s to
 # correct a chaotic, mostly current-saturated swing-up; IPOPT to convergence failed with m2 +10 %).
+# On the +-10 % grid of scripts/bench_swingup.py --parts double it succeeds 1 of 16 one-parameter cases
+# and 1 of 20 draws (README; swingup_double_pendulum_cart_robust.yaml: 2 and 2).
 name: swingup_double_pendulum_cart
 model: double_pendulum_cart
 preset: seed001

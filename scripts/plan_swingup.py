@@ -43,6 +43,30 @@ from pendid.nmpc import parse_swingup_config, setup_swingup
 from pendid.nmpc.experiment import build_planner, read_trajectory_guess, reference_gap, write_plan
 
 
+def _continue(planner, setup, guess, spec: str):
+    """The plans of ``--continuation NAME=V1,V2,...`` in turn; returns the last usable one as the next guess.
+
+    A plan is usable (the next one starts from it) when its continuity gaps are below 1e-3.
+    The planner's own value of ``NAME`` is put back at the end.
+    """
+    name, values = spec.split("=")
+    index = setup.model.parameter_index(name.strip())
+    values = [float(v) for v in values.split(",")]
+    final = float(planner.p[index])
+    for value in values:
+        planner.p[index] = value
+        planner.reset()
+        step = planner.solve(setup.x0, guess=guess)
+        gap = reference_gap(planner, step.X, step.U)
+        print(f"continuation {name} = {value:g}: {step.status}, {step.iterations} iterations, "
+              f"{step.solve_time:.1f} s, largest gap {gap:.1e}", flush=True)
+        if gap < 1e-3 and not step.used_fallback:
+            guess = (step.X, step.U)
+    planner.p[index] = final
+    planner.reset()
+    return guess
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("config")
@@ -72,25 +96,11 @@ def main(argv=None) -> int:
     guess = read_trajectory_guess(guess_path, planner) if guess_path else None
     if args.continuation:
         try:
-            name, values = args.continuation.split("=")
-            index = setup.model.parameter_index(name.strip())
-            values = [float(v) for v in values.split(",")]
+            guess = _continue(planner, setup, guess, args.continuation)
         except (ValueError, ConfigError) as exc:
             print(f"--continuation: expected NAME=V1,V2,... of a model parameter, found {args.continuation!r} "
                   f"({exc})", file=sys.stderr)
             return 2
-        final = float(planner.p[index])
-        for value in values:
-            planner.p[index] = value
-            planner.reset()
-            step = planner.solve(setup.x0, guess=guess)
-            gap = reference_gap(planner, step.X, step.U)
-            print(f"continuation {name} = {value:g}: {step.status}, {step.iterations} iterations, "
-                  f"{step.solve_time:.1f} s, largest gap {gap:.1e}", flush=True)
-            if gap < 1e-3 and not step.used_fallback:
-                guess = (step.X, step.U)
-        planner.p[index] = final
-        planner.reset()
     step = planner.solve(setup.x0, guess=guess)
     total = time.perf_counter() - t0
     gap = reference_gap(planner, step.X, step.U)

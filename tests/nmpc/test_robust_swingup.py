@@ -132,3 +132,27 @@ def test_robust_plan_swings_up_a_plant_with_m1_ten_percent_light():
     assert m["success"], m["final_angle_error"]
     assert m["swingup_time"] == pytest.approx(4.27, abs=0.1)
     assert np.max(np.abs(res.x[:, s.model.state_index("i")])) <= 8.0 + 1e-6
+
+
+def test_plan_script_refuses_to_overwrite_and_bad_continuation(tmp_path):
+    """plan_swingup.py keeps an earlier plan unless --force, and a bad --continuation is one line, exit 2."""
+    import shutil
+    import subprocess
+    import sys
+
+    from tests.paths import SCRIPTS
+
+    for name in ("swingup_double_pendulum_cart_robust.yaml", "swingup_double_pendulum_cart_reference.csv",
+                 "swingup_double_pendulum_cart_robust_reference.csv"):
+        shutil.copy(CONFIGS / name, tmp_path / name)
+    config = tmp_path / "swingup_double_pendulum_cart_robust.yaml"
+    script = str(SCRIPTS / "plan_swingup.py")
+    before = (tmp_path / "swingup_double_pendulum_cart_robust_reference.csv").read_text()
+    done = subprocess.run([sys.executable, script, str(config)], capture_output=True, text=True)
+    assert done.returncode == 2 and "exists (an earlier plan)" in done.stderr
+    assert (tmp_path / "swingup_double_pendulum_cart_robust_reference.csv").read_text() == before
+    done = subprocess.run([sys.executable, script, str(config), "--out", str(tmp_path / "new.csv"),
+                           "--continuation", "I_maxx=7.5"], capture_output=True, text=True)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.count("\n") == 1 and "--continuation" in done.stderr and "I_maxx" in done.stderr
+    assert not (tmp_path / "new.csv").exists()
