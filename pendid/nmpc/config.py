@@ -118,6 +118,10 @@ class EKFConfig(StrictModel):
         default_factory=dict, description="state -> variance added per sample, unit^2"
     )
     substeps: Substeps = Field(2, description="integrator steps of the filter's prediction per sample")
+    method: Literal["rk4", "collocation", "cvodes"] | None = Field(
+        None, description="integrator of the prediction (default: the filter's own, implicit for a stiff model; "
+        "rk4 with enough substeps where Radau's Newton fails at a clamp)"
+    )
     jit: bool = Field(False, description="compile the filter step with the C compiler")
 
 
@@ -206,9 +210,18 @@ class PlanConfig(StrictModel):
 
     duration: float = Field(gt=0, description="planning horizon, s (a whole number of NMPC intervals)")
     terminal_scale: float = Field(10.0, gt=0, description="factor on the planner's terminal cost")
-    max_iter: int = Field(3000, ge=1, description="IPOPT iterations of the plan")
+    max_iter: int = Field(3000, ge=1, description="iterations of the plan (IPOPT's or Gauss-Newton's)")
     hessian: Literal["exact", "limited-memory", "gauss-newton"] = Field(
         "exact", description="IPOPT's Hessian for the plan"
+    )
+    solver: Literal["ipopt", "gauss-newton"] = Field(
+        "ipopt", description="ipopt: IPOPT on the inlined (SX) problem; gauss-newton: full Gauss-Newton SQP steps, "
+        "one sparse QP each, iterated to tol on the structured (MX) problem, from plan.guess or the planner's guess"
+    )
+    tol: float = Field(1e-6, gt=0, description="gauss-newton: largest step and continuity gap at convergence")
+    parameters: dict[str, float] = Field(
+        default_factory=dict, description="the plan's model values overriding the controller's, e.g. {I_max: 6.5}: "
+        "a plan inside a lower current limit than the rig's leaves the tracking NMPC authority to correct"
     )
     guess: str | None = Field(
         None, description="CSV (t and the planned states and inputs by name, e.g. a trajectory this command wrote) "

@@ -103,7 +103,8 @@ def controller_parameters(cfg, sw, model: PlantModel, scale: Mapping[str, float]
     return p
 
 
-def setup_swingup(cfg, sw, *, x0: Sequence[float] | None = None, scale: Mapping[str, float] | None = None) -> SwingupSetup:
+def setup_swingup(cfg, sw, *, x0: Sequence[float] | None = None, scale: Mapping[str, float] | None = None,
+                  plant_scale: Mapping[str, float] | None = None) -> SwingupSetup:
     """Build the controller model, its parameters and the true plant of a config.
 
     Parameters
@@ -112,12 +113,21 @@ def setup_swingup(cfg, sw, *, x0: Sequence[float] | None = None, scale: Mapping[
         True initial state (default: ``start`` with ``initial_state`` applied).
     scale : dict, optional
         Parameter factors replacing ``controller_model.scale`` (robustness studies).
+    plant_scale : dict, optional
+        Factors on the true plant's parameter values (a rig that is not the model; the
+        controller keeps its own values).
     """
     from pendid.config import config_model
 
     model = config_model(cfg)
     p = controller_parameters(cfg, sw, model, scale)
     plant = true_plant(cfg, sw)
+    if plant_scale:
+        values = dict(sw.plant.parameters)
+        for name, factor in plant_scale.items():
+            values[name] = float(plant.p[plant.model.parameter_index(name)]) * float(factor)
+        sw = sw.model_copy(update={"plant": sw.plant.model_copy(update={"parameters": values})})
+        plant = true_plant(cfg, sw)
     if x0 is None:
         x0 = np.array(model.equilibrium(sw.start).x, dtype=float)
         for name, value in sw.initial_state.items():
@@ -211,7 +221,14 @@ def _plan_intervals(nc) -> int:
 
 
 def build_planner(s: SwingupSetup, nc=None) -> NMPC:
-    """The long-horizon problem of ``nmpc.plan`` (IPOPT, the plan's Hessian and iterations)."""
+    """The long-horizon problem of ``nmpc.plan``: IPOPT with the plan's Hessian, or Gauss-Newton SQP.
+
+    ``plan.solver: gauss-newton`` transcribes the plan structured (MX, the step called
+    per interval, :class:`~pendid.nmpc.ocp.NMPC`'s ``structured``) and iterates full
+    Gauss-Newton steps to ``plan.tol`` (``converge``) when given a guess; without one its
+    cold solve is IPOPT's on the same structured problem.  ``plan.parameters`` replace the
+    controller model's values in the plan only (the tracking NMPC keeps the rig's).
+    """
     nc = nc or s.sw.controllers.nmpc
     if nc is None or nc.plan is None:
         raise ConfigError("swingup.controllers.nmpc.plan: not in the config")
@@ -221,15 +238,26 @@ def build_planner(s: SwingupSetup, nc=None) -> NMPC:
         settings["u_limits"] = list(limit) if isinstance(limit, list) else [float(limit)] * s.model.nu
     if nc.plan.constraint_margin is not None:
         settings["constraint_margin"] = nc.plan.constraint_margin
+    gn = nc.plan.solver == "gauss-newton"
+    if gn:
+        settings["tol"] = nc.plan.tol
+    p = s.p.copy()
+    for name, value in nc.plan.parameters.items():
+        if name not in s.model.parameter_names:
+            raise ConfigError(f"swingup.controllers.nmpc.plan.parameters.{name}: model {s.model.name} has no such "
+                              f"parameter")
+        p[s.model.parameter_index(name)] = float(value)
     return NMPC(
         s.model,
-        s.p,
+        p,
         horizon=_plan_intervals(nc),
         terminal_scale=nc.plan.terminal_scale,
-        solver="ipopt",
+        solver="rti" if gn else "ipopt",
         max_iter=nc.plan.max_iter,
         first_max_iter=nc.plan.max_iter,
-        hessian=nc.plan.hessian,
+        hessian="gauss-newton" if gn else nc.plan.hessian,
+        structured=gn,
+        converge=gn,
         **settings,
     )
 
