@@ -41,28 +41,22 @@ The call reads and writes numpy arrays in place (:func:`pendid.compile.evaluate`
 Smoother
 --------
 :meth:`KalmanFilter.smooth` runs the filter and then the Rauch-Tung-Striebel
-backward pass (Rauch, Tung and Striebel 1965; Saerkkae, *Bayesian Filtering
-and Smoothing*, 2013, section 9.2 for the extended form): with the filtered
-``z[k|k]``, ``P[k|k]``, the predictions ``z[k+1|k]``, ``P[k+1|k]`` and the
-step's Jacobian ``A_k`` (all from the same CasADi step, its covariances
-kept whole),
+backward pass (:func:`pendid.estimate.kalman_step.rts_backward`): every
+estimate then uses the whole run, before and after it, and a random-walk
+state (a parameter, an input disturbance, the force a joint lacks,
+:class:`JointForce`) no longer lags behind what it tracks.
 
-    C_k = P[k|k] A_k' P[k+1|k]^-1
-    z[k|N] = z[k|k] + C_k (z[k+1|N] - z[k+1|k])
-    P[k|N] = P[k|k] + C_k (P[k+1|N] - P[k+1|k]) C_k'
-
-from ``z[N-1|N] = z[N-1|N-1]`` back to the first sample.  Every estimate then
-uses the whole run, before and after it: a random-walk state (a parameter,
-an input disturbance, the force a joint lacks, :class:`JointForce`) no longer
-lags behind what it tracks.
+Likelihood
+----------
+:meth:`KalmanFilter.likelihood_step` is the same step with the noise as
+inputs and the innovations' negative log-likelihood accumulated: the
+prediction-error objective of :mod:`pendid.identify.prediction_error`.
 
 Linear filter
 -------------
-:class:`~pendid.estimate.linear_kf.LinearKalmanFilter` is the same filter with ``F`` and ``h`` replaced by
-their first-order expansion at an equilibrium (``A_d = dF/dx``, ``B_d = dF/du``,
-``C = dh/dx`` there, again from AD of the same step): the textbook linear
-Kalman filter of seeds 002 (section 4.3.2) and 004 (section 2), with a
-time-varying covariance that converges to the steady-state gain.
+:class:`~pendid.estimate.linear_kf.LinearKalmanFilter` is this filter on the
+first-order expansion of ``F`` and ``h`` at an equilibrium (seeds 002
+section 4.3.2 and 004 section 2).
 """
 
 from __future__ import annotations
@@ -91,6 +85,7 @@ from pendid.estimate.augmentation import (
     prior_variances,
     process_covariance,
 )
+from pendid.estimate.kalman_step import gaussian_nll, kalman_step, rts_backward
 from pendid.estimate.noise import positive_variances
 from pendid.estimate.result import FilterResult
 from pendid.models.base import PlantModel
@@ -263,35 +258,49 @@ class KalmanFilter:
         y = sym.sym("y", m)
         u = sym.sym("u", nu)
         p = sym.sym("p", self.model.np_)
-        z = acc[:nz]
         P = ca.reshape(acc[nz:], nz, nz)
-        R = ca.DM(self.R)
-        eye = ca.DM.eye(nz)
-        # update with y[k]
-        y_pred, H = self._aug["h"](z, p)
-        e = y - y_pred
-        S = H @ P @ H.T + R
-        S = 0.5 * (S + S.T)
-        PHt = P @ H.T
-        K = ca.solve(S, PHt.T).T
-        z_post = z + K @ e
-        IKH = eye - K @ H
-        P_post = IKH @ P @ IKH.T + K @ R @ K.T
-        P_post = 0.5 * (P_post + P_post.T)
-        nis = e.T @ ca.solve(S, e)
-        y_post, _ = self._aug["h"](z_post, p)
-        # predict with u[k]
-        z_next, A, G = self._aug["F"](z_post, u, p)
-        P_next = A @ P_post @ A.T + ca.DM(self.Q)
-        if np.any(self.input_variance > 0):
-            P_next = P_next + G @ ca.DM(np.diag(self.input_variance)) @ G.T
-        P_next = 0.5 * (P_next + P_next.T)
-        acc_next = ca.densify(ca.vertcat(z_next, ca.reshape(P_next, nz * nz, 1)))
-        parts = [z_post, ca.sqrt(ca.fmax(ca.diag(P_post), 0)), y_pred, y_post, e, ca.sqrt(ca.diag(S)), nis]
+        st = kalman_step(self._aug, acc[:nz], P, y, u, p, ca.DM(self.R), ca.DM(self.Q), self.input_variance)
+        acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1)))
+        parts = [st.z_post, ca.sqrt(ca.fmax(ca.diag(st.P_post), 0)), st.y_pred, st.y_post, st.innovation,
+                 ca.sqrt(ca.diag(st.S)), st.nis]
         if full:
-            parts += [ca.reshape(P_post, nz * nz, 1), z_next, ca.reshape(P_next, nz * nz, 1), ca.reshape(A, nz * nz, 1)]
+            parts += [ca.reshape(st.P_post, nz * nz, 1), st.z_next, ca.reshape(st.P_next, nz * nz, 1),
+                      ca.reshape(st.A, nz * nz, 1)]
         out = ca.densify(ca.vertcat(*parts))
         fun = ca.Function("kf_step", [acc, y, u, p], [acc_next, out], ["acc", "y", "u", "p"], ["acc_next", "out"])
+        self._functions[key] = fun
+        return fun
+
+    def likelihood_step(self, noise_states: Sequence[int]) -> ca.Function:
+        """One step of the innovations' likelihood with the noise as inputs: ``(acc, y, u, p, log_q, log_r) -> acc_next``.
+
+        ``acc = [z[k|k-1]; vec(P[k|k-1]); nll]``: :attr:`step_function`'s
+        accumulator and the negative log-likelihood of the innovations so far
+        (:func:`pendid.estimate.kalman_step.gaussian_nll`).  The process
+        covariance is :attr:`Q` plus ``exp(log_q[i]) dt`` on the filtered
+        state ``noise_states[i]`` (``exp(log_q)``: a diffusion variance,
+        unit^2/s); the measurement covariance is ``diag(exp(log_r))``
+        (output unit^2, :attr:`measured` order): both log-scaled, so any
+        value is a valid covariance.  An SX function of everything, for
+        CasADi's AD of a whole run (:mod:`pendid.identify.prediction_error`).
+        """
+        key = ("likelihood", tuple(int(i) for i in noise_states))
+        if key in self._functions:
+            return self._functions[key]
+        sym = self._aug["sym"]
+        nz, m = self.nz, len(self.measured)
+        acc = sym.sym("acc", nz + nz * nz + 1)
+        y, u, p = sym.sym("y", m), sym.sym("u", self.model.nu), sym.sym("p", self.model.np_)
+        log_q, log_r = sym.sym("log_q", len(key[1])), sym.sym("log_r", m)
+        Q = sym(ca.DM(self.Q))
+        for j, i in enumerate(key[1]):
+            Q[i, i] = Q[i, i] + ca.exp(log_q[j]) * self.dt
+        P = ca.reshape(acc[nz : nz + nz * nz], nz, nz)
+        st = kalman_step(self._aug, acc[:nz], P, y, u, p, ca.diag(ca.exp(log_r)), Q, self.input_variance)
+        nll = acc[-1] + gaussian_nll(st.nis, st.S)
+        acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1), nll))
+        fun = ca.Function("kf_likelihood_step", [acc, y, u, p, log_q, log_r], [acc_next],
+                          ["acc", "y", "u", "p", "log_q", "log_r"], ["acc_next"])
         self._functions[key] = fun
         return fun
 
@@ -380,6 +389,16 @@ class KalmanFilter:
         OUT, acc, y = self._run(y, u, x0, P0, full=False)
         return self._result(OUT, acc, y, t if t is not None else np.arange(y.shape[0]) * self.dt)
 
+    def plant_input(self, u: np.ndarray) -> np.ndarray:
+        """The input ``(N, nu)`` as the plant sees it: delayed by the model's input delay at :attr:`p`, if any."""
+        model = self.model
+        if model.input_delay is not None:
+            delay = self.p[model.parameter_index(model.input_delay)]
+            if delay > 0:
+                upper = model.parameter(model.input_delay).upper
+                return np.array(delayed_inputs(ca.DM(u.T), delay, self.dt, max(upper, delay))).T
+        return u
+
     def _run(self, y, u, x0, P0, *, full: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Checked inputs through the folded step: ``(OUT (N, n_out), last accumulator, measured y)``."""
         model = self.model
@@ -401,11 +420,7 @@ class KalmanFilter:
             raise DataError(f"filter: measured outputs have NaN or inf, first at sample {k}")
         if not np.all(np.isfinite(u)):
             raise DataError("filter: inputs have NaN or inf")
-        if model.input_delay is not None:
-            delay = self.p[model.parameter_index(model.input_delay)]
-            if delay > 0:
-                upper = model.parameter(model.input_delay).upper
-                u = np.array(delayed_inputs(ca.DM(u.T), delay, self.dt, max(upper, delay))).T
+        u = self.plant_input(u)
         z0 = self.initial_state(x0)
         P0 = self.initial_covariance() if P0 is None else np.asarray(P0, dtype=float)
         if P0.shape != (self.nz, self.nz):
@@ -484,37 +499,6 @@ class KalmanFilter:
             P_final=acc_last[nz:].reshape(nz, nz, order="F"),
             kind=self.kind,
         )
-
-
-def rts_backward(
-    x_post: np.ndarray, P_post: np.ndarray, x_next: np.ndarray, P_next: np.ndarray, A: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The Rauch-Tung-Striebel backward pass over a filtered run.
-
-    Parameters
-    ----------
-    x_post, P_post : ndarray, shapes (N, nz), (N, nz, nz)
-        Filtered estimates ``z[k|k]`` and covariances ``P[k|k]``.
-    x_next, P_next : ndarray, shapes (N, nz), (N, nz, nz)
-        Predictions ``z[k+1|k]``, ``P[k+1|k]`` made at sample ``k``.
-    A : ndarray, shape (N, nz, nz)
-        Jacobian of the step at ``z[k|k]``.
-
-    Returns
-    -------
-    xs, Ps : ndarray, shapes (N, nz), (N, nz, nz)
-        Smoothed ``z[k|N]`` and ``P[k|N]``.
-    """
-    n = x_post.shape[0]
-    xs = np.array(x_post, dtype=float, copy=True)
-    Ps = np.array(P_post, dtype=float, copy=True)
-    for k in range(n - 2, -1, -1):
-        # C = P[k|k] A' P[k+1|k]^-1, from the symmetric solve P[k+1|k] C' = A P[k|k]
-        C = np.linalg.solve(P_next[k], A[k] @ P_post[k]).T
-        xs[k] = x_post[k] + C @ (xs[k + 1] - x_next[k])
-        Pk = P_post[k] + C @ (Ps[k + 1] - P_next[k]) @ C.T
-        Ps[k] = 0.5 * (Pk + Pk.T)
-    return xs, Ps
 
 
 class ExtendedKalmanFilter(KalmanFilter):

@@ -1,0 +1,136 @@
+"""One Kalman filter step as CasADi expressions: update with ``y[k]``, predict with ``u[k]``.
+
+The one predict/update of pendid's filters (:class:`pendid.estimate.ekf.KalmanFilter`
+and everything built on it).  The noise covariances ``R`` and ``Q`` are
+arguments, constants (``casadi.DM``) for a filter run or symbols for the
+prediction-error likelihood, whose noise is estimated with the parameters
+(:mod:`pendid.identify.prediction_error`): the same expressions serve both.
+
+With ``z``, ``P`` the prediction ``z[k|k-1]``, ``P[k|k-1]``:
+
+1. update: ``e = y - h(z)``, ``S = H P H' + R``, ``K = P H' S^-1``,
+   ``z[k|k] = z + K e``, ``P[k|k] = (I - K H) P (I - K H)' + K R K'``
+   (Joseph form), ``NIS = e' S^-1 e``;
+2. predict: ``z[k+1|k] = F_aug(z[k|k], u)``,
+   ``P[k+1|k] = A P[k|k] A' + Q + G Sigma_u G'``.
+
+``H``, ``A = dF_aug/dz`` and ``G = dF_aug/du`` come from CasADi's AD of the
+model's step and output map (:func:`pendid.estimate.augmentation.augmented_model`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["StepExpressions", "kalman_step", "gaussian_nll", "rts_backward"]
+
+
+@dataclass(frozen=True)
+class StepExpressions:
+    """The expressions of one filter step (see the module docstring), all column vectors or matrices."""
+
+    z_post: object
+    P_post: object
+    y_pred: object
+    y_post: object
+    innovation: object
+    S: object
+    nis: object
+    z_next: object
+    P_next: object
+    A: object
+
+
+def kalman_step(aug: dict, z, P, y, u, p, R, Q, input_variance: np.ndarray) -> StepExpressions:
+    """The update with ``y`` and the prediction with ``u`` as CasADi expressions.
+
+    Parameters
+    ----------
+    aug : dict
+        ``F`` and ``h`` of :func:`pendid.estimate.augmentation.augmented_model`.
+    z, P : SX or MX, shapes (nz, 1), (nz, nz)
+        Predicted state and covariance at this sample.
+    y, u, p : SX or MX
+        Measured outputs (m,), input (nu,), model parameters (np,).
+    R, Q : DM, SX or MX, shapes (m, m), (nz, nz)
+        Measurement covariance, output unit^2, and per-sample process covariance.
+    input_variance : ndarray, shape (nu,)
+        Per-sample variance of white zero-order-hold input noise (input unit^2).
+    """
+    nz = z.numel()
+    eye = ca.DM.eye(nz)
+    y_pred, H = aug["h"](z, p)
+    e = y - y_pred
+    S = H @ P @ H.T + R
+    S = 0.5 * (S + S.T)
+    K = ca.solve(S, (P @ H.T).T).T
+    z_post = z + K @ e
+    IKH = eye - K @ H
+    P_post = IKH @ P @ IKH.T + K @ R @ K.T
+    P_post = 0.5 * (P_post + P_post.T)
+    nis = e.T @ ca.solve(S, e)
+    y_post, _ = aug["h"](z_post, p)
+    z_next, A, G = aug["F"](z_post, u, p)
+    P_next = A @ P_post @ A.T + Q
+    if np.any(input_variance > 0):
+        P_next = P_next + G @ ca.DM(np.diag(input_variance)) @ G.T
+    P_next = 0.5 * (P_next + P_next.T)
+    return StepExpressions(z_post, P_post, y_pred, y_post, e, S, nis, z_next, P_next, A)
+
+
+def gaussian_nll(nis, S):
+    """One sample's negative log-likelihood ``(e' S^-1 e + log det S + m log 2 pi) / 2`` of a Gaussian innovation.
+
+    ``nis`` is ``e' S^-1 e``; ``S`` the innovation covariance (m x m, small:
+    its determinant is expanded symbolically).
+    """
+    m = S.shape[0]
+    return 0.5 * (nis + ca.log(ca.det(S)) + m * math.log(2.0 * math.pi))
+
+
+def rts_backward(
+    x_post: np.ndarray, P_post: np.ndarray, x_next: np.ndarray, P_next: np.ndarray, A: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The Rauch-Tung-Striebel backward pass over a filtered run.
+
+    Rauch, Tung and Striebel (1965); Saerkkae, *Bayesian Filtering and
+    Smoothing*, 2013, section 9.2 for the extended form.  With the filtered
+    ``z[k|k]``, ``P[k|k]``, the predictions ``z[k+1|k]``, ``P[k+1|k]`` and the
+    step's Jacobian ``A_k`` (all from the same CasADi step, its covariances
+    kept whole),
+
+        C_k = P[k|k] A_k' P[k+1|k]^-1
+        z[k|N] = z[k|k] + C_k (z[k+1|N] - z[k+1|k])
+        P[k|N] = P[k|k] + C_k (P[k+1|N] - P[k+1|k]) C_k'
+
+    from ``z[N-1|N] = z[N-1|N-1]`` back to the first sample
+    (:meth:`pendid.estimate.ekf.KalmanFilter.smooth`).
+
+    Parameters
+    ----------
+    x_post, P_post : ndarray, shapes (N, nz), (N, nz, nz)
+        Filtered estimates ``z[k|k]`` and covariances ``P[k|k]``.
+    x_next, P_next : ndarray, shapes (N, nz), (N, nz, nz)
+        Predictions ``z[k+1|k]``, ``P[k+1|k]`` made at sample ``k``.
+    A : ndarray, shape (N, nz, nz)
+        Jacobian of the step at ``z[k|k]``.
+
+    Returns
+    -------
+    xs, Ps : ndarray, shapes (N, nz), (N, nz, nz)
+        Smoothed ``z[k|N]`` and ``P[k|N]``.
+    """
+    n = x_post.shape[0]
+    xs = np.array(x_post, dtype=float, copy=True)
+    Ps = np.array(P_post, dtype=float, copy=True)
+    for k in range(n - 2, -1, -1):
+        # C = P[k|k] A' P[k+1|k]^-1, from the symmetric solve P[k+1|k] C' = A P[k|k]
+        C = np.linalg.solve(P_next[k], A[k] @ P_post[k]).T
+        xs[k] = x_post[k] + C @ (xs[k + 1] - x_next[k])
+        Pk = P_post[k] + C @ (Ps[k + 1] - P_next[k]) @ C.T
+        Ps[k] = 0.5 * (Pk + Pk.T)
+    return xs, Ps
