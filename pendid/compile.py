@@ -118,8 +118,13 @@ def _prune(folder: Path) -> None:
         pass
 
 
-def machine_code(fun: ca.Function, *, flag: str | None = None) -> ca.Function:
+def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = False) -> ca.Function:
     """``fun`` compiled to machine code and loaded back (names kept), through the cache.
+
+    ``jacobian``: its Jacobian (``fun.jacobian()``, CasADi's AD) is compiled
+    into the same library, so the loaded function can be differentiated
+    (``casadi.external`` finds it by its name ``jac_<name>``): for a function
+    that an ``nlpsol`` differentiates.
 
     Raises
     ------
@@ -131,6 +136,8 @@ def machine_code(fun: ca.Function, *, flag: str | None = None) -> ca.Function:
         cname = f"{fun.name()}.c"
         gen = ca.CodeGenerator(cname, {"with_header": False})
         gen.add(fun)
+        if jacobian:
+            gen.add(fun.jacobian())
         gen.generate(str(work) + os.sep)
         source = (work / cname).read_bytes()
         flag = flag or optimisation_flag(source.count(b"\n"))
@@ -160,13 +167,13 @@ def machine_code(fun: ca.Function, *, flag: str | None = None) -> ca.Function:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def _compiled(vm: ca.Function, notes: list[str] | None) -> tuple[ca.Function | None, float]:
+def _compiled(vm: ca.Function, notes: list[str] | None, jacobian: bool = False) -> tuple[ca.Function | None, float]:
     """:func:`machine_code` of ``vm`` and its wall time; failure: a note (None returned) or a ConfigError."""
     t0 = time.perf_counter()
     log.info("compiling %s to machine code", vm.name())
     try:
         with progress.phase(f"compiling {vm.name()}"):
-            fun = machine_code(vm)
+            fun = machine_code(vm, jacobian=jacobian)
     except Exception as exc:  # compiler missing or failing, or no C code for the function (a CVODES step)
         reason = str(exc).strip().splitlines()
         reason = reason[-1][:160] if reason else type(exc).__name__
@@ -179,9 +186,10 @@ def _compiled(vm: ca.Function, notes: list[str] | None) -> tuple[ca.Function | N
     return fun, seconds
 
 
-def compile_copy(fun: ca.Function, *, notes: list[str] | None = None) -> ca.Function:
-    """``fun`` compiled to machine code (:func:`machine_code`), names kept; the VM function when that fails with notes."""
-    out, _ = _compiled(fun, notes)
+def compile_copy(fun: ca.Function, *, notes: list[str] | None = None, jacobian: bool = False) -> ca.Function:
+    """``fun`` compiled to machine code (:func:`machine_code`, with its Jacobian if asked), names kept; the VM
+    function when that fails with notes."""
+    out, _ = _compiled(fun, notes, jacobian)
     return fun if out is None else out
 
 

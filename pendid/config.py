@@ -39,6 +39,8 @@ __all__ = [
     "ControllerConfig",
     "SimulationConfig",
     "IdentifyConfig",
+    "ProcessNoiseConfig",
+    "MeasurementNoiseConfig",
     "ExperimentConfig",
     "load_config",
     "config_model",
@@ -218,10 +220,57 @@ class SimulationConfig(StrictModel):
     closed_loop: bool = Field(False, description="simulate with the controller in the loop")
 
 
+def _positive_spreads(v):
+    """A standard deviation > 0, or a mapping name -> standard deviation > 0."""
+    for name, value in (v.items() if isinstance(v, dict) else [(None, v)]):
+        if not value > 0:
+            raise ValueError(f"expected a standard deviation > 0{'' if name is None else ' for ' + name}, "
+                             f"found {value!r}")
+    return v
+
+
+class ProcessNoiseConfig(StrictModel):
+    """``identify.process_noise``: the diffusion of the prediction-error objective's filter (:mod:`pendid.identify.prediction_error`)."""
+
+    initial: float | dict[str, float] = Field(
+        0.01, description="start: diffusion standard deviation per state, state unit/sqrt(s); a number for every "
+        "state, or a mapping state -> value (the states it leaves out get no process noise)",
+    )
+    free: bool = Field(True, description="estimated (log-scaled) with the parameters; false: kept at initial")
+
+    @field_validator("initial")
+    @classmethod
+    def _positive(cls, v):
+        return _positive_spreads(v)
+
+
+class MeasurementNoiseConfig(StrictModel):
+    """``identify.measurement_noise``: the prediction-error objective's measurement noise."""
+
+    initial: Literal["auto"] | dict[str, float] = Field(
+        "auto", description="start: standard deviation per output, output unit; 'auto': one over the square root "
+        "of the output weights (identify.weights)",
+    )
+    free: bool = Field(False, description="estimated (log-scaled) with the parameters; false: kept at initial")
+
+    @field_validator("initial")
+    @classmethod
+    def _positive(cls, v):
+        return v if v == "auto" else _positive_spreads(v)
+
+
 class IdentifyConfig(StrictModel):
     """Options of ``pendid identify``."""
 
-    solver: Literal["gauss_newton", "sqp", "ipopt"] = Field("gauss_newton")
+    objective: Literal["simulation_error", "prediction_error"] = Field(
+        "simulation_error", description="simulation_error: outputs simulated over each run; prediction_error: "
+        "maximum likelihood of the extended Kalman filter's one-step innovations (solver: ipopt)",
+    )
+    process_noise: ProcessNoiseConfig = Field(default_factory=ProcessNoiseConfig)
+    measurement_noise: MeasurementNoiseConfig = Field(default_factory=MeasurementNoiseConfig)
+    solver: Literal["gauss_newton", "sqp", "ipopt"] = Field(
+        "gauss_newton", description="default: gauss_newton, ipopt with objective: prediction_error"
+    )
     shooting: Literal["single", "multiple"] = Field("single")
     segment_length: float = Field(1.0, gt=0, description="multiple shooting: segment length in s")
     weights: Literal["auto"] | dict[str, float] = Field(
@@ -236,6 +285,22 @@ class IdentifyConfig(StrictModel):
     starts: int = Field(1, ge=1, description="multi-start: fits from space-filling starts, the best kept")
     bootstrap: int = Field(0, ge=0, description="refits on resamples of the runs (or of one run's pieces)")
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig, description="where parallel fits run")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _likelihood_solver(cls, data):
+        """The prediction-error likelihood is no least-squares cost: its default solver is ipopt."""
+        if isinstance(data, dict) and data.get("objective") == "prediction_error" and "solver" not in data:
+            data = {**data, "solver": "ipopt"}
+        return data
+
+    @field_validator("solver")
+    @classmethod
+    def _likelihood_needs_nlpsol(cls, v, info):
+        if info.data.get("objective") == "prediction_error" and v != "ipopt":
+            raise ValueError(f"{v} is not available with objective: prediction_error; it needs ipopt (the "
+                             "default there: exact gradient, limited-memory Hessian)")
+        return v
 
 
 class ExperimentConfig(StrictModel):

@@ -272,7 +272,7 @@ class KalmanFilter:
         return fun
 
     def likelihood_step(self, noise_states: Sequence[int]) -> ca.Function:
-        """One step of the innovations' likelihood with the noise as inputs: ``(acc, y, u, p, log_q, log_r) -> acc_next``.
+        """One step of the innovations' likelihood with the noise as inputs: ``(acc, y, u, p, log_q, log_r) -> (acc_next, out)``.
 
         ``acc = [z[k|k-1]; vec(P[k|k-1]); nll]``: :attr:`step_function`'s
         accumulator and the negative log-likelihood of the innovations so far
@@ -281,7 +281,8 @@ class KalmanFilter:
         state ``noise_states[i]`` (``exp(log_q)``: a diffusion variance,
         unit^2/s); the measurement covariance is ``diag(exp(log_r))``
         (output unit^2, :attr:`measured` order): both log-scaled, so any
-        value is a valid covariance.  An SX function of everything, for
+        value is a valid covariance.  ``out = [e; vec(S)]``: the innovation
+        and its covariance (column-major), for the Fisher information.  An SX function of everything, for
         CasADi's AD of a whole run (:mod:`pendid.identify.prediction_error`).
         """
         key = ("likelihood", tuple(int(i) for i in noise_states))
@@ -299,8 +300,9 @@ class KalmanFilter:
         st = kalman_step(self._aug, acc[:nz], P, y, u, p, ca.diag(ca.exp(log_r)), Q, self.input_variance)
         nll = acc[-1] + gaussian_nll(st.nis, st.S)
         acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1), nll))
-        fun = ca.Function("kf_likelihood_step", [acc, y, u, p, log_q, log_r], [acc_next],
-                          ["acc", "y", "u", "p", "log_q", "log_r"], ["acc_next"])
+        out = ca.densify(ca.vertcat(st.innovation, ca.reshape(st.S, m * m, 1)))
+        fun = ca.Function("kf_likelihood_step", [acc, y, u, p, log_q, log_r], [acc_next, out],
+                          ["acc", "y", "u", "p", "log_q", "log_r"], ["acc_next", "out"])
         self._functions[key] = fun
         return fun
 

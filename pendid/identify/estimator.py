@@ -149,17 +149,7 @@ class Identifier:
         weights = output_weights(model, train, opts.weights)
         t_build = time.perf_counter()
         with progress.phase("building and compiling"):
-            problem = Problem.build(
-                model, params, train,
-                weights=weights,
-                estimate_initial_state=opts.estimate_initial_state,
-                shooting=opts.shooting,
-                segment_length=opts.segment_length,
-                controller=self.controller,
-                method=self.simulation.integrator,
-                substeps=self.simulation.substeps,
-                jit=self.jit,
-            )
+            problem = self._build(params, train, weights)
         build_time = time.perf_counter() - t_build
         self.problem_ = problem
         z0 = problem.initial_z()
@@ -177,6 +167,27 @@ class Identifier:
         self.outcome_ = outcome
         return problem, params, runs, weights, outcome, initial_cost, build_time
 
+    def _build(self, params: ParameterSet, train: list[Run], weights: np.ndarray):
+        """The problem of ``identify.objective``: simulation-error least squares, or the prediction-error likelihood."""
+        opts = self.options
+        if opts.objective == "prediction_error":
+            from pendid.identify.prediction_error import LikelihoodProblem
+
+            return LikelihoodProblem.build(self.model, params, train, weights=weights, options=opts,
+                                           controller=self.controller, method=self.simulation.integrator,
+                                           substeps=self.simulation.substeps, jit=self.jit)
+        return Problem.build(
+            self.model, params, train,
+            weights=weights,
+            estimate_initial_state=opts.estimate_initial_state,
+            shooting=opts.shooting,
+            segment_length=opts.segment_length,
+            controller=self.controller,
+            method=self.simulation.integrator,
+            substeps=self.simulation.substeps,
+            jit=self.jit,
+        )
+
     # -------------------------------------------------------------- results
     def _result(self, problem: Problem, params: ParameterSet, runs, weights, outcome, initial_cost, build_time):
         model = self.model
@@ -188,7 +199,14 @@ class Identifier:
         ev = outcome.evaluation
         units = [par.unit for par in model.parameters]
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
-        unc = _uncertainty(model, problem, params, q, ev if finite else None, units, warnings)
+        likelihood = opts.objective == "prediction_error"
+        if likelihood:
+            from pendid.identify.prediction_error import likelihood_intervals, prediction_fits
+
+            unc = likelihood_intervals(model, problem, params, z, q, units, warnings, finite=ev is not None
+                                       and np.all(np.isfinite(ev.r)))
+        else:
+            unc = _uncertainty(model, problem, params, q, ev if finite else None, units, warnings)
         std, ci95, at_bound, cov, corr = unc["std"], unc["ci95"], unc["at_bound"], unc["cov"], unc["corr"]
         s2, dof, group_var, intervals = unc["s2"], unc["dof"], unc["group_var"], unc["intervals"]
         per_run = unc["per_run"]
@@ -199,6 +217,10 @@ class Identifier:
                 f"{outcome.diverged_trials} trial step(s) were rejected because the simulation diverged"
             )
         fits = self._run_fits(problem, params, p, runs, weights, z, x0s, finite, warnings, per_run)
+        if likelihood:  # beside the simulation fit, the filter's one-step predictions with the estimate
+            predicted = prediction_fits(problem, z, runs)
+            for rf in fits:
+                rf.fit_prediction = predicted.get(rf.name)
         for name, target in params.tied.items():  # a parameter tied to a per-run one follows it run by run
             if target in per_run:
                 per_run[name] = per_run[target]
@@ -246,6 +268,8 @@ class Identifier:
             per_run=per_run,
             simulation=self.simulation,
             controller=self.controller,
+            objective=opts.objective,
+            noise=unc.get("noise"),
             **intervals,
         )
 

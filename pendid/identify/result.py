@@ -85,6 +85,8 @@ class RunFit:
     series: str = ""
     parameters: np.ndarray | None = None
     y_initial: np.ndarray | None = None
+    #: objective prediction_error: output -> fit percent of the filter's one-step predictions
+    fit_prediction: dict[str, float] | None = None
 
     @property
     def residual(self) -> np.ndarray:
@@ -169,6 +171,10 @@ class IdentificationResult:
     bandwidth: dict[str, int] = field(default_factory=dict)
     per_run: dict[str, dict[str, dict]] = field(default_factory=dict)
     covariance_names: list[str] | None = None  # rows of covariance/correlation (default: free_names)
+    #: ``identify.objective``: ``simulation_error`` or ``prediction_error`` (:mod:`pendid.identify.prediction_error`)
+    objective: str = "simulation_error"
+    #: prediction error: every noise standard deviation, ``name -> {value, ci95, unit, free, at_bound}``
+    noise: dict | None = None
     #: ``identify.starts`` > 1: the starts' fits and optima (:mod:`pendid.identify.multistart`)
     multistart: dict | None = None
     #: ``identify.bootstrap`` > 0: the refits' intervals (:mod:`pendid.identify.bootstrap`)
@@ -248,6 +254,9 @@ class IdentificationResult:
 
     def intervals(self) -> dict:
         """The result.json ``intervals`` entry: which interval leads, and what each one is."""
+        if self.interval_lead == "likelihood":
+            return {"lead": "likelihood", "ci95_likelihood": "prediction error: the inverse Hessian of the negative "
+                    "log-likelihood of the filter's innovations (observed Fisher information), entries at a bound held"}
         return {
             "lead": self.interval_lead,
             "ci95_gn": "Gauss-Newton: s_g^2 (J^T J)^-1 per (run, output) group; assumes white residuals and a right model",
@@ -446,6 +455,11 @@ class IdentificationResult:
             out["multistart"] = self.multistart
         if self.bootstrap is not None:
             out["bootstrap"] = self.bootstrap
+        if self.objective != "simulation_error":
+            out["objective"] = self.objective
+            out["noise"] = self.noise
+            out["fit_prediction"] = {r.name: {k: _num(v) for k, v in r.fit_prediction.items()}
+                                     for r in self.runs if r.fit_prediction is not None}
         seg = {r.name: {k: _num(v) for k, v in r.fit_segments.items()} for r in self.runs if r.fit_segments is not None}
         if seg:
             out["fit_segments"] = seg
@@ -459,7 +473,7 @@ class IdentificationResult:
         """A plain-text parameter table and fit table."""
         lines = [f"{self.model}: {self.solver} ({self.shooting} shooting) — {self.status}, "
                  f"{self.iterations} iterations, cost {self.cost:.6g}"]
-        lead = "robust" if self.interval_lead == "robust" else "Gauss-Newton"
+        lead = {"robust": "robust", "likelihood": "likelihood"}.get(self.interval_lead, "Gauss-Newton")
         lines.append(f"{'parameter':>12} {'value':>12} {'std':>10} {'ci95 (' + lead + ')':>25}  free")
         for i, name in enumerate(self.parameter_names):
             ci = f"[{self.ci95[i, 0]:.4g}, {self.ci95[i, 1]:.4g}]" if self.free[i] else ""

@@ -365,15 +365,16 @@ def nlp_solve(
     if not _finite(ev0):
         return SolverOutcome(z0, "simulation diverged", "the simulation at the initial values gives NaN or inf", 0, 1,
                              solve_time=time.perf_counter() - t0)
-    f_ref = max(0.5 * ev0.cost, 1e-300)
+    f_ref = max(0.5 * abs(ev0.cost), 1e-300)
     w = ca.MX.sym("w", problem.n_z)
-    r, g = problem.symbolic(w)
+    f, g, hess = _objective(problem, w)
     ng = g.numel()
     with progress.phase(f"fitting ({solver})", unit="iterations") as ph:
         ph.update(0, f"cost {ev0.cost:.6g}")
         report = _Iterations(problem.n_z, ng, 2.0 * f_ref, ph) if progress.active() else None
-        name, opts = _nlp_options(w, r, g, f_ref, solver, max_iterations, tolerance, verbose, report)
-        S = ca.nlpsol("pendid_identify", name, {"x": w, "f": 0.5 * ca.sumsqr(r) / f_ref, "g": g}, opts)
+        name, opts = _nlp_options(w, hess, g, f_ref, solver, max_iterations, tolerance, verbose, report)
+
+        S = ca.nlpsol("pendid_identify", name, {"x": w, "f": f / f_ref, "g": g}, opts)
         try:
             sol = S(x0=z0, lbx=lb, ubx=ub, lbg=np.zeros(ng), ubg=np.zeros(ng))
             z = np.array(sol["x"]).ravel()
@@ -404,15 +405,35 @@ def nlp_solve(
     )
 
 
-def _nlp_options(w, r, g, f_ref: float, solver: str, max_iterations: int, tolerance: float, verbose: bool,
-                 report) -> tuple[str, dict]:
-    """The ``nlpsol`` plugin name and options: the Gauss-Newton Hessian ``lam_f J^T J`` as ``hess_lag``."""
+def _objective(problem, w: ca.MX) -> tuple:
+    """The objective ``f(w)`` (half the cost), the constraints ``g(w)`` and the Hessian of ``f`` the solver uses.
+
+    A least-squares problem (``symbolic``): ``f = 0.5 ||r||^2`` and the
+    Gauss-Newton Hessian ``J^T J``.  A problem with ``nlp_objective`` (the
+    prediction-error likelihood, :mod:`pendid.identify.prediction_error`)
+    gives all three, the Hessian None: IPOPT's limited-memory one.
+    ``nlpsol`` differentiates ``f`` (CasADi AD) for the gradient.
+    """
+    if hasattr(problem, "nlp_objective"):
+        return problem.nlp_objective(w)
+    r, g = problem.symbolic(w)
     J = ca.jacobian(r, w)
+    return 0.5 * ca.sumsqr(r), g, ca.mtimes(J.T, J)
+
+
+def _nlp_options(w, hess_f, g, f_ref: float, solver: str, max_iterations: int, tolerance: float, verbose: bool,
+                 report) -> tuple[str, dict]:
+    """The ``nlpsol`` plugin name and options: ``lam_f hess_f`` (Gauss-Newton or exact) as ``hess_lag``."""
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", g.numel())
     p = ca.MX.sym("p", 0)
-    H = lam_f * ca.mtimes(J.T, J) / f_ref
+    H = lam_f * hess_f / f_ref if hess_f is not None else None
     extra = {"iteration_callback": report} if report is not None else {}
+    if H is None:  # no Hessian given: IPOPT's limited-memory one
+        if solver != "ipopt":
+            raise ValueError(solver)  # pragma: no cover - the config allows only ipopt
+        return "ipopt", {**_ipopt_options(max_iterations, tolerance, verbose), **extra,
+                         "ipopt.hessian_approximation": "limited-memory"}
     if solver == "sqp":
         hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["H"])
         return "sqpmethod", {
@@ -433,19 +454,21 @@ def _nlp_options(w, r, g, f_ref: float, solver: str, max_iterations: int, tolera
         }
     if solver == "ipopt":
         hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"], ["H"])
-        return "ipopt", {
-            "hess_lag": hess,
-            "print_time": False,
-            "show_eval_warnings": verbose,  # IPOPT cuts the step back from a NaN trial point (invalid number)
-            "error_on_fail": False,
-            "ipopt.print_level": 5 if verbose else 0,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": int(max_iterations),
-            "ipopt.tol": max(tolerance, 1e-14),
-            "ipopt.acceptable_iter": 0,
-            **extra,
-        }
+        return "ipopt", {"hess_lag": hess, **_ipopt_options(max_iterations, tolerance, verbose), **extra}
     raise ValueError(solver)  # pragma: no cover - checked by the caller
+
+
+def _ipopt_options(max_iterations: int, tolerance: float, verbose: bool) -> dict:
+    return {
+        "print_time": False,
+        "show_eval_warnings": verbose,  # IPOPT cuts the step back from a NaN trial point (invalid number)
+        "error_on_fail": False,
+        "ipopt.print_level": 5 if verbose else 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(max_iterations),
+        "ipopt.tol": max(tolerance, 1e-14),
+        "ipopt.acceptable_iter": 0,
+    }
 
 
 class _Iterations(ca.Callback):
