@@ -261,7 +261,7 @@ class LikelihoodProblem:
         return A, b
 
     def _run_functions(self, r: int) -> dict[str, ca.Function]:
-        """Run ``r``'s likelihood functions of ``(acc0, Y, U, theta)``: ``nll`` and ``fisher_parts``.
+        """Run ``r``'s likelihood functions of ``(acc0, Y, U, pb, theta)``: ``nll`` and ``fisher_parts``.
 
         The filter step rolled over the run with ``mapaccum`` (CasADi), its
         data function inputs (never constants in the code), the gradient by
@@ -280,11 +280,12 @@ class LikelihoodProblem:
         acc0 = ca.MX.sym("acc0", step.size1_in(0))
         Y, U = ca.MX.sym("Y", m, n), ca.MX.sym("U", self.model.nu, n)
         theta = ca.MX.sym("theta", nf + nqn + m)
-        p = ca.DM(self.params.p_fixed) + ca.DM(self.params.T) @ theta[:nf]
+        pb = ca.MX.sym("pb", self.model.np_)  # the fixed parameters: an input, so the code serves any values
+        p = pb + ca.DM(self.params.T) @ theta[:nf]
         ACC, OUT = step.mapaccum(n)(acc0, Y, U, ca.repmat(p, 1, n), ca.repmat(theta[nf: nf + nqn], 1, n),
                                     ca.repmat(theta[nf + nqn:], 1, n))
         nll = ACC[-1, n - 1]
-        args, names = [acc0, Y, U, theta], ["acc0", "Y", "U", "theta"]
+        args, names = [acc0, Y, U, pb, theta], ["acc0", "Y", "U", "pb", "theta"]
         funs = {
             "nll": ca.Function("pe_nll", args, [nll], names, ["nll"]),
             "fisher_parts": ca.Function("pe_fisher_parts", args, [OUT, ca.jacobian(ca.vec(OUT), theta)], names,
@@ -299,14 +300,15 @@ class LikelihoodProblem:
         return funs
 
     def _run_data(self, r: int) -> list[np.ndarray]:
-        """Run ``r``'s ``acc0`` (prior state and covariance, no likelihood yet), ``Y`` and ``U`` (the plant's input)."""
+        """Run ``r``'s ``acc0`` (prior state and covariance, no likelihood yet), ``Y``, ``U`` (the plant's input), ``pb``."""
         s = self.runs[r]
         kf = s.kf
         if ("data", r) not in self._functions:
             y = s.run.y[:, kf.output_rows]
             u = kf.plant_input(s.run.u)
             acc0 = np.concatenate([kf.initial_state(s.run.x0), kf.initial_covariance().reshape(-1, order="F"), [0.0]])
-            self._functions[("data", r)] = [acc0[:, None], np.ascontiguousarray(y.T), np.ascontiguousarray(u.T)]
+            self._functions[("data", r)] = [acc0[:, None], np.ascontiguousarray(y.T), np.ascontiguousarray(u.T),
+                                            self.params.p_fixed[:, None]]
         return self._functions[("data", r)]
 
     def nlp_objective(self, w):

@@ -147,6 +147,10 @@ def _fit_lines(result: dict) -> list[str]:
                 "both simulated over the whole run." if have_start else
                 "This result.json has no `initial_fit` (written by an earlier pendid): only the identified model's "
                 "fit is shown."), ""]
+    predicted = _dict(result.get("fit_prediction"))
+    if predicted:
+        lines += ["Fitted by prediction error (maximum likelihood of the Kalman filter's one-step innovations): "
+                  "after each simulation fit, in brackets, the fit of the filter's one-step predictions.", ""]
     for role, title in (("train", "training runs"), ("validation", "validation runs")):
         table = _dict(fit.get(role))
         if not table:
@@ -159,7 +163,8 @@ def _fit_lines(result: dict) -> list[str]:
             cells = []
             for o in outputs:
                 now = percent(_dict(per).get(o))
-                cells.append(f"{percent(before.get(o))} → {now}" if have_start else now)
+                cells.append((f"{percent(before.get(o))} → {now}" if have_start else now)
+                             + (f" (one-step {percent(_dict(predicted.get(run)).get(o))})" if run in predicted else ""))
             lines.append(f"| {md_text(run)} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
@@ -175,8 +180,10 @@ def _not_white(result: dict) -> list[str]:
             if isinstance(t, dict) and t.get("white") is False]
 
 
-def _parameter_rows(params: dict, robust_leads: bool, flagged: bool) -> list[str]:
+def _parameter_rows(params: dict, robust_leads: bool, flagged: bool, likelihood: bool = False) -> list[str]:
     first, second = ("robust", "Gauss-Newton") if robust_leads else ("Gauss-Newton", "robust")
+    if likelihood:  # prediction error: the inverse Fisher information, and no second interval
+        first = "likelihood"
     lines = [f"| parameter | unit | nominal | identified | std | 95 % interval ({first}) | 95 % interval ({second}) "
              "| bounds | free | at bound |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -185,6 +192,8 @@ def _parameter_rows(params: dict, robust_leads: bool, flagged: bool) -> list[str
         gn = _interval(p.get("ci95_gn", p.get("ci95"))) + (" ⚠" if flagged and p.get("free") else "")
         rb = _interval(p.get("ci95_robust"))
         lead, other = (rb, gn) if robust_leads else (gn, rb)
+        if likelihood:
+            lead = _interval(p.get("ci95"))
         lines.append(
             f"| {md_text(name)} | {md_text(p.get('unit', ''))} | {number(p.get('nominal'))} | {number(p.get('value'))} "
             f"| {number(p.get('std'), 2)} | {lead} | {other} | [{number(p.get('lower'))}, {number(p.get('upper'))}] "
@@ -199,6 +208,19 @@ def _parameter_rows(params: dict, robust_leads: bool, flagged: bool) -> list[str
                 f"| {number(e.get('std'), 2)} | {lead} | {other} | | {md_text(e.get('role', ''))} run "
                 f"| {number(e.get('at_bound'))} |"
             )
+    return lines
+
+
+def _noise_rows(noise: dict) -> list[str]:
+    """Prediction error: the noise the filter estimated (standard deviations, with their 95 % intervals)."""
+    if not noise:
+        return []
+    lines = ["", "Noise of the filter (process: diffusion per state; measurement: per output), standard deviations:",
+             "", "| noise | unit | value | 95 % interval | free | at bound |", "|---|---|---|---|---|---|"]
+    for name, e in noise.items():
+        e = _dict(e)
+        lines.append(f"| {md_text(name)} | {md_text(e.get('unit', ''))} | {number(e.get('value'))} "
+                     f"| {_interval(e.get('ci95'))} | {number(e.get('free'))} | {number(e.get('at_bound'))} |")
     return lines
 
 
@@ -219,7 +241,9 @@ def _parameter_lines(result: dict) -> list[str]:
         lines += [f"**Intervals flagged:** the residual tests say \"not white\" for {shown}: the Gauss-Newton "
                   "interval is too narrow there; read the robust one (and the model may miss an effect: "
                   "`pendid diagnose`).", ""]
-    lines += _parameter_rows(params, robust_leads, bool(bad))
+    likelihood = _dict(result.get("intervals")).get("lead") == "likelihood"
+    lines += _parameter_rows(params, robust_leads, bool(bad), likelihood)
+    lines += _noise_rows(_dict(result.get("noise")))
     if any(_dict(p).get("per_run") for p in params.values()):
         lines += ["", "A parameter fitted per run shows the mean over the training runs (with the interval of "
                   "that mean), then each run's own value; a validation run's own value is re-estimated on that "
