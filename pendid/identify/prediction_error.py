@@ -312,9 +312,13 @@ class LikelihoodProblem:
         return self._functions[("data", r)]
 
     def nlp_objective(self, w):
-        """``f = NLL(w)``, no constraints and no Hessian (IPOPT's limited-memory one); the gradient by AD.
+        """``f = NLL(w)``, no constraints, and the Fisher information as the Hessian (Fisher scoring).
 
-        The run functions are compiled with their Jacobians (reverse-mode AD), so ``nlpsol`` differentiates them.
+        The run functions are compiled with their Jacobians (reverse-mode
+        AD), so ``nlpsol`` differentiates ``f`` for the exact gradient; the
+        Fisher information (:meth:`fisher_information`, forward-mode AD) is
+        the expected Hessian of the NLL, positive semi-definite as the
+        Gauss-Newton matrix of a least-squares cost is.
 
         For :func:`pendid.identify.solvers.nlp_solve`; the solvers' cost is ``2 f``.
         """
@@ -323,7 +327,9 @@ class LikelihoodProblem:
             A, b = self._theta_map(r)
             data = [ca.DM(d) for d in self._run_data(r)]
             f = f + self._run_functions(r)["nll"](*data, ca.DM(A) @ w + ca.DM(b))
-        return f, ca.MX(0, 1), None
+        if "fisher_callback" not in self._functions:  # kept alive with the problem (nlpsol holds a reference)
+            self._functions["fisher_callback"] = _FisherInformation(self)
+        return f, ca.MX(0, 1), self._functions["fisher_callback"](w)
 
     def evaluate(self, z: np.ndarray, jacobian: bool = False) -> LikelihoodEvaluation:
         """``2 NLL`` at ``z`` (``jacobian``: unused); ``r`` holds the NLL, for the solvers' finiteness test."""
@@ -459,22 +465,30 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
     keep = np.flatnonzero(~at_bound)
     cov = np.full((n, n), np.nan)
     warnings: list[str] = []
-    if keep.size:
-        Hk = H[np.ix_(keep, keep)]
-        eig = np.linalg.eigvalsh(Hk) if np.all(np.isfinite(Hk)) else np.array([np.nan])
-        if np.all(np.isfinite(eig)) and eig.min() > 1e-12 * max(eig.max(), 1e-300):
-            cov[np.ix_(keep, keep)] = np.linalg.inv(Hk)
-        else:
-            warnings.append("the Hessian of the likelihood is not positive definite at the estimate: no intervals "
-                            "(a parameter the innovations do not determine?)")
+    blind = np.zeros(n, dtype=bool)
+    if keep.size and np.all(np.isfinite(H[np.ix_(keep, keep)])):
+        # the pseudo-inverse: a direction with no information (a noise far below the others) is left out
+        lam, V = np.linalg.eigh(H[np.ix_(keep, keep)])
+        ok = lam > 1e-10 * max(float(lam.max()), 1e-300)
+        cov[np.ix_(keep, keep)] = (V[:, ok] / lam[ok]) @ V[:, ok].T
+        for vec in V[:, ~ok].T:  # what the innovations do not determine
+            blind[keep[np.abs(vec) > 0.1 * np.max(np.abs(vec))]] = True
+    elif keep.size:
+        warnings.append("the Fisher information of the innovations is not finite at the estimate: no intervals")
+        blind[keep] = True
     cov[at_bound, :] = 0.0
     cov[:, at_bound] = 0.0
+    cov[blind, :] = np.nan
+    cov[:, blind] = np.nan
+    for j in np.flatnonzero(blind[:nq]):
+        warnings.append(f"{problem.q_names[j]} is not determined by the innovations of these runs (no information "
+                        f"in its direction): its interval is unbounded")
     dof = max(problem.n_residuals - n, 1)
     tq = float(stats.t.ppf(0.975, dof))
-    sd_scaled = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sd_scaled = np.where(blind, np.inf, np.sqrt(np.clip(np.nan_to_num(np.diag(cov)), 0.0, None)))
     scale = problem.q_scale
     Cq = cov[:nq, :nq] * np.outer(scale, scale)
-    std = np.sqrt(np.clip(np.diag(Cq), 0.0, None))
+    std = sd_scaled[:nq] * scale
     values = np.asarray(values, dtype=float)
     ci = np.column_stack([values - tq * std, values + tq * std])
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -496,8 +510,10 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
                  "free": bool(problem.noise_free[j]), "at_bound": False, "ci95": None}
         if problem.noise_free[j]:
             half = tq * sd_scaled[k]  # the interval of the log-variance, mapped to the standard deviation
-            entry["ci95"] = [float(np.exp(0.5 * (z[k] - half))), float(np.exp(0.5 * (z[k] + half)))]
+            if np.isfinite(half):
+                entry["ci95"] = [float(np.exp(0.5 * (z[k] - half))), float(np.exp(0.5 * (z[k] + half)))]
             entry["at_bound"] = bool(at_bound[k])
+            entry["determined"] = not bool(blind[k])
             k += 1
         noise[name] = entry
     return unc, noise
@@ -559,3 +575,27 @@ def z_floor(problem: LikelihoodProblem, z: np.ndarray, name: str) -> bool:
     lb, ub = problem.bounds()
     k = problem.n_q + [n for j, n in enumerate(problem.noise_names) if problem.noise_free[j]].index(name)
     return bool(z[k] - lb[k] <= ub[k] - z[k])
+
+
+class _FisherInformation(ca.Callback):
+    """``w -> fisher_information(w)`` as a CasADi function (the ``nlpsol`` Hessian of the likelihood)."""
+
+    def __init__(self, problem: LikelihoodProblem):
+        ca.Callback.__init__(self)
+        self.problem = problem
+        self.construct("pe_fisher_information", {})
+
+    def get_n_in(self) -> int:
+        return 1
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int):
+        return ca.Sparsity.dense(self.problem.n_z, 1)
+
+    def get_sparsity_out(self, i: int):
+        return ca.Sparsity.dense(self.problem.n_z, self.problem.n_z)
+
+    def eval(self, arg):
+        return [ca.DM(self.problem.fisher_information(np.array(arg[0], dtype=float).ravel()))]
