@@ -96,13 +96,13 @@ def qube_config() -> dict:
                   "reference": {"theta": "target_theta", "alpha": "target_alpha"}, "feedforward": {"V": "feedforward"},
                   "initial_state": {"theta_dot": 0.0, "alpha_dot": 0.0}}],
         "record": {
-            "seed": 3, "dt": 0.002,
+            "seed": 7, "dt": 0.002,
             "sensors": {"theta": {"counts_per_rev": 2048}, "alpha": {"counts_per_rev": 2048}},
             "runs": {"balance": {
-                "duration": 4.0, "initial_state": {"alpha": 0.05}, "closed_loop": True,
-                "reference": {"theta": {"type": "steps", "times": [1.0, 2.5], "levels": [0.2, -0.1]}},
+                "duration": 3.0, "initial_state": {"alpha": 0.05}, "closed_loop": True,
+                "reference": {"theta": {"type": "steps", "times": [1.0, 2.0], "levels": [0.1, 0.0]}},
                 "feedforward": {"V": {"type": "random_levels", "levels": [-0.5, -0.25, 0.25, 0.5], "hold": 0.2,
-                                      "time_constant": 0.006, "start": 0.3}}}},
+                                      "time_constant": 0.006, "start": 0.5}}}},
         },
     }
 
