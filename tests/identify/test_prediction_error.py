@@ -68,6 +68,26 @@ def test_truth_inside_the_likelihood_intervals_and_result_files(tmp_path):
     assert "| 95 % interval (likelihood) |" in report and "(one-step " in report and "| process:q_dot |" in report
 
 
+def test_the_likelihood_is_that_of_the_filters_own_innovations(tmp_path):
+    """One EKF: the objective at the start equals the Gaussian likelihood of ``pendid estimate``'s filter's innovations."""
+    from pendid.identify.parameters import ParameterSet
+    from pendid.identify.prediction_error import LikelihoodProblem
+    from pendid.identify.run_simulation import output_weights
+
+    cfg = load_config(record(tmp_path / "lab", pendulum_config()))
+    model = config_model(cfg)
+    train = [r for r in load_runs(cfg, model) if r.role == "train"]
+    params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset)
+    problem = LikelihoodProblem.build(model, params, train, weights=output_weights(model, train, "auto"),
+                                      options=cfg.identify, jit=False)
+    z = problem.initial_z()
+    run = train[0]
+    res = problem.filters(z, train)[run.name].filter(run.y, run.u, x0=run.x0)
+    e, S = res.innovation[:, 0], res.innovation_std[:, 0] ** 2  # one output: S is the innovation variance
+    nll = 0.5 * float(np.sum(e**2 / S + np.log(S) + math.log(2 * math.pi)))
+    assert problem.evaluate(z).cost / 2 == pytest.approx(nll, rel=1e-10)
+
+
 def test_same_numbers_twice(tmp_path):
     path = record(tmp_path / "lab", pendulum_config(seed=2))
     a, b = fit(path), fit(path)
@@ -119,15 +139,18 @@ def test_unstable_plant_fitted_open_loop_where_its_simulation_falls(tmp_path):
     sim = simulate_runs(model, p_true, runs)["balance"]
     alpha = model.output_index("alpha")
     falls = ~np.isfinite(sim.y[:, alpha]) | (np.abs(sim.y[:, alpha]) > 0.5)
+    # measured: the simulation passes 0.5 rad at 0.64 s; the recorded alpha stays within 0.175 rad
     assert falls.any() and np.max(np.abs(runs[0].y[:, alpha])) < 0.2
     res = identify(cfg, model, runs)
     assert res.status == "converged"
+    # measured: Jp 3.318e-5 [3.303e-5, 3.333e-5], Bp 5.015e-4 [4.996e-4, 5.034e-4], Rm 8.3991 [8.3961, 8.4021]
     for name, truth in QUBE_TRUTH.items():
         i = res.parameter_names.index(name)
         assert res.ci95[i, 0] <= truth <= res.ci95[i, 1], (name, res.values[i], res.ci95[i])
-    # the one-step predictions follow the balanced pendulum; the simulation does not
+    # the one-step predictions follow the balanced pendulum (measured: alpha 98.7 %); the simulation with the
+    # identified values falls as the true one does (measured: alpha -3722 %)
     assert res.run("balance").fit_prediction["alpha"] > 90.0
-    assert any("diverges" in w for w in res.warnings) or res.run("balance").fit["alpha"] < 50.0
+    assert any("diverges" in w for w in res.warnings) or res.run("balance").fit["alpha"] < 0.0
 
 
 # ----------------------------------------------------------------------- refused
