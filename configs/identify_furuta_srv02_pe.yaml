@@ -16,7 +16,7 @@ parameters:
   km: {free: true, lower: 0.0068, upper: 0.0086}
 simulation: {integrator: rk4, substeps: 4}
 identify:
-  objective: prediction_error     # solver: ipopt (exact gradient, limited-memory Hessian)
+  objective: prediction_error     # solver: ipopt (exact gradient, Fisher information as Hessian)
   process_noise: {initial: 0.01, free: true}   # diffusion std per state, unit/sqrt(s)
   weights: auto                   # the measurement noise: 1 / weight, kept fixed
   max_iterations: 300

@@ -299,7 +299,7 @@ class IdentifyConfig(StrictModel):
     def _likelihood_needs_nlpsol(cls, v, info):
         if info.data.get("objective") == "prediction_error" and v != "ipopt":
             raise ValueError(f"{v} is not available with objective: prediction_error; it needs ipopt (the "
-                             "default there: exact gradient, limited-memory Hessian)")
+                             "default there: exact gradient, the Fisher information as its Hessian)")
         return v
 
 

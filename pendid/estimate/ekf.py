@@ -85,7 +85,7 @@ from pendid.estimate.augmentation import (
     prior_variances,
     process_covariance,
 )
-from pendid.estimate.kalman_step import gaussian_nll, kalman_step, rts_backward
+from pendid.estimate.kalman_step import kalman_step, likelihood_step, rts_backward
 from pendid.estimate.noise import positive_variances
 from pendid.estimate.result import FilterResult
 from pendid.models.base import PlantModel
@@ -272,39 +272,14 @@ class KalmanFilter:
         return fun
 
     def likelihood_step(self, noise_states: Sequence[int]) -> ca.Function:
-        """One step of the innovations' likelihood with the noise as inputs: ``(acc, y, u, p, log_q, log_r) -> (acc_next, out)``.
+        """One step of the innovations' likelihood with the noise as inputs (:func:`pendid.estimate.kalman_step.likelihood_step`).
 
-        ``acc = [z[k|k-1]; vec(P[k|k-1]); nll]``: :attr:`step_function`'s
-        accumulator and the negative log-likelihood of the innovations so far
-        (:func:`pendid.estimate.kalman_step.gaussian_nll`).  The process
-        covariance is :attr:`Q` plus ``exp(log_q[i]) dt`` on the filtered
-        state ``noise_states[i]`` (``exp(log_q)``: a diffusion variance,
-        unit^2/s); the measurement covariance is ``diag(exp(log_r))``
-        (output unit^2, :attr:`measured` order): both log-scaled, so any
-        value is a valid covariance.  ``out = [e; vec(S)]``: the innovation
-        and its covariance (column-major), for the Fisher information.  An SX function of everything, for
-        CasADi's AD of a whole run (:mod:`pendid.identify.prediction_error`).
+        ``noise_states``: the filtered states with an estimated diffusion.
         """
         key = ("likelihood", tuple(int(i) for i in noise_states))
-        if key in self._functions:
-            return self._functions[key]
-        sym = self._aug["sym"]
-        nz, m = self.nz, len(self.measured)
-        acc = sym.sym("acc", nz + nz * nz + 1)
-        y, u, p = sym.sym("y", m), sym.sym("u", self.model.nu), sym.sym("p", self.model.np_)
-        log_q, log_r = sym.sym("log_q", len(key[1])), sym.sym("log_r", m)
-        Q = sym(ca.DM(self.Q))
-        for j, i in enumerate(key[1]):
-            Q[i, i] = Q[i, i] + ca.exp(log_q[j]) * self.dt
-        P = ca.reshape(acc[nz : nz + nz * nz], nz, nz)
-        st = kalman_step(self._aug, acc[:nz], P, y, u, p, ca.diag(ca.exp(log_r)), Q, self.input_variance)
-        nll = acc[-1] + gaussian_nll(st.nis, st.S)
-        acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1), nll))
-        out = ca.densify(ca.vertcat(st.innovation, ca.reshape(st.S, m * m, 1)))
-        fun = ca.Function("kf_likelihood_step", [acc, y, u, p, log_q, log_r], [acc_next, out],
-                          ["acc", "y", "u", "p", "log_q", "log_r"], ["acc_next", "out"])
-        self._functions[key] = fun
-        return fun
+        if key not in self._functions:
+            self._functions[key] = likelihood_step(self, key[1])
+        return self._functions[key]
 
     def run_function(self, n_samples: int, *, full: bool = False) -> ca.Function:
         """The filter over ``n_samples`` samples in one CasADi call: ``step.fold``.

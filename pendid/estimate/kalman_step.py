@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["StepExpressions", "kalman_step", "gaussian_nll", "rts_backward"]
+__all__ = ["StepExpressions", "kalman_step", "gaussian_nll", "likelihood_step", "rts_backward"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,43 @@ def gaussian_nll(nis, S):
     """
     m = S.shape[0]
     return 0.5 * (nis + ca.log(ca.det(S)) + m * math.log(2.0 * math.pi))
+
+
+def likelihood_step(kf, noise_states: tuple[int, ...]) -> ca.Function:
+    """The filter ``kf``'s step with its noise as inputs: ``(acc, y, u, p, log_q, log_r) -> (acc_next, out)``.
+
+    ``acc = [z[k|k-1]; vec(P[k|k-1]); nll]``: the filter's accumulator and the
+    negative log-likelihood of the innovations so far (:func:`gaussian_nll`).
+    The process covariance is ``kf.Q`` plus ``exp(log_q[i]) dt`` on the
+    filtered state ``noise_states[i]`` (``exp(log_q)``: a diffusion variance,
+    unit^2/s); the measurement covariance is ``diag(exp(log_r))`` (output
+    unit^2, ``kf.measured`` order): both log-scaled, so any value is a valid
+    covariance.  ``out = [e; vec(S)]``: the innovation and its covariance, for
+    the Fisher information.  An SX function of everything, for CasADi's AD of
+    a whole run (:mod:`pendid.identify.prediction_error`).
+
+    Parameters
+    ----------
+    kf : pendid.estimate.ekf.KalmanFilter
+    noise_states : tuple of int
+        Filtered states with an estimated diffusion.
+    """
+    aug = kf._aug
+    sym = aug["sym"]
+    nz, m = kf.nz, len(kf.measured)
+    acc = sym.sym("acc", nz + nz * nz + 1)
+    y, u, p = sym.sym("y", m), sym.sym("u", kf.model.nu), sym.sym("p", kf.model.np_)
+    log_q, log_r = sym.sym("log_q", len(noise_states)), sym.sym("log_r", m)
+    Q = sym(ca.DM(kf.Q))
+    for j, i in enumerate(noise_states):
+        Q[i, i] = Q[i, i] + ca.exp(log_q[j]) * kf.dt
+    P = ca.reshape(acc[nz : nz + nz * nz], nz, nz)
+    st = kalman_step(aug, acc[:nz], P, y, u, p, ca.diag(ca.exp(log_r)), Q, kf.input_variance)
+    nll = acc[-1] + gaussian_nll(st.nis, st.S)
+    acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1), nll))
+    out = ca.densify(ca.vertcat(st.innovation, ca.reshape(st.S, m * m, 1)))
+    return ca.Function("kf_likelihood_step", [acc, y, u, p, log_q, log_r], [acc_next, out],
+                       ["acc", "y", "u", "p", "log_q", "log_r"], ["acc_next", "out"])
 
 
 def rts_backward(

@@ -201,7 +201,7 @@ class Identifier:
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
         likelihood = opts.objective == "prediction_error"
         if likelihood:
-            from pendid.identify.prediction_error import likelihood_intervals, prediction_fits
+            from pendid.identify.likelihood_intervals import likelihood_intervals, prediction_fits
 
             unc = likelihood_intervals(model, problem, params, z, q, units, warnings, finite=ev is not None
                                        and np.all(np.isfinite(ev.r)))

@@ -255,8 +255,8 @@ class IdentificationResult:
     def intervals(self) -> dict:
         """The result.json ``intervals`` entry: which interval leads, and what each one is."""
         if self.interval_lead == "likelihood":
-            return {"lead": "likelihood", "ci95_likelihood": "prediction error: the inverse Hessian of the negative "
-                    "log-likelihood of the filter's innovations (observed Fisher information), entries at a bound held"}
+            return {"lead": "likelihood", "ci95_likelihood": "prediction error: the inverse Fisher information of the "
+                    "filter's innovations (maximum likelihood), entries at a bound held"}
         return {
             "lead": self.interval_lead,
             "ci95_gn": "Gauss-Newton: s_g^2 (J^T J)^-1 per (run, output) group; assumes white residuals and a right model",

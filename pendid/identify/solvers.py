@@ -411,8 +411,8 @@ def _objective(problem, w: ca.MX) -> tuple:
     A least-squares problem (``symbolic``): ``f = 0.5 ||r||^2`` and the
     Gauss-Newton Hessian ``J^T J``.  A problem with ``nlp_objective`` (the
     prediction-error likelihood, :mod:`pendid.identify.prediction_error`)
-    gives all three, the Hessian None: IPOPT's limited-memory one.
-    ``nlpsol`` differentiates ``f`` (CasADi AD) for the gradient.
+    gives all three, its Hessian the Fisher information.  ``nlpsol``
+    differentiates ``f`` (CasADi AD) for the gradient.
     """
     if hasattr(problem, "nlp_objective"):
         return problem.nlp_objective(w)
@@ -423,17 +423,12 @@ def _objective(problem, w: ca.MX) -> tuple:
 
 def _nlp_options(w, hess_f, g, f_ref: float, solver: str, max_iterations: int, tolerance: float, verbose: bool,
                  report) -> tuple[str, dict]:
-    """The ``nlpsol`` plugin name and options: ``lam_f hess_f`` (Gauss-Newton or exact) as ``hess_lag``."""
+    """The ``nlpsol`` plugin name and options: ``lam_f hess_f`` (Gauss-Newton or Fisher) as ``hess_lag``."""
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", g.numel())
     p = ca.MX.sym("p", 0)
-    H = lam_f * hess_f / f_ref if hess_f is not None else None
+    H = lam_f * hess_f / f_ref
     extra = {"iteration_callback": report} if report is not None else {}
-    if H is None:  # no Hessian given: IPOPT's limited-memory one
-        if solver != "ipopt":
-            raise ValueError(solver)  # pragma: no cover - the config allows only ipopt
-        return "ipopt", {**_ipopt_options(max_iterations, tolerance, verbose), **extra,
-                         "ipopt.hessian_approximation": "limited-memory"}
     if solver == "sqp":
         hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["H"])
         return "sqpmethod", {
@@ -454,21 +449,19 @@ def _nlp_options(w, hess_f, g, f_ref: float, solver: str, max_iterations: int, t
         }
     if solver == "ipopt":
         hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"], ["H"])
-        return "ipopt", {"hess_lag": hess, **_ipopt_options(max_iterations, tolerance, verbose), **extra}
+        return "ipopt", {
+            "hess_lag": hess,
+            "print_time": False,
+            "show_eval_warnings": verbose,  # IPOPT cuts the step back from a NaN trial point (invalid number)
+            "error_on_fail": False,
+            "ipopt.print_level": 5 if verbose else 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": int(max_iterations),
+            "ipopt.tol": max(tolerance, 1e-14),
+            "ipopt.acceptable_iter": 0,
+            **extra,
+        }
     raise ValueError(solver)  # pragma: no cover - checked by the caller
-
-
-def _ipopt_options(max_iterations: int, tolerance: float, verbose: bool) -> dict:
-    return {
-        "print_time": False,
-        "show_eval_warnings": verbose,  # IPOPT cuts the step back from a NaN trial point (invalid number)
-        "error_on_fail": False,
-        "ipopt.print_level": 5 if verbose else 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": int(max_iterations),
-        "ipopt.tol": max(tolerance, 1e-14),
-        "ipopt.acceptable_iter": 0,
-    }
 
 
 class _Iterations(ca.Callback):
