@@ -192,3 +192,26 @@ def test_measurement_noise_estimated_comes_back_near_the_planted_one(tmp_path):
     e = res.noise["measurement:q"]
     expected = math.sqrt(0.002**2 + (2 * math.pi / 4096) ** 2 / 12)
     assert e["free"] and e["ci95"][0] <= expected <= e["ci95"][1], (e, expected)
+
+
+def test_fisher_information_matches_the_exact_hessian_at_the_optimum(tmp_path):
+    """The Hessian IPOPT is given and the intervals invert (Fisher information, first derivatives only) against
+    the exact Hessian of the NLL by CasADi's AD (second derivatives), at the estimate on the clean pendulum:
+    for a right model they agree (measured: the parameter diagonal within 1.1e-4, the standard deviations of the
+    inverses within 7e-5)."""
+    import casadi as ca
+
+    from pendid.identify import Identifier
+
+    cfg = load_config(record(tmp_path / "lab", pendulum_config(process_noise={"initial": {"q_dot": 0.01}})))
+    model = config_model(cfg)
+    est = Identifier(model, parameters=cfg.parameters, preset=cfg.preset, options=cfg.identify,
+                     simulation=cfg.simulation, jit=False).fit(load_runs(cfg, model))
+    problem, z = est.problem_, est.outcome_.z
+    w = ca.MX.sym("w", problem.n_z)
+    H = np.array(ca.Function("hessian", [w], [ca.hessian(problem.nlp_objective(w)[0], w)[0]])(z))
+    F = problem.fisher_information(z)
+    nq = problem.n_q
+    np.testing.assert_allclose(np.diag(F)[:nq], np.diag(H)[:nq], rtol=1e-3)
+    sd_h, sd_f = (np.sqrt(np.diag(np.linalg.inv(M[:nq, :nq]))) for M in (H, F))
+    np.testing.assert_allclose(sd_f, sd_h, rtol=1e-3)
