@@ -85,7 +85,7 @@ from pendid.estimate.augmentation import (
     prior_variances,
     process_covariance,
 )
-from pendid.estimate.kalman_step import kalman_step, likelihood_step, rts_backward
+from pendid.estimate.kalman_step import kalman_step, likelihood_step, measured_rows, rts_backward
 from pendid.estimate.noise import positive_variances
 from pendid.estimate.result import FilterResult
 from pendid.models.base import PlantModel
@@ -255,11 +255,12 @@ class KalmanFilter:
         sym = self._aug["sym"]
         nz, m, nu = self.nz, len(self.measured), self.model.nu
         acc = sym.sym("acc", nz + nz * nz)
-        y = sym.sym("y", m)
+        yw = sym.sym("y", 2 * m)  # the measured outputs over their mask (kalman_step.measured_rows)
         u = sym.sym("u", nu)
         p = sym.sym("p", self.model.np_)
         P = ca.reshape(acc[nz:], nz, nz)
-        st = kalman_step(self._aug, acc[:nz], P, y, u, p, ca.DM(self.R), ca.DM(self.Q), self.input_variance)
+        st = kalman_step(self._aug, acc[:nz], P, yw[:m], u, p, ca.DM(self.R), ca.DM(self.Q), self.input_variance,
+                         yw[m:])
         acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1)))
         parts = [st.z_post, ca.sqrt(ca.fmax(ca.diag(st.P_post), 0)), st.y_pred, st.y_post, st.innovation,
                  ca.sqrt(ca.diag(st.S)), st.nis]
@@ -267,7 +268,7 @@ class KalmanFilter:
             parts += [ca.reshape(st.P_post, nz * nz, 1), st.z_next, ca.reshape(st.P_next, nz * nz, 1),
                       ca.reshape(st.A, nz * nz, 1)]
         out = ca.densify(ca.vertcat(*parts))
-        fun = ca.Function("kf_step", [acc, y, u, p], [acc_next, out], ["acc", "y", "u", "p"], ["acc_next", "out"])
+        fun = ca.Function("kf_step", [acc, yw, u, p], [acc_next, out], ["acc", "y", "u", "p"], ["acc_next", "out"])
         self._functions[key] = fun
         return fun
 
@@ -284,8 +285,9 @@ class KalmanFilter:
     def run_function(self, n_samples: int, *, full: bool = False) -> ca.Function:
         """The filter over ``n_samples`` samples in one CasADi call: ``step.fold``.
 
-        ``run(acc0, Y, U, Pcols) -> (acc_N, OUT)`` with ``Y`` ``m x N``, ``U``
-        ``nu x N`` and the parameters repeated in ``np x N``; ``acc_N`` is the
+        ``run(acc0, Y, U, Pcols) -> (acc_N, OUT)`` with ``Y`` ``2m x N`` (the
+        outputs over their mask, :func:`~pendid.estimate.kalman_step.measured_rows`),
+        ``U`` ``nu x N`` and the parameters repeated in ``np x N``; ``acc_N`` is the
         accumulator after the last sample, ``OUT[:, k]`` the per-sample outputs
         of :attr:`step_function` (``full``: of :attr:`smoother_step_function`).
         ``fold`` is ``mapaccum`` that keeps only the last accumulator.
@@ -392,9 +394,10 @@ class KalmanFilter:
             raise DataError(f"filter: expected {len(self.measured)} measured output columns, found {y.shape[1]}")
         if u.shape != (n, model.nu):
             raise DataError(f"filter: expected inputs of shape ({n}, {model.nu}), found {u.shape}")
-        if not np.all(np.isfinite(y)):
-            k = int(np.flatnonzero(~np.all(np.isfinite(y), axis=1))[0])
-            raise DataError(f"filter: measured outputs have NaN or inf, first at sample {k}")
+        if np.any(np.isinf(y)):
+            k = int(np.flatnonzero(np.any(np.isinf(y), axis=1))[0])
+            raise DataError(f"filter: measured outputs have inf, first at sample {k} (NaN marks a sample the "
+                            "sensor did not measure: the update skips it)")
         if not np.all(np.isfinite(u)):
             raise DataError("filter: inputs have NaN or inf")
         u = self.plant_input(u)
@@ -407,11 +410,12 @@ class KalmanFilter:
         # comment), the accumulator carried from one chunk to the next.
         outs = []
         acc = acc0
+        yw = measured_rows(y)
         for start in range(0, n, CHUNK):
             stop = min(start + CHUNK, n)
             p_cols = np.repeat(self.p[:, None], stop - start, axis=1)
             acc_next, OUT = evaluate(self.run_function(stop - start, full=full),
-                                     [acc, y[start:stop].T, u[start:stop].T, p_cols])
+                                     [acc, yw[:, start:stop], u[start:stop].T, p_cols])
             acc = acc_next[:, 0]
             outs.append(OUT)
         return np.hstack(outs).T, acc, y
@@ -459,6 +463,9 @@ class KalmanFilter:
         nz, m = self.nz, len(self.measured)
         cuts = np.cumsum([nz, nz, m, m, m, m])
         x, std, y_pred, y_est, innov, innov_std, nis = np.split(OUT, cuts, axis=1)
+        unmeasured = ~np.isfinite(y)  # a masked sample: no innovation (NaN), its NIS over the others only
+        innov = np.where(unmeasured, np.nan, innov)
+        innov_std = np.where(unmeasured, np.nan, innov_std)
         return FilterResult(
             t=np.asarray(t, dtype=float),
             names=self.names,

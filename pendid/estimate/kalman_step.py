@@ -26,7 +26,19 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["StepExpressions", "kalman_step", "gaussian_nll", "likelihood_step", "rts_backward"]
+__all__ = ["StepExpressions", "kalman_step", "gaussian_nll", "likelihood_step", "rts_backward", "measured_rows"]
+
+
+def measured_rows(y: np.ndarray) -> np.ndarray:
+    """``(2m, N)`` input of a filter step from outputs ``(N, m)``: the values (0 where NaN) over the mask.
+
+    A NaN output is one its sensor did not measure (a masked sample,
+    :mod:`pendid.masks`): its mask row is 0 and the filter's update skips it
+    (:func:`kalman_step`'s ``w``).
+    """
+    y = np.asarray(y, dtype=float)
+    w = np.isfinite(y)
+    return np.ascontiguousarray(np.vstack([np.where(w, y, 0.0).T, w.T.astype(float)]))
 
 
 @dataclass(frozen=True)
@@ -45,7 +57,7 @@ class StepExpressions:
     A: object
 
 
-def kalman_step(aug: dict, z, P, y, u, p, R, Q, input_variance: np.ndarray) -> StepExpressions:
+def kalman_step(aug: dict, z, P, y, u, p, R, Q, input_variance: np.ndarray, w=None) -> StepExpressions:
     """The update with ``y`` and the prediction with ``u`` as CasADi expressions.
 
     Parameters
@@ -60,11 +72,21 @@ def kalman_step(aug: dict, z, P, y, u, p, R, Q, input_variance: np.ndarray) -> S
         Measurement covariance, output unit^2, and per-sample process covariance.
     input_variance : ndarray, shape (nu,)
         Per-sample variance of white zero-order-hold input noise (input unit^2).
+    w : SX or MX, shape (m,), optional
+        1 for an output measured at this sample, 0 for one its sensor did not
+        measure (a masked sample, NaN in the run; ``y`` holds any finite value
+        there).  The update uses the measured outputs only: with
+        ``W = diag(w)`` it runs on ``W e``, ``W H`` and ``W R W + I - W``, so an
+        unmeasured output gets no gain, adds nothing to the NIS and a factor 1
+        to ``det S`` (exactly the filter without that output at that sample).
     """
     nz = z.numel()
     eye = ca.DM.eye(nz)
     y_pred, H = aug["h"](z, p)
     e = y - y_pred
+    if w is not None:
+        W = ca.diag(w)
+        e, H, R = W @ e, W @ H, W @ R @ W + ca.diag(1 - w)
     S = H @ P @ H.T + R
     S = 0.5 * (S + S.T)
     K = ca.solve(S, (P @ H.T).T).T
@@ -82,13 +104,15 @@ def kalman_step(aug: dict, z, P, y, u, p, R, Q, input_variance: np.ndarray) -> S
     return StepExpressions(z_post, P_post, y_pred, y_post, e, S, nis, z_next, P_next, A)
 
 
-def gaussian_nll(nis, S):
+def gaussian_nll(nis, S, measured=None):
     """One sample's negative log-likelihood ``(e' S^-1 e + log det S + m log 2 pi) / 2`` of a Gaussian innovation.
 
     ``nis`` is ``e' S^-1 e``; ``S`` the innovation covariance (m x m, small:
-    its determinant is expanded symbolically).
+    its determinant is expanded symbolically); ``measured``: how many of the
+    ``m`` outputs were measured at this sample (default all; see
+    :func:`kalman_step`'s ``w``).
     """
-    m = S.shape[0]
+    m = S.shape[0] if measured is None else measured
     return 0.5 * (nis + ca.log(ca.det(S)) + m * math.log(2.0 * math.pi))
 
 
@@ -101,7 +125,8 @@ def likelihood_step(kf, noise_states: tuple[int, ...]) -> ca.Function:
     filtered state ``noise_states[i]`` (``exp(log_q)``: a diffusion variance,
     unit^2/s); the measurement covariance is ``diag(exp(log_r))`` (output
     unit^2, ``kf.measured`` order): both log-scaled, so any value is a valid
-    covariance.  ``out = [e; vec(S)]``: the innovation and its covariance, for
+    covariance.  ``y`` stacks the measured outputs and their mask
+    (:func:`measured_rows`).  ``out = [e; vec(S)]``: the innovation and its covariance, for
     the Fisher information.  An SX function of everything, for CasADi's AD of
     a whole run (:mod:`pendid.identify.prediction_error`).
 
@@ -115,17 +140,18 @@ def likelihood_step(kf, noise_states: tuple[int, ...]) -> ca.Function:
     sym = aug["sym"]
     nz, m = kf.nz, len(kf.measured)
     acc = sym.sym("acc", nz + nz * nz + 1)
-    y, u, p = sym.sym("y", m), sym.sym("u", kf.model.nu), sym.sym("p", kf.model.np_)
+    yw, u, p = sym.sym("y", 2 * m), sym.sym("u", kf.model.nu), sym.sym("p", kf.model.np_)
+    y, w = yw[:m], yw[m:]
     log_q, log_r = sym.sym("log_q", len(noise_states)), sym.sym("log_r", m)
     Q = sym(ca.DM(kf.Q))
     for j, i in enumerate(noise_states):
         Q[i, i] = Q[i, i] + ca.exp(log_q[j]) * kf.dt
     P = ca.reshape(acc[nz : nz + nz * nz], nz, nz)
-    st = kalman_step(aug, acc[:nz], P, y, u, p, ca.diag(ca.exp(log_r)), Q, kf.input_variance)
-    nll = acc[-1] + gaussian_nll(st.nis, st.S)
+    st = kalman_step(aug, acc[:nz], P, y, u, p, ca.diag(ca.exp(log_r)), Q, kf.input_variance, w)
+    nll = acc[-1] + gaussian_nll(st.nis, st.S, ca.sum1(w))
     acc_next = ca.densify(ca.vertcat(st.z_next, ca.reshape(st.P_next, nz * nz, 1), nll))
     out = ca.densify(ca.vertcat(st.innovation, ca.reshape(st.S, m * m, 1)))
-    return ca.Function("kf_likelihood_step", [acc, y, u, p, log_q, log_r], [acc_next, out],
+    return ca.Function("kf_likelihood_step", [acc, yw, u, p, log_q, log_r], [acc_next, out],
                        ["acc", "y", "u", "p", "log_q", "log_r"], ["acc_next", "out"])
 
 

@@ -45,7 +45,10 @@ def filter_loop(
     for k in range(n):
         y_pred, H = (np.array(v, dtype=float) for v in h(z, p))
         y_pred = y_pred[:, 0]
-        e = y[k] - y_pred
+        w = np.isfinite(y[k])  # a NaN output was not measured: the update uses the others only
+        e = np.where(w, y[k] - y_pred, 0.0)
+        H = H * w[:, None]
+        R = kf.R * np.outer(w, w) + np.diag((~w).astype(float))
         S = H @ P @ H.T + R
         S = 0.5 * (S + S.T)
         K = np.linalg.solve(S, H @ P).T

@@ -58,6 +58,7 @@ from pendid.discretization import Discretization
 from pendid.errors import ConfigError
 from pendid.compile import compile_copy
 from pendid.estimate.ekf import ExtendedKalmanFilter
+from pendid.estimate.kalman_step import measured_rows
 from pendid.identify.parameters import ParameterSet
 from pendid.identify.runs import controller_initial_state
 from pendid.models.base import PlantModel
@@ -275,7 +276,7 @@ class LikelihoodProblem:
         step = kf.likelihood_step(self.noise_states)
         nf, nqn, m = self.params.n_free, len(self.noise_states), len(kf.measured)
         acc0 = ca.MX.sym("acc0", step.size1_in(0))
-        Y, U = ca.MX.sym("Y", m, n), ca.MX.sym("U", self.model.nu, n)
+        Y, U = ca.MX.sym("Y", 2 * m, n), ca.MX.sym("U", self.model.nu, n)  # Y: outputs over their mask
         theta = ca.MX.sym("theta", nf + nqn + m)
         pb = ca.MX.sym("pb", self.model.np_)  # the fixed parameters: an input, so the code serves any values
         p = pb + ca.DM(self.params.T) @ theta[:nf]
@@ -304,7 +305,7 @@ class LikelihoodProblem:
             y = s.run.y[:, kf.output_rows]
             u = kf.plant_input(s.run.u)
             acc0 = np.concatenate([kf.initial_state(s.run.x0), kf.initial_covariance().reshape(-1, order="F"), [0.0]])
-            self._functions[("data", r)] = [acc0[:, None], np.ascontiguousarray(y.T), np.ascontiguousarray(u.T),
+            self._functions[("data", r)] = [acc0[:, None], measured_rows(y), np.ascontiguousarray(u.T),
                                             self.params.p_fixed[:, None]]
         return self._functions[("data", r)]
 

@@ -148,6 +148,30 @@ def test_whole_run_in_casadi_equals_python_loop(furuta, swing_run, monkeypatch):
     np.testing.assert_allclose(chunked.P_final, whole.P_final, rtol=1e-12, atol=1e-16)
 
 
+def test_unmeasured_samples_skip_the_update(furuta, swing_run):
+    """A NaN output (a masked sample) is left out of the update: the CasADi filter and the numpy loop agree,
+    a sample with no output measured keeps the prediction, and the estimate carries on through the gap."""
+    model, p = furuta
+    r = swing_run
+    n = 400
+    y = r["y"][:n].copy()
+    y[50:60, 0] = np.nan  # theta unmeasured for 10 samples
+    y[100:105, :] = np.nan  # nothing measured for 5
+    ekf = ExtendedKalmanFilter(model, p, DT, measurement_variance=r["R"], input_variance=r["input_variance"], substeps=2)
+    whole = ekf.filter(y, r["u"][:n], x0=r["x0"])
+    loop = filter_loop(ekf, y, r["u"][:n], x0=r["x0"])
+    for key in ("x", "std", "y_pred", "y_est", "P_final"):
+        np.testing.assert_allclose(getattr(whole, key), getattr(loop, key), rtol=1e-9, atol=1e-12, err_msg=key)
+    np.testing.assert_array_equal(whole.y_est[100:105], whole.y_pred[100:105])  # no update: posterior = prior
+    assert np.all(whole.y_est[50:60, 1] != whole.y_pred[50:60, 1])  # alpha still updates
+    assert np.all(np.isnan(whole.innovation[50:60, 0])) and np.all(np.isfinite(whole.innovation[50:60, 1]))
+    # the prior widens through the gap: the theta std grows over the 5 samples with nothing measured
+    assert np.all(np.diff(whole.std[100:105, 0]) > 0)
+    full = ekf.filter(r["y"][:n], r["u"][:n], x0=r["x0"])
+    # after the gap the estimate rejoins the fully measured filter's (within 3 encoder steps by sample 150)
+    assert np.max(np.abs(whole.x[150:, :2] - full.x[150:, :2])) < 3 * STEP
+
+
 def test_compiled_step_equals_virtual_machine(furuta, swing_run):
     import shutil
 
@@ -311,8 +335,8 @@ def test_filter_refuses_bad_input(furuta):
     model, p = furuta
     ekf = ExtendedKalmanFilter(model, p, DT, measurement_variance={"theta": 1e-6, "alpha": 1e-6})
     y = np.zeros((10, 2))
-    y[3, 1] = np.nan
-    with pytest.raises(DataError, match="NaN or inf, first at sample 3"):
+    y[3, 1] = np.inf
+    with pytest.raises(DataError, match="inf, first at sample 3"):
         ekf.filter(y, np.zeros((10, 1)), x0=[0, 0, 0, 0])
     with pytest.raises(DataError, match="inputs of shape"):
         ekf.filter(np.zeros((10, 2)), np.zeros((9, 1)), x0=[0, 0, 0, 0])

@@ -88,6 +88,31 @@ def test_the_likelihood_is_that_of_the_filters_own_innovations(tmp_path):
     assert problem.evaluate(z).cost / 2 == pytest.approx(nll, rel=1e-10)
 
 
+def test_masked_samples_leave_the_likelihood(tmp_path):
+    """A sample its sensor did not measure (NaN: a mask) adds no innovation term; the others are the filter's own."""
+    import dataclasses
+
+    from pendid.identify.parameters import ParameterSet
+    from pendid.identify.prediction_error import LikelihoodProblem
+    from pendid.identify.run_simulation import output_weights
+
+    cfg = load_config(record(tmp_path / "lab", pendulum_config()))
+    model = config_model(cfg)
+    run = next(r for r in load_runs(cfg, model) if r.role == "train")
+    y = run.y.copy()
+    y[100:140] = np.nan  # 0.4 s unmeasured
+    run = dataclasses.replace(run, y=y)
+    params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset)
+    problem = LikelihoodProblem.build(model, params, [run], weights=output_weights(model, [run], "auto"),
+                                      options=cfg.identify, jit=False)
+    z = problem.initial_z()
+    res = problem.filters(z, [run])[run.name].filter(run.y, run.u, x0=run.x0)
+    e, S = res.innovation[:, 0], res.innovation_std[:, 0] ** 2
+    assert np.isnan(e[100:140]).all() and np.isfinite(e[:100]).all() and np.isfinite(e[140:]).all()
+    nll = 0.5 * float(np.nansum(e**2 / S + np.log(S) + math.log(2 * math.pi)))
+    assert problem.evaluate(z).cost / 2 == pytest.approx(nll, rel=1e-10)
+
+
 def test_same_numbers_twice(tmp_path):
     path = record(tmp_path / "lab", pendulum_config(seed=2))
     a, b = fit(path), fit(path)
