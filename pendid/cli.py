@@ -270,8 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
     _check_report_options(q)
     with_config("record", "record virtual-lab runs from a rig's true plant",
                 _lazy("pendid.commands.record", "run"))
-    with_config("diagnose", "name what the model gets wrong, extend it, measure the gain",
-                _lazy("pendid.commands.diagnose", "run"))
+    q = with_config("diagnose", "name what the model gets wrong, extend it, measure the gain",
+                    _lazy("pendid.commands.diagnose", "run"))
+    q.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes for the candidate refits (default: identify.executor.workers, 1)")
+    q.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the candidate refits on a Dask scheduler (tcp://host:8786, or 'local'); needs pendid[dask]")
     with_config("estimate", "extended Kalman filter over recorded runs",
                 _lazy("pendid.commands.estimate", "run"))
     with_config("swingup", "NMPC swing-up in closed loop on the virtual lab's plant",

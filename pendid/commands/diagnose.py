@@ -59,18 +59,24 @@ def write_diagnosis(directory: Path, cfg, runs, diagnosis, *, figures: bool = Tr
 
 
 def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False, log=None, params=None,
-                 figures: bool = True) -> dict:
-    """Load the config and its runs, diagnose, write ``out``; returns the diagnosis.json dict."""
+                 figures: bool = True, workers: int | None = None, scheduler: str | None = None) -> dict:
+    """Load the config and its runs, diagnose, write ``out``; returns the diagnosis.json dict.
+
+    ``workers`` / ``scheduler`` (over the config's ``identify.executor``): where
+    the candidate refits run (:mod:`pendid.diagnose.jobs`).
+    """
     from pendid.diagnose import diagnose, parse_diagnose_config
+    from pendid.executor import Executor
 
     cfg = load_config(config, params=params)  # params: --params result.json
     options = parse_diagnose_config(cfg)
+    executor = Executor.from_options(cfg.identify.executor, workers=workers, scheduler=scheduler)
     model = config_model(cfg)
     runs = load_runs(cfg, model)
     model = config_model(cfg, runs)  # effect bounds from the data's scale
     run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the search
     with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
-        diagnosis = diagnose(cfg, model, runs, options, log=log)
+        diagnosis = diagnose(cfg, model, runs, options, log=log, executor=executor)
         data = write_diagnosis(tmp, cfg, runs, diagnosis, figures=figures)
     return data
 
@@ -78,7 +84,8 @@ def run_diagnose(config: str | Path, out: str | Path, *, overwrite: bool = False
 def run(args: argparse.Namespace) -> int:
     # the search's progress (candidates k of n, refits) goes to the listener of pendid.progress, on stderr
     data = run_diagnose(args.config, args.out, overwrite=args.overwrite, params=args.params,
-                        figures=not getattr(args, "no_figures", False))
+                        figures=not getattr(args, "no_figures", False),
+                        workers=getattr(args, "workers", None), scheduler=getattr(args, "scheduler", None))
     print(data["verdict"])
     for rung in data["ladder"]:
         fits = ", ".join(f"{k} {v:.1f} %" if v is not None else f"{k} –" for k, v in rung["mean_validation_fit"].items())

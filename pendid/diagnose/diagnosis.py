@@ -27,6 +27,7 @@ from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.config import ExperimentConfig
+    from pendid.executor import Executor
 
 __all__ = ["Diagnosis", "diagnose", "make_context", "base_fit_from_json"]
 
@@ -263,6 +264,7 @@ def make_context(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run]
     return Context(
         runs=list(runs), weights=weights, parameters=dict(cfg.parameters), preset=cfg.preset, identify=cfg.identify,
         simulation=cfg.simulation, controller=controller, jit=options.jit, p_start=p_start, base_model=model,
+        config=cfg,
     )
 
 
@@ -313,6 +315,7 @@ def diagnose(
     options: DiagnoseConfig | None = None,
     *,
     log: Callable[[str], None] | None = None,
+    executor: "Executor | None" = None,
 ) -> Diagnosis:
     """Identify the base model (or read ``base_result``), then search for the effects that explain the misfit.
 
@@ -329,6 +332,10 @@ def diagnose(
         Default: the config's ``diagnose:`` section.
     log : callable, optional
         Called with one line per score test and refit.
+    executor : Executor, optional
+        Where each round's candidate refits run (:mod:`pendid.diagnose.jobs`;
+        ``pendid diagnose --workers N`` / ``--scheduler``); default: in this
+        process.  The diagnosis is the same on any executor.
 
     Returns
     -------
@@ -363,6 +370,6 @@ def diagnose(
         base = fit_from_result(ctx, model, result, (), time.perf_counter() - tb)
         source = "identified"
     base_seconds = time.perf_counter() - tb
-    steps = search(ctx, base, opts, log=log)
+    steps = search(ctx, base, opts, log=log, executor=executor)
     return Diagnosis(model=model, context=ctx, steps=steps, options=opts, seconds=time.perf_counter() - t0,
                      base_seconds=base_seconds, base_source=source)

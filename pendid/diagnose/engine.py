@@ -46,7 +46,8 @@ from pendid import progress
 from pendid.diagnose.choice import Choice, WidthRefit, choose, confounded_rivals, width_refit
 from pendid.diagnose.config import DiagnoseConfig
 from pendid.diagnose.plausibility import fit_warnings
-from pendid.diagnose.refit import Context, Fit, refit
+from pendid.diagnose.jobs import refit_candidate, refit_round, refit_start
+from pendid.diagnose.refit import Context, Fit
 from pendid.diagnose.residuals import ResidualAnalysis, residual_analysis
 from pendid.diagnose.score import ScoreTest, base_linearization, mark_twins, score_test, score_tests
 from pendid.effects import candidate_effects, effect_info
@@ -270,29 +271,6 @@ def _flip_checks(ctx: Context, current: Fit, candidates: list[Candidate]) -> set
     return out
 
 
-def _best_start(ctx: Context, current: Fit, cand: Candidate) -> dict:
-    """The refit start of ``cand``: of its variants' linearised starts, the one that simulates best (training SSE)."""
-    from pendid.diagnose.refit import residual_groups, reconcile_x0, simulate_fit
-    from pendid.effects import apply_effects
-
-    options = [s for s in cand.score.starts if s] or [dict(cand.score.start)]
-    if len(options) == 1:
-        return dict(options[0])
-    model = apply_effects(current.model, [cand.name])
-    info = effect_info(cand.name, current.model)
-    best, best_sse = dict(options[0]), np.inf
-    for start in options:
-        values = np.concatenate([current.values, [start.get(q.name, q.nominal) for q in info.parameters]])
-        try:
-            y_sim = simulate_fit(ctx, model, values, reconcile_x0(ctx, model, values, current.x0))
-        except (RuntimeError, ValueError):
-            continue
-        sse = float(sum(g[3] for g in residual_groups(model, ctx.train, y_sim, ctx.weights)))
-        if np.isfinite(sse) and sse < best_sse:
-            best, best_sse = dict(start), sse
-    return best
-
-
 def _candidate_names(model, opts: DiagnoseConfig) -> list[str]:
     names = candidate_effects(model)
     if opts.candidates is not None:
@@ -331,35 +309,21 @@ def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: St
         say(f"step {k}: score {name}: {test.status} p = {test.p_value:.3g} ({test.note or test.variant})")
 
 
-def _refit_start(ctx: Context, current: Fit, cand: Candidate, opts: DiagnoseConfig) -> tuple[dict, bool]:
-    """Start values of ``cand``'s refit and whether to refit from the config's start values."""
-    starts = _best_start(ctx, current, cand)
-    info = effect_info(cand.name, current.model)
-    if info.kind in SIGN_KINDS:
-        starts = {info.parameter_names[0]: -1.0}  # the discrete alternative: reversed
-    starts.update(opts.starts.get(cand.name, {}))
-    for q in info.parameters:
-        starts.setdefault(q.name, q.nominal)
-    if opts.friction_width != "free":
-        asked = opts.starts.get(cand.name, {})
-        for name in info.smoothing:  # a friction's width: fixed unless asked for (every name in starts is freed)
-            if name not in asked:
-                starts.pop(name, None)
-    # a base fitted to reversed data is far off (a fit below 50 %): a reversed sign is then refitted
-    # from the config's start values rather than from the current estimates
-    from_start = info.kind in SIGN_KINDS and min(current.mean_fit("train").values(), default=0.0) < 50.0
-    return starts, from_start
-
-
 def _refit_ranked(
     ctx: Context, current: Fit, opts: DiagnoseConfig, ranked: list[Candidate], k: int, say: Callable[[str], None],
+    executor=None, source: dict | None = None,
 ) -> list[Candidate]:
-    """Refit the ranked candidates in batches until one is kept (or the refit budget is spent); returns the kept."""
+    """Refit the ranked candidates in batches until one is kept (or the refit budget is spent); returns the kept.
+
+    With a parallel ``executor`` each batch is refitted at once
+    (:func:`pendid.diagnose.jobs.refit_round`); the decisions are the same.
+    """
     kept: list[Candidate] = []
     done = 0
     while ranked and done < opts.max_refits and not kept:
         batch = ranked[: min(opts.refit, opts.max_refits - done)]
         ranked = ranked[len(batch):]
+        ahead = refit_round(ctx, current, opts, batch, executor, source)
         for cand in batch:
             if kept and cand.score.log10_p > opts.evidence_ratio * min(c.score.log10_p for c in kept) \
                     and cand.score.explained < opts.evidence_ratio * max(c.score.explained for c in kept):
@@ -368,15 +332,17 @@ def _refit_ranked(
                                f"explains {100 * cand.score.explained:.0f} % against "
                                f"{100 * kept[0].score.explained:.0f} %)")
                 continue
-            starts, from_start = _refit_start(ctx, current, cand, opts)
             progress.update(0, f"refitting {cand.name}")
-            try:
-                cand.fit = refit(ctx, current, cand.name, starts, from_start=from_start)
-            except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
-                cand.refit_error = str(exc).splitlines()[0][:200]
+            if cand.name in ahead:
+                fit, error = ahead[cand.name]
+            else:
+                fit, error = refit_candidate(ctx, current, cand.name, *refit_start(ctx, current, cand, opts))
+            if fit is None:
+                cand.refit_error = error
                 cand.reason = f"refit failed: {cand.refit_error}"
                 progress.update(1, f"{cand.name}: refit failed")
                 continue
+            cand.fit = fit
             _decide(ctx, cand, current, opts)
             progress.update(1, f"{cand.name}: {'kept' if cand.kept else 'not kept'}")
             say(f"step {k}: refit {cand.name}: {cand.reason} ({cand.fit.seconds:.1f} s)")
@@ -432,9 +398,17 @@ def search(
     opts: DiagnoseConfig,
     *,
     log: Callable[[str], None] | None = None,
+    executor=None,
 ) -> list[Step]:
-    """Run the diagnosis loop from the base fit; returns the steps (the ladder is each step's start + the last chosen)."""
+    """Run the diagnosis loop from the base fit; returns the steps (the ladder is each step's start + the last chosen).
+
+    ``executor`` (a :class:`pendid.executor.Executor`) runs each round's
+    candidate refits (:mod:`pendid.diagnose.jobs`); default: in this process.
+    """
+    from pendid.diagnose.jobs import job_source
+
     say = log or progress.note  # each score and refit: a detail line of the open phase (shown by -v)
+    source = job_source(ctx) if executor is not None and executor.kind != "serial" else None
     steps: list[Step] = []
     current = base
     for k in range(1, opts.max_effects + 2):
@@ -463,7 +437,7 @@ def search(
         )
         with progress.phase(f"step {k}: refitting candidates", total=min(len(ranked), opts.max_refits),
                             unit="candidates") as ph:
-            kept = _refit_ranked(ctx, current, opts, ranked, k, say)
+            kept = _refit_ranked(ctx, current, opts, ranked, k, say, executor, source)
             ph.summary = f"{ph.done} refitted, {', '.join(c.name for c in kept) or 'none'} improving the fit"
             ph.total = ph.done  # the rest of the ranking was not needed
         step.seconds = time.perf_counter() - t0

@@ -42,6 +42,7 @@ from pendid.metrics import fit_percent
 from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
+    from pendid.config import ExperimentConfig
     from pendid.controllers import Controller
     from pendid.identify import IdentificationResult
 
@@ -63,6 +64,7 @@ class Context:
     jit: bool | str = "auto"
     p_start: np.ndarray | None = None  # the base model's start values (preset and parameters.*.value)
     base_model: PlantModel | None = None  # the config's model, whose output map the runs' initial states read
+    config: "ExperimentConfig | None" = None  # what a worker rebuilds this context from (pendid.diagnose.jobs)
 
     @property
     def train(self) -> list[Run]:
