@@ -32,3 +32,51 @@ def shipped_experiment():
         return loaded[name]
 
     return load
+
+
+# ------------------------------------------------------------------ the order tests run in (pytest -n 2 --dist loadgroup)
+#: test packages whose every test is expensive (a diagnosis: a base fit and refits), run first
+EXPENSIVE_PACKAGES = ("tests/diagnose/",)
+
+
+def pytest_configure(config):
+    """With ``--dist loadgroup`` keep the collection order below (xdist would put the largest groups first)."""
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def _module_fixture_group(item) -> str | None:
+    """The test's module when it uses a module- or class-scoped fixture of its own module or package, else None."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    for defs in info.name2fixturedefs.values():
+        d = defs[-1]
+        if d.scope in ("module", "class") and d.baseid and item.nodeid.startswith(d.baseid.split("::")[0]):
+            return item.nodeid.split("::")[0]
+    return None
+
+
+def pytest_collection_modifyitems(config, items):
+    """The expensive tests first, so that the two workers end together; a module's fixtures built on one worker.
+
+    Tests that share a module- (or class-) scoped fixture are put in one
+    ``xdist_group`` (their module), so that ``--dist loadgroup`` sends them to
+    one worker and the fixture is built once, not on both.  Then the order:
+    the diagnosis tests, then the grouped and ``slow`` tests, then the rest,
+    each in collection order (a worker left with the last long test while
+    the other idles is what makes a run long).
+    """
+    for item in items:
+        group = _module_fixture_group(item)
+        if group is not None and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(group))
+
+    def tier(item) -> int:
+        if item.nodeid.startswith(EXPENSIVE_PACKAGES):
+            return 0
+        if item.get_closest_marker("xdist_group") is not None or item.get_closest_marker("slow") is not None:
+            return 1
+        return 2
+
+    items.sort(key=tier)  # stable: collection order within a tier
