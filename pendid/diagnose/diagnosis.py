@@ -264,7 +264,7 @@ def make_context(cfg: "ExperimentConfig", model: PlantModel, runs: Sequence[Run]
     return Context(
         runs=list(runs), weights=weights, parameters=dict(cfg.parameters), preset=cfg.preset, identify=cfg.identify,
         simulation=cfg.simulation, controller=controller, jit=options.jit, p_start=p_start, base_model=model,
-        config=cfg,
+        config=cfg, refit_iterations=options.refit_iterations,
     )
 
 

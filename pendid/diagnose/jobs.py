@@ -127,7 +127,7 @@ def job_source(ctx: "Context") -> dict | None:
             break
     if scaled is None:
         return None
-    source = {"cfg": cfg, "runs": ctx.runs, "scaled": scaled, "jit": ctx.jit}
+    source = {"cfg": cfg, "runs": ctx.runs, "scaled": scaled, "jit": ctx.jit, "refit_iterations": ctx.refit_iterations}
     source["key"] = hashlib.sha256(pickle.dumps(source)).hexdigest()
     return source
 
@@ -153,7 +153,9 @@ def _worker_context(source: dict) -> "Context":
         cfg, runs = source["cfg"], source["runs"]
         model = config_model(cfg, runs if source["scaled"] else None)
         _CONTEXTS.clear()  # one diagnosis at a time per worker: keep one context
-        _CONTEXTS[key] = make_context(cfg, model, runs, DiagnoseConfig(jit=source["jit"]))
+        options = DiagnoseConfig(jit=source["jit"], refit_iterations=source["refit_iterations"] or 1)
+        ctx = make_context(cfg, model, runs, options)
+        _CONTEXTS[key] = dataclasses.replace(ctx, refit_iterations=source["refit_iterations"])
     return _CONTEXTS[key]
 
 

@@ -99,7 +99,8 @@ def fit_warnings(ctx: "Context", fit: "Fit", reference: "Fit | None" = None) -> 
     """
     out = []
     if fit.status == "iteration limit":
-        out.append("the fit stopped at its iteration limit (identify.max_iterations) before converging")
+        out.append("the fit stopped at its iteration limit (identify.max_iterations; a candidate's refit: "
+                   "diagnose.refit_iterations) before converging")
     elif fit.status not in ("converged", "step too small"):
         out.append(f"the fit ended with status '{fit.status}'")
     ps = _config_bounds(ctx, fit)

@@ -65,6 +65,7 @@ class Context:
     p_start: np.ndarray | None = None  # the base model's start values (preset and parameters.*.value)
     base_model: PlantModel | None = None  # the config's model, whose output map the runs' initial states read
     config: "ExperimentConfig | None" = None  # what a worker rebuilds this context from (pendid.diagnose.jobs)
+    refit_iterations: int | None = None  # a candidate refit's iteration limit (diagnose.refit_iterations)
 
     @property
     def train(self) -> list[Run]:
@@ -309,6 +310,7 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
     from pendid.effects import apply_effects
 
     t0 = time.perf_counter()
+    ctx = _candidate_context(ctx)
     model = apply_effects(current.model, [effect])
     effects = current.effects + (effect,)
     if model.input_delay is not None:
@@ -338,6 +340,14 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
         runs = consistent_runs(ctx, model, values)
     result = _identify(ctx, model, specs, runs, effect)
     return fit_from_result(ctx, model, result, effects, time.perf_counter() - t0)
+
+
+def _candidate_context(ctx: Context) -> Context:
+    """``ctx`` with a candidate refit's iteration limit (``refit_iterations``, when below ``identify.max_iterations``)."""
+    limit = ctx.refit_iterations
+    if limit is None or limit >= ctx.identify.max_iterations:
+        return ctx
+    return dataclasses.replace(ctx, identify=ctx.identify.model_copy(update={"max_iterations": int(limit)}))
 
 
 def refit_freeing(ctx: Context, fit: Fit, names: Sequence[str], effect: str) -> Fit:
