@@ -11,7 +11,7 @@ diagnoses with the defaults::
       alpha: 0.01                  # score-test level below which a candidate is worth refitting
       refit: 4                     # candidates refitted per round (best p-values first)
       max_refits: 12               # refits per step at most (further rounds when a round keeps none)
-      refit_iterations: 20         # iteration limit of a candidate's refit (identify.max_iterations if lower)
+      refit_iterations: 30         # iteration limit of a candidate's refit (identify.max_iterations if lower)
       evidence_ratio: 0.5          # after a kept refit, refit the rest of the round only with comparable evidence
       max_effects: 3               # effects added at most
       criterion: bic               # information criterion that must agree: bic | aic
@@ -54,10 +54,11 @@ class DiagnoseConfig(StrictModel):
     refit: int = Field(4, ge=1, description="candidates refitted per round")
     max_refits: int = Field(12, ge=1, description="refits per step at most")
     refit_iterations: int = Field(
-        20, ge=1,
-        description="iteration limit of a candidate's refit (identify.max_iterations when that is lower): a refit "
-        "starts at the rung's fit with the score test's step, and every candidate kept in the test suite's "
-        "diagnoses converged within 16 iterations; one that needs more is reported at its iteration limit",
+        30, ge=1,
+        description="iteration limit of a candidate's refit (identify.max_iterations when that is lower; a reversed "
+        "sign refitted from the config's start values keeps identify's): a refit starts at the rung's fit with the "
+        "score test's step; in the test suite's diagnoses every kept candidate converged within 24 iterations, and "
+        "the refits that ran to 31-100 were all rejected (stretched, a sign that is a gain)",
     )
     evidence_ratio: float = Field(
         0.5, ge=0, le=1,

@@ -310,7 +310,7 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
     from pendid.effects import apply_effects
 
     t0 = time.perf_counter()
-    ctx = _candidate_context(ctx)
+    full, ctx = ctx, _candidate_context(ctx)  # a fit from the config's start values keeps identify's limit
     model = apply_effects(current.model, [effect])
     effects = current.effects + (effect,)
     if model.input_delay is not None:
@@ -326,8 +326,8 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
         # freed at once, the relaxed sign acts as a gain and can lead the fit into another valley
         sign = info.parameter_names[0]
         fixed = {**specs, sign: {"value": float(starts.get(sign, -1.0)), "free": False}}
-        first, first_free = _identify(ctx, model, fixed, consistent_runs(ctx, model, ParameterSet.build(
-            model, parameters=fixed, preset=ctx.preset).values), effect, estimate_only=True)
+        runs = consistent_runs(ctx, model, ParameterSet.build(model, parameters=fixed, preset=ctx.preset).values)
+        first, first_free = _identify(full if from_start else ctx, model, fixed, runs, effect, estimate_only=True)
         specs = {**specs, **{n: {**specs.get(n, {}), "value": float(first[model.parameter_index(n)])}
                              for n in first_free}}
     start_values = ParameterSet.build(model, parameters=specs, preset=ctx.preset).values
