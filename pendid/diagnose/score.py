@@ -194,9 +194,9 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
     ``plan`` maps candidate name -> list of Variant.  The tangent columns of
     all candidates are computed together: the ``j``-th evaluation point of
     every candidate is set at once (they all leave the model at the base
-    model) and one rollout gives all their tangents.  Every point is
-    differentiated along the same seeds (each tangent parameter of any
-    point), so that one set of compiled functions serves them all.  Returns
+    model) and one rollout gives all their tangents, differentiated along
+    the tangent parameters of that slot's points (slots with the same
+    tangents share their compiled functions).  Returns
     ``{(name, variant index): per-run arrays (N, ny, q)}``.
     """
     nx = ext.nx
@@ -209,12 +209,16 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
             for pi, (values, tangents) in enumerate(var.points):
                 slots.setdefault(j, []).append((name, vi, pi, values, tangents))
                 j += 1
-    seeds = sorted({ext.parameter_index(t) for entries in slots.values() for *_, tangents in entries for t in tangents})
-    D = np.zeros((nz, len(seeds)))
-    D[[nx + i for i in seeds], np.arange(len(seeds))] = 1.0
-    _consistent_starts(base, ext, p_ext, D)
     parts: dict[tuple, dict[int, list]] = {}
     for j, entries in sorted(slots.items()):
+        # the slot's own tangents only: the later slots hold a few candidates (stiction's Stribeck velocities, a
+        # spring's second rest position), and a rollout's cost grows with its seed directions
+        seeds = sorted({ext.parameter_index(t) for *_, tangents in entries for t in tangents})
+        if not seeds:
+            continue
+        D = np.zeros((nz, len(seeds)))
+        D[[nx + i for i in seeds], np.arange(len(seeds))] = 1.0
+        _consistent_starts(base, ext, p_ext, D)
         p_pt = p_ext.copy()
         cols = []
         for name, vi, pi, values, tangents in entries:
@@ -222,8 +226,6 @@ def _evaluate_columns(base: BaseLinearization, ext: PlantModel, p_ext: np.ndarra
                 p_pt[ext.parameter_index(k)] = v
             for t in tangents:
                 cols.append((name, vi, pi, seeds.index(ext.parameter_index(t))))
-        if not cols:
-            continue
         sens = base.sensitivities(ext, p_pt, D)
         for name, vi, pi, c in cols:
             parts.setdefault((name, vi), {}).setdefault(pi, []).append([s.dy[:, :, c : c + 1] for s in sens])
