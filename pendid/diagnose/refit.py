@@ -42,6 +42,7 @@ from pendid.metrics import fit_percent
 from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
+    from pendid.config import ExperimentConfig
     from pendid.controllers import Controller
     from pendid.identify import IdentificationResult
 
@@ -63,6 +64,8 @@ class Context:
     jit: bool | str = "auto"
     p_start: np.ndarray | None = None  # the base model's start values (preset and parameters.*.value)
     base_model: PlantModel | None = None  # the config's model, whose output map the runs' initial states read
+    config: "ExperimentConfig | None" = None  # what a worker rebuilds this context from (pendid.diagnose.jobs)
+    refit_iterations: int | None = None  # a candidate refit's iteration limit (diagnose.refit_iterations)
 
     @property
     def train(self) -> list[Run]:
@@ -307,6 +310,7 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
     from pendid.effects import apply_effects
 
     t0 = time.perf_counter()
+    full, ctx = ctx, _candidate_context(ctx)  # a fit from the config's start values keeps identify's limit
     model = apply_effects(current.model, [effect])
     effects = current.effects + (effect,)
     if model.input_delay is not None:
@@ -322,8 +326,8 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
         # freed at once, the relaxed sign acts as a gain and can lead the fit into another valley
         sign = info.parameter_names[0]
         fixed = {**specs, sign: {"value": float(starts.get(sign, -1.0)), "free": False}}
-        first, first_free = _identify(ctx, model, fixed, consistent_runs(ctx, model, ParameterSet.build(
-            model, parameters=fixed, preset=ctx.preset).values), effect, estimate_only=True)
+        runs = consistent_runs(ctx, model, ParameterSet.build(model, parameters=fixed, preset=ctx.preset).values)
+        first, first_free = _identify(full if from_start else ctx, model, fixed, runs, effect, estimate_only=True)
         specs = {**specs, **{n: {**specs.get(n, {}), "value": float(first[model.parameter_index(n)])}
                              for n in first_free}}
     start_values = ParameterSet.build(model, parameters=specs, preset=ctx.preset).values
@@ -336,6 +340,14 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
         runs = consistent_runs(ctx, model, values)
     result = _identify(ctx, model, specs, runs, effect)
     return fit_from_result(ctx, model, result, effects, time.perf_counter() - t0)
+
+
+def _candidate_context(ctx: Context) -> Context:
+    """``ctx`` with a candidate refit's iteration limit (``refit_iterations``, when below ``identify.max_iterations``)."""
+    limit = ctx.refit_iterations
+    if limit is None or limit >= ctx.identify.max_iterations:
+        return ctx
+    return dataclasses.replace(ctx, identify=ctx.identify.model_copy(update={"max_iterations": int(limit)}))
 
 
 def refit_freeing(ctx: Context, fit: Fit, names: Sequence[str], effect: str) -> Fit:
