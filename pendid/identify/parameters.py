@@ -34,7 +34,7 @@ from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 from pendid.parameters import parameter_values
 
-__all__ = ["ParameterSet"]
+__all__ = ["ParameterEntries", "ParameterSet"]
 
 
 def _as_config(name: str, spec: Any) -> ParameterConfig:
@@ -47,6 +47,28 @@ def _as_config(name: str, spec: Any) -> ParameterConfig:
             first = str(exc).splitlines()
             raise ConfigError(f"parameters.{name}: {first[-1] if first else exc}") from None
     raise ConfigError(f"parameters.{name}: expected a mapping (value, lower, upper, free, tie, per_run), found {spec!r}")
+
+
+class ParameterEntries:
+    """Scale and bounds of a problem's parameter entries: ``self.params`` (:class:`ParameterSet`) at ``self.q_free``.
+
+    The one definition for both objectives' problems
+    (:class:`pendid.identify.problem.Problem`,
+    :class:`pendid.identify.prediction_error.LikelihoodProblem`).
+    """
+
+    @property
+    def q_scale(self) -> np.ndarray:
+        """Scale of each parameter entry of ``z`` (that of its parameter), shape (n_q,)."""
+        return self.params.scale[self.q_free]
+
+    @property
+    def q_lower(self) -> np.ndarray:
+        return self.params.q_lower[self.q_free]
+
+    @property
+    def q_upper(self) -> np.ndarray:
+        return self.params.q_upper[self.q_free]
 
 
 @dataclass(frozen=True)

@@ -59,7 +59,7 @@ from pendid.errors import ConfigError
 from pendid.compile import compile_copy
 from pendid.estimate.ekf import ExtendedKalmanFilter
 from pendid.estimate.kalman_step import measured_rows
-from pendid.identify.parameters import ParameterSet
+from pendid.identify.parameters import ParameterEntries, ParameterSet
 from pendid.identify.runs import controller_initial_state
 from pendid.models.base import PlantModel
 
@@ -95,7 +95,7 @@ class _RunFilter:
 
 
 @dataclass
-class LikelihoodProblem:
+class LikelihoodProblem(ParameterEntries):
     """The prediction-error likelihood of the training runs as a CasADi expression of the decision vector.
 
     Build with :meth:`build`.  It has the interface the ``nlpsol`` path of
@@ -198,18 +198,6 @@ class LikelihoodProblem:
     def n_residuals(self) -> int:
         """Scalar innovations in the likelihood (measured outputs times samples, over the runs)."""
         return int(sum(r.run.n_samples * len(r.kf.measured) for r in self.runs))
-
-    @property
-    def q_scale(self) -> np.ndarray:
-        return self.params.scale[self.q_free]
-
-    @property
-    def q_lower(self) -> np.ndarray:
-        return self.params.q_lower[self.q_free]
-
-    @property
-    def q_upper(self) -> np.ndarray:
-        return self.params.q_upper[self.q_free]
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Scaled parameter bounds, and ``NOISE_DECADES`` decades of standard deviation about each noise start."""

@@ -80,7 +80,7 @@ from pendid.identify.linearization import (
     segment_columns,
     sparse_system,
 )
-from pendid.identify.parameters import ParameterSet
+from pendid.identify.parameters import ParameterEntries, ParameterSet
 from pendid.identify.runs import (
     RunSetup,
     controller_initial_state,
@@ -108,7 +108,7 @@ __all__ = [
 ]
 
 @dataclass
-class Problem(ChunkChain):
+class Problem(ChunkChain, ParameterEntries):
     """Weighted simulation-error least squares over several runs.
 
     Build with :meth:`Problem.build`; the decision vector ``z`` (scaled) is
@@ -215,19 +215,6 @@ class Problem(ChunkChain):
     def n_q(self) -> int:
         """Parameter entries of ``z``: the shared free parameters and every per-run copy."""
         return int(self.q_free.size)
-
-    @property
-    def q_scale(self) -> np.ndarray:
-        """Scale of each parameter entry of ``z`` (that of its parameter), shape (n_q,)."""
-        return self.params.scale[self.q_free]
-
-    @property
-    def q_lower(self) -> np.ndarray:
-        return self.params.q_lower[self.q_free]
-
-    @property
-    def q_upper(self) -> np.ndarray:
-        return self.params.q_upper[self.q_free]
 
     def run_q(self, q: np.ndarray, r: int) -> np.ndarray:
         """Free values run ``r`` simulates with (``params.free`` order), from the parameter entries ``q`` (physical)."""
