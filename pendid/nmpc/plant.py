@@ -191,7 +191,9 @@ class EKFObserver:
         return self.update(y, np.zeros(self.model.nu), x_true)
 
     def update(self, y: np.ndarray, u_prev: np.ndarray, x_true: np.ndarray) -> np.ndarray:
-        self._y = np.asarray(y, dtype=float)[self.rows]
+        from pendid.estimate.kalman_step import measured_rows
+
+        self._y = measured_rows(np.asarray(y, dtype=float)[self.rows][None, :])[:, 0]  # values over their mask
         _, out = self.step(self.acc, self._y, u_prev, self.p)
         return np.array(out, dtype=float).ravel()[: self.model.nx]
 
