@@ -13,6 +13,10 @@ of the equations, and ``km`` acting like ``Br``; see pendid/models/furuta.py,
   (problem set-up, solve, covariance, simulation of the result), with the
   one-time JIT compilation of the residual/Jacobian functions timed apart
   (a first fit compiles, the timed fits reuse it).
+- **numba peer** (when numba is installed: ``pip install numba``): the same
+  ``least_squares`` over the baseline's RK4 compiled with numba ``@njit``,
+  the strongest peer a user would write without automatic differentiation;
+  timed like pendid (best of ``--repeats``, after a first call compiles it).
 - **baseline**: ``scipy.optimize.least_squares`` (``trf``, finite-difference
   Jacobian ``2-point``) on the same weighted residuals, over a hand-written
   numpy/math RK4 simulation of the same equations with the same 4 sub-steps,
@@ -113,7 +117,70 @@ def baseline_simulate(p: dict, x0: np.ndarray, u: np.ndarray, dt: float, substep
     return y
 
 
-def baseline_fit(model, run: Run, p_start: np.ndarray, weights: np.ndarray):
+#: the baseline's parameters, in the order the numba simulator takes them
+NUMBA_ORDER = ("Rm", "kt", "km", "Kg", "eta_g", "eta_m", "mp", "lp", "r", "Jp", "Jarm", "Br", "Bp")
+
+
+def numba_simulator():
+    """:func:`baseline_simulate` compiled by numba (``@njit``), or None without numba (``pip install numba``).
+
+    The same equations, loop and RK4 as the baseline, as a capable user would
+    compile them: the peer of the issue's table (numba RK4 + scipy ``trf``
+    with finite differences).
+    """
+    try:
+        from numba import njit
+    except ImportError:
+        return None
+
+    @njit(cache=False)
+    def f(th, a, thd, ad, V, pv):
+        Rm, kt, km, Kg, eta_g, eta_m, mp, lp, r, Jp, Jarm, Br, Bp = pv
+        g = 9.81
+        gain = eta_g * Kg * eta_m * kt / Rm
+        D22 = Jp + mp * lp * lp
+        sa, ca = math.sin(a), math.cos(a)
+        D11 = Jarm + mp * r * r + mp * lp * lp * sa * sa
+        D12 = -mp * lp * r * ca
+        tau_m = gain * (V - Kg * km * thd)
+        h1 = tau_m - Br * thd - 2.0 * mp * lp * lp * sa * ca * thd * ad - mp * lp * r * sa * ad * ad
+        h2 = -Bp * ad + mp * lp * lp * sa * ca * thd * thd + mp * g * lp * sa
+        det = D11 * D22 - D12 * D12
+        return thd, ad, (D22 * h1 - D12 * h2) / det, (D11 * h2 - D12 * h1) / det
+
+    @njit(cache=False)
+    def run(pv, x0, u, dt, substeps):
+        n = u.size
+        y = np.empty((n, 2))
+        th, a, thd, ad = x0[0], x0[1], x0[2], x0[3]
+        h = dt / substeps
+        for k in range(n):
+            y[k, 0], y[k, 1] = th, a
+            V = u[k]
+            for _ in range(substeps):
+                k1 = f(th, a, thd, ad, V, pv)
+                k2 = f(th + h / 2 * k1[0], a + h / 2 * k1[1], thd + h / 2 * k1[2], ad + h / 2 * k1[3], V, pv)
+                k3 = f(th + h / 2 * k2[0], a + h / 2 * k2[1], thd + h / 2 * k2[2], ad + h / 2 * k2[3], V, pv)
+                k4 = f(th + h * k3[0], a + h * k3[1], thd + h * k3[2], ad + h * k3[3], V, pv)
+                th += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                a += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+                thd += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+                ad += h / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+            if not (math.isfinite(th) and math.isfinite(a)):
+                y[k:] = np.nan
+                break
+        return y
+
+    def simulate_numba(p: dict, x0: np.ndarray, u: np.ndarray, dt: float, substeps: int) -> np.ndarray:
+        pv = tuple(float(p[n]) for n in NUMBA_ORDER)
+        return run(pv, np.asarray(x0, dtype=float), np.ascontiguousarray(u, dtype=float), float(dt), int(substeps))
+
+    return simulate_numba
+
+
+def baseline_fit(model, run: Run, p_start: np.ndarray, weights: np.ndarray, simulator=None):
+    """``least_squares`` (trf, 2-point finite differences) over ``simulator`` (default :func:`baseline_simulate`)."""
+    simulator = simulator or baseline_simulate
     names = model.parameter_names
     base = dict(zip(names, p_start))
     scale = np.array([abs(base[n]) for n in FREE])
@@ -126,7 +193,7 @@ def baseline_fit(model, run: Run, p_start: np.ndarray, weights: np.ndarray):
         calls[0] += 1
         p = dict(base)
         p.update(zip(FREE, theta * scale))
-        y = baseline_simulate(p, run.x0, run.u[:, 0], run.dt, SUBSTEPS)
+        y = simulator(p, run.x0, run.u[:, 0], run.dt, SUBSTEPS)
         res = ((run.y - y) * sw).ravel()
         return np.where(np.isfinite(res), res, 1e6)
 
@@ -160,6 +227,7 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=10_000)
     ap.add_argument("--scaling", action="store_true", help="also time pendid on 1 000 ... 100 000 samples")
     ap.add_argument("--no-baseline", action="store_true", help="skip the (slow) scipy baseline")
+    ap.add_argument("--no-numba", action="store_true", help="skip the numba peer (also skipped without numba)")
     ap.add_argument("--repeats", type=int, default=3, help="timed pendid fits (best is reported)")
     args = ap.parse_args(argv)
 
@@ -186,13 +254,24 @@ def main(argv=None) -> int:
          f"{best['iterations']} iterations, {best['evaluations']} simulations", best["status"]),
     ]
     ok = True
+    simulate_numba = None if args.no_numba else numba_simulator()
+    if simulate_numba is not None:
+        pd = dict(zip(model.parameter_names, p_start))
+        print(f"numba vs pendid simulation: max |diff| = "
+              f"{np.max(np.abs(ref - simulate_numba(pd, run.x0, run.u[:, 0], DT, SUBSTEPS))):.2e} rad")
+        baseline_fit(model, run, p_start, weights[[0, 1]], simulate_numba)  # numba compiles on the first call
+        peer = min((baseline_fit(model, run, p_start, weights[[0, 1]], simulate_numba)
+                    for _ in range(max(1, args.repeats))), key=lambda r: r["time"])
+        rows.append(("numba @njit RK4 + scipy least_squares trf, 2-point FD", peer["time"], peer["cost"],
+                     f"{peer['njev']} Jacobians, {peer['nfev']} simulations", peer["status"]))
+        ok = ok and abs(peer["cost"] - best["cost"]) / best["cost"] <= 1e-6
     if not args.no_baseline:
         print("running the scipy baseline (takes a while) ...", flush=True)
         base = baseline_fit(model, run, p_start, weights[[0, 1]])
         rows.append(("scipy least_squares trf, 2-point FD, numpy RK4", base["time"], base["cost"],
                      f"{base['njev']} Jacobians, {base['nfev']} simulations", base["status"]))
         rel = abs(base["cost"] - best["cost"]) / best["cost"]
-        ok = rel <= 1e-6
+        ok = ok and rel <= 1e-6
     print()
     print(f"Furuta model, {args.samples} samples at {1 / DT:.0f} Hz, {len(FREE)} free parameters "
           f"({', '.join(FREE)}), RK4 with {SUBSTEPS} sub-steps")
@@ -204,6 +283,9 @@ def main(argv=None) -> int:
     print()
     print(f"pendid one-time JIT compilation: {first['compile']:.2f} s (first fit, wall {first['time']:.2f} s); "
           f"solver alone: {best['solve']:.3f} s")
+    if simulate_numba is not None:
+        print(f"numba peer / pendid wall time: {peer['time'] / best['time']:.2f} (above 1: pendid faster); "
+              f"relative cost difference {abs(peer['cost'] - best['cost']) / best['cost']:.1e}")
     if not args.no_baseline:
         print(f"speed-up: {base['time'] / best['time']:.0f}x; relative cost difference "
               f"{abs(base['cost'] - best['cost']) / best['cost']:.1e} ({'ok' if ok else 'NOT within 1e-6'})")
