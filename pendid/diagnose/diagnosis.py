@@ -348,6 +348,11 @@ def diagnose(
         raise ConfigError("diagnose: no training runs")
     if not any(r.role != "train" for r in runs):
         raise ConfigError("diagnose: no validation runs (a kept effect must improve them)")
+    if cfg.identify.objective != "simulation_error":  # the ladder compares simulation-error costs
+        raise ConfigError(f"{cfg.path or 'config'}: identify.objective: expected simulation_error for pendid "
+                          f"diagnose, found {cfg.identify.objective} (the diagnosis refits every candidate by "
+                          "simulation error and compares their costs with the base fit's; a prediction-error "
+                          "result can still give the start values: --params RESULT_JSON)")
     ctx = make_context(cfg, model, runs, opts)
     if ctx.controller is not None:  # a recorded loop the controller cannot have produced: refused
         from pendid.diagnose.loop_check import check_recorded_loop

@@ -113,6 +113,16 @@ def test_masked_samples_leave_the_likelihood(tmp_path):
     assert problem.evaluate(z).cost / 2 == pytest.approx(nll, rel=1e-10)
 
 
+def test_diagnose_refuses_the_likelihood_objective(tmp_path, capsys):
+    """The diagnosis ladder compares simulation-error costs: a prediction-error config is refused in one line, exit 2."""
+    path = record(tmp_path / "lab", pendulum_config())
+    out = tmp_path / "diag"
+    assert main(["diagnose", str(path), "--out", str(out)]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "identify.objective: expected simulation_error" in last and "found prediction_error" in last
+    assert not out.exists()
+
+
 def test_same_numbers_twice(tmp_path):
     path = record(tmp_path / "lab", pendulum_config(seed=2))
     a, b = fit(path), fit(path)
