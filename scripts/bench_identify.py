@@ -77,86 +77,42 @@ def make_run(model, p_true: np.ndarray, n: int, seed: int = 3) -> Run:
 
 
 # ----------------------------------------------------------------- the baseline
-def baseline_simulate(p: dict, x0: np.ndarray, u: np.ndarray, dt: float, substeps: int) -> np.ndarray:
-    """RK4 simulation of the Furuta equations (pendid/models/furuta.py) in plain numpy/math."""
-    Rm, kt, km, Kg, eta_g, eta_m = p["Rm"], p["kt"], p["km"], p["Kg"], p["eta_g"], p["eta_m"]
-    mp, lp, r, Jp, Jarm, Br, Bp = p["mp"], p["lp"], p["r"], p["Jp"], p["Jarm"], p["Br"], p["Bp"]
-    g = 9.81
-    gain = eta_g * Kg * eta_m * kt / Rm
-    D22 = Jp + mp * lp * lp
-
-    def f(th, a, thd, ad, V):
-        sa, ca = math.sin(a), math.cos(a)
-        D11 = Jarm + mp * r * r + mp * lp * lp * sa * sa
-        D12 = -mp * lp * r * ca
-        tau_m = gain * (V - Kg * km * thd)
-        h1 = tau_m - Br * thd - 2.0 * mp * lp * lp * sa * ca * thd * ad - mp * lp * r * sa * ad * ad
-        h2 = -Bp * ad + mp * lp * lp * sa * ca * thd * thd + mp * g * lp * sa
-        det = D11 * D22 - D12 * D12
-        return thd, ad, (D22 * h1 - D12 * h2) / det, (D11 * h2 - D12 * h1) / det
-
-    n = u.size
-    y = np.empty((n, 2))
-    th, a, thd, ad = map(float, x0)
-    h = dt / substeps
-    for k in range(n):
-        y[k, 0], y[k, 1] = th, a
-        V = float(u[k])
-        for _ in range(substeps):
-            k1 = f(th, a, thd, ad, V)
-            k2 = f(th + h / 2 * k1[0], a + h / 2 * k1[1], thd + h / 2 * k1[2], ad + h / 2 * k1[3], V)
-            k3 = f(th + h / 2 * k2[0], a + h / 2 * k2[1], thd + h / 2 * k2[2], ad + h / 2 * k2[3], V)
-            k4 = f(th + h * k3[0], a + h * k3[1], thd + h * k3[2], ad + h * k3[3], V)
-            th += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            a += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            thd += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-            ad += h / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-        if not (math.isfinite(th) and math.isfinite(a)):
-            y[k:] = np.nan
-            break
-    return y
+def _furuta_rhs(th, a, thd, ad, V, pv):
+    """The Furuta equations (pendid/models/furuta.py) in plain math; ``pv`` from :func:`_constants`."""
+    gain, Kg, km, mp, lp, r, D22, Jarm, Br, Bp, g = pv
+    sa, ca = math.sin(a), math.cos(a)
+    D11 = Jarm + mp * r * r + mp * lp * lp * sa * sa
+    D12 = -mp * lp * r * ca
+    tau_m = gain * (V - Kg * km * thd)
+    h1 = tau_m - Br * thd - 2.0 * mp * lp * lp * sa * ca * thd * ad - mp * lp * r * sa * ad * ad
+    h2 = -Bp * ad + mp * lp * lp * sa * ca * thd * thd + mp * g * lp * sa
+    det = D11 * D22 - D12 * D12
+    return thd, ad, (D22 * h1 - D12 * h2) / det, (D11 * h2 - D12 * h1) / det
 
 
-#: the baseline's parameters, in the order the numba simulator takes them
-NUMBA_ORDER = ("Rm", "kt", "km", "Kg", "eta_g", "eta_m", "mp", "lp", "r", "Jp", "Jarm", "Br", "Bp")
+def _constants(p: dict) -> tuple:
+    """The right-hand side's constants from the parameters, computed once per simulation."""
+    gain = p["eta_g"] * p["Kg"] * p["eta_m"] * p["kt"] / p["Rm"]
+    D22 = p["Jp"] + p["mp"] * p["lp"] ** 2
+    return tuple(float(v) for v in (gain, p["Kg"], p["km"], p["mp"], p["lp"], p["r"], D22, p["Jarm"], p["Br"],
+                                    p["Bp"], 9.81))
 
 
-def numba_simulator():
-    """:func:`baseline_simulate` compiled by numba (``@njit``), or None without numba (``pip install numba``).
+def _rk4_loop(f):
+    """The RK4 simulation over a run with ``substeps`` steps per sample, of the right-hand side ``f``.
 
-    The same equations, loop and RK4 as the baseline, as a capable user would
-    compile them: the peer of the issue's table (numba RK4 + scipy ``trf``
-    with finite differences).
+    One body for both peers: run by the interpreter (the baseline) or compiled
+    with ``f`` by numba (:func:`numba_simulator`).
     """
-    try:
-        from numba import njit
-    except ImportError:
-        return None
 
-    @njit(cache=False)
-    def f(th, a, thd, ad, V, pv):
-        Rm, kt, km, Kg, eta_g, eta_m, mp, lp, r, Jp, Jarm, Br, Bp = pv
-        g = 9.81
-        gain = eta_g * Kg * eta_m * kt / Rm
-        D22 = Jp + mp * lp * lp
-        sa, ca = math.sin(a), math.cos(a)
-        D11 = Jarm + mp * r * r + mp * lp * lp * sa * sa
-        D12 = -mp * lp * r * ca
-        tau_m = gain * (V - Kg * km * thd)
-        h1 = tau_m - Br * thd - 2.0 * mp * lp * lp * sa * ca * thd * ad - mp * lp * r * sa * ad * ad
-        h2 = -Bp * ad + mp * lp * lp * sa * ca * thd * thd + mp * g * lp * sa
-        det = D11 * D22 - D12 * D12
-        return thd, ad, (D22 * h1 - D12 * h2) / det, (D11 * h2 - D12 * h1) / det
-
-    @njit(cache=False)
     def run(pv, x0, u, dt, substeps):
-        n = u.size
+        n = len(u)
         y = np.empty((n, 2))
-        th, a, thd, ad = x0[0], x0[1], x0[2], x0[3]
+        th, a, thd, ad = float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3])
         h = dt / substeps
         for k in range(n):
             y[k, 0], y[k, 1] = th, a
-            V = u[k]
+            V = float(u[k])
             for _ in range(substeps):
                 k1 = f(th, a, thd, ad, V, pv)
                 k2 = f(th + h / 2 * k1[0], a + h / 2 * k1[1], thd + h / 2 * k1[2], ad + h / 2 * k1[3], V, pv)
@@ -171,9 +127,33 @@ def numba_simulator():
                 break
         return y
 
+    return run
+
+
+_python_run = _rk4_loop(_furuta_rhs)
+
+
+def baseline_simulate(p: dict, x0: np.ndarray, u: np.ndarray, dt: float, substeps: int) -> np.ndarray:
+    """RK4 simulation of the Furuta equations in plain numpy/math, run by the interpreter."""
+    return _python_run(_constants(p), np.asarray(x0, dtype=float), np.asarray(u, dtype=float), float(dt), int(substeps))
+
+
+def numba_simulator():
+    """:func:`baseline_simulate`'s code compiled by numba (``@njit``), or None without numba (``pip install numba``).
+
+    The same equations, loop and RK4 as the baseline, as a capable user would
+    compile them: the peer of the issue's table (numba RK4 + scipy ``trf``
+    with finite differences).
+    """
+    try:
+        from numba import njit
+    except ImportError:
+        return None
+    run = njit(_rk4_loop(njit(_furuta_rhs)))
+
     def simulate_numba(p: dict, x0: np.ndarray, u: np.ndarray, dt: float, substeps: int) -> np.ndarray:
-        pv = tuple(float(p[n]) for n in NUMBA_ORDER)
-        return run(pv, np.asarray(x0, dtype=float), np.ascontiguousarray(u, dtype=float), float(dt), int(substeps))
+        return run(_constants(p), np.asarray(x0, dtype=float), np.ascontiguousarray(u, dtype=float), float(dt),
+                   int(substeps))
 
     return simulate_numba
 
