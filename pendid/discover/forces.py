@@ -178,7 +178,7 @@ def estimate_forces(
         idx = [sm.index(f"force_{j}") for j in joints]
         out.append(RunForces(run=run.name, role=run.role, t=run.t, joints=joints, force=sm.x[:, idx],
                              std=sm.std[:, idx], x=sm.x[:, :model.nx], u=np.asarray(run.u, dtype=float),
-                             nis_mean=float(np.mean(sm.nis)), series=run.series or run.name))
+                             nis_mean=sm.mean_nis(), series=run.series or run.name))
     return out
 
 

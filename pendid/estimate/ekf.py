@@ -463,9 +463,11 @@ class KalmanFilter:
         nz, m = self.nz, len(self.measured)
         cuts = np.cumsum([nz, nz, m, m, m, m])
         x, std, y_pred, y_est, innov, innov_std, nis = np.split(OUT, cuts, axis=1)
-        unmeasured = ~np.isfinite(y)  # a masked sample: no innovation (NaN), its NIS over the others only
+        unmeasured = ~np.isfinite(y)  # a masked sample: no innovation (NaN)
         innov = np.where(unmeasured, np.nan, innov)
         innov_std = np.where(unmeasured, np.nan, innov_std)
+        # the NIS band is chi-square with every output's degree of freedom: a sample missing one has no NIS
+        nis = np.where(unmeasured.any(axis=1, keepdims=True), np.nan, nis)
         return FilterResult(
             t=np.asarray(t, dtype=float),
             names=self.names,

@@ -94,6 +94,7 @@ class FilterResult:
         lo, hi = self.nis_band(confidence)
         keep = self.t >= self.t[0] + start
         nis = self.nis[keep]
+        nis = nis[np.isfinite(nis)]  # a sample with an output not measured has no NIS
         return float(np.mean((nis >= lo) & (nis <= hi))) if nis.size else float("nan")
 
     def nis_outside(self, confidence: float = 0.95, *, start: float = 0.0) -> tuple[float, float]:
@@ -105,6 +106,7 @@ class FilterResult:
         """
         lo, hi = self.nis_band(confidence)
         nis = self.nis[self.t >= self.t[0] + start]
+        nis = nis[np.isfinite(nis)]  # a sample with an output not measured has no NIS
         if not nis.size:
             return float("nan"), float("nan")
         return float(np.mean(nis < lo)), float(np.mean(nis > hi))
@@ -131,4 +133,6 @@ class FilterResult:
     def mean_nis(self, *, start: float = 0.0) -> float:
         """Average NIS from time ``start`` on (``dof`` for a consistent filter)."""
         keep = self.t >= self.t[0] + start
-        return float(np.mean(self.nis[keep]))
+        nis = self.nis[keep]
+        nis = nis[np.isfinite(nis)]  # a sample with an output not measured has no NIS
+        return float(np.mean(nis)) if nis.size else float("nan")

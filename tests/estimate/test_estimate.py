@@ -165,6 +165,9 @@ def test_unmeasured_samples_skip_the_update(furuta, swing_run):
     np.testing.assert_array_equal(whole.y_est[100:105], whole.y_pred[100:105])  # no update: posterior = prior
     assert np.all(whole.y_est[50:60, 1] != whole.y_pred[50:60, 1])  # alpha still updates
     assert np.all(np.isnan(whole.innovation[50:60, 0])) and np.all(np.isfinite(whole.innovation[50:60, 1]))
+    # no NIS where an output is missing (its band counts every output); the consistency fractions skip them
+    assert np.all(np.isnan(whole.nis[50:60])) and np.all(np.isnan(whole.nis[100:105]))
+    assert np.isfinite(whole.nis[:50]).all() and 0.0 < whole.nis_fraction() <= 1.0 and np.isfinite(whole.mean_nis())
     # the prior widens through the gap: the theta std grows over the 5 samples with nothing measured
     assert np.all(np.diff(whole.std[100:105, 0]) > 0)
     full = ekf.filter(r["y"][:n], r["u"][:n], x0=r["x0"])
