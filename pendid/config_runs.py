@@ -20,7 +20,7 @@ from pendid.config_io import StrictModel
 from pendid.errors import ConfigError
 
 __all__ = ["COLUMN_UNITS", "TIME_UNITS", "OutputMask", "Column", "ColumnSpec", "RunConfig", "check_column_unit",
-           "expand_run_files"]
+           "expand_run_files", "matching_files"]
 
 
 #: a CSV column's ``unit`` -> (the model unit it converts to, the factor onto it)
@@ -204,6 +204,15 @@ def _natural_key(path: Path) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)] + [str(path)]
 
 
+def matching_files(pattern: str, base: Path) -> list[Path]:
+    """The files a ``files:`` glob matches, relative patterns taken from ``base``, in natural name order."""
+    import glob
+    import os
+
+    full = os.path.join(base, os.path.expanduser(pattern))  # an absolute pattern stays itself
+    return sorted((Path(p) for p in glob.glob(full) if Path(p).is_file()), key=_natural_key)
+
+
 def expand_run_files(runs: list[RunConfig], base: Path, where: Path | str) -> list[RunConfig]:
     """The runs with every ``files:`` glob replaced by one run per matching file (``file`` relative to ``base``).
 
@@ -212,7 +221,6 @@ def expand_run_files(runs: list[RunConfig], base: Path, where: Path | str) -> li
     ConfigError
         A pattern that matches no file: ``<config>: runs[1].files: 'x/*.csv' matches no file in <dir>``.
     """
-    import glob
     import os
 
     out: list[RunConfig] = []
@@ -220,8 +228,7 @@ def expand_run_files(runs: list[RunConfig], base: Path, where: Path | str) -> li
         if rc.files is None:
             out.append(rc)
             continue
-        pattern = os.path.join(base, os.path.expanduser(rc.files))  # an absolute pattern stays itself
-        matches = sorted((Path(p) for p in glob.glob(pattern) if Path(p).is_file()), key=_natural_key)
+        matches = matching_files(rc.files, base)
         if not matches:
             raise ConfigError(f"{where}: runs[{i}].files: {rc.files!r} matches no file in {base}")
         out.extend(rc.model_copy(update={"file": os.path.relpath(p, base), "files": None}) for p in matches)

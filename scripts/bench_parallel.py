@@ -55,14 +55,12 @@ CONFIG = REPO / "configs" / "identify_furuta_srv02.yaml"
 
 def _entries(config: Path, doc: dict) -> list[dict]:
     """The config's runs with absolute paths, a ``files:`` glob expanded into one entry per file (natural order)."""
-    import glob
-
-    from pendid.config_runs import _natural_key
+    from pendid.config_runs import matching_files
 
     out = []
     for run in doc["runs"]:
         if "files" in run:
-            matches = sorted((Path(p) for p in glob.glob(str(config.parent / run["files"]))), key=_natural_key)
+            matches = matching_files(run["files"], config.parent)
             out.extend({**{k: v for k, v in run.items() if k != "files"}, "file": str(m.resolve())} for m in matches)
         else:
             out.append({**run, "file": str((config.parent / run["file"]).resolve())})
