@@ -52,7 +52,7 @@ except ImportError:  # pragma: no cover - Windows: an exclusive lock file with t
 
 __all__ = [
     "MARKER", "output_dir", "safe_file_name", "file_stems", "run_file_stems", "config_inputs",
-    "write_json", "write_text", "write_bytes", "provenance", "to_jsonable",
+    "write_json", "write_text", "write_bytes", "provenance", "to_jsonable", "json_number",
 ]
 
 #: file in every result directory; ``--overwrite`` replaces only directories holding it
@@ -379,6 +379,14 @@ def _install(tmp: Path, target: Path) -> None:
 
 
 # ------------------------------------------------------------------ contents
+def json_number(value: Any) -> float | None:
+    """A number for a JSON file: ``float(value)``, or None for None, NaN and inf (JSON has no NaN)."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
 def to_jsonable(obj: Any) -> Any:
     """numpy scalars and arrays, paths and tuples to plain JSON types (NaN -> None)."""
     if isinstance(obj, dict):
@@ -392,8 +400,7 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, (np.integer,)):
         return int(obj)
     if isinstance(obj, (float, np.floating)):
-        value = float(obj)
-        return value if np.isfinite(value) else None
+        return json_number(obj)
     if isinstance(obj, Path):
         return str(obj)
     return obj

@@ -51,7 +51,6 @@ every friction candidate's refit.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable, Sequence
@@ -60,6 +59,7 @@ import numpy as np
 
 from pendid.effects import effect_info, get_effect
 from pendid.errors import PendidError
+from pendid.io import json_number as _num
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.diagnose.config import DiagnoseConfig
@@ -193,10 +193,6 @@ def percent_pair(a: float, b: float) -> tuple[str, str]:
         if ta != tb:
             break
     return ta, tb
-
-
-def _num(v):
-    return float(v) if v is not None and math.isfinite(v) else None
 
 
 def _criterion(fit: "Fit", which: str) -> float:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,19 +23,13 @@ from pendid.identify import Identifier, output_weights
 from pendid.identify.estimator import config_controller
 from pendid.identify.parameters import ParameterSet
 from pendid.models.base import PlantModel
+from pendid.io import json_number as _num
 
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.config import ExperimentConfig
     from pendid.executor import Executor
 
 __all__ = ["Diagnosis", "diagnose", "make_context", "base_fit_from_json"]
-
-
-def _num(v):
-    if v is None:
-        return None
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 @dataclass

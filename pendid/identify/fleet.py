@@ -48,6 +48,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pendid.errors import PendidError
+from pendid.io import json_number as _num
 
 __all__ = ["USED", "MAD_SCALE", "MEAN_AD_SCALE", "member_parameters", "fit_member", "population",
            "identify_fleet", "fleet_lines", "fleet_summary_lines", "fleet_figure"]
@@ -94,11 +95,6 @@ def member_parameters(cfg, model, fixed: Sequence[float], start: dict[str, float
             out[name] = (pc or ParameterConfig()).model_copy(
                 update={"value": float(fixed[i]), "free": False, "tie": None, "per_run": False})
     return out
-
-
-def _num(value) -> float | None:
-    """A JSON-ready number: NaN or inf as None."""
-    return float(value) if value is not None and np.isfinite(value) else None
 
 
 def fit_member(job: dict) -> dict:

@@ -29,6 +29,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pendid.errors import ConfigError, PendidError
+from pendid.io import json_number as _num
 
 __all__ = ["COST_RTOL", "PARAMETER_TOL", "start_points", "fit_start", "identify_parallel", "optima", "multistart_lines"]
 
@@ -146,11 +147,6 @@ def optima(fits: Sequence[dict], free_index: np.ndarray, scale: np.ndarray) -> l
         else:
             groups.append({"cost": f["cost"], "values": f["values"], "q": q, "starts": [f["start"]]})
     return groups
-
-
-def _num(value: float) -> float | None:
-    """A JSON-ready number: NaN (a failed fit's cost) as None."""
-    return float(value) if np.isfinite(value) else None
 
 
 def _summary(fits: list[dict], params, starts: np.ndarray, seed: int, best: int, executor) -> dict:

@@ -3,23 +3,15 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from pendid.io import json_number as _num
 from pendid.metrics import fit_percent, nrmse
 
 __all__ = ["RunFit", "IdentificationResult"]
-
-
-def _num(v: Any) -> Any:
-    """A JSON-ready number: NaN and inf become None."""
-    if v is None:
-        return None
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 @dataclass
