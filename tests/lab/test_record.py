@@ -449,6 +449,21 @@ CONFIGS = sorted(p for p in (REPO / "configs").glob("*.yaml") if not p.name.star
 SHARED = REPO.parent / "shared"
 
 
+def _first_of_each_model(paths) -> set[str]:
+    """The first config (in sorted order) of each model: the ones simulated with their figures.
+
+    The figures of the others are of the same kinds on the same rig (drawing them is 2-4 s of CPU each, more
+    than the simulation; pendid/plotting is tested in tests/plotting and tests/test_simulate.py).
+    """
+    first: dict[str, str] = {}
+    for p in paths:
+        first.setdefault(str(yaml.safe_load(p.read_text()).get("model")), p.name)
+    return set(first.values())
+
+
+WITH_FIGURES = _first_of_each_model(CONFIGS)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
 def test_shipped_config_simulates(tmp_path, path):
@@ -457,8 +472,10 @@ def test_shipped_config_simulates(tmp_path, path):
         if SHARED.is_dir():
             pytest.fail(f"{path.name}: a run file is missing although ../shared is present")
         pytest.skip(f"{path.name} reads ../shared/data, absent here (fresh clone without the shared data)")
-    assert main(["simulate", str(path), "--out", str(tmp_path / "sim")]) == 0
+    figures = [] if path.name in WITH_FIGURES else ["--no-figures"]
+    assert main(["simulate", str(path), "--out", str(tmp_path / "sim"), *figures]) == 0
     assert (tmp_path / "sim" / "simulate.json").is_file()
+    assert bool(list((tmp_path / "sim").glob("*.png"))) == (not figures)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
