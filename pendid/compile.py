@@ -34,10 +34,7 @@ Compile when it pays
 :class:`OnDemand` calls a function in CasADi's virtual machine and compiles
 it once the samples it has evaluated would have paid for a compile
 (:data:`ON_DEMAND_SAMPLES`, a rent-or-buy rule: never worse than twice the
-better of the two choices made in hindsight).  The samples are counted over
-the machine, in the cache folder, and a function compiled before is loaded
-from the cache after :data:`PROBE_SAMPLES`: many short runs of the same
-function (a diagnosis's candidate refits, a test suite) compile it once.  The rule counts samples, not
+better of the two choices made in hindsight).  The rule counts samples, not
 seconds, so when a function is compiled does not depend on the machine's
 load, and (the results being bit-for-bit equal) neither do the numbers.
 
@@ -69,7 +66,7 @@ from pendid import progress
 from pendid.errors import ConfigError
 
 __all__ = [
-    "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "PROBE_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
+    "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
     "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
 ]
 
@@ -81,9 +78,6 @@ O1_MAX_LINES = 40_000
 #: compile costs about as much as 8 000 (double pendulum, -O0) to 35 000 (QUBE closed loop, -O1)
 #: sample evaluations in the VM (measured with the functions named in the module docstring)
 ON_DEMAND_SAMPLES = 20_000
-#: samples after which :class:`OnDemand` looks for the function in the cache and adds to the machine's count
-#: (generating the C code costs about one virtual-machine call of a chunk function)
-PROBE_SAMPLES = ON_DEMAND_SAMPLES // 10
 #: the cache keeps at most this many bytes of libraries (the least recently used go first)
 CACHE_MAX_BYTES = 1 << 30
 
@@ -124,103 +118,6 @@ def _prune(folder: Path) -> None:
         pass
 
 
-class _Code:
-    """The generated C of a CasADi function, and where its library lives in the cache.
-
-    The library's name is keyed by the SHA-256 of the C source, the flags, the
-    compiler and the CasADi version.  Beside it the cache keeps the samples the
-    function has evaluated in the virtual machine, summed over every process
-    (``<name>-<key>.samples``), for :class:`OnDemand`.
-    """
-
-    def __init__(self, fun: ca.Function, *, flag: str | None = None, jacobian: bool = False):
-        self.name = fun.name()
-        work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
-        try:
-            gen = ca.CodeGenerator(f"{self.name}.c", {"with_header": False})
-            gen.add(fun)
-            if jacobian:
-                gen.add(fun.jacobian())
-            gen.generate(str(work) + os.sep)
-            self.source = (work / f"{self.name}.c").read_bytes()
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
-        self.flag = flag or optimisation_flag(self.source.count(b"\n"))
-        self.cc = c_compiler()
-        ident = b"|".join([self.source, self.flag.encode(), self.cc.encode(), ca.__version__.encode()])
-        self.key = hashlib.sha256(ident).hexdigest()[:24]
-        self.folder = cache_dir()
-        self.stem = f"{self.name}-{self.key}"
-
-    def cached(self) -> ca.Function | None:
-        """The library from the cache when an earlier compile (of any process) left it there, else None."""
-        target = None if self.folder is None else self.folder / f"{self.stem}.so"
-        if target is None or not target.exists():
-            return None
-        try:
-            os.utime(target)  # recently used: kept by the pruning
-            return ca.external(self.name, str(target))
-        except (OSError, RuntimeError):  # pruned by another process meanwhile, or unreadable: compile again
-            return None
-
-    def count(self, samples: int) -> int:
-        """Add ``samples`` to the machine's count of this function's VM samples; returns the new total.
-
-        Without a cache folder the count is this call's alone.  Concurrent
-        writers may lose each other's increments (the count only decides when
-        to compile, never what is computed).
-        """
-        if self.folder is None:
-            return samples
-        path = self.folder / f"{self.stem}.samples"
-        try:
-            total = int(path.read_text() or 0) + samples
-        except (OSError, ValueError):
-            total = samples
-        partial = self.folder / f".{path.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
-        try:
-            partial.write_text(str(total))
-            os.replace(partial, path)
-        except OSError:
-            partial.unlink(missing_ok=True)
-        return total
-
-    def build(self) -> ca.Function:
-        """Compile (or load from the cache) and return the loaded function.
-
-        Raises
-        ------
-        RuntimeError
-            The compiler is missing or failed (its last message line).
-        """
-        found = self.cached()
-        if found is not None:
-            return found
-        work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
-        try:
-            folder = self.folder or work
-            target = folder / f"{self.stem}.so"
-            c_file = work / f"{self.name}.c"
-            c_file.write_bytes(self.source)
-            partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
-            cmd = [self.cc, self.flag, "-fPIC", "-shared", str(c_file), "-o", str(partial), "-lm"]
-            try:
-                done = subprocess.run(cmd, capture_output=True, text=True)
-            except OSError as exc:
-                raise RuntimeError(f"{self.cc}: {exc.strerror or exc}") from None
-            if done.returncode != 0:
-                partial.unlink(missing_ok=True)
-                lines = (done.stderr or done.stdout).strip().splitlines()
-                raise RuntimeError(lines[-1][:160] if lines else f"{self.cc} exited with {done.returncode}")
-            os.replace(partial, target)
-            if folder is not work:
-                (folder / f"{self.stem}.samples").unlink(missing_ok=True)
-                _prune(folder)
-            return ca.external(self.name, str(target))
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
-
-
 def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = False) -> ca.Function:
     """``fun`` compiled to machine code and loaded back (names kept), through the cache.
 
@@ -234,18 +131,49 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
     RuntimeError
         The compiler is missing or failed (its last message line).
     """
-    return _Code(fun, flag=flag, jacobian=jacobian).build()
+    work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
+    try:
+        cname = f"{fun.name()}.c"
+        gen = ca.CodeGenerator(cname, {"with_header": False})
+        gen.add(fun)
+        if jacobian:
+            gen.add(fun.jacobian())
+        gen.generate(str(work) + os.sep)
+        source = (work / cname).read_bytes()
+        flag = flag or optimisation_flag(source.count(b"\n"))
+        cc = c_compiler()
+        ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
+        key = hashlib.sha256(ident).hexdigest()[:24]
+        folder = cache_dir() or work
+        target = folder / f"{fun.name()}-{key}.so"
+        if target.exists():
+            os.utime(target)  # recently used: kept by the pruning
+        else:
+            partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
+            cmd = [cc, flag, "-fPIC", "-shared", str(work / cname), "-o", str(partial), "-lm"]
+            try:
+                done = subprocess.run(cmd, capture_output=True, text=True)
+            except OSError as exc:
+                raise RuntimeError(f"{cc}: {exc.strerror or exc}") from None
+            if done.returncode != 0:
+                partial.unlink(missing_ok=True)
+                lines = (done.stderr or done.stdout).strip().splitlines()
+                raise RuntimeError(lines[-1][:160] if lines else f"{cc} exited with {done.returncode}")
+            os.replace(partial, target)
+            if folder is not work:
+                _prune(folder)
+        return ca.external(fun.name(), str(target))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
-def _compiled(vm: ca.Function, notes: list[str] | None, jacobian: bool = False,
-              code: _Code | None = None) -> tuple[ca.Function | None, float]:
-    """:func:`machine_code` of ``vm`` (from ``code`` when generated already) and its wall time; failure: a note
-    (None returned) or a ConfigError."""
+def _compiled(vm: ca.Function, notes: list[str] | None, jacobian: bool = False) -> tuple[ca.Function | None, float]:
+    """:func:`machine_code` of ``vm`` and its wall time; failure: a note (None returned) or a ConfigError."""
     t0 = time.perf_counter()
     log.info("compiling %s to machine code", vm.name())
     try:
         with progress.phase(f"compiling {vm.name()}"):
-            fun = code.build() if code is not None else machine_code(vm, jacobian=jacobian)
+            fun = machine_code(vm, jacobian=jacobian)
     except Exception as exc:  # compiler missing or failing, or no C code for the function (a CVODES step)
         reason = str(exc).strip().splitlines()
         reason = reason[-1][:160] if reason else type(exc).__name__
@@ -268,17 +196,6 @@ def compile_copy(fun: ca.Function, *, notes: list[str] | None = None, jacobian: 
 class OnDemand:
     """A dense CasADi function called without copies, compiled once it has evaluated enough samples.
 
-    The count is the machine's, not only this object's: after
-    :data:`PROBE_SAMPLES` samples it generates the function's C code and
-    looks in the cache.  A library compiled earlier (by any process: an
-    earlier command, another test, another worker) is loaded at once;
-    otherwise the samples are added to the cache's count for that function
-    (:class:`_Code`), and the function is compiled when the count reaches
-    :data:`ON_DEMAND_SAMPLES`.  So a function that many short runs each call
-    a little (the candidate refits of many diagnoses) is compiled once, and
-    the rent-or-buy bound holds over the machine's history.  The results
-    are bit-for-bit those of the virtual machine either way.
-
     Parameters
     ----------
     fun : casadi.Function
@@ -286,7 +203,8 @@ class OnDemand:
     samples_per_call : int
         Samples one call evaluates (a chunk's length).
     mode : bool or "auto"
-        True: compile now; False: never; ``"auto"``: as above.
+        True: compile now; False: never; ``"auto"``: after
+        :data:`ON_DEMAND_SAMPLES` samples in the virtual machine.
     notes : list of str
         Where a failed compilation is reported (the VM is then kept).
     """
@@ -298,43 +216,17 @@ class OnDemand:
         self.compiled = False
         self._pending = mode == "auto" or mode is True
         self._caller = ZeroCopy(fun)
-        self._code: _Code | None | bool = None  # False: the function has no C code
-        self._counted = 0  # samples of this object already added to the machine's count
-        self._machine = 0  # the machine's count after the last addition
         if mode is True:
             self._compile()
 
     def _compile(self) -> None:
         self._pending = False
-        fun, self.compile_time = _compiled(self.fun, self.notes, code=self._code or None)
+        fun, self.compile_time = _compiled(self.fun, self.notes)
         if fun is not None:
             self._caller, self.compiled = ZeroCopy(fun), True
 
-    def _due(self) -> bool:
-        """Whether to compile now (loading a cached library on the way when there is one)."""
-        if self.samples < PROBE_SAMPLES:
-            return False
-        if self._code is False:  # no C code for this function (a CVODES step): the local count decides, as before
-            return self.samples >= ON_DEMAND_SAMPLES
-        if self._code is None:
-            try:
-                self._code = _Code(self.fun)
-            except Exception:
-                self._code = False
-                return self.samples >= ON_DEMAND_SAMPLES
-            found = self._code.cached()
-            if found is not None:
-                self._pending = False
-                self._caller, self.compiled = ZeroCopy(found), True
-                log.info("loaded %s from the JIT cache", self.fun.name())
-                return False
-        if self.samples - self._counted >= PROBE_SAMPLES or self.samples >= ON_DEMAND_SAMPLES:
-            self._machine = self._code.count(self.samples - self._counted)
-            self._counted = self.samples
-        return max(self._machine, self.samples) >= ON_DEMAND_SAMPLES
-
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        if self._pending and self._due():
+        if self._pending and self.samples >= ON_DEMAND_SAMPLES:
             self._compile()
         self.samples += self.samples_per_call
         return self._caller(*args)

@@ -132,41 +132,6 @@ def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
     assert compile_.OnDemand(f, 1, True, []).compiled
 
 
-@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
-def test_on_demand_counts_over_the_machine_and_loads_what_an_earlier_process_compiled(cache, monkeypatch):
-    f = _test_function()
-    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
-    per_call = compile_.PROBE_SAMPLES  # each object below evaluates 3 calls = 0.3 of the threshold
-    reference = OnDemand(f, per_call, False, [])(x, A)
-    # four short-lived users (four processes, four tests) of the same function: the third's count passes
-    # 0.9 of the threshold, so the fourth compiles on its second call (its first is below PROBE_SAMPLES)
-    compiled_at = []
-    for user in range(4):
-        caller = OnDemand(f, per_call, "auto", [])
-        flags = []
-        for _ in range(4):
-            out = caller(x, A)
-            flags.append(caller.compiled)
-            for a, b in zip(out, reference):
-                np.testing.assert_array_equal(a, b)  # the same bits from the VM and the machine code
-        compiled_at.append(flags)
-    assert compiled_at[:3] == [[False] * 4] * 3 and compiled_at[3] == [False, True, True, True]
-    assert len(list(cache.glob("f_test-*.so"))) == 1 and not list(cache.glob("*.samples"))  # the count is dropped
-    # a later user loads the library once it has evaluated PROBE_SAMPLES, and compiles nothing
-
-    def no_compiler(*args, **kwargs):
-        raise AssertionError("the compiler was called for a function in the cache")
-
-    monkeypatch.setattr(compile_.subprocess, "run", no_compiler)
-    later = OnDemand(f, per_call, "auto", [])
-    assert [(later(x, A), later.compiled)[1] for _ in range(3)] == [False, True, True]
-    assert later.compile_time == 0.0
-    # without a cache folder only the object's own samples count (the earlier behaviour)
-    monkeypatch.setenv("PENDID_JIT_CACHE", "off")
-    alone = OnDemand(f, per_call, "auto", [])
-    assert not any((alone(x, A), alone.compiled)[1] for _ in range(3))
-
-
 def test_model_cache_builds_once_per_kind_and_key():
     model = get_model("simple_pendulum").with_changes()  # a fresh cache
     calls = []
