@@ -20,7 +20,7 @@ import yaml
 from pendid.cli import main
 from pendid.config import load_config
 from pendid.data import load_runs, read_csv
-from pendid.errors import ConfigError
+from pendid.errors import ConfigError, PendidError
 from pendid.models import get_model
 from pendid.record import (
     ChirpProgramme,
@@ -449,25 +449,36 @@ CONFIGS = sorted(p for p in (REPO / "configs").glob("*.yaml") if not p.name.star
 SHARED = REPO.parent / "shared"
 
 
-def _first_of_each_model(paths) -> set[str]:
-    """The first config (in sorted order) of each model: the ones simulated with their figures.
+def _smallest_of_each_model(paths) -> set[str]:
+    """Of each model's configs, the one with the fewest runs (then the first in sorted order): drawn with figures.
 
-    The figures of the others are of the same kinds on the same rig (drawing them is 2-4 s of CPU each, more
-    than the simulation; pendid/plotting is tested in tests/plotting and tests/test_simulate.py).
+    The figures of the others are of the same kinds on the same rig (drawing them is 2-4 s of CPU a config, and
+    27 s for the 60 episodes of the cart-pole fleet, more than the simulation; pendid/plotting is tested in
+    tests/plotting and tests/test_simulate.py).
     """
-    first: dict[str, str] = {}
+    best: dict[str, tuple[int, str]] = {}
     for p in paths:
-        first.setdefault(str(yaml.safe_load(p.read_text()).get("model")), p.name)
-    return set(first.values())
+        try:
+            cfg = load_config(p)
+        except PendidError:  # its runs are a glob of ../shared, absent here: the test skips it
+            continue
+        entry = (len(cfg.runs), p.name)
+        best[str(cfg.model)] = min(best.get(str(cfg.model), entry), entry)
+    return {name for _, name in best.values()}
 
 
-WITH_FIGURES = _first_of_each_model(CONFIGS)
+WITH_FIGURES = _smallest_of_each_model(CONFIGS)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
 def test_shipped_config_simulates(tmp_path, path):
-    cfg = load_config(path)
+    try:
+        cfg = load_config(path)
+    except ConfigError:
+        if SHARED.is_dir():
+            raise
+        pytest.skip(f"{path.name}: its runs are a glob of ../shared/data, absent here (fresh clone without the shared data)")
     if not _data_available(cfg):
         if SHARED.is_dir():
             pytest.fail(f"{path.name}: a run file is missing although ../shared is present")
