@@ -108,7 +108,7 @@ def _fit_figure(rf, model, fits: dict, initial_fits: dict | None, path: Path) ->
         u=rf.u, input_names=model.input_names, input_units=[s.unit for s in model.inputs],
         role="training" if rf.role == "train" else "validation", fits=shown, styles=styles,
     )
-    return plotting.save(fig, path).name
+    return plotting.save(fig, path, crop=False).name
 
 
 def _correlation_figure(rf, model, resid: np.ndarray, measured: list[int], path: Path) -> str:
@@ -135,7 +135,7 @@ def _correlation_figure(rf, model, resid: np.ndarray, measured: list[int], path:
         lags = np.arange(-m, m + 1)
     fig = plotting.plot_correlations(lags, auto, cross, band, title=f"residual tests: {rf.name} ({rf.role})",
                                      dt=_median_step(rf.t))
-    return plotting.save(fig, path).name
+    return plotting.save(fig, path, crop=False).name
 
 
 def _frequency_figure(rf, model, measured: list[int], path: Path) -> str | None:
@@ -158,7 +158,7 @@ def _frequency_figure(rf, model, measured: list[int], path: Path) -> str | None:
         title=f"frequency check (chirp): {rf.name}", units={s.name: s.unit for s in model.outputs},
         input_name=model.input_names[0], input_unit=model.inputs[0].unit,
     )
-    return plotting.save(fig, path).name
+    return plotting.save(fig, path, crop=False).name
 
 
 def correlation_entries(result) -> tuple[list[bool], list[str]]:
@@ -201,7 +201,7 @@ def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
         resid = rf.y - rf.y_sim  # NaN (a gap in the plot) where not measured
         fig = plotting.plot_residuals(rf.t, resid[:, measured], [names[i] for i in measured],
                                       [units[i] for i in measured], title=f"residuals: {rf.name} ({rf.role})")
-        files.append(plotting.save(fig, tmp / f"residuals_{stem}.png").name)
+        files.append(plotting.save(fig, tmp / f"residuals_{stem}.png", crop=False).name)
         files.append(_correlation_figure(rf, model, resid, measured, tmp / f"correlation_{stem}.png"))
         frequency = _frequency_figure(rf, model, measured, tmp / f"frequency_{stem}.png")
         if frequency:
@@ -210,7 +210,7 @@ def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
         undetermined, notes = correlation_entries(result)
         fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.entry_names,
                                                undetermined=undetermined, notes=notes)
-        files.append(plotting.save(fig, tmp / "parameter_correlation.png").name)
+        files.append(plotting.save(fig, tmp / "parameter_correlation.png", crop=False).name)
     if result.fleet is not None:  # each run's own values over run order (pendid.identify.fleet)
         from pendid.identify.fleet import fleet_figure
 

@@ -8,7 +8,19 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from pendid.plotting.base import plt
+from pendid.plotting.base import DPI, envelope, plt
+
+
+#: :func:`envelope` columns per pixel column of the PNG.  Measured on a 120 000-sample chirp (input,
+#: two outputs, one simulation; 9 in at 110 dpi): 1 per pixel changes 30 000 of the 784 000 pixels by
+#: more than 0.1 (antialiased strokes of a dense trace cover a pixel differently), 4 per pixel 12 000
+#: by more than 0.1 and 271 by more than 0.3 (no visible change), drawn 3.7x faster than in full
+COLUMNS_PER_PIXEL = 4
+
+
+def _columns(fig) -> int:
+    """:func:`envelope` columns for ``fig``: :data:`COLUMNS_PER_PIXEL` per pixel column of its whole PNG."""
+    return int(np.ceil(fig.get_figwidth() * DPI)) * COLUMNS_PER_PIXEL
 
 
 def _axis_limits(measured: np.ndarray | None, sims: Sequence[np.ndarray]) -> tuple[tuple[float, float] | None, list[bool]]:
@@ -73,19 +85,20 @@ def plot_measured_vs_simulated(
     rows = ny + (1 if u is not None else 0)
     fig, axes = plt.subplots(rows, 1, figsize=(9, 2.2 * rows + 0.6), sharex=True, squeeze=False)
     axes = axes[:, 0]
+    columns = _columns(fig)  # traces thinned to what the PNG shows (envelope)
     sims = list(simulated.items())
     for i in range(ny):
         ax = axes[i]
         has_measured = bool(np.any(np.isfinite(measured[:, i])))
         if has_measured:
-            ax.plot(t, measured[:, i], color="0.2", lw=1.0, label="measured")
+            ax.plot(*envelope(t, measured[:, i], columns), color="0.2", lw=1.0, label="measured")
         limits, leaves = _axis_limits(measured[:, i] if has_measured else None, [sim[:, i] for _, sim in sims])
         for k, (label, sim) in enumerate(sims):
             pct = (fits or {}).get(label, {}).get(names[i])
             shown = label if pct is None or not np.isfinite(pct) else f"{label}, fit {pct:.1f} %"
             shown += " (leaves the axes)" if leaves[k] else ""
             style = {"lw": 1.2, "ls": "-" if k == 0 else "--", **dict((styles or {}).get(label, {}))}
-            ax.plot(t, sim[:, i], label=shown, **style)
+            ax.plot(*envelope(t, sim[:, i], columns), label=shown, **style)
         if limits is not None:
             ax.set_ylim(*limits)
         ax.set_ylabel(f"{names[i]} [{units[i]}]")
@@ -94,7 +107,7 @@ def plot_measured_vs_simulated(
     if u is not None:
         ax = axes[-1]
         for j in range(u.shape[1]):
-            ax.step(t, u[:, j], where="post", lw=1.0, label=f"{input_names[j]} [{input_units[j]}]")
+            ax.step(*envelope(t, u[:, j], columns), where="post", lw=1.0, label=f"{input_names[j]} [{input_units[j]}]")
         ax.set_ylabel("input")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
@@ -108,9 +121,10 @@ def plot_residuals(t: np.ndarray, residuals: np.ndarray, names: Sequence[str], u
     """Residual (measured - simulated) over time, one panel per output."""
     ny = len(names)
     fig, axes = plt.subplots(ny, 1, figsize=(9, 1.9 * ny + 0.6), sharex=True, squeeze=False)
+    columns = _columns(fig)
     for i in range(ny):
         ax = axes[i, 0]
-        ax.plot(t, residuals[:, i], lw=0.8, color="tab:red")
+        ax.plot(*envelope(t, residuals[:, i], columns), lw=0.8, color="tab:red")
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_ylabel(f"e {names[i]} [{units[i]}]")
         ax.grid(True, alpha=0.3)
