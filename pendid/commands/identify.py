@@ -52,16 +52,29 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
         raise ConfigError(f"{cfg.path}: parameters: no parameter is free; mark at least one with free: true")
     run_file_stems(cfg, runs, series=True)  # a name that cannot be a file name is refused before the fit
     checks = parse_checks_config(cfg, model, fail_under=fail_under)  # bad checks refused before the fit
-    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp:
+    with output_dir(out, overwrite=overwrite, inputs=config_inputs(cfg, runs)) as tmp, \
+            _figure_pool(figures, workers) as pool:  # workers import matplotlib while the fit runs
         result = identify(cfg, model, runs, log=log, executor=executor)
         if not np.isfinite(result.cost):  # nothing was fitted: refuse rather than write a result of None
             raise IdentificationError(
                 f"{cfg.path}: {result.status}: {result.message}; nothing was fitted (check the initial values, "
                 "the input scale and the integrator, or try identify.shooting: multiple)"
             )
-        data = write_identification(tmp, cfg, model, runs, result, figures=figures)
+        data = write_identification(tmp, cfg, model, runs, result, figures=figures, pool=pool)
         record_checks(tmp, cfg, data, checks)  # result.json's "checks"
     return data
+
+
+def _figure_pool(figures: bool, workers: int | None):
+    """The figures' worker processes (:class:`~pendid.plotting.pool.FigurePool`): none without figures or with
+    ``--workers 1``, else two when more than one core is free."""
+    if not figures or workers == 1:
+        import contextlib
+
+        return contextlib.nullcontext(None)
+    from pendid.plotting.pool import FigurePool
+
+    return FigurePool()
 
 
 def _num(value, spec: str) -> str:

@@ -85,82 +85,6 @@ def _series_views(result) -> list:
     return views
 
 
-def _median_step(t: np.ndarray) -> float:
-    """The median sampling period of a view's time stamps (the gap rows of a split run left out), s."""
-    return float(np.nanmedian(np.diff(t[np.isfinite(t)])))
-
-
-def _fit_figure(rf, model, fits: dict, initial_fits: dict | None, path: Path) -> str:
-    """measured against the identified (and the starting) simulation of one recorded run, fit % in the legend."""
-    from pendid import plotting
-
-    label, start = "simulated (identified)", "simulated (starting values)"
-    sims, shown = {label: rf.y_sim}, {label: fits}
-    styles = {start: {"color": "0.55", "lw": 1.0, "ls": "--"}, "multiple-shooting segments": {"ls": ":"}}
-    if rf.y_initial is not None:
-        sims[start] = rf.y_initial
-        shown[start] = initial_fits or {}
-    if rf.y_segments is not None:
-        sims["multiple-shooting segments"] = rf.y_segments
-        shown["multiple-shooting segments"] = rf.fit_segments or {}
-    fig = plotting.plot_measured_vs_simulated(
-        rf.t, rf.y, sims, model.output_names, [s.unit for s in model.outputs], title=f"{model.name}: {rf.name}",
-        u=rf.u, input_names=model.input_names, input_units=[s.unit for s in model.inputs],
-        role="training" if rf.role == "train" else "validation", fits=shown, styles=styles,
-    )
-    return plotting.save(fig, path, crop=False).name
-
-
-def _correlation_figure(rf, model, resid: np.ndarray, measured: list[int], path: Path) -> str:
-    """Residual autocorrelation and residual-input cross-correlation of one recorded run, lags in s."""
-    from pendid import plotting
-    from pendid.metrics import residual_autocorrelation, residual_input_crosscorrelation
-
-    names = model.output_names
-    auto, cross, band, lags = {}, {}, 0.0, None
-    joined = np.isfinite(rf.t)  # a split run's pieces without the gap rows
-    resid, u = np.nan_to_num(resid[joined], nan=0.0), rf.u[joined]  # a masked sample: 0 (measured_residual)
-    for i in measured:
-        a = residual_autocorrelation(resid[:, i])
-        auto[names[i]] = a.values
-        band = a.band
-        for j in range(model.nu):
-            if np.ptp(u[:, j]) == 0:
-                continue
-            c = residual_input_crosscorrelation(resid[:, i], u[:, j])
-            cross[f"{names[i]} x {model.input_names[j]}"] = c.values
-            lags = c.lags
-    if lags is None:
-        m = len(next(iter(auto.values()))) - 1
-        lags = np.arange(-m, m + 1)
-    fig = plotting.plot_correlations(lags, auto, cross, band, title=f"residual tests: {rf.name} ({rf.role})",
-                                     dt=_median_step(rf.t))
-    return plotting.save(fig, path, crop=False).name
-
-
-def _frequency_figure(rf, model, measured: list[int], path: Path) -> str | None:
-    """The chirp check (measured and simulated ``Y/U``, magnitude and phase) of a chirp run, else None."""
-    from pendid import plotting
-    from pendid.metrics import chirp_check, looks_like_chirp
-
-    dt = _median_step(rf.t)
-    if rf.pieces != 1 or model.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
-        return None
-    if not np.all(np.isfinite(rf.y[:, measured])):  # masked samples: the spectra need every sample
-        return None
-    names = model.output_names
-    check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
-    band = check.band
-    fig = plotting.plot_frequency_response(
-        check.frequency[band],
-        {names[i]: check.response_measured[band, k] for k, i in enumerate(measured)},
-        {names[i]: check.response_simulated[band, k] for k, i in enumerate(measured)},
-        title=f"frequency check (chirp): {rf.name}", units={s.name: s.unit for s in model.outputs},
-        input_name=model.input_names[0], input_unit=model.inputs[0].unit,
-    )
-    return plotting.save(fig, path, crop=False).name
-
-
 def correlation_entries(result) -> tuple[list[bool], list[str]]:
     """Per row of ``result.correlation``: whether the runs leave it undetermined (no finite Gauss-Newton
     standard deviation: its correlations are not defined), and a note for its label (``at bound``)."""
@@ -182,35 +106,48 @@ def correlation_entries(result) -> tuple[list[bool], list[str]]:
     return undetermined, notes
 
 
-def _figures(result, model, tmp: Path, stems: dict[str, str]) -> list[str]:
-    """Figures of an identification into ``tmp``; ``stems``: each recorded run's file stem. Returns the file names."""
-    from pendid import plotting
+def _labels(model):
+    """The names and units of ``model`` a figure shows, as plain picklable data (for :mod:`pendid.plotting.jobs`)."""
+    from types import SimpleNamespace
 
-    names = model.output_names
-    units = [s.unit for s in model.outputs]
+    def signals(specs):
+        return [SimpleNamespace(name=s.name, unit=s.unit) for s in specs]
+
+    return SimpleNamespace(name=model.name, output_names=list(model.output_names), input_names=list(model.input_names),
+                           nu=model.nu, outputs=signals(model.outputs), inputs=signals(model.inputs))
+
+
+def _figures(result, model, tmp: Path, stems: dict[str, str], pool=None) -> list[str]:
+    """Figures of an identification into ``tmp``; ``stems``: each recorded run's file stem. Returns the file names.
+
+    Each figure is a job of :mod:`pendid.plotting.jobs`, drawn in ``pool``'s
+    workers (a :class:`~pendid.plotting.pool.FigurePool`) or here without one;
+    the names come back in the same order either way.
+    """
+    from pendid.plotting import jobs as figure_jobs
+    from pendid.plotting.pool import run_jobs
+
+    labels = _labels(model)
     fits = {series: per for role in result.fit.values() for series, per in role.items()}
     initial = result.initial_fit
     initial = {series: per for role in initial.values() for series, per in role.items()} if initial else {}
-    files: list[str] = []
+    jobs: list = []
     for rf in _series_views(result):
         stem = stems[rf.name]
-        files.append(_fit_figure(rf, model, fits.get(rf.name, {}), initial.get(rf.name), tmp / f"fit_{stem}.png"))
+        jobs.append((figure_jobs.fit_figure, (rf, labels, fits.get(rf.name, {}), initial.get(rf.name),
+                                              tmp / f"fit_{stem}.png")))
         if rf.diverged:
             continue
-        measured = [i for i, n in enumerate(names) if n in rf.measured]
-        resid = rf.y - rf.y_sim  # NaN (a gap in the plot) where not measured
-        fig = plotting.plot_residuals(rf.t, resid[:, measured], [names[i] for i in measured],
-                                      [units[i] for i in measured], title=f"residuals: {rf.name} ({rf.role})")
-        files.append(plotting.save(fig, tmp / f"residuals_{stem}.png", crop=False).name)
-        files.append(_correlation_figure(rf, model, resid, measured, tmp / f"correlation_{stem}.png"))
-        frequency = _frequency_figure(rf, model, measured, tmp / f"frequency_{stem}.png")
-        if frequency:
-            files.append(frequency)
+        measured = [i for i, n in enumerate(labels.output_names) if n in rf.measured]
+        jobs.append((figure_jobs.residuals_figure, (rf, labels, measured, tmp / f"residuals_{stem}.png")))
+        jobs.append((figure_jobs.correlation_figure, (rf, labels, measured, tmp / f"correlation_{stem}.png")))
+        jobs.append((figure_jobs.frequency_figure, (rf, labels, measured, tmp / f"frequency_{stem}.png")))
     if result.free_names:
         undetermined, notes = correlation_entries(result)
-        fig = plotting.plot_correlation_matrix(np.atleast_2d(result.correlation), result.entry_names,
-                                               undetermined=undetermined, notes=notes)
-        files.append(plotting.save(fig, tmp / "parameter_correlation.png", crop=False).name)
+        jobs.append((figure_jobs.correlation_matrix_figure,
+                     (np.atleast_2d(result.correlation), list(result.entry_names), undetermined, notes,
+                      tmp / "parameter_correlation.png")))
+    files = [name for name in run_jobs(jobs, pool) if name]
     if result.fleet is not None:  # each run's own values over run order (pendid.identify.fleet)
         from pendid.identify.fleet import fleet_figure
 
@@ -284,10 +221,11 @@ def _run_entries(runs) -> dict:
                      "series": r.series or r.name, "notes": list(r.notes)} for r in runs}
 
 
-def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool = True) -> dict:
+def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool = True, pool=None) -> dict:
     """Write result.json, the config's copy, figures and reports of an identification into ``tmp``.
 
     ``figures`` False (``--no-figures``): none drawn; result.json says ``figures_skipped`` and so does the report.
+    ``pool``: a :class:`~pendid.plotting.pool.FigurePool` whose workers draw the figures (None: drawn here).
 
     The starting model is simulated once here (:meth:`IdentificationResult.simulate_start`),
     so result.json holds its fit (``initial_fit``) beside the identified one.
@@ -316,7 +254,7 @@ def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool =
              file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
     if figures:
         with progress.phase("figures", unit="figures"):
-            data["figures"] = _figures(result, model, tmp, stems)
+            data["figures"] = _figures(result, model, tmp, stems, pool)
     else:
         data.update(figures=[], figures_skipped=True)
     write_json(tmp / "result.json", data)

@@ -1,0 +1,130 @@
+"""Figures drawn in worker processes, started before the work whose results they show.
+
+A command that will draw several figures opens a :class:`FigurePool` before
+its long computation (``pendid identify``: before building and fitting):
+the workers start at once and import matplotlib and pendid's figure
+modules on the cores the computation leaves free, so when the figures are
+asked for (:meth:`FigurePool.draw`) they are drawn side by side by warm
+processes.  Each figure is a job of plain, picklable data (arrays and
+names): a module-level function and its arguments, which draws one figure
+and saves it (:func:`pendid.plotting.save`) and returns its file name.
+
+The workers come from one ``forkserver`` process that imports the figure
+modules once (``set_forkserver_preload``), so each worker is a fork of a
+process that already has them.  A pool is only started when more than one
+core is free (the number of usable cores less the 1-minute load average):
+on a busy machine a worker would only take turns with the computation, and
+the figures are drawn in the calling process as before.
+``PENDID_FIGURE_WORKERS=N`` sets the number of workers (0: none).  Figures, their
+files and their order are the same either way.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+from typing import Callable, Sequence
+
+from pendid import progress
+
+__all__ = ["FigurePool", "free_cores", "run_jobs", "Job"]
+
+log = logging.getLogger("pendid.plotting")
+
+#: one figure: ``(function, args)``; ``function(*args)`` draws and saves it and returns its file name (or None)
+Job = tuple[Callable, tuple]
+
+#: modules a worker imports before its first job (what the identification figures use: the chirp check's scipy.signal)
+_PRELOAD = ["pendid.plotting", "pendid.plotting.jobs", "pendid.metrics", "scipy.signal"]
+
+
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+def free_cores() -> float:
+    """Usable cores less the 1-minute load average (0 where the load average is unknown)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 0.0
+    return _usable_cores() - load
+
+
+def _warm() -> int:
+    """A worker's first job: import what the figures need (already there in a forked worker)."""
+    import importlib
+
+    for name in _PRELOAD:
+        importlib.import_module(name)
+    return os.getpid()
+
+
+class FigurePool:
+    """Worker processes for figures, or none (figures then drawn in the calling process).
+
+    Parameters
+    ----------
+    workers : int or None
+        Processes; None: ``$PENDID_FIGURE_WORKERS`` when set, else 2 when
+        more than one core is free (:func:`free_cores`), else none; 0 or 1: none.
+    """
+
+    def __init__(self, workers: int | None = None):
+        if workers is None:
+            env = os.environ.get("PENDID_FIGURE_WORKERS", "").strip()
+            workers = int(env) if env.isdigit() else (2 if free_cores() > 1.0 else 0)
+        self.workers = int(workers) if workers and workers > 1 else 0
+        self._executor = None
+        if self.workers:
+            from concurrent.futures import ProcessPoolExecutor
+
+            method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+            context = multiprocessing.get_context(method)
+            if method == "forkserver":
+                context.set_forkserver_preload(_PRELOAD)
+            self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+            for _ in range(self.workers):  # start every worker now, importing while the caller computes
+                self._executor.submit(_warm)
+            log.info("figure pool: %d %s workers", self.workers, method)
+
+    def __enter__(self) -> "FigurePool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the workers (a job still running is finished first)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+    def draw(self, jobs: Sequence[Job]) -> list:
+        """Each job's result (file name or None), in the jobs' order; drawn by the workers when there are any."""
+        return run_jobs(jobs, self)
+
+
+def run_jobs(jobs: Sequence[Job], pool: FigurePool | None = None) -> list:
+    """Run figure jobs in ``pool``'s workers, or here without a pool; results in the jobs' order.
+
+    Each finished figure is one more unit of the open ``figures`` phase
+    (:func:`pendid.progress.update`), here in the calling process.  A job that
+    fails raises its exception here.
+    """
+    executor = pool._executor if pool is not None else None
+    if executor is None:
+        return [function(*args) for function, args in jobs]  # save() counts each figure itself
+    from concurrent.futures import as_completed
+
+    futures = {executor.submit(function, *args): k for k, (function, args) in enumerate(jobs)}
+    out: list = [None] * len(jobs)
+    for future in as_completed(futures):
+        out[futures[future]] = name = future.result()
+        if name:
+            progress.update(info=name, unit="figures")
+    return out

@@ -1,0 +1,35 @@
+"""pendid.plotting.pool: figures drawn by worker processes are the files, in the order, drawn here."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pendid import progress
+from pendid.plotting import jobs
+from pendid.plotting.pool import FigurePool, run_jobs
+
+
+def _jobs(folder):
+    corr = np.array([[1.0, -0.7, 0.1], [-0.7, 1.0, 0.3], [0.1, 0.3, 1.0]])
+    return [(jobs.correlation_matrix_figure, (corr[:k, :k], ["a", "b", "c"][:k], [False] * k, [""] * k,
+                                              folder / f"m{k}.png")) for k in (3, 2)]
+
+
+def test_two_workers_write_the_same_png_bytes_in_the_same_order_as_the_calling_process(tmp_path):
+    (tmp_path / "here").mkdir(), (tmp_path / "pool").mkdir()
+    here = run_jobs(_jobs(tmp_path / "here"))
+    events = progress.Collect()
+    with progress.reporting(events), progress.phase("figures", unit="figures"), FigurePool(workers=2) as pool:
+        assert pool.workers == 2
+        drawn = pool.draw(_jobs(tmp_path / "pool"))
+    assert here == drawn == ["m3.png", "m2.png"]
+    for name in here:
+        assert (tmp_path / "here" / name).read_bytes() == (tmp_path / "pool" / name).read_bytes()
+    assert sorted(e.info for e in events if e.kind == "update") == ["m2.png", "m3.png"]  # counted here, once each
+
+
+def test_no_pool_for_one_worker_and_on_request_by_the_environment(monkeypatch):
+    assert FigurePool(workers=1).workers == 0
+    monkeypatch.setenv("PENDID_FIGURE_WORKERS", "0")
+    with FigurePool() as pool:
+        assert pool.workers == 0 and pool._executor is None
