@@ -117,15 +117,16 @@ def _labels(model):
                            nu=model.nu, outputs=signals(model.outputs), inputs=signals(model.inputs))
 
 
-def _figures(result, model, tmp: Path, stems: dict[str, str], pool=None) -> list[str]:
-    """Figures of an identification into ``tmp``; ``stems``: each recorded run's file stem. Returns the file names.
+def _start_figures(result, model, tmp: Path, stems: dict[str, str], pool=None):
+    """Start the figures of an identification into ``tmp``; ``stems``: each recorded run's file stem.
 
-    Each figure is a job of :mod:`pendid.plotting.jobs`, drawn in ``pool``'s
-    workers (a :class:`~pendid.plotting.pool.FigurePool`) or here without one;
-    the names come back in the same order either way.
+    Each figure is a job of :mod:`pendid.plotting.jobs`, handed now to
+    ``pool``'s workers (a :class:`~pendid.plotting.pool.FigurePool`), or drawn
+    here without one.  Returns a function that waits for them and returns the
+    file names, in the same order either way.
     """
     from pendid.plotting import jobs as figure_jobs
-    from pendid.plotting.pool import run_jobs
+    from pendid.plotting.pool import submit_jobs
 
     labels = _labels(model)
     fits = {series: per for role in result.fit.values() for series, per in role.items()}
@@ -147,12 +148,18 @@ def _figures(result, model, tmp: Path, stems: dict[str, str], pool=None) -> list
         jobs.append((figure_jobs.correlation_matrix_figure,
                      (np.atleast_2d(result.correlation), list(result.entry_names), undetermined, notes,
                       tmp / "parameter_correlation.png")))
-    files = [name for name in run_jobs(jobs, pool) if name]
-    if result.fleet is not None:  # each run's own values over run order (pendid.identify.fleet)
-        from pendid.identify.fleet import fleet_figure
+    pending = submit_jobs(jobs, pool)
 
-        files.append(fleet_figure(result.fleet, tmp / "fleet.png", f"{model.name}: fleet of {len(result.fleet['members'])} runs"))
-    return files
+    def collect() -> list[str]:
+        files = [name for name in pending() if name]
+        if result.fleet is not None:  # each run's own values over run order (pendid.identify.fleet)
+            from pendid.identify.fleet import fleet_figure
+
+            files.append(fleet_figure(result.fleet, tmp / "fleet.png",
+                                      f"{model.name}: fleet of {len(result.fleet['members'])} runs"))
+        return files
+
+    return collect
 
 
 def _chirp_summary(result, model) -> dict:
@@ -235,6 +242,10 @@ def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool =
     from pendid.io import file_stems
 
     result.simulate_start(model, runs)
+    stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
+             file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
+    # a pool's workers draw while the residual tests and the chirp summary are computed here
+    figures_done = _start_figures(result, model, tmp, stems, pool) if figures else None
     data = result.to_dict()
     _per_run_files(data, runs)
     data.update({
@@ -250,11 +261,9 @@ def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool =
     copy = _copy_config(tmp, cfg)
     if copy is not None:
         data["config_copy"] = copy
-    stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
-             file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
-    if figures:
+    if figures_done is not None:
         with progress.phase("figures", unit="figures"):
-            data["figures"] = _figures(result, model, tmp, stems, pool)
+            data["figures"] = figures_done()
     else:
         data.update(figures=[], figures_skipped=True)
     write_json(tmp / "result.json", data)

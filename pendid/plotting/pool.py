@@ -28,7 +28,7 @@ from typing import Callable, Sequence
 
 from pendid import progress
 
-__all__ = ["FigurePool", "free_cores", "run_jobs", "Job"]
+__all__ = ["FigurePool", "free_cores", "run_jobs", "submit_jobs", "Job"]
 
 log = logging.getLogger("pendid.plotting")
 
@@ -106,7 +106,7 @@ class FigurePool:
 
     def draw(self, jobs: Sequence[Job]) -> list:
         """Each job's result (file name or None), in the jobs' order; drawn by the workers when there are any."""
-        return run_jobs(jobs, self)
+        return submit_jobs(jobs, self)()
 
 
 def run_jobs(jobs: Sequence[Job], pool: FigurePool | None = None) -> list:
@@ -116,15 +116,30 @@ def run_jobs(jobs: Sequence[Job], pool: FigurePool | None = None) -> list:
     (:func:`pendid.progress.update`), here in the calling process.  A job that
     fails raises its exception here.
     """
+    return submit_jobs(jobs, pool)()
+
+
+def submit_jobs(jobs: Sequence[Job], pool: FigurePool | None = None) -> Callable[[], list]:
+    """Hand figure jobs to ``pool``'s workers now; the returned function waits for them (:func:`run_jobs`).
+
+    Without workers nothing starts until the returned function is called,
+    which then draws the figures here.  Between the two calls the caller
+    computes on (the arrays the jobs were given must not change meanwhile).
+    """
+    jobs = list(jobs)
     executor = pool._executor if pool is not None else None
     if executor is None:
-        return [function(*args) for function, args in jobs]  # save() counts each figure itself
-    from concurrent.futures import as_completed
-
+        return lambda: [function(*args) for function, args in jobs]  # save() counts each figure itself
     futures = {executor.submit(function, *args): k for k, (function, args) in enumerate(jobs)}
-    out: list = [None] * len(jobs)
-    for future in as_completed(futures):
-        out[futures[future]] = name = future.result()
-        if name:
-            progress.update(info=name, unit="figures")
-    return out
+
+    def collect() -> list:
+        from concurrent.futures import as_completed
+
+        out: list = [None] * len(jobs)
+        for future in as_completed(futures):
+            out[futures[future]] = name = future.result()
+            if name:
+                progress.update(info=name, unit="figures")
+        return out
+
+    return collect
