@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from pendid import progress  # noqa: E402
 
-__all__ = ["plt", "save", "envelope", "DPI"]
+__all__ = ["plt", "save", "envelope", "fixed_layout", "DPI"]
 
 #: dots per inch of every PNG pendid writes
 DPI = 110
@@ -96,3 +96,31 @@ def envelope(x: np.ndarray, y: np.ndarray, columns: int) -> tuple[np.ndarray, np
     gaps = np.flatnonzero(~finite & np.r_[True, finite[:-1]])  # the first sample of each stretch of gaps
     keep = np.unique(np.concatenate([starts, ends, order[first_sorted], order[last_sorted], gaps]))
     return x[keep], y[keep]
+
+
+def fixed_layout(fig, *, left: float = 0.9, right: float = 0.2, bottom: float = 0.55, top: float = 0.5,
+                 hspace: float = 0.3, wspace: float = 0.9) -> None:
+    """Lay out ``fig``'s grid of axes with fixed margins and gaps, in inches (no ``tight_layout``).
+
+    ``tight_layout`` measures every tick label of every axes before the
+    figure is drawn, which costs about as much as drawing it; for a figure
+    whose labels are known in advance (short tick labels, one suptitle) fixed
+    margins give the same picture for free.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+        Axes made by ``plt.subplots`` (one grid).
+    left, right, bottom, top : float
+        Margins, in: tick labels and axis label on the left, the x label at
+        the bottom, the suptitle (and axes titles) at the top.
+    hspace, wspace : float
+        Gaps between rows and between columns, in.
+    """
+    width, height = fig.get_size_inches()
+    grid = fig.axes[0].get_subplotspec().get_gridspec()
+    rows, cols = grid.get_geometry()
+    h = (height - top - bottom - (rows - 1) * hspace) / rows
+    w = (width - left - right - (cols - 1) * wspace) / cols
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height,
+                        hspace=hspace / h if rows > 1 else 0.0, wspace=wspace / w if cols > 1 else 0.0)

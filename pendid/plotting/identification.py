@@ -8,7 +8,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from pendid.plotting.base import DPI, envelope, plt
+from pendid.plotting.base import DPI, envelope, fixed_layout, plt
 
 
 #: :func:`envelope` columns per pixel column of the PNG.  Measured on a 120 000-sample chirp (input,
@@ -113,7 +113,7 @@ def plot_measured_vs_simulated(
         ax.legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title + (f" ({role})" if role else ""))
-    fig.tight_layout()
+    fixed_layout(fig, left=1.0, hspace=0.2)  # the margins tight_layout finds here, without measuring
     return fig
 
 
@@ -130,7 +130,7 @@ def plot_residuals(t: np.ndarray, residuals: np.ndarray, names: Sequence[str], u
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.tight_layout()
+    fixed_layout(fig, left=1.0, hspace=0.2)
     return fig
 
 
@@ -178,7 +178,7 @@ def plot_correlations(
     axes[0, 0].set_title("residual autocorrelation")
     axes[0, 1].set_title("residual-input cross-correlation")
     fig.suptitle(title)
-    fig.tight_layout()
+    fixed_layout(fig, left=0.85, top=0.7, hspace=0.45, wspace=0.95)
     return fig
 
 
@@ -285,5 +285,5 @@ def plot_frequency_response(
         axes[0, 0].set_title("magnitude", fontsize=10)
         axes[0, 1].set_title("phase (simulated: the 360° branch nearest the measured)", fontsize=10)
     fig.suptitle(title)
-    fig.tight_layout()
+    fixed_layout(fig, left=0.85, bottom=0.6, top=0.7 if complex_ else 0.5, hspace=0.2, wspace=0.95)
     return fig
