@@ -6,8 +6,9 @@ each phase, and prints one line per phase: wall time and CPU time (this
 process and its children, s).  Phases: imports of the command's modules,
 config and data load, build, each JIT compile (``pendid.compile``), the fit,
 intervals and validation, the starting model's simulation, the residual
-tests and chirp summary, each figure (drawn, then saved as PNG) and the
-reports.  What no phase covers is the last line (``rest``).
+tests and chirp summary, each figure (drawn, then saved as PNG; in this
+process unless ``--pool``) and the reports.  A phase inside another (a
+compile inside the fit, a figure's draw inside its job) is counted in both.
 
 Usage::
 
@@ -85,7 +86,6 @@ def _one(config: str, out: str, no_figures: bool) -> dict[str, list[float]]:
     phases.wrap(writer, "residual_tests", "residual tests")
     phases.wrap(writer, "_chirp_summary", "chirp summary")
     phases.wrap(writer, "write_reports", "reports (md, html)")
-    phases.wrap(writer, "_figures", "figures (all)")
     from pendid.identify.result import IdentificationResult
 
     phases.wrap(IdentificationResult, "simulate_start", "starting model's simulation")
@@ -101,15 +101,24 @@ def _one(config: str, out: str, no_figures: bool) -> dict[str, list[float]]:
 
 
 def _wrap_figures(phases: _Phases) -> None:
-    """Time each figure: drawn (its plotting function) and saved as PNG; importing matplotlib is its own phase."""
+    """Time each figure: drawn (its plotting function) and saved as PNG; importing matplotlib is its own phase.
+
+    The figures are drawn in this process (``PENDID_FIGURE_WORKERS=0``, set by
+    :func:`main` unless ``--pool``): a pool's workers are not timed here.
+    """
     start = _clock()
     import pendid.plotting as plotting
+    from pendid.plotting import jobs
 
     phases.add("import pendid.plotting (matplotlib)", start)
     for attr in ("plot_measured_vs_simulated", "plot_residuals", "plot_correlations", "plot_correlation_matrix",
                  "plot_frequency_response"):
         phases.wrap(plotting, attr, f"figure draw: {attr}")
-    phases.wrap(plotting, "save", lambda fig, path: f"figure save: {Path(path).name}")
+    if os.environ.get("PENDID_FIGURE_WORKERS") != "0":
+        return  # the jobs go to worker processes: they must stay picklable module functions
+    phases.wrap(plotting, "save", lambda fig, path, **_: f"figure save: {Path(path).name}")
+    for attr in jobs.__all__:  # a figure's whole job: its residual correlations or chirp check, draw and save
+        phases.wrap(jobs, attr, "figures (all jobs)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="runs in fresh processes; the least time per phase kept")
     ap.add_argument("--cache", help="PENDID_JIT_CACHE for every run (default: the environment's)")
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--pool", action="store_true",
+                    help="figures drawn by a FigurePool as the command decides (default: in the process, timed)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # one run: write its phases as JSON here
     args = ap.parse_args(argv)
     if args.child:
@@ -126,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.child).write_text(json.dumps(times))
         return 0
     env = dict(os.environ, **({"PENDID_JIT_CACHE": args.cache} if args.cache else {}))
+    if not args.pool:
+        env["PENDID_FIGURE_WORKERS"] = "0"
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     best: dict[str, list[float]] = {}
     for _ in range(args.repeat):

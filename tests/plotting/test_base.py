@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pendid.plotting.base import envelope
 
@@ -45,3 +46,16 @@ def test_gaps_stay_gaps_and_a_short_trace_is_left_as_it_is():
     short = np.arange(400.0)
     xs, ys = envelope(short, short, 100)
     assert xs is not None and xs.size == 400 and np.array_equal(ys, short)
+
+
+def test_fixed_layout_puts_margins_and_gaps_where_asked_in_inches():
+    from pendid.plotting.base import fixed_layout, plt
+
+    fig, axes = plt.subplots(3, 2, figsize=(10.0, 7.0), squeeze=False)
+    fixed_layout(fig, left=1.0, right=0.2, bottom=0.6, top=0.7, hspace=0.45, wspace=0.95)
+    boxes = [[ax.get_position() for ax in row] for row in axes]  # figure fractions
+    assert boxes[0][0].x0 * 10.0 == pytest.approx(1.0) and (1 - boxes[0][1].x1) * 10.0 == pytest.approx(0.2)
+    assert boxes[-1][0].y0 * 7.0 == pytest.approx(0.6) and (1 - boxes[0][0].y1) * 7.0 == pytest.approx(0.7)
+    assert (boxes[0][0].y0 - boxes[1][0].y1) * 7.0 == pytest.approx(0.45)  # the gap between two rows
+    assert (boxes[0][1].x0 - boxes[0][0].x1) * 10.0 == pytest.approx(0.95)  # and between the columns
+    plt.close(fig)
