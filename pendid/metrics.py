@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats as _stats
+from scipy import special as _special  # not scipy.stats: its import alone takes 0.4 s
 
 from pendid.errors import DataError
 
@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 #: two-sided 99 % quantile of the standard normal distribution
-Z99 = float(_stats.norm.ppf(0.995))
+Z99 = float(_special.ndtri(0.995))
 
 
 def _columns(a: np.ndarray, name: str) -> np.ndarray:
@@ -123,9 +123,9 @@ def noise_variance(y: np.ndarray) -> np.ndarray | float:
     skipped: only differences of four consecutive measured samples count.
     """
     Y = _columns(y, "y")
-    c = float(_stats.norm.ppf(0.975))
-    # E[x^2 | |x| < c] for a standard normal x
-    trunc = (0.95 - 2 * c * _stats.norm.pdf(c)) / 0.95
+    c = float(_special.ndtri(0.975))  # scipy.stats.norm.ppf is ndtri, to the last bit
+    # E[x^2 | |x| < c] for a standard normal x (the normal density at c: scipy.stats.norm.pdf's formula)
+    trunc = (0.95 - 2 * c * (np.exp(-c**2 / 2.0) / np.sqrt(2 * np.pi))) / 0.95
     out = np.full(Y.shape[1], np.nan)
     for j in range(Y.shape[1]):
         col = Y[np.isfinite(Y[:, j]), j]
@@ -243,7 +243,7 @@ def residual_autocorrelation(
     m = _max_lag(e.size, max_lag)
     r = _xcorr(e, e, m)[m:]
     r0 = r[0] if r[0] > 0 else 1.0
-    z = float(_stats.norm.ppf(0.5 + confidence / 2))
+    z = float(_special.ndtri(0.5 + confidence / 2))
     return CorrelationTest(np.arange(m + 1), r / r0, z / np.sqrt(e.size), confidence, dt)
 
 
@@ -264,7 +264,7 @@ def residual_input_crosscorrelation(
     m = _max_lag(e.size, max_lag)
     den = np.sqrt(float(e @ e) * float(u @ u))
     r = _xcorr(e, u, m) / (den if den > 0 else 1.0)
-    z = float(_stats.norm.ppf(0.5 + confidence / 2))
+    z = float(_special.ndtri(0.5 + confidence / 2))
     return CorrelationTest(np.arange(-m, m + 1), r, z / np.sqrt(e.size), confidence, dt)
 
 
@@ -390,5 +390,7 @@ def looks_like_chirp(u: np.ndarray, dt: float) -> bool:
     if crossings.size < 20:
         return False
     intervals = np.diff(crossings) * dt
-    rho = _stats.spearmanr(np.arange(intervals.size), intervals).statistic
+    from scipy.stats import spearmanr  # here, not at import (see the scipy.special import)
+
+    rho = spearmanr(np.arange(intervals.size), intervals).statistic
     return bool(abs(rho) > 0.8)

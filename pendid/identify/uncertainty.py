@@ -64,7 +64,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy import stats
+from scipy import special  # not scipy.stats: its import alone takes 0.4 s
 
 __all__ = [
     "Uncertainty",
@@ -386,7 +386,7 @@ def parameter_uncertainty(
     Bq = B[:, :n_free]
     C = (Bq.T * row_var) @ Bq
     Cq = C * np.outer(scale, scale)
-    tq = float(stats.t.ppf(0.975, dof))
+    tq = float(special.stdtrit(dof, 0.975))  # scipy.stats.t.ppf(0.975, dof), to the last bit
     blind_q = np.flatnonzero(blind[:n_free])
 
     def interval(cov):
