@@ -5,7 +5,9 @@ functions, which return the figure, and :func:`save` writes it as PNG.
 One module per kind of work: :mod:`~pendid.plotting.identification`, :mod:`~pendid.plotting.fleet`,
 :mod:`~pendid.plotting.estimation`, :mod:`~pendid.plotting.swingup`,
 :mod:`~pendid.plotting.diagnosis`, :mod:`~pendid.plotting.forces`; :mod:`~pendid.plotting.base` holds
-``plt`` and :func:`save`.
+``plt``, :func:`save`, :func:`~pendid.plotting.base.envelope` (long traces thinned to the pixels) and
+:func:`~pendid.plotting.base.fixed_layout`.  :mod:`~pendid.plotting.jobs` draws an identification's
+figures one picklable job each, and :mod:`~pendid.plotting.pool` runs such jobs in worker processes.
 """
 
 from __future__ import annotations
