@@ -37,7 +37,7 @@ def save(fig, path: Path, *, crop: bool = True) -> Path:
     ``crop`` True: the image is cropped to what is drawn (``bbox_inches="tight"``,
     which draws the figure once more to find it), for a figure with something
     outside its axes grid (a legend beside it); False: the figure as laid out
-    (every figure module lays its figure out to fit, ``tight_layout``).
+    (every figure module lays its figure out to fit: ``tight_layout`` or :func:`fixed_layout`).
     """
     path = Path(path)
     log.info("figure %s", path.name)

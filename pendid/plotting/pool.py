@@ -87,10 +87,16 @@ class FigurePool:
             context = multiprocessing.get_context(method)
             if method == "forkserver":
                 context.set_forkserver_preload(_PRELOAD)
-            self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
-            for _ in range(self.workers):  # start every worker now, importing while the caller computes
-                self._executor.submit(_warm)
-            log.info("figure pool: %d %s workers", self.workers, method)
+            try:
+                self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+                for _ in range(self.workers):  # start every worker now, importing while the caller computes
+                    self._executor.submit(_warm)
+            except OSError as exc:  # no processes to be had (limits, no /dev/shm): the figures are drawn here
+                log.info("figure pool not started (%s); figures drawn in this process", exc)
+                self.close()
+                self.workers = 0
+            else:
+                log.info("figure pool: %d %s workers", self.workers, method)
 
     def __enter__(self) -> "FigurePool":
         return self
@@ -125,6 +131,7 @@ def submit_jobs(jobs: Sequence[Job], pool: FigurePool | None = None) -> Callable
     Without workers nothing starts until the returned function is called,
     which then draws the figures here.  Between the two calls the caller
     computes on (the arrays the jobs were given must not change meanwhile).
+    A pool whose worker dies has the figures not yet drawn drawn here.
     """
     jobs = list(jobs)
     executor = pool._executor if pool is not None else None
@@ -134,12 +141,22 @@ def submit_jobs(jobs: Sequence[Job], pool: FigurePool | None = None) -> Callable
 
     def collect() -> list:
         from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
 
         out: list = [None] * len(jobs)
-        for future in as_completed(futures):
-            out[futures[future]] = name = future.result()
-            if name:
-                progress.update(info=name, unit="figures")
+        done: set[int] = set()
+        try:
+            for future in as_completed(futures):
+                k = futures[future]
+                out[k] = name = future.result()
+                done.add(k)
+                if name:
+                    progress.update(info=name, unit="figures")
+        except BrokenProcessPool:  # a worker died (killed, out of memory): the figures not yet drawn, here
+            log.info("figure pool broke; the remaining figures drawn in this process")
+            for k, (function, args) in enumerate(jobs):
+                if k not in done:
+                    out[k] = function(*args)
         return out
 
     return collect

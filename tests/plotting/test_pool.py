@@ -33,3 +33,21 @@ def test_no_pool_for_one_worker_and_on_request_by_the_environment(monkeypatch):
     monkeypatch.setenv("PENDID_FIGURE_WORKERS", "0")
     with FigurePool() as pool:
         assert pool.workers == 0 and pool._executor is None
+
+
+def _dies_in_a_worker(path):
+    """A figure job whose worker process dies (as if killed); drawn normally in the calling process."""
+    import multiprocessing
+    import os
+
+    if multiprocessing.parent_process() is not None:
+        os._exit(1)
+    corr = np.eye(2)
+    return jobs.correlation_matrix_figure(corr, ["a", "b"], [False, False], ["", ""], path)
+
+
+def test_a_worker_that_dies_leaves_its_figures_to_the_calling_process(tmp_path):
+    with FigurePool(workers=2) as pool:
+        drawn = pool.draw([(_dies_in_a_worker, (tmp_path / "d.png",))] + _jobs(tmp_path))
+    assert drawn == ["d.png", "m3.png", "m2.png"]
+    assert all((tmp_path / name).is_file() for name in drawn)
