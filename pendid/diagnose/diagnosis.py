@@ -152,6 +152,10 @@ class Diagnosis:
             "solver": fit.solver,
             "seconds": _num(fit.seconds),
         }
+        if fit.objective == "prediction_error":  # -2 log L of the training innovations, the noise it filtered with
+            out["neg2loglik"] = _num(fit.neg2loglik)
+            out["noise"] = {k: {kk: (_num(vv) if isinstance(vv, float) else vv) for kk, vv in e.items()}
+                            for k, e in (fit.noise or {}).items()}
         names = list(fit.free)
         if effect is not None:
             names = [q.name for q in effect_info(effect, fit.model).parameters]
@@ -208,6 +212,7 @@ class Diagnosis:
         effects_found = {name: self._fit_entry(self.final, name)["parameters"] for name in self.cause}
         return {
             "model": self.model.name,
+            "objective": self.context.identify.objective,
             "cause": self.cause,
             "verdict": self.verdict,
             "candidates": candidates,
@@ -295,6 +300,10 @@ def base_fit_from_json(ctx: Context, model: PlantModel, path: Path) -> Fit:
             x0[run.name] = np.array([v if v is not None else np.nan for v in states[run.name]["x0"]], dtype=float)
         else:
             x0[run.name] = run.x0
+    if ctx.identify.objective == "prediction_error":  # the rung is its filter's: noise and likelihood from the result
+        from pendid.diagnose.likelihood import fit_from_json
+
+        return fit_from_json(ctx, model, data, path, values, free, std, ci95, at_bound, x0)
     y_sim = simulate_fit(ctx, model, values, x0)
     n_est = len(free) + len(ctx.train) * len(ctx.identify.estimate_initial_state)
     return assemble_fit(ctx, model, (), values, free, std, ci95, at_bound, x0, y_sim, n_est,
@@ -341,11 +350,6 @@ def diagnose(
         raise ConfigError("diagnose: no training runs")
     if not any(r.role != "train" for r in runs):
         raise ConfigError("diagnose: no validation runs (a kept effect must improve them)")
-    if cfg.identify.objective != "simulation_error":  # the ladder compares simulation-error costs
-        raise ConfigError(f"{cfg.path or 'config'}: identify.objective: expected simulation_error for pendid "
-                          f"diagnose, found {cfg.identify.objective} (the diagnosis refits every candidate by "
-                          "simulation error and compares their costs with the base fit's; a prediction-error "
-                          "result can still give the start values: --params RESULT_JSON)")
     ctx = make_context(cfg, model, runs, opts)
     if ctx.controller is not None:  # a recorded loop the controller cannot have produced: refused
         from pendid.diagnose.loop_check import check_recorded_loop

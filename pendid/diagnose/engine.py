@@ -126,6 +126,10 @@ def effect_contribution(ctx: Context, fit: Fit, effect: str) -> float:
     """
     from pendid.diagnose.refit import residual_groups, reconcile_x0, simulate_fit
 
+    if fit.objective == "prediction_error":  # the validation runs' innovations instead of their simulation
+        from pendid.diagnose.likelihood import likelihood_contribution
+
+        return likelihood_contribution(ctx, fit, effect)
     values = fit.values.copy()
     for q in effect_info(effect, fit.model).parameters:
         values[fit.model.parameter_index(q.name)] = q.nominal
@@ -285,13 +289,18 @@ def _admissible(t: ScoreTest, alpha: float) -> bool:
 def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: Step, say: Callable[[str], None]) -> None:
     """Score-test every candidate effect at the fit ``current``; appends one :class:`Candidate` each to ``step``."""
     k = step.index
+    names = _candidate_names(current.model, opts)
+    if current.objective == "prediction_error":  # LM tests from the likelihood's gradient and information
+        from pendid.diagnose.likelihood import likelihood_score_tests
+
+        _record_scores(step, likelihood_score_tests(ctx, current, names), names, say)
+        return
     lin = base_linearization(
         current.model, current.values, ctx.train, free=current.free,
         estimated_states=ctx.identify.estimate_initial_state, x0=current.x0, weights=ctx.weights,
         at_bound=[n for n in current.free if current.at_bound[current.model.parameter_index(n)]],
         controller=ctx.controller, simulation=ctx.simulation,
     )
-    names = _candidate_names(current.model, opts)
     try:
         tests = score_tests(names, lin, correction=opts.correction)
     except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError):
@@ -301,6 +310,12 @@ def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: St
                 tests[name] = score_test(name, lin, correction=opts.correction)
             except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
                 tests[name] = ScoreTest(name, status="failed", note=str(exc).splitlines()[0][:200])
+    _record_scores(step, tests, names, say)
+
+
+def _record_scores(step: Step, tests: dict, names: list[str], say: Callable[[str], None]) -> None:
+    """One :class:`Candidate` per score test on ``step``, twins marked, each said."""
+    k = step.index
     mark_twins(tests)  # candidates that these runs cannot tell from each other
     for name in names:
         test = tests[name]
@@ -425,7 +440,7 @@ def search(
         with progress.phase(f"step {k}: scoring candidates", unit="candidates"):
             _score_candidates(ctx, current, opts, step, say)
         # a reversed sign is a discrete alternative: try it directly (one simulation each)
-        flips = _flip_checks(ctx, current, step.candidates)
+        flips = _flip_checks(ctx, current, step.candidates) if current.objective != "prediction_error" else set()
         # Bonferroni over the candidates tested at this step: family-wise level alpha
         n_tested = sum(1 for c in step.candidates if c.score.status == "tested")
         for c in step.candidates:

@@ -125,6 +125,13 @@ class Fit:
     std_gn: np.ndarray | None = None
     ci95_gn: np.ndarray | None = None
     ci95_robust: np.ndarray | None = None
+    #: identify.objective: with prediction_error, ``y_sim`` holds the filter's one-step predictions (its
+    #: residuals are the innovations), ``likelihood`` the training runs' -2 log L, ``noise`` the estimated
+    #: noise standard deviations and ``states`` the filtered states (:mod:`pendid.diagnose.likelihood`)
+    objective: str = "simulation_error"
+    likelihood: float | None = None
+    noise: dict | None = None
+    states: dict | None = None
 
     # ------------------------------------------------------------- criteria
     @property
@@ -133,6 +140,8 @@ class Fit:
 
     @property
     def neg2loglik(self) -> float:
+        if self.likelihood is not None:  # prediction error: the filter's own likelihood
+            return self.likelihood
         out = 0.0
         for _, _, n, rss in self.groups:
             if n == 0:
@@ -252,7 +261,11 @@ def assemble_fit(ctx: Context, model, effects, values, free, std, ci95, at_bound
 
 
 def fit_from_result(ctx: Context, model: PlantModel, result: "IdentificationResult", effects=(), seconds=0.0) -> Fit:
-    """A :class:`Fit` from an :class:`~pendid.identify.IdentificationResult`."""
+    """A :class:`Fit` from an :class:`~pendid.identify.IdentificationResult` (by prediction error: its filter's)."""
+    if result.objective == "prediction_error":
+        from pendid.diagnose.likelihood import likelihood_fit
+
+        return likelihood_fit(ctx, model, result, effects, seconds)
     y_sim = {rf.name: rf.y_sim for rf in result.runs}
     x0 = {rf.name: rf.x0 for rf in result.runs}
     n_est = len(result.free_names) + len(ctx.train) * len(result.estimated_initial_states)
@@ -313,7 +326,7 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
     full, ctx = ctx, _candidate_context(ctx)  # a fit from the config's start values keeps identify's limit
     model = apply_effects(current.model, [effect])
     effects = current.effects + (effect,)
-    if model.input_delay is not None:
+    if model.input_delay is not None and ctx.identify.objective != "prediction_error":  # a fixed delay: the likelihood's
         from pendid.diagnose.delay_refit import least_squares_fit
 
         return least_squares_fit(ctx, current, model, effects, starts, t0)
@@ -343,9 +356,15 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
 
 
 def _candidate_context(ctx: Context) -> Context:
-    """``ctx`` with a candidate refit's iteration limit (``refit_iterations``, when below ``identify.max_iterations``)."""
+    """``ctx`` with a candidate refit's iteration limit (``refit_iterations``, when below ``identify.max_iterations``).
+
+    A prediction-error refit keeps identify's limit: its noise terms move by
+    decades in log-variance (a process noise that stood in for the missing
+    effect falls to its floor), which took IPOPT 33 iterations for a Coulomb
+    friction on the virtual DFKI pendulum, where 30 stopped it short.
+    """
     limit = ctx.refit_iterations
-    if limit is None or limit >= ctx.identify.max_iterations:
+    if limit is None or limit >= ctx.identify.max_iterations or ctx.identify.objective == "prediction_error":
         return ctx
     return dataclasses.replace(ctx, identify=ctx.identify.model_copy(update={"max_iterations": int(limit)}))
 
@@ -360,7 +379,7 @@ def refit_freeing(ctx: Context, fit: Fit, names: Sequence[str], effect: str) -> 
     t0 = time.perf_counter()
     start = dataclasses.replace(fit, free=list(fit.free) + [n for n in names if n not in fit.free])
     model = fit.model
-    if model.input_delay is not None:
+    if model.input_delay is not None and ctx.identify.objective != "prediction_error":  # a fixed delay: the likelihood's
         from pendid.diagnose.delay_refit import least_squares_fit
 
         return least_squares_fit(ctx, start, model, fit.effects, {}, t0)

@@ -69,6 +69,10 @@ def _summary_lines(data: dict) -> list[str]:
         + f"; base {md_text(data.get('base', 'identified'))}; diagnosis took {_num((data.get('timing') or {}).get('total_s'), 3)} s.",
         "",
     ]
+    if data.get("objective") == "prediction_error":
+        lines += ["Objective: prediction error (every rung fitted by the likelihood of the Kalman filter's "
+                  "innovations; fit % and SSE are the one-step predictions', the residuals the innovations, "
+                  "BIC = -2 log L + k log N, k counting the free noise terms).", ""]
     return lines
 
 

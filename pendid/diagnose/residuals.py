@@ -159,9 +159,21 @@ def signature_signals(model, run, x: np.ndarray, u: np.ndarray, y_sim: np.ndarra
 
 
 def residual_analysis(ctx, fit, *, max_lag: int | None = None) -> ResidualAnalysis:
-    """Residual tests of every run and measured output of ``fit`` (see the module docstring)."""
+    """Residual tests of every run and measured output of ``fit`` (see the module docstring).
+
+    A prediction-error fit's residuals are its filter's innovations (its
+    ``y_sim`` holds the one-step predictions), the signature signals come from
+    its filtered states and the recorded input: the innovations of a right
+    model are white.
+    """
     model = fit.model
-    sims = simulate_runs(model, fit.values, ctx.runs, controller=ctx.controller, simulation=ctx.simulation, x0=fit.x0)
+    if fit.states is not None:  # prediction error: the innovations of the fit's filter, its filtered states
+        from pendid.diagnose.likelihood import prediction_sims
+
+        sims = prediction_sims(ctx, fit)
+    else:
+        sims = simulate_runs(model, fit.values, ctx.runs, controller=ctx.controller, simulation=ctx.simulation,
+                             x0=fit.x0)
     outputs: list[OutputResidual] = []
     signals: dict = {}
     states: dict = {}

@@ -137,6 +137,11 @@ def effect_sentence(before, after, name: str, final=None) -> str:
     """
     out, fb, fa = _gain(before, after)
     gain = f"validation fit rises from {_pct(fb)} to {_pct(fa)} on {out}" if out else "it improves the validation runs"
+    if getattr(after, "objective", "") == "prediction_error" and before.validation_sse > 0:
+        fall = 100.0 * (1.0 - after.validation_sse / before.validation_sse)
+        gain = (f"the validation runs' one-step prediction error falls by {fall:.1f} % (weighted SSE"
+                + (f"; one-step fit {fb:.1f} % to {fa:.1f} % on {out}" if out and math.isfinite(fb) and math.isfinite(fa)
+                   else "") + ")")
     return f"{symptom(name)}: {effect_phrase(name)} ({_main_value(final or after, name)}) explains it; {gain}."
 
 

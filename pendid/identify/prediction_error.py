@@ -63,7 +63,7 @@ from pendid.identify.parameters import ParameterEntries, ParameterSet
 from pendid.identify.runs import controller_initial_state
 from pendid.models.base import PlantModel
 
-__all__ = ["LikelihoodProblem", "LikelihoodEvaluation", "NOISE_DECADES", "NOISE_AT_BOUND"]
+__all__ = ["LikelihoodProblem", "LikelihoodEvaluation", "NOISE_DECADES", "NOISE_AT_BOUND", "noise_filters"]
 
 #: each noise standard deviation may move this many decades either side of its start
 NOISE_DECADES = 4.0
@@ -337,7 +337,28 @@ class LikelihoodProblem(ParameterEntries):
         1980, Kristensen et al. 2004), the derivatives ``de_k``, ``dS_k`` of
         the innovations and their covariances from CasADi's forward AD.
         """
+        return self.score_parts(z)[1]
+
+    def score_parts(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every sample's gradient of the NLL and the Fisher information at ``z`` (scaled variables).
+
+        From the same forward-AD derivatives ``de_k``, ``dS_k`` as the Fisher
+        information, the gradient of sample ``k``'s term
+        ``(e' S^-1 e + log det S) / 2`` is
+        ``e' S^-1 de - e' S^-1 dS S^-1 e / 2 + tr(S^-1 dS) / 2``; their sum is
+        the gradient of the NLL, their outer products the information's other
+        estimate (the sandwich's middle, and the score tests of
+        :mod:`pendid.diagnose.likelihood`).  A masked output contributes
+        nothing (its innovation and derivatives are zero, its variance one).
+
+        Returns
+        -------
+        gradients : ndarray, shape (N, n_z)
+            One row per sample of every training run, in run order.
+        information : ndarray, shape (n_z, n_z)
+        """
         info = np.zeros((self.n_z, self.n_z))
+        rows = []
         for r in range(len(self.runs)):
             A, b = self._theta_map(r)
             out, jac = self._run_functions(r)["fisher_parts"](*self._run_data(r), A @ z + b)
@@ -346,31 +367,48 @@ class LikelihoodProblem(ParameterEntries):
             out = np.asarray(out, dtype=float)
             J = np.asarray(jac, dtype=float).reshape(n, m + m * m, -1) @ A  # (n, m + m^2, n_z)
             S = out[m:].T.reshape(n, m, m)  # symmetric: the order of vec(S) does not matter
+            e = out[:m].T  # (n, m)
             Si = np.linalg.inv(S)
             de, dS = J[:, :m, :], J[:, m:, :].reshape(n, m, m, -1)
             info += np.einsum("kia,kij,kjb->ab", de, Si, de)
             X = np.einsum("kij,kjla->kila", Si, dS)  # S^-1 dS_a
             info += 0.5 * np.einsum("kija,kjib->ab", X, X)
-        return 0.5 * (info + info.T)
+            a = np.einsum("ki,kij->kj", e, Si)  # e' S^-1
+            rows.append(np.einsum("kj,kja->ka", a, de) - 0.5 * np.einsum("ki,kija,kj->ka", a, dS, a)
+                        + 0.5 * np.einsum("kiia->ka", X))
+        grads = np.vstack(rows) if rows else np.zeros((0, self.n_z))
+        return grads, 0.5 * (info + info.T)
 
     def filters(self, z: np.ndarray, runs: Sequence[Run]) -> dict[str, ExtendedKalmanFilter]:
         """Run name -> the filter with the estimate's parameters and noise at ``z`` (for its predictions)."""
         q, _, _ = self.unpack(z)
-        log_noise = self.noise(z)
-        nqn = len(self.noise_states)
+        std = dict(zip(self.noise_names, np.exp(0.5 * self.noise(z))))
         p = self.params.full(q)  # shared parameters only (per_run is refused)
-        out = {}
-        for run in runs:
-            var = {self.model.output_names[i]: float(np.exp(log_noise[nqn + j]))
-                   for j, i in enumerate(self.measured) if self.model.output_names[i] in run.measured}
-            if not var or run.irregular:
-                continue
-            qvar = {self.model.state_names[i]: float(np.exp(log_noise[j])) * run.dt
-                    for j, i in enumerate(self.noise_states)}
-            out[run.name] = ExtendedKalmanFilter(
-                self.model, p, run.dt, measurement_variance=var, process_variance=qvar,
-                method=self.runs[0].kf.method, substeps=self.runs[0].kf.substeps)
-        return out
+        kf = self.runs[0].kf
+        return noise_filters(self.model, p, std, runs, method=kf.method, substeps=kf.substeps)
+
+
+def noise_filters(model: PlantModel, p: np.ndarray, noise: dict[str, float], runs: Sequence[Run], *,
+                  method: str, substeps: int) -> dict[str, ExtendedKalmanFilter]:
+    """Run name -> the filter of the likelihood with parameters ``p`` and noise standard deviations ``noise``.
+
+    ``noise`` maps ``process:<state>`` to a diffusion standard deviation
+    (state unit/sqrt(s); per sample the variance ``sigma^2 dt``) and
+    ``measurement:<output>`` to a measurement standard deviation (output
+    unit), as ``result.json``'s ``noise`` holds them.  A run that measures
+    none of the noise's outputs, or whose time stamps jitter, has no filter.
+    """
+    out = {}
+    for run in runs:
+        var = {name.split(":", 1)[1]: float(s) ** 2 for name, s in noise.items()
+               if name.startswith("measurement:") and name.split(":", 1)[1] in run.measured}
+        if not var or run.irregular:
+            continue
+        qvar = {name.split(":", 1)[1]: float(s) ** 2 * run.dt for name, s in noise.items()
+                if name.startswith("process:")}
+        out[run.name] = ExtendedKalmanFilter(model, p, run.dt, measurement_variance=var, process_variance=qvar,
+                                             method=method, substeps=substeps)
+    return out
 
 
 def _check_options(model: PlantModel, params: ParameterSet, options: IdentifyConfig) -> None:

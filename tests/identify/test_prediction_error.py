@@ -113,14 +113,28 @@ def test_masked_samples_leave_the_likelihood(tmp_path):
     assert problem.evaluate(z).cost / 2 == pytest.approx(nll, rel=1e-10)
 
 
-def test_diagnose_refuses_the_likelihood_objective(tmp_path, capsys):
-    """The diagnosis ladder compares simulation-error costs: a prediction-error config is refused in one line, exit 2."""
-    path = record(tmp_path / "lab", pendulum_config())
-    out = tmp_path / "diag"
-    assert main(["diagnose", str(path), "--out", str(out)]) == 2
-    last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "identify.objective: expected simulation_error" in last and "found prediction_error" in last
-    assert not out.exists()
+def test_score_parts_sum_to_the_reverse_mode_gradient(tmp_path):
+    """The per-sample gradients the LM test sums are the NLL's gradient (CasADi reverse-mode AD of the same roll)."""
+    import casadi as ca
+
+    from pendid.identify.parameters import ParameterSet
+    from pendid.identify.prediction_error import LikelihoodProblem
+    from pendid.identify.run_simulation import output_weights
+
+    cfg = load_config(record(tmp_path / "lab", pendulum_config()))
+    model = config_model(cfg)
+    train = [r for r in load_runs(cfg, model) if r.role == "train"]
+    params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset)
+    problem = LikelihoodProblem.build(model, params, train, weights=output_weights(model, train, "auto"),
+                                      options=cfg.identify, jit=False)
+    z = problem.initial_z() * 1.01  # off the optimum: a gradient that is not zero
+    grads, info = problem.score_parts(z)
+    w = ca.MX.sym("w", problem.n_z)
+    f, _, _ = problem.nlp_objective(w)
+    exact = np.array(ca.Function("g", [w], [ca.gradient(f, w)])(z), dtype=float).ravel()
+    assert grads.shape == (train[0].n_samples, problem.n_z)
+    np.testing.assert_allclose(grads.sum(axis=0), exact, rtol=1e-8, atol=1e-8 * np.abs(exact).max())
+    assert np.all(np.linalg.eigvalsh(info) > -1e-9 * np.abs(info).max())  # the information: positive semi-definite
 
 
 def test_same_numbers_twice(tmp_path):
