@@ -2,10 +2,15 @@
 
 The covariance of a maximum-likelihood estimate is the inverse of the Fisher
 information of the innovations at the optimum
-(:meth:`pendid.identify.prediction_error.LikelihoodProblem.fisher_information`),
-restricted to the entries not at a bound; a direction with no information (a
-noise far below the others) is left out by the pseudo-inverse, and a
-parameter in such a direction is reported undetermined.  The entries are
+(:meth:`pendid.identify.prediction_error.LikelihoodProblem.fisher_information`);
+beside it the robust (sandwich) covariance ``H^-1 J H^-1``, ``J`` the sum of
+the outer products of every sample's gradient of the NLL
+(:meth:`~pendid.identify.prediction_error.LikelihoodProblem.score_parts`; the
+innovations are a martingale difference sequence under the model, so no lag
+terms: White 1982), which holds when the model or its noise is misspecified.
+Both are restricted to the entries not at a bound; a direction with no
+information (a noise far below the others) is left out by the pseudo-inverse,
+and a parameter in such a direction is reported undetermined.  The entries are
 mapped to the identifier's per-parameter arrays (:func:`likelihood_intervals`)
 with the same flags as the simulation error method's
 (:mod:`pendid.identify.uncertainty`).
@@ -49,7 +54,11 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
     Returns
     -------
     unc : Uncertainty
-        Of the parameter entries (``lead``: ``likelihood``; no robust interval).
+        Of the parameter entries (``lead``: ``likelihood``, the inverse Fisher
+        information; ``std_robust`` / ``ci95_robust``: the sandwich
+        ``H^-1 J H^-1`` with ``J = sum_k g_k g_k'`` over the per-sample
+        gradients of the NLL, :meth:`LikelihoodProblem.score_parts`, which
+        holds when the noise model is wrong as well).
     noise : dict
         ``name -> {value, ci95, unit, free, at_bound}`` of every noise standard deviation.
     """
@@ -58,25 +67,30 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
     # a parameter within 1e-6 of its range, a log-variance within NOISE_AT_BOUND of its bound
     tol = np.concatenate([1e-6 * (ub - lb)[:nq], np.full(n - nq, NOISE_AT_BOUND)])
     at_bound = (np.abs(z - lb) <= tol) | (np.abs(ub - z) <= tol)
-    H = problem.fisher_information(z)
+    grads, H = problem.score_parts(z)
     keep = np.flatnonzero(~at_bound)
     cov = np.full((n, n), np.nan)
+    cov_r = np.full((n, n), np.nan)  # the sandwich H^-1 J H^-1, J the outer products of the per-sample scores
     warnings: list[str] = []
     blind = np.zeros(n, dtype=bool)
-    if keep.size and np.all(np.isfinite(H[np.ix_(keep, keep)])):
+    if keep.size and np.all(np.isfinite(H[np.ix_(keep, keep)])) and np.all(np.isfinite(grads[:, keep])):
         # the pseudo-inverse: a direction with no information (a noise far below the others) is left out
         lam, V = np.linalg.eigh(H[np.ix_(keep, keep)])
         ok = lam > 1e-10 * max(float(lam.max()), 1e-300)
-        cov[np.ix_(keep, keep)] = (V[:, ok] / lam[ok]) @ V[:, ok].T
+        Hinv = (V[:, ok] / lam[ok]) @ V[:, ok].T
+        cov[np.ix_(keep, keep)] = Hinv
+        G = grads[:, keep]
+        cov_r[np.ix_(keep, keep)] = Hinv @ (G.T @ G) @ Hinv
         for vec in V[:, ~ok].T:  # what the innovations do not determine
             blind[keep[np.abs(vec) > 0.1 * np.max(np.abs(vec))]] = True
     elif keep.size:
         warnings.append("the Fisher information of the innovations is not finite at the estimate: no intervals")
         blind[keep] = True
-    cov[at_bound, :] = 0.0
-    cov[:, at_bound] = 0.0
-    cov[blind, :] = np.nan
-    cov[:, blind] = np.nan
+    for c in (cov, cov_r):
+        c[at_bound, :] = 0.0
+        c[:, at_bound] = 0.0
+        c[blind, :] = np.nan
+        c[:, blind] = np.nan
     for j in np.flatnonzero(blind[:nq]):
         warnings.append(f"{problem.q_names[j]} is not determined by the innovations of these runs (no information "
                         f"in its direction): its interval is unbounded")
@@ -96,9 +110,12 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
     q_units = [units[free_idx[j]] for j in problem.q_free]
     flags, more = _bound_and_correlation_warnings(values, problem.q_lower, problem.q_upper, corr,
                                                   list(problem.q_names), q_units)
+    std_r = np.where(blind[:nq], np.inf, np.sqrt(np.clip(np.nan_to_num(np.diag(cov_r)[:nq]), 0.0, None))) * scale
     unc = Uncertainty(covariance=Cq, std=std, ci95=ci, correlation=corr, at_bound=flags,
                       residual_variance=float("nan"), group_variance={}, dof=dof, t_quantile=tq,
-                      warnings=warnings + more, lead="likelihood")
+                      warnings=warnings + more, lead="likelihood", std_robust=std_r,
+                      ci95_robust=np.column_stack([values - tq * std_r, values + tq * std_r]),
+                      covariance_robust=cov_r[:nq, :nq] * np.outer(scale, scale))
     noise = {}
     log_noise = problem.noise(z)
     k = nq
@@ -153,6 +170,10 @@ def likelihood_intervals(model: PlantModel, problem: LikelihoodProblem, params: 
         unc, noise = likelihood_uncertainty(problem, z, q, units)
         out["std"][free_idx], out["ci95"][free_idx], out["at_bound"][free_idx] = unc.std, unc.ci95, unc.at_bound
         out["cov"], out["corr"], out["dof"], out["noise"] = unc.covariance, unc.correlation, unc.dof, noise
+        for key in ("std_robust", "ci95_robust"):  # the sandwich beside the Fisher interval, which leads
+            full = np.full((model.np_, 2) if key.startswith("ci95") else model.np_, np.nan)
+            full[free_idx] = getattr(unc, key)
+            out["intervals"][key] = full
         warnings.extend(unc.warnings)
         for name, e in noise.items():
             if e["at_bound"]:

@@ -35,7 +35,8 @@ information of the innovations (forward mode), which IPOPT
 scoring, the Gauss-Newton method of a likelihood.  The
 covariance of the estimate is the inverse of that Hessian at the optimum
 (:mod:`pendid.identify.likelihood_intervals`), restricted to the parameters and noise
-terms not at a bound.
+terms not at a bound, with the sandwich ``H^-1 J H^-1`` beside it from every
+sample's gradient (:meth:`LikelihoodProblem.score_parts`).
 
 The fit % reported stays the simulation fit of the identified model
 (:func:`pendid.identify.run_simulation.simulate_runs`, open or closed loop

@@ -250,7 +250,9 @@ class IdentificationResult:
         """The result.json ``intervals`` entry: which interval leads, and what each one is."""
         if self.interval_lead == "likelihood":
             return {"lead": "likelihood", "ci95_likelihood": "prediction error: the inverse Fisher information of the "
-                    "filter's innovations (maximum likelihood), entries at a bound held"}
+                    "filter's innovations (maximum likelihood), entries at a bound held",
+                    "ci95_robust": "sandwich H^-1 J H^-1: H the Fisher information, J the outer products of each "
+                    "sample's gradient of the likelihood; holds when the model or its noise is misspecified"}
         return {
             "lead": self.interval_lead,
             "ci95_gn": "Gauss-Newton: s_g^2 (J^T J)^-1 per (run, output) group; assumes white residuals and a right model",

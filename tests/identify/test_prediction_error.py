@@ -56,6 +56,10 @@ def test_truth_inside_the_likelihood_intervals_and_result_files(tmp_path):
         # measured (seed 1): J 0.065055 [0.06496, 0.06515], m_cx 0.100063 [0.09994, 0.1002], Fv 0.049911 [0.04977, 0.05005]
         assert p["ci95"][0] <= truth <= p["ci95"][1], (name, p["value"], p["ci95"])
         assert p["ci95"][1] - p["ci95"][0] < 0.02 * truth  # an interval that says something (measured: < 0.6 %)
+        # the sandwich beside it: on the right model it is the Fisher interval (measured: std ratio 0.97-1.005)
+        assert p["ci95_robust"][0] <= truth <= p["ci95_robust"][1], (name, p["ci95_robust"])
+        assert 0.85 < p["std_robust"] / p["std"] < 1.15
+    assert "ci95_robust" in doc["intervals"] and doc["intervals"]["lead"] == "likelihood"
     # no process noise in the virtual lab: the diffusion goes to its floor, and the result says so
     # (measured: both diffusions at 1.0e-6 and 1.1e-6, four decades below their start 0.01; q's at its floor)
     assert all(doc["noise"][f"process:{x}"]["value"] < 1e-5 for x in ("q", "q_dot"))
@@ -135,6 +139,21 @@ def test_score_parts_sum_to_the_reverse_mode_gradient(tmp_path):
     assert grads.shape == (train[0].n_samples, problem.n_z)
     np.testing.assert_allclose(grads.sum(axis=0), exact, rtol=1e-8, atol=1e-8 * np.abs(exact).max())
     assert np.all(np.linalg.eigvalsh(info) > -1e-9 * np.abs(info).max())  # the information: positive semi-definite
+
+
+def test_robust_interval_holds_when_the_noise_model_is_wrong(tmp_path):
+    """The measurement noise fixed at 0.006 rad, three times the recorded 0.002: the Fisher interval is as wide
+    as that noise says (measured: 2.9 times the right model's), the sandwich keeps the width of the right noise
+    model (measured: 0.97 times the right model's Fisher std on J, m_cx and Fv) and the truth."""
+    right = fit(record(tmp_path / "right", pendulum_config()))
+    wrong_cfg = pendulum_config(measurement_noise={"initial": {"q": 0.006}, "free": False})
+    wrong = fit(record(tmp_path / "wrong", wrong_cfg))
+    assert wrong.noise["measurement:q"]["value"] == pytest.approx(0.006)
+    for name, truth in PENDULUM_TRUTH.items():
+        i = wrong.parameter_names.index(name)
+        assert wrong.ci95_robust[i, 0] <= truth <= wrong.ci95_robust[i, 1], (name, wrong.ci95_robust[i])
+        assert wrong.std[i] > 2.0 * right.std[i]  # the Fisher interval believes the wrong noise
+        assert 0.8 < wrong.std_robust[i] / right.std[i] < 1.25  # the sandwich does not
 
 
 def test_same_numbers_twice(tmp_path):
