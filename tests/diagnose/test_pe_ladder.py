@@ -95,3 +95,21 @@ def test_a_simulation_error_result_cannot_start_the_likelihood_ladder(tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert "objective: the config fits by prediction_error, the result by simulation_error" in err[-1]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("edit, match", [
+    ({"identify": {"estimate_initial_state": ["q"]}}, "identify.estimate_initial_state: objective prediction_error"),
+    ({"extensions": ["input_delay"], "parameters": {"tau_delay": {"free": True}}},
+     "parameters.tau_delay.free: objective prediction_error takes the input delay fixed"),
+])
+def test_what_the_likelihood_cannot_fit_is_still_refused_in_one_line(tmp_path, capsys, edit, match):
+    """The prediction-error objective's own refusals hold in the ladder too: one line, exit 2, nothing written."""
+    spec = pe_spec([], seed=3)
+    for key, value in edit.items():
+        spec[key] = {**spec[key], **value} if isinstance(value, dict) and key in spec else value
+    ex = virtual_experiment(tmp_path / "lab", spec)
+    out = tmp_path / "diag"
+    assert main(["diagnose", str(ex.directory / "experiment.yaml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert match in err[-1] and "Traceback" not in "\n".join(err)
+    assert not out.exists()
