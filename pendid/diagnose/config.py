@@ -24,6 +24,7 @@ diagnoses with the defaults::
       starts: {}                   # effect name -> {parameter: start value} for its refit
       max_lag: null                # residual tests: lags in samples (default min(50, N/4))
       jit: auto                    # JIT-compile identification functions: auto | true | false
+      discover: auto               # beyond the library (pendid.discover): auto | true | false
 """
 
 from __future__ import annotations
@@ -96,9 +97,11 @@ class DiagnoseConfig(StrictModel):
     )
     max_lag: int | None = Field(None, ge=1, description="residual tests: largest lag in samples")
     jit: Literal["auto"] | bool = Field("auto", description="JIT-compile the identification functions")
-    discover: bool = Field(
-        False, description="when no library effect explains what remains, estimate the force each joint lacks "
-        "(EKF with a random-walk force, RTS smoother) and look for a sparse physical term in it (pendid.discover)"
+    discover: Literal["auto"] | bool = Field(
+        "auto", description="beyond the library: estimate the force each joint lacks (EKF with a random-walk "
+        "force, RTS smoother) and look for a sparse physical term in it (pendid.discover); auto: only when the "
+        "last rung's training residuals are not white and no library effect was kept (a clean run pays "
+        "nothing); true: whenever the last step kept no library effect; false: never"
     )
 
     @field_validator("refit")

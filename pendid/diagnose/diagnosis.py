@@ -120,7 +120,15 @@ class Diagnosis:
         return unseen_items(self.steps[0], self.model) if self.steps else []
 
     def _honesty_sentences(self) -> list[str]:
-        parts = [self.discovery.verdict()] if self.discovery is not None else []
+        from pendid.diagnose.likelihood import noise_alarms
+
+        parts = []
+        alarms = noise_alarms(self.context, self.final)
+        if alarms:  # prediction error: white innovations, and the noise that made them so
+            parts.append("The innovations are white with the process noise the filter estimated, in which a force "
+                         f"the model lacks can hide: {'; '.join(alarms)}.")
+        if self.discovery is not None:
+            parts.append(self.discovery.verdict())
         if self.base_warnings:
             parts.append(f"The base fit is not final: {'; '.join(self.base_warnings)}.")
         chosen = {s.chosen.name for s in self.steps if s.chosen is not None}

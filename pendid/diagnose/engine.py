@@ -407,6 +407,29 @@ def _no_gain_reason(step: Step, opts: DiagnoseConfig) -> str:
     return "no refitted candidate improves the validation runs and the criterion together"
 
 
+def discovery_wanted(ctx: Context, steps: list[Step], opts: DiagnoseConfig) -> bool:
+    """Whether the search beyond the library runs after ``steps`` (``diagnose.discover``).
+
+    ``auto``: when the last rung's training residuals still alarm and no
+    library effect was kept anywhere on the ladder; they alarm when not
+    white, and by prediction error also when a process noise stands far
+    above its floor (:func:`pendid.diagnose.likelihood.noise_alarms`: the
+    filter's innovations stay white while the noise carries the missing
+    force).  ``True``: always (:func:`pendid.discover.discover_after_ladder`
+    then runs it when the last step kept nothing); ``False``: never.
+    """
+    if opts.discover != "auto":
+        return bool(opts.discover)
+    if any(s.chosen is not None for s in steps):
+        return False
+    last = steps[-1]
+    if not last.analysis.white:
+        return True
+    from pendid.diagnose.likelihood import noise_alarms
+
+    return bool(noise_alarms(ctx, last.start))
+
+
 def search(
     ctx: Context,
     base: Fit,
@@ -477,7 +500,7 @@ def search(
             ph.summary = f"{best.name} refitted with its width free" if step.width is not None else "not needed"
         step.seconds = time.perf_counter() - t0
         current = step.rung
-    if getattr(opts, "discover", False):  # beyond the library: the force the last rung lacks (pendid.discover)
+    if discovery_wanted(ctx, steps, opts):  # beyond the library: the force the last rung lacks (pendid.discover)
         from pendid.discover import discover_after_ladder
 
         steps[-1].discovery = discover_after_ladder(ctx, steps, opts, log=say)

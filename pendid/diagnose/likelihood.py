@@ -29,7 +29,9 @@ with every quantity taken from the extended Kalman filter of the likelihood
   ``a`` the rung's free parameters and noise terms not at a bound, ``beta``
   the candidate's parameters whose information is not zero at neutral.  A
   parameter bounded at its neutral value is tested one-sided, as the
-  simulation error tests are.
+  simulation error tests are; the share of the residual a candidate
+  explains (which ranks ties) is ``LM / N``, ``N`` the scalar innovations
+  (for least squares ``LM = N R^2``).
 
 What this ladder does not do: an input delay cannot be freed by the
 likelihood (it is refused), so ``input_delay`` is not tested; a parameter
@@ -61,7 +63,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pendid.models.base import PlantModel
 
 __all__ = ["OBJECTIVE", "likelihood_fit", "predictions", "prediction_sims", "likelihood_contribution",
-           "likelihood_score_tests", "fit_from_json"]
+           "likelihood_score_tests", "fit_from_json", "noise_alarms"]
 
 OBJECTIVE = "prediction_error"
 
@@ -133,7 +135,7 @@ def likelihood_fit(ctx: "Context", model: "PlantModel", result: "IdentificationR
     n_noise = sum(1 for e in (result.noise or {}).values() if e.get("free"))
     fit = assemble_fit(ctx, model, effects, result.values, result.free_names, result.std, result.ci95,
                        result.at_bound, x0, y_pred, len(result.free_names) + n_noise, result.status,
-                       result.warnings, seconds, result.solver)
+                       result.warnings, seconds, result.solver, ci95_robust=result.ci95_robust)
     return dataclasses.replace(fit, objective=OBJECTIVE, likelihood=float(result.cost), noise=dict(result.noise or {}),
                                states=states)
 
@@ -174,6 +176,39 @@ def likelihood_contribution(ctx: "Context", fit: "Fit", effect: str) -> float:
     if not np.isfinite(sse0):
         return 1.0 if np.isfinite(fit.validation_sse) else float("nan")
     return 1.0 - fit.validation_sse / sse0 if sse0 > 0 else float("nan")
+
+
+#: a process noise this many decades above its floor (its start less NOISE_DECADES) stands in for something
+NOISE_ALARM_DECADES = 2.0
+
+
+def noise_alarms(ctx: "Context", fit: "Fit") -> list[str]:
+    """The free process noises of a prediction-error rung far above their floor, in words (empty: none).
+
+    The innovations are judged white with the process noise the fit
+    estimated, and a force the model lacks shows as process noise instead of
+    a correlated innovation (on the virtual DFKI pendulum, whose lab records
+    none, a missing Coulomb friction or quadratic drag puts 0.1-0.14
+    rad/s/sqrt(s) on ``q_dot``, clean runs leave it at its floor): a noise
+    :data:`NOISE_ALARM_DECADES` decades above its floor is the
+    prediction-error ladder's alarm beside non-white innovations.
+    """
+    from pendid.identify.prediction_error import NOISE_DECADES
+
+    if fit.objective != OBJECTIVE or not fit.noise:
+        return []
+    initial = ctx.identify.process_noise.initial
+    out = []
+    for name, e in fit.noise.items():
+        if not (name.startswith("process:") and e.get("free") and e.get("value") is not None):
+            continue
+        start = float(initial.get(name.split(":", 1)[1], np.nan) if isinstance(initial, dict) else initial)
+        floor = start * 10.0 ** -NOISE_DECADES
+        if np.isfinite(floor) and float(e["value"]) > floor * 10.0 ** NOISE_ALARM_DECADES:
+            ci = e.get("ci95")
+            band = f" [{ci[0]:.3g}, {ci[1]:.3g}]" if ci else ""
+            out.append(f"{name} = {float(e['value']):.3g}{band} {e.get('unit', '')} (its floor {floor:.3g})")
+    return out
 
 
 # ------------------------------------------------------------------ score tests

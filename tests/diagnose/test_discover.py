@@ -133,15 +133,17 @@ def test_quadratic_drag_on_the_pendulum_is_discovered(drag, tmp_path):
 def test_after_the_library_ladder_finds_nothing_the_drag_is_discovered(drag):
     """The library ladder keeps nothing on the drag (measured: its one admissible candidate, an input saturation,
     raises the validation SSE), and the hook at its end discovers it (:func:`pendid.discover.discover_after_ladder`,
-    run by :func:`pendid.diagnose.engine.search` when the options ask for ``discover``)."""
+    run by :func:`pendid.diagnose.engine.search`): by default (``discover: auto``) because the last rung's residuals
+    still alarm and the library kept nothing; ``discover: false`` turns it off."""
     from pendid.diagnose.engine import search
 
     ctx, fit = drag
-    steps = search(ctx, fit, FAST.model_copy(update={"discover": True}))
-    assert all(s.chosen is None for s in steps)
+    assert FAST.discover == "auto"
+    steps = search(ctx, fit, FAST)
+    assert all(s.chosen is None for s in steps) and not steps[-1].analysis.white
     dg = steps[-1].discovery
     assert_discovered(dg, "discovered_term:pendulum:v_abs_v", "v_abs_v", -0.1)
-    assert search(ctx, fit, FAST)[-1].discovery is None  # not asked: not run
+    assert search(ctx, fit, FAST.model_copy(update={"discover": False}))[-1].discovery is None  # off: not run
 
 
 def test_a_force_whose_terms_are_not_kept_is_located(drag, tmp_path):
@@ -193,14 +195,15 @@ def test_clean_furuta_runs_raise_nothing(tmp_path):
 
 
 def test_pendid_diagnose_with_discover_names_the_drag_in_its_verdict_json_files_and_figures(tmp_path, capsys):
-    """``diagnose: {discover: true}``: the command's verdict ends with the discovered term, diagnosis.json carries
-    it (cause, coefficient, forces), the smoothed forces are written per run and the force figure drawn."""
+    """``pendid diagnose`` with its default ``discover: auto``: the command's verdict ends with the discovered term,
+    diagnosis.json carries it (cause, coefficient, forces), the smoothed forces are written per run and the force
+    figure drawn."""
     import json
 
     from pendid.cli import main
 
     spec = pendulum_spec([{"name": "quadratic_drag:pendulum", "values": {"Cd_pendulum": 0.1}}])
-    spec["diagnose"] = {"jit": False, "discover": True}
+    spec["diagnose"] = {"jit": False}  # discover: auto, the default
     ex = virtual_experiment(tmp_path / "lab", spec)
     out = tmp_path / "out"
     assert main(["diagnose", str(ex.cfg.path), "--out", str(out)]) == 0

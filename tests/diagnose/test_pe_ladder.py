@@ -68,6 +68,8 @@ def test_clean_run_raises_nothing_and_gives_the_same_numbers_twice(tmp_path):
     ex = virtual_experiment(tmp_path / "lab", pe_spec([], seed=3))
     a = diagnose(ex.cfg, ex.model, ex.runs)
     assert a.cause == [] and "no effect of the library is needed" in a.verdict
+    # the process noise at its floor: no alarm, so discover: auto (the default) pays nothing
+    assert a.discovery is None and "can hide" not in a.verdict
     # measured: no candidate significant (smallest p = 0.089, output_sign:q, before Bonferroni over 7): no refit
     assert not any(c.fit is not None for s in a.steps for c in s.candidates)
     b = diagnose(ex.cfg, ex.model, ex.runs)
@@ -113,3 +115,20 @@ def test_what_the_likelihood_cannot_fit_is_still_refused_in_one_line(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert match in err[-1] and "Traceback" not in "\n".join(err)
     assert not out.exists()
+
+
+def test_a_force_hidden_in_the_process_noise_is_discovered_by_default(tmp_path):
+    """Quadratic drag (not in the library, Cd = 0.1 N m s^2/rad^2): the base model's process noise carries it
+    (measured 0.0996 rad/s/sqrt(s) on q_dot, its innovations white, no library candidate significant); that noise
+    far above its floor is the alarm that runs ``discover: auto``, whose term is refitted by prediction error
+    (measured: v|v| at -0.1011 [-0.1029, -0.0993], BIC -83.1)."""
+    ex = virtual_experiment(tmp_path / "lab", pe_spec(
+        [{"name": "quadratic_drag:pendulum", "values": {"Cd_pendulum": 0.1}}], seed=1))
+    dg = diagnose(ex.cfg, ex.model, ex.runs)
+    assert dg.cause == [] and dg.steps[-1].analysis.white
+    assert "can hide: process:q_dot = " in dg.verdict
+    found = dg.discovery
+    assert found is not None and found.cause == "discovered_term:pendulum:v_abs_v", dg.verdict
+    assert found.chosen.fit.objective == "prediction_error"
+    lo, hi = found.coefficient("v_abs_v")["ci95"]
+    assert lo <= -0.1 <= hi
