@@ -100,8 +100,9 @@ class DiagnoseConfig(StrictModel):
     discover: Literal["auto"] | bool = Field(
         "auto", description="beyond the library: estimate the force each joint lacks (EKF with a random-walk "
         "force, RTS smoother) and look for a sparse physical term in it (pendid.discover); auto: only when the "
-        "last rung's training residuals are not white and no library effect was kept (a clean run pays "
-        "nothing); true: whenever the last step kept no library effect; false: never"
+        "last rung's training residuals alarm (not white; by prediction error also a process noise two decades "
+        "above its floor) and no library effect was kept (a clean run pays nothing); true: whenever the last step "
+        "kept no library effect; false: never"
     )
 
     @field_validator("refit")
