@@ -285,15 +285,14 @@ def likelihood_score_tests(ctx: "Context", fit: "Fit", names: Sequence[str]) -> 
         widths = {w for n in group for w in effect_info(n, model).smoothing}  # a friction's width stays fixed
         new = [q.name for q in model.parameters[fit.model.np_:] if q.name not in widths]
         try:
-            problem = _problem(ctx, fit, model, new)
-            z = problem.initial_z()
-            grads, info = problem.score_parts(z)
+            problem = _problem(ctx, fit, model, new)  # its start is the rung's estimate, the candidates at neutral
+            grads, info = problem.score_parts(problem.initial_z())
         except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
             for name in group:
                 out[name] = ScoreTest(name, status="failed", note=str(exc).splitlines()[0][:200])
             continue
         for name in group:
-            out[name] = _test_one(name, fit, problem, z, grads, info)
+            out[name] = _test_one(name, fit, problem, grads, info)
     return {n: out[n] for n in names}
 
 
@@ -306,7 +305,7 @@ def _nuisance(fit: "Fit", problem, new: set[str]) -> np.ndarray:
     return np.array(cols, dtype=int)
 
 
-def _test_one(name: str, fit: "Fit", problem, z: np.ndarray, grads: np.ndarray, info: np.ndarray) -> ScoreTest:
+def _test_one(name: str, fit: "Fit", problem, grads: np.ndarray, info: np.ndarray) -> ScoreTest:
     """The LM test of one candidate from the extended problem's per-sample gradients and information."""
     eff = effect_info(name, problem.model)
     pnames = [q.name for q in eff.parameters if q.name not in eff.smoothing and q.name in problem.q_names]
