@@ -183,7 +183,13 @@ NOISE_ALARM_DECADES = 2.0
 
 
 def noise_alarms(ctx: "Context", fit: "Fit") -> list[str]:
-    """The free process noises of a prediction-error rung far above their floor, in words (empty: none).
+    """The free process noises on joint velocities of a prediction-error rung far above their floor, in words.
+
+    Empty: none.  Only a velocity's noise counts: a missing generalised force
+    enters the velocity's equation (on the virtual QUBE balanced upright, the
+    angles keep 2.5e-4 and 4.5e-4 rad/sqrt(s) once the arm's friction is
+    found, from the encoders' quantisation, while the velocities' fall to
+    their floor).
 
     The innovations are judged white with the process noise the fit
     estimated, and a force the model lacks shows as process noise instead of
@@ -198,9 +204,10 @@ def noise_alarms(ctx: "Context", fit: "Fit") -> list[str]:
     if fit.objective != OBJECTIVE or not fit.noise:
         return []
     initial = ctx.identify.process_noise.initial
+    velocities = {f"process:{j.velocity}" for j in fit.model.joints}  # where a missing force drives the state
     out = []
     for name, e in fit.noise.items():
-        if not (name.startswith("process:") and e.get("free") and e.get("value") is not None):
+        if not (name in velocities and e.get("free") and e.get("value") is not None):
             continue
         start = float(initial.get(name.split(":", 1)[1], np.nan) if isinstance(initial, dict) else initial)
         floor = start * 10.0 ** -NOISE_DECADES
