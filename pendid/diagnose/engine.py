@@ -126,6 +126,10 @@ def effect_contribution(ctx: Context, fit: Fit, effect: str) -> float:
     """
     from pendid.diagnose.refit import residual_groups, reconcile_x0, simulate_fit
 
+    if fit.objective == "prediction_error":  # the validation runs' innovations instead of their simulation
+        from pendid.diagnose.likelihood import likelihood_contribution
+
+        return likelihood_contribution(ctx, fit, effect)
     values = fit.values.copy()
     for q in effect_info(effect, fit.model).parameters:
         values[fit.model.parameter_index(q.name)] = q.nominal
@@ -285,13 +289,18 @@ def _admissible(t: ScoreTest, alpha: float) -> bool:
 def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: Step, say: Callable[[str], None]) -> None:
     """Score-test every candidate effect at the fit ``current``; appends one :class:`Candidate` each to ``step``."""
     k = step.index
+    names = _candidate_names(current.model, opts)
+    if current.objective == "prediction_error":  # LM tests from the likelihood's gradient and information
+        from pendid.diagnose.likelihood import likelihood_score_tests
+
+        _record_scores(step, likelihood_score_tests(ctx, current, names), names, say)
+        return
     lin = base_linearization(
         current.model, current.values, ctx.train, free=current.free,
         estimated_states=ctx.identify.estimate_initial_state, x0=current.x0, weights=ctx.weights,
         at_bound=[n for n in current.free if current.at_bound[current.model.parameter_index(n)]],
         controller=ctx.controller, simulation=ctx.simulation,
     )
-    names = _candidate_names(current.model, opts)
     try:
         tests = score_tests(names, lin, correction=opts.correction)
     except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError):
@@ -301,6 +310,12 @@ def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: St
                 tests[name] = score_test(name, lin, correction=opts.correction)
             except (PendidError, RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
                 tests[name] = ScoreTest(name, status="failed", note=str(exc).splitlines()[0][:200])
+    _record_scores(step, tests, names, say)
+
+
+def _record_scores(step: Step, tests: dict, names: list[str], say: Callable[[str], None]) -> None:
+    """One :class:`Candidate` per score test on ``step``, twins marked, each said."""
+    k = step.index
     mark_twins(tests)  # candidates that these runs cannot tell from each other
     for name in names:
         test = tests[name]
@@ -392,6 +407,29 @@ def _no_gain_reason(step: Step, opts: DiagnoseConfig) -> str:
     return "no refitted candidate improves the validation runs and the criterion together"
 
 
+def discovery_wanted(ctx: Context, steps: list[Step], opts: DiagnoseConfig) -> bool:
+    """Whether the search beyond the library runs after ``steps`` (``diagnose.discover``).
+
+    ``auto``: when the last rung's training residuals still alarm and no
+    library effect was kept anywhere on the ladder; they alarm when not
+    white, and by prediction error also when a process noise stands far
+    above its floor (:func:`pendid.diagnose.likelihood.noise_alarms`: the
+    filter's innovations stay white while the noise carries the missing
+    force).  ``True``: always (:func:`pendid.discover.discover_after_ladder`
+    then runs it when the last step kept nothing); ``False``: never.
+    """
+    if opts.discover != "auto":
+        return bool(opts.discover)
+    if any(s.chosen is not None for s in steps):
+        return False
+    last = steps[-1]
+    if not last.analysis.white:
+        return True
+    from pendid.diagnose.likelihood import noise_alarms
+
+    return bool(noise_alarms(ctx, last.start))
+
+
 def search(
     ctx: Context,
     base: Fit,
@@ -425,7 +463,7 @@ def search(
         with progress.phase(f"step {k}: scoring candidates", unit="candidates"):
             _score_candidates(ctx, current, opts, step, say)
         # a reversed sign is a discrete alternative: try it directly (one simulation each)
-        flips = _flip_checks(ctx, current, step.candidates)
+        flips = _flip_checks(ctx, current, step.candidates) if current.objective != "prediction_error" else set()
         # Bonferroni over the candidates tested at this step: family-wise level alpha
         n_tested = sum(1 for c in step.candidates if c.score.status == "tested")
         for c in step.candidates:
@@ -462,7 +500,7 @@ def search(
             ph.summary = f"{best.name} refitted with its width free" if step.width is not None else "not needed"
         step.seconds = time.perf_counter() - t0
         current = step.rung
-    if getattr(opts, "discover", False):  # beyond the library: the force the last rung lacks (pendid.discover)
+    if discovery_wanted(ctx, steps, opts):  # beyond the library: the force the last rung lacks (pendid.discover)
         from pendid.discover import discover_after_ladder
 
         steps[-1].discovery = discover_after_ladder(ctx, steps, opts, log=say)
