@@ -81,7 +81,7 @@ class Diagnosis:
         rungs = self.ladder
         if len(rungs) == 1:
             first = (confounded_sentence(self.steps[0], self.model) if self.steps[0].confounded is not None
-                     else no_cause_sentence(self.steps, self.options.alpha))
+                     else no_cause_sentence(self.steps, self.options.alpha, missing=self._beyond_the_library()))
             return " ".join([first] + self._honesty_sentences())
         chosen = [s for s in self.steps if s.chosen is not None]
         parts = []
@@ -118,6 +118,13 @@ class Diagnosis:
     def unseen(self) -> list[dict]:
         """The base model's candidates these runs cannot show, with why (:func:`pendid.diagnose.verdict.unseen_items`)."""
         return unseen_items(self.steps[0], self.model) if self.steps else []
+
+    def _beyond_the_library(self) -> bool:
+        """Whether the search beyond the library, or a prediction-error noise alarm, says a force is missing."""
+        from pendid.diagnose.likelihood import noise_alarms
+
+        d = self.discovery
+        return bool(noise_alarms(self.context, self.final)) or (d is not None and (d.chosen is not None or bool(d.located)))
 
     def _honesty_sentences(self) -> list[str]:
         from pendid.diagnose.likelihood import noise_alarms

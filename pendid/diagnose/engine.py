@@ -288,7 +288,6 @@ def _admissible(t: ScoreTest, alpha: float) -> bool:
 
 def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: Step, say: Callable[[str], None]) -> None:
     """Score-test every candidate effect at the fit ``current``; appends one :class:`Candidate` each to ``step``."""
-    k = step.index
     names = _candidate_names(current.model, opts)
     if current.objective == "prediction_error":  # LM tests from the likelihood's gradient and information
         from pendid.diagnose.likelihood import likelihood_score_tests

@@ -183,10 +183,19 @@ def _cap(text: str) -> str:
     return text[:1].upper() + text[1:]
 
 
-def no_cause_sentence(steps, alpha: float) -> str:
-    """The sentence when no effect is kept at the first step."""
+def no_cause_sentence(steps, alpha: float, *, missing: bool = False) -> str:
+    """The sentence when no effect is kept at the first step.
+
+    ``missing``: something beyond the library says a force is missing (a
+    discovered term, a located force, or, by prediction error, a process
+    noise that hides one), so white residuals do not mean the base model
+    explains the runs.
+    """
     step = steps[0]
     if step.analysis.white:
+        if missing:
+            return ("No effect of the library is needed by the training residuals, which are white; but the base "
+                    "model does not explain the runs (below).")
         return ("The base model explains the runs: the training residuals are white, so no effect of the library "
                 "is needed.")
     tested = [c for c in step.candidates if c.score.status == "tested"]

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
 import pytest
 
 from pendid.cli import main
@@ -127,6 +126,9 @@ def test_a_force_hidden_in_the_process_noise_is_discovered_by_default(tmp_path):
     dg = diagnose(ex.cfg, ex.model, ex.runs)
     assert dg.cause == [] and dg.steps[-1].analysis.white
     assert "can hide: process:q_dot = " in dg.verdict
+    # white residuals, but the base model does not explain the runs: the verdict does not open by saying it does
+    assert dg.verdict.startswith("No effect of the library is needed by the training residuals, which are white; "
+                                 "but the base model does not explain the runs"), dg.verdict
     found = dg.discovery
     assert found is not None and found.cause == "discovered_term:pendulum:v_abs_v", dg.verdict
     assert found.chosen.fit.objective == "prediction_error"
