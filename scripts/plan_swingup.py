@@ -18,12 +18,16 @@ from a poor guess.  The peak memory (RSS) of the run is printed.
 Usage::
 
     python scripts/plan_swingup.py configs/swingup_double_pendulum_cart.yaml [--out FILE] [--guess CSV]
-        [--continuation NAME=V1,V2,...]
+        [--continuation NAME=V1,V2,...] [--delay S]
 
 ``--continuation`` plans first with the plan model's parameter ``NAME`` at ``V1``, then at
 ``V2`` from that plan, and so on, before the config's own value (a homotopy: a plan inside a
 current limit 1.5 A lower than the one of the plan it starts from is too far for Gauss-Newton,
 0.25 A steps are not).  An intermediate plan is kept when its continuity gaps are below 1e-3.
+
+``--delay S`` starts the guess S s late, the initial state held at rest before it: a longer plan
+(``plan.duration``) from a shorter one, e.g. a 5 s plan inside 6 A from the 4 s plan inside 8 A
+(:func:`pendid.nmpc.experiment.delay_trajectory`).
 
 Without ``--out`` the file is the config's ``plan.reference``.  Exits 1 (writing nothing) when
 the solver does not converge, unless ``--keep-unconverged``.
@@ -37,10 +41,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from pendid.config import load_config
 from pendid.errors import ConfigError
 from pendid.nmpc import parse_swingup_config, setup_swingup
-from pendid.nmpc.experiment import build_planner, read_trajectory_guess, reference_gap, write_plan
+from pendid.nmpc.experiment import build_planner, delay_trajectory, read_trajectory_guess, reference_gap, write_plan
 
 
 def _continue(planner, setup, guess, spec: str):
@@ -75,6 +81,8 @@ def main(argv=None) -> int:
     parser.add_argument("--keep-unconverged", action="store_true", help="write the last iterate even if not converged")
     parser.add_argument("--force", action="store_true", help="replace an existing output file")
     parser.add_argument("--continuation", help="NAME=V1,V2,...: plan at these values of NAME first (see above)")
+    parser.add_argument("--delay", type=float, default=0.0,
+                        help="S: start the guess S s late, the initial state held at rest before it")
     args = parser.parse_args(argv)
     cfg = load_config(args.config)
     sw = parse_swingup_config(cfg)
@@ -94,6 +102,16 @@ def main(argv=None) -> int:
     planner = build_planner(setup, nc)
     guess_path = args.guess or (str(cfg.resolve(nc.plan.guess)) if nc.plan.guess else None)
     guess = read_trajectory_guess(guess_path, planner) if guess_path else None
+    if args.delay:
+        if guess is None:
+            print("--delay: needs a guess (--guess or plan.guess)", file=sys.stderr)
+            return 2
+        try:
+            u_rest = np.array(setup.model.equilibrium(sw.start).u, dtype=float)
+            guess = delay_trajectory(*guess, int(round(args.delay / nc.dt)), u_rest)
+        except ConfigError as exc:
+            print(f"--delay {args.delay:g}: {exc}", file=sys.stderr)
+            return 2
     if args.continuation:
         try:
             guess = _continue(planner, setup, guess, args.continuation)
@@ -119,6 +137,7 @@ def main(argv=None) -> int:
         f", {planner.N} intervals of {nc.dt:g} s, {nc.substeps} RK4 steps each, "
         f"input bound {limits}, state margin {margin:g}",
         f"start: {Path(guess_path).name if guess_path else 'the planner own cold guess'}"
+        + (f", delayed {args.delay:g} s" if args.delay else "")
         + (f", continued through {args.continuation}" if args.continuation else ""),
         f"result: {step.status} after {step.iterations} iterations ({step.solve_time:.0f} s); largest continuity gap {gap:.1e}",
     ]

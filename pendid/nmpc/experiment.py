@@ -45,6 +45,7 @@ __all__ = [
     "build_planner",
     "write_plan",
     "reference_gap",
+    "delay_trajectory",
 ]
 
 
@@ -306,6 +307,36 @@ def reference_gap(nmpc: NMPC, X: np.ndarray, U: np.ndarray) -> float:
     """Largest continuity gap ``|F(x_k, u_k) - x_{k+1}|`` of a plan under the NMPC's own step ``F``."""
     gaps = [np.max(np.abs(np.array(nmpc.F(X[k], U[k], nmpc.p)).ravel() - X[k + 1])) for k in range(U.shape[0])]
     return float(max(gaps)) if gaps else 0.0
+
+
+def delay_trajectory(X: np.ndarray, U: np.ndarray, intervals: int, u_rest: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """A trajectory started ``intervals`` steps late: its first state held at rest before it.
+
+    A guess for a longer plan from a shorter one (a 5 s swing-up from a 4 s plan read at
+    the 5 s plan's nodes, which holds its upright end): the first ``intervals`` nodes are
+    the start ``X[0]`` with input ``u_rest`` (the start's equilibrium input, so the prefix
+    has no continuity gap when the start is an equilibrium), then the trajectory, cut to
+    the same number of nodes (the part cut off must be its held end).
+
+    Parameters
+    ----------
+    X : ndarray, shape (N + 1, nx)
+        States at the nodes.
+    U : ndarray, shape (N, nu)
+        Inputs over the intervals.
+    intervals : int
+        Intervals of rest before the trajectory, ``0 <= intervals <= N``.
+    u_rest : array, shape (nu,)
+        Input during the rest.
+    """
+    X = np.asarray(X, dtype=float)
+    U = np.asarray(U, dtype=float)
+    n = int(intervals)
+    if not 0 <= n <= U.shape[0]:
+        raise ConfigError(f"delay: expected 0 to {U.shape[0]} intervals, found {n}")
+    Xd = np.vstack([np.repeat(X[:1], n, axis=0), X[: X.shape[0] - n]])
+    Ud = np.vstack([np.repeat(np.asarray(u_rest, dtype=float)[None, :], n, axis=0), U[: U.shape[0] - n]])
+    return Xd, Ud
 
 
 def build_controller(s: SwingupSetup, name: str) -> SwingupController:

@@ -156,3 +156,21 @@ def test_plan_script_refuses_to_overwrite_and_bad_continuation(tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.count("\n") == 1 and "--continuation" in done.stderr and "I_maxx" in done.stderr
     assert not (tmp_path / "new.csv").exists()
+
+
+def test_delay_trajectory_holds_the_start_at_rest_then_follows_the_plan():
+    """delay_trajectory (plan_swingup.py --delay): n nodes of the start at rest, then the plan, same length."""
+    from pendid.errors import ConfigError
+    from pendid.nmpc.experiment import delay_trajectory
+
+    X = np.arange(6 * 2, dtype=float).reshape(6, 2)  # 5 intervals, 2 states
+    U = 10.0 + np.arange(5, dtype=float)[:, None]
+    Xd, Ud = delay_trajectory(X, U, 2, [0.0])
+    assert Xd.shape == X.shape and Ud.shape == U.shape
+    np.testing.assert_array_equal(Xd[:3], np.repeat(X[:1], 3, axis=0))  # nodes 0-2: the start
+    np.testing.assert_array_equal(Xd[2:], X[:4])  # the plan from node 2 on
+    np.testing.assert_array_equal(Ud[:, 0], [0.0, 0.0, 10.0, 11.0, 12.0])
+    np.testing.assert_array_equal(delay_trajectory(X, U, 0, [0.0])[0], X)
+    with pytest.raises(ConfigError, match="0 to 5 intervals, found 6"):
+        delay_trajectory(X, U, 6, [0.0])
+
