@@ -174,3 +174,29 @@ def test_delay_trajectory_holds_the_start_at_rest_then_follows_the_plan():
     with pytest.raises(ConfigError, match="0 to 5 intervals, found 6"):
         delay_trajectory(X, U, 6, [0.0])
 
+
+
+def test_margin_plan_is_the_configs_5_s_plan_inside_6_a():
+    """The shipped plan of swingup_double_pendulum_cart_margin.yaml is a 5 s plan of its planner's 6 A model.
+
+    Under the planner's own RK4 step (I_max 6 A, plan.parameters) its continuity gaps are below 1e-5
+    (scripts/plan_swingup.py wrote it with 2.2e-7); under the rig's 8 A model the same inputs drive
+    the cart elsewhere (gaps above 1e-2), so the plan does lean on the lower limit.  It starts
+    hanging, stays inside the planner's |x| <= 0.40 m, and ends within 0.1 rad of upright.
+    """
+    from pendid.nmpc.experiment import build_planner, read_plan_reference, reference_gap
+    from pendid.nmpc.ocp import wrap_angle
+
+    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_margin.yaml")
+    s = setup_swingup(cfg, parse_swingup_config(cfg))
+    planner = build_planner(s)
+    X, U = read_plan_reference(s)
+    assert planner.N == 100 and X.shape == (101, 6)
+    assert reference_gap(planner, X, U) < 1e-5
+    planner.p[s.model.parameter_index("I_max")] = 8.0
+    assert reference_gap(planner, X, U) > 1e-2
+    names = planner.dyn.names
+    np.testing.assert_allclose(X[0], planner.reduce(s.x0), atol=1e-12)
+    assert np.max(np.abs(X[:, names.index("x")])) <= 0.40 + 1e-6
+    angles = [names.index(a) for a in ("theta1", "theta2")]
+    assert np.max(np.abs(wrap_angle(X[-1, angles]))) < 0.1
