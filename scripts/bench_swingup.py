@@ -23,6 +23,7 @@ controller keeps the preset's values.  Per run: success, swing-up time, peak mot
 Usage::
 
     python scripts/bench_swingup.py [--out results/bench_swingup] [--quick] [--parts rigs robustness double]
+        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...]
 
 Writes ``bench_swingup.json`` and ``bench_swingup.md`` into ``--out`` and prints the tables.
 Timings depend on the machine and its load; the 2-core CI machine is the reference.
@@ -207,8 +208,18 @@ def _double_row(s, name: str, controller=None) -> dict:
             "track_use": float(np.max(np.abs(x)))}
 
 
-def double_cases(quick: bool) -> list[dict]:
-    """The plant factors of part 3: nominal, one at a time +-10 %, and the seeded random draws."""
+def case_label(case: dict) -> str:
+    """A part 3 case's name for ``--cases``: ``nominal``, ``m1=0.9``, ``draw=4``."""
+    if case["case"] == "all_at_once":
+        return f"draw={case['draw']}"
+    return ",".join(f"{k}={v:g}" for k, v in case["plant_scale"].items()) or "nominal"
+
+
+def double_cases(quick: bool, only: list[str] | None = None) -> list[dict]:
+    """The plant factors of part 3: nominal, one at a time +-10 %, and the seeded random draws.
+
+    ``only``: keep the cases of these :func:`case_label` names (the draws keep their seeded factors).
+    """
     cases = [{"case": "nominal", "plant_scale": {}}]
     for pname in (DOUBLE_PERTURBED[:2] if quick else DOUBLE_PERTURBED):
         for factor in (0.9, 1.1):
@@ -217,16 +228,16 @@ def double_cases(quick: bool) -> list[dict]:
     for k in range(2 if quick else 20):
         cases.append({"case": "all_at_once", "draw": k,
                       "plant_scale": {p: float(rng.uniform(0.9, 1.1)) for p in DOUBLE_PERTURBED}})
-    return cases
+    return [c for c in cases if case_label(c) in only] if only else cases
 
 
-def run_double(config: str, quick: bool) -> dict:
+def run_double(config: str, quick: bool, only: list[str] | None = None) -> dict:
     """Part 3 for one config: every case of :func:`double_cases`, rows and rates."""
     cfg = load_config(ROOT / "configs" / config)
     sw = parse_swingup_config(cfg)
     rows = []
     controller = None  # built once: only the plant changes from case to case (each run starts it afresh)
-    for case in double_cases(quick):
+    for case in double_cases(quick, only):
         s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
         controller = controller or build_controller(s, "nmpc")
         row = {**case, "controller": "nmpc", **_double_row(s, "nmpc", controller)}
@@ -238,6 +249,8 @@ def run_double(config: str, quick: bool) -> dict:
     rates = {}
     for part in ("nominal", "one_at_a_time", "all_at_once"):
         sel = [r for r in rows if r["case"] == part]
+        if not sel:  # --cases left the part out
+            continue
         ok = [r for r in sel if r["success"]]
         rates[part] = {
             "runs": len(sel),
@@ -272,7 +285,13 @@ def main(argv=None) -> int:
     parser.add_argument("--robust", nargs="+", default=["swingup_furuta_srv02.yaml", "swingup_furuta_srv02_seedsim.yaml"],
                         help="Furuta configs for the robustness grids")
     parser.add_argument("--double", nargs="+", default=DOUBLE, help="double-pendulum configs for part 3")
+    parser.add_argument("--cases", nargs="+", help="part 3: only these cases (nominal, m1=0.9, draw=4, ...)")
     args = parser.parse_args(argv)
+    unknown = set(args.cases or ()) - {case_label(c) for c in double_cases(args.quick)}
+    if unknown:
+        print(f"--cases: expected case names such as nominal, m1=0.9, draw=4, found {', '.join(sorted(unknown))}",
+              file=sys.stderr)
+        return 2
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     doc: dict = {"machine_note": "timings on the machine that ran this script"}
@@ -291,7 +310,7 @@ def main(argv=None) -> int:
             print(table)
             md += [f"## Robustness: configs/{config}", "", table, ""]
     if "double" in args.parts:
-        doc["double"] = {config: run_double(config, args.quick) for config in args.double}
+        doc["double"] = {config: run_double(config, args.quick, args.cases) for config in args.double}
         table = _double_table(doc["double"])
         print(table)
         md += ["## Double pendulum on a cart: true plant off by +-10 %", "", table, ""]
