@@ -28,7 +28,7 @@
 # differing from the model by 5 % in m2 or 20 % in Kdm (the tracking NMPC has only 0.5 s to
 # correct a chaotic, mostly current-saturated swing-up; IPOPT to convergence failed with m2 +10 %).
 # On the +-10 % grid of scripts/bench_swingup.py --parts double it succeeds 1 of 16 one-parameter cases
-# and 1 of 20 draws (README; swingup_double_pendulum_cart_robust.yaml: 2 and 2).
+# and 1 of 20 draws (README; swingup_double_pendulum_cart_robust.yaml: 2 and 2; _margin.yaml, a 5 s plan inside 6 A: 5 and 1).
 name: swingup_double_pendulum_cart
 model: double_pendulum_cart
 preset: seed001

@@ -16,7 +16,11 @@
 # of 1e-6 to 2e-4 but steps above the 1e-4 tolerance, hence --keep-unconverged; 6.9 min and 129 MB on the
 # loaded 2-core machine).  A further step to 5.75 A worked, 5.5 A did not (QP failure after 23 iterations).
 #
-# Measured (README, Swing-up results): see the robustness table there.
+# Measured (README, Swing-up results; scripts/bench_swingup.py --parts double, true state): the nominal plant swings
+# up in 5.00 s (|x| 0.40 m); on the +-10 % grid 5/16 one at a time (today's 1/16, the 7 A plan's 2/16) and 1/20
+# all at once (today's 1/20, the 7 A plan's 2/20): the target is not reached.  Tracking it the current is still at
+# the rig's 8 A 47 % of the time until the swing-up (the 7 A plan's 61 %).  Through the EKF:
+# swingup_double_pendulum_cart_margin_ekf.yaml.
 name: swingup_double_pendulum_cart_margin
 model: double_pendulum_cart
 preset: seed001

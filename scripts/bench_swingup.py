@@ -59,7 +59,8 @@ RIGS = [
 # which are perturbed) are left out.
 PERTURBED = ["mp", "lp", "r", "Jp", "Jarm", "Br", "Bp", "Rm", "kt", "km", "eta_m"]
 # Double pendulum on a cart (issue #18): the true plant's parameters off by +-10 %.
-DOUBLE = ["swingup_double_pendulum_cart.yaml", "swingup_double_pendulum_cart_robust.yaml"]
+DOUBLE = ["swingup_double_pendulum_cart.yaml", "swingup_double_pendulum_cart_robust.yaml",
+          "swingup_double_pendulum_cart_margin.yaml"]  # _margin_ekf.yaml: the EKF, ~5 times slower a run
 DOUBLE_PERTURBED = ["m1", "m2", "I1", "I2", "l1cm", "l2cm", "Kdm", "Kref"]
 DOUBLE_SEED = 18
 
