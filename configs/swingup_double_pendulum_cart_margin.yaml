@@ -14,7 +14,7 @@
 # (the 4 s 8 A plan started 1 s late, the hanging state held before it, then the current limit lowered in
 # 0.25 A steps, 60 Gauss-Newton iterations from the previous plan each; every step ends with continuity gaps
 # of 1e-6 to 2e-4 but steps above the 1e-4 tolerance, hence --keep-unconverged; 6.9 min and 129 MB on the
-# loaded 2-core machine).  A further step to 5.75 A worked, 5.5 A did not (QP failure after 23 iterations).
+# loaded 2-core machine; run again, the same command wrote the same plan to the last digit).  A further step to 5.75 A worked, 5.5 A did not (QP failure after 23 iterations).
 #
 # Measured (README, Swing-up results; scripts/bench_swingup.py --parts double, true state): the nominal plant swings
 # up in 5.00 s (|x| 0.40 m); on the +-10 % grid 5/16 one at a time (today's 1/16, the 7 A plan's 2/16) and 1/20
