@@ -2,9 +2,9 @@
 # inside 0.2 rad) seen through the EKF of swingup_double_pendulum_cart_margin_ekf.yaml (every 2 ms sample, RK4 x 8,
 # 0.1 V input noise, 1e-6 / 1e-5 velocity process variances): the whole loop issue #18 asks for.
 #
-# Measured (README; scripts/bench_swingup.py --parts double --double this file --cases ..., on the catch config's
-# true-state successes only): the nominal plant in 5.41 s, and m1 -10 %, m1 +10 %, I1 +10 %, Kdm -10 %, Kdm +10 %
-# (5 of the 6; l1cm +10 % lost), draw 4 lost.  The other cases of the grid were not run with it.
+# Measured (README; scripts/bench_swingup.py --parts double --double this file): the nominal plant in 5.41 s; on the
+# +-10 % grid 5/16 one at a time (m1 -10 %, m1 +10 %, I1 +10 %, Kdm -10 %, Kdm +10 %: the catch config's true-state
+# successes but l1cm +10 %) and 0/20 all at once (the true state's one, draw 4, lost): the target is not reached.
 name: swingup_double_pendulum_cart_margin_catch_ekf
 model: double_pendulum_cart
 preset: seed001
