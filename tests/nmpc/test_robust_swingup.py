@@ -156,3 +156,47 @@ def test_plan_script_refuses_to_overwrite_and_bad_continuation(tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.count("\n") == 1 and "--continuation" in done.stderr and "I_maxx" in done.stderr
     assert not (tmp_path / "new.csv").exists()
+
+
+def test_delay_trajectory_holds_the_start_at_rest_then_follows_the_plan():
+    """delay_trajectory (plan_swingup.py --delay): n nodes of the start at rest, then the plan, same length."""
+    from pendid.errors import ConfigError
+    from pendid.nmpc.experiment import delay_trajectory
+
+    X = np.arange(6 * 2, dtype=float).reshape(6, 2)  # 5 intervals, 2 states
+    U = 10.0 + np.arange(5, dtype=float)[:, None]
+    Xd, Ud = delay_trajectory(X, U, 2, [0.0])
+    assert Xd.shape == X.shape and Ud.shape == U.shape
+    np.testing.assert_array_equal(Xd[:3], np.repeat(X[:1], 3, axis=0))  # nodes 0-2: the start
+    np.testing.assert_array_equal(Xd[2:], X[:4])  # the plan from node 2 on
+    np.testing.assert_array_equal(Ud[:, 0], [0.0, 0.0, 10.0, 11.0, 12.0])
+    np.testing.assert_array_equal(delay_trajectory(X, U, 0, [0.0])[0], X)
+    with pytest.raises(ConfigError, match="0 to 5 intervals, found 6"):
+        delay_trajectory(X, U, 6, [0.0])
+
+
+
+def test_margin_plan_is_the_configs_5_s_plan_inside_6_a():
+    """The shipped plan of swingup_double_pendulum_cart_margin.yaml is a 5 s plan of its planner's 6 A model.
+
+    Under the planner's own RK4 step (I_max 6 A, plan.parameters) its continuity gaps are below 1e-5
+    (scripts/plan_swingup.py wrote it with 2.2e-7); under the rig's 8 A model the same inputs drive
+    the cart elsewhere (gaps above 1e-2), so the plan does lean on the lower limit.  It starts
+    hanging, stays inside the planner's |x| <= 0.40 m, and ends within 0.1 rad of upright.
+    """
+    from pendid.nmpc.experiment import build_planner, read_plan_reference, reference_gap
+    from pendid.nmpc.ocp import wrap_angle
+
+    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_margin.yaml")
+    s = setup_swingup(cfg, parse_swingup_config(cfg))
+    planner = build_planner(s)
+    X, U = read_plan_reference(s)
+    assert planner.N == 100 and X.shape == (101, 6)
+    assert reference_gap(planner, X, U) < 1e-5
+    planner.p[s.model.parameter_index("I_max")] = 8.0
+    assert reference_gap(planner, X, U) > 1e-2
+    names = planner.dyn.names
+    np.testing.assert_allclose(X[0], planner.reduce(s.x0), atol=1e-12)
+    assert np.max(np.abs(X[:, names.index("x")])) <= 0.40 + 1e-6
+    angles = [names.index(a) for a in ("theta1", "theta2")]
+    assert np.max(np.abs(wrap_angle(X[-1, angles]))) < 0.1
