@@ -190,16 +190,59 @@ def baseline_fit(model, run: Run, p_start: np.ndarray, weights: np.ndarray, simu
 
 
 # ----------------------------------------------------------------- pendid
-def pendid_fit(model, run: Run, p_start: np.ndarray, *, jit=True, tolerance=1e-12):
+class KernelTimer:
+    """Time spent inside pendid's compiled chunk functions (Jacobian chunks and residual rollouts), s.
+
+    Wraps :meth:`pendid.identify.chunks.ChunkFunctions.call_jacobian` and
+    ``call_residual`` while active (``with KernelTimer() as k: ...``): ``k.jacobian``
+    and ``k.residual`` are the seconds summed over the calls (over every thread:
+    CPU time of the kernel, not wall time, when chunks run in parallel), ``k.calls``
+    their numbers.  The rest of a fit's time is the overhead around the kernel.
+    """
+
+    def __enter__(self):
+        from pendid.identify.chunks import ChunkFunctions
+
+        self.cls, self.saved = ChunkFunctions, (ChunkFunctions.call_jacobian, ChunkFunctions.call_residual)
+        self.jacobian = self.residual = 0.0
+        self.calls = {"jacobian": 0, "residual": 0}
+        lock = __import__("threading").Lock()
+
+        def timed(fun, which):
+            def call(obj, *args):
+                t0 = time.perf_counter()
+                out = fun(obj, *args)
+                with lock:
+                    setattr(self, which, getattr(self, which) + time.perf_counter() - t0)
+                    self.calls[which] += 1
+                return out
+
+            return call
+
+        ChunkFunctions.call_jacobian = timed(self.saved[0], "jacobian")
+        ChunkFunctions.call_residual = timed(self.saved[1], "residual")
+        return self
+
+    def __exit__(self, *exc):
+        self.cls.call_jacobian, self.cls.call_residual = self.saved
+        return False
+
+
+def pendid_fit(model, run: Run, p_start: np.ndarray, *, jit=True, tolerance=1e-12, threads=None):
+    """One timed pendid fit: wall time of ``Identifier.fit`` and the time inside its compiled kernel."""
     params = {n: ParameterConfig(value=float(p_start[model.parameter_index(n)]), free=True) for n in FREE}
-    opts = IdentifyConfig(solver="gauss_newton", shooting="single", weights="auto", tolerance=tolerance)
-    t0 = time.perf_counter()
-    est = Identifier(model, parameters=params, preset="srv02_seed003", options=opts, jit=jit).fit([run])
-    wall = time.perf_counter() - t0
+    extra = {} if threads is None else {"threads": threads}
+    opts = IdentifyConfig(solver="gauss_newton", shooting="single", weights="auto", tolerance=tolerance, **extra)
+    with KernelTimer() as kernel:
+        t0 = time.perf_counter()
+        est = Identifier(model, parameters=params, preset="srv02_seed003", options=opts, jit=jit).fit([run])
+        wall = time.perf_counter() - t0
     res = est.result_
     return {"time": wall, "solve": res.solve_time, "compile": res.compile_time, "cost": res.cost,
             "iterations": res.iterations, "evaluations": res.evaluations, "status": res.status,
-            "values": np.array([res.value(n) for n in FREE]), "jit": res.jit}
+            "values": np.array([res.value(n) for n in FREE]), "jit": res.jit,
+            "kernel": kernel.jacobian + kernel.residual, "kernel_jacobian": kernel.jacobian,
+            "kernel_residual": kernel.residual, "kernel_calls": dict(kernel.calls)}
 
 
 def main(argv=None) -> int:
@@ -263,6 +306,10 @@ def main(argv=None) -> int:
     print()
     print(f"pendid one-time JIT compilation: {first['compile']:.2f} s (first fit, wall {first['time']:.2f} s); "
           f"solver alone: {best['solve']:.3f} s")
+    print(f"where pendid's fit goes: compiled kernel {best['kernel']:.3f} s ({best['kernel_calls']['jacobian']} "
+          f"Jacobian chunks {best['kernel_jacobian']:.3f} s, {best['kernel_calls']['residual']} rollout chunks "
+          f"{best['kernel_residual']:.3f} s), the rest {best['time'] - best['kernel']:.3f} s; "
+          f"whole fit / kernel = {best['time'] / best['kernel']:.2f} (target 1.5)")
     if simulate_numba is not None:
         print(f"numba peer / pendid wall time: {peer['time'] / best['time']:.2f} (above 1: pendid faster); "
               f"relative cost difference {abs(peer['cost'] - best['cost']) / best['cost']:.1e}")

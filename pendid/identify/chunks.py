@@ -188,21 +188,23 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     r = wt * (ym - yhat)
     G_res = ca.Function("res_step", [xls, vs, ym, wt, pb, q], [xln, r, yhat, us])
     S = sym.sym("S", nl, nd)
-    Fx = ca.jacobian(xln, xls)
-    hx = ca.jacobian(yhat, xls)
-    zeros_x = sym.zeros(nl, n_state_dirs)
-    zeros_y = sym.zeros(nm, n_state_dirs)
-    Fq = ca.jacobian(xln, q) if nq else sym.zeros(nl, 0)
-    hq = ca.jacobian(yhat, q) if nq else sym.zeros(nm, 0)
-    Sn = ca.mtimes(Fx, S) + ca.horzcat(zeros_x, Fq)
-    Jr = -ca.repmat(wt, 1, nd) * (ca.mtimes(hx, S) + ca.horzcat(zeros_y, hq))
+    # one Jacobian of the step over [xl; q] (reverse mode, its sweeps shared by state and parameter
+    # columns), times the seed [S; 0 I]: 33 % fewer instructions than separate state and parameter
+    # Jacobians, and common subexpressions merged (ca.cse) another 6 % (Furuta, 7 parameters: 8151 against 12990)
+    zs = ca.vertcat(xls, q)
+    seed = ca.vertcat(S, ca.horzcat(sym(nq, n_state_dirs), sym.eye(nq)))
+    Sn = ca.mtimes(ca.jacobian(xln, zs), seed)
+    Jr = -ca.repmat(wt, 1, nd) * ca.mtimes(ca.jacobian(yhat, zs), seed)
     jac_in = [xls, ca.vec(S), vs, ym, wt, pb, q]
     if delay_column is not None:
         dv = sym.sym("dv", nv)
         col = n_state_dirs + delay_column
         Sn = Sn + ca.horzcat(sym.zeros(nl, col), ca.mtimes(ca.jacobian(xln, vs), dv), sym.zeros(nl, nd - col - 1))
         jac_in.append(dv)
-    G_jac = ca.Function("jac_step", jac_in, [xln, ca.vec(Sn), r, ca.vec(Jr), us])
+    outs = [xln, ca.vec(Sn), r, ca.vec(Jr), us]
+    if sym is ca.SX:
+        outs = ca.cse(outs)
+    G_jac = ca.Function("jac_step", jac_in, outs)
     return sym, G_res, G_jac
 
 

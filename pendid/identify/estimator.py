@@ -152,15 +152,15 @@ class Identifier:
             problem = self._build(params, train, weights)
         build_time = time.perf_counter() - t_build
         self.problem_ = problem
-        z0 = problem.initial_z()
-        ev0 = problem.evaluate(z0)
-        initial_cost = ev0.cost
+        z0 = problem.initial_z()  # inside the bounds (ParameterSet clips the start values)
         if opts.solver == "gauss_newton":
             outcome = gauss_newton(
                 problem, z0, max_iterations=opts.max_iterations, tolerance=opts.tolerance, log=self.log,
                 final_jacobian=final_jacobian,
             )
+            initial_cost = outcome.history[0]  # its first evaluation is at z0: not simulated twice
         else:
+            initial_cost = problem.evaluate(z0).cost
             outcome = nlp_solve(
                 problem, z0, solver=opts.solver, max_iterations=opts.max_iterations, tolerance=opts.tolerance
             )
@@ -294,8 +294,11 @@ class Identifier:
         run_p.update(val_p)
         for name, entries in val_entries.items():
             per_run.setdefault(name, {}).update(entries)
-        sims = simulate_runs(model, p, runs, controller=self.controller, simulation=self.simulation,
-                             x0=x0_map, c0=c0_map if self.controller is not None else None, run_parameters=run_p)
+        sims = _compiled_simulations(problem, z, finite)
+        rest = [r for r in runs if r.name not in sims]
+        sims.update(simulate_runs(model, p, rest, controller=self.controller, simulation=self.simulation,
+                                  x0=x0_map, c0=c0_map if self.controller is not None else None,
+                                  run_parameters=run_p))
         seg_outputs: dict[str, np.ndarray] = {}
         if problem.shooting == "multiple" and finite:
             evo = problem.evaluate(z, keep_outputs=True)
@@ -328,6 +331,41 @@ class Identifier:
                 )
             )
         return fits
+
+
+def _compiled_simulations(problem: Problem, z: np.ndarray, finite: bool) -> dict:
+    """Training runs simulated with the estimate by the problem's compiled chunk functions, where they can be.
+
+    A single-shooting, open-loop training run that measures every output of
+    the model: the residual chunks of its fit simulate it from the fitted
+    initial state with its own parameters, the rollout :func:`simulate_runs`
+    would do in CasADi's virtual machine (the same discretisation; 20 % of a
+    10 000-sample fit there).  Other runs: none (``simulate_runs``).
+
+    Returns
+    -------
+    dict
+        Run name -> :class:`~pendid.simulate.SimulationResult` (``x`` NaN, not kept: the fits use ``y`` and ``u``).
+    """
+    from pendid.simulate import SimulationResult
+
+    model = problem.model
+    if not finite or problem.shooting != "single" or problem.controller is not None:
+        return {}
+    full = [k for k, s in enumerate(problem.runs) if len(s.meas) == model.ny]
+    if not full:
+        return {}
+    ev = problem.evaluate(z, keep_outputs=True)
+    out = {}
+    for k in full:
+        run, y = problem.runs[k].run, ev.simulated[k]
+        if not np.all(np.isfinite(y)):
+            continue  # a diverging run: simulate_runs says where
+        ys = np.empty((run.n_samples, model.ny))
+        ys[:, list(problem.runs[k].meas)] = y
+        out[run.name] = SimulationResult(t=run.t.copy(), x=np.full((run.n_samples, model.nx), np.nan), y=ys,
+                                         u=np.asarray(run.u, dtype=float))
+    return out
 
 
 def _interval_arrays(n_params: int, free_idx, combined: dict, unc, run_names: list[str]) -> dict:

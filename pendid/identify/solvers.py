@@ -112,7 +112,7 @@ class _Trial:
     pred: float = 0.0  # predicted merit decrease
     phi: float = 0.0  # merit at the iterate
     phit: float = 0.0  # merit at the accepted point
-    ev: Evaluation | None = None  # residuals (no Jacobian) at the accepted point
+    ev: Evaluation | None = None  # residuals (and, speculated, the linearisation) at the accepted point
 
 
 def _linearise(problem: Problem, it: _Iterate, Steps, lb, ub, tolerance: float) -> tuple[str, str] | None:
@@ -156,7 +156,11 @@ def _line_search(problem: Problem, it: _Iterate, lb, ub, alphas, cost0: float, m
             break
         rt = r + alpha * v
         pred = phi - (0.5 * _dot(rt, rt) + it.nu * (1.0 - alpha) * it.dl1)
-        evt = problem.evaluate(zt, jacobian=False)
+        # single shooting after an accepted step: the trial is linearised at once (one Jacobian
+        # evaluation, which gives the residuals too, instead of a residual evaluation and then a
+        # Jacobian one); after a rejection only its residuals, as a rejected trial's Jacobian is wasted
+        speculate = not multiple and it.rejected_since_accept == 0
+        evt = problem.evaluate(zt, jacobian=speculate)
         it.evaluations += 1
         it.trials += 1
         ok = _finite(evt) and evt.cost < HUGE_COST_FACTOR * cost0
@@ -183,15 +187,17 @@ def _accept(problem: Problem, it: _Iterate, trial: _Trial, tolerance: float, max
             final_jacobian: bool = True) -> tuple[str, str] | None:
     """Move to the accepted point, update the damping (Nielsen); ``(status, message)`` when done.
 
-    Without ``final_jacobian`` and without defects (single shooting), the
-    linearisation at the accepted point is computed only when the solver goes
-    on: a final iterate keeps the trial's residual-only evaluation.
+    A trial evaluated with its linearisation (single shooting, see
+    :func:`_line_search`) keeps it.  Otherwise, without ``final_jacobian`` and
+    without defects (single shooting), the linearisation at the accepted point
+    is computed only when the solver goes on: a final iterate keeps the
+    trial's residual-only evaluation.
     """
     it.z = trial.z
     it.iterations += 1
     it.rejected_since_accept = it.diverged_since_accept = 0
-    ev = None
-    if final_jacobian or trial.ev is None or trial.ev.defects.size:
+    ev = trial.ev if trial.ev is not None and getattr(trial.ev, "lin", None) is not None else None
+    if ev is None and (final_jacobian or trial.ev is None or trial.ev.defects.size):
         ev = problem.evaluate(it.z, jacobian=True)
         it.evaluations += 1
     defects = (ev if ev is not None else trial.ev).defects
@@ -278,7 +284,7 @@ def gauss_newton(
     if not _finite(ev):
         return SolverOutcome(
             z, "simulation diverged", "the simulation at the initial values gives NaN or inf", 0, 1,
-            solve_time=time.perf_counter() - t0,
+            history=[ev.cost], solve_time=time.perf_counter() - t0,
         )
     if problem.n_z == 0:
         return SolverOutcome(z, "converged", "nothing to estimate", 0, 1, history=[ev.cost],
