@@ -225,10 +225,19 @@ class OnDemand:
         if fun is not None:
             self._caller, self.compiled = ZeroCopy(fun), True
 
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+    def function(self) -> ca.Function:
+        """Count one call's samples, compile when due, and give the function to call now (compiled or VM).
+
+        For callers with a :class:`ZeroCopy` of their own (one per thread:
+        a buffer serves one call at a time); not thread-safe itself.
+        """
         if self._pending and self.samples >= ON_DEMAND_SAMPLES:
             self._compile()
         self.samples += self.samples_per_call
+        return self._caller.fun
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        self.function()
         return self._caller(*args)
 
 

@@ -196,6 +196,10 @@ class IdentifyConfig(StrictModel):
     starts: int = Field(1, ge=1, description="multi-start: fits from space-filling starts, the best kept")
     bootstrap: int = Field(0, ge=0, description="refits on resamples of the runs (or of one run's pieces)")
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig, description="where parallel fits run")
+    threads: int | None = Field(
+        None, ge=1, description="threads one fit evaluates its runs and sensitivity columns with (default: "
+        "$PENDID_THREADS, else the usable cores; 1 in a process pool's workers); the result does not depend on it",
+    )
     fleet: FleetConfig | None = Field(
         None, description="refit every run alone for these parameters, the others fixed at the joint fit, and "
         "report the population (pendid.identify.fleet)",

@@ -45,8 +45,9 @@ __all__ = ["ExecutorConfig", "Executor", "WorkerLost", "RETRIES", "BLAS_THREAD_V
 
 #: times a job lost with its worker process is run again
 RETRIES = 1
-#: environment variables that set the number of BLAS / OpenMP threads; each worker gets 1
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: environment variables that set the number of BLAS / OpenMP threads, and of the threads one fit
+#: evaluates its chunks with (``identify.threads``); each worker gets 1
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "PENDID_THREADS")
 DASK_HINT = 'pip install "pendid[dask]"'
 
 

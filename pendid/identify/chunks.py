@@ -24,12 +24,13 @@ outputs and chunk length) reuse that fit's compiled functions.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from pendid.compile import OnDemand
+from pendid.compile import OnDemand, ZeroCopy
 from pendid.data import Run
 from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization, step_function
@@ -38,7 +39,7 @@ from pendid.models.base import Derived, PlantModel
 from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
 __all__ = ["CHUNK_SAMPLES", "ChunkFunctions", "chunk_functions", "RunSensitivity",
-           "run_sensitivities"]
+           "run_sensitivities", "chain_chunk"]
 
 #: samples per chunk function call in single shooting
 CHUNK_SAMPLES = 1024
@@ -81,7 +82,9 @@ class ChunkFunctions:
     ``residual`` and ``jacobian`` are CasADi's virtual-machine functions
     (the symbolic path calls them on MX); :meth:`call_residual` and
     :meth:`call_jacobian` evaluate them on numpy arrays through
-    :class:`~pendid.compile.OnDemand`, compiled as ``jit`` says.
+    :class:`~pendid.compile.OnDemand`, compiled as ``jit`` says.  Calls are
+    thread-safe: each thread calls through a buffer of its own (CasADi's
+    buffered call releases the GIL, so threads run chunks in parallel).
     """
 
     residual: ca.Function  # (xl0, V, Ym, Wt, pb, q) -> (xl_hist, R, Ysim, U)
@@ -92,6 +95,8 @@ class ChunkFunctions:
     mode: bool | str = False  # jit: True, False or "auto"
     notes: list = field(default_factory=list)
     _callers: dict = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _local: threading.local = field(default_factory=threading.local, repr=False)
 
     def _caller(self, which: str) -> OnDemand:
         if which not in self._callers:
@@ -99,11 +104,20 @@ class ChunkFunctions:
             self._callers[which] = OnDemand(fun, self.length, self.mode, self.notes)
         return self._callers[which]
 
+    def _call(self, which: str, args) -> list[np.ndarray]:
+        with self._lock:  # the compile decision (and a compile) once, for every thread
+            fun = self._caller(which).function()
+        mine = getattr(self._local, which, None)
+        if mine is None or mine.fun is not fun:
+            mine = ZeroCopy(fun)
+            setattr(self._local, which, mine)
+        return mine(*args)
+
     def call_residual(self, *args):
-        return self._caller("res")(*args)
+        return self._call("res", args)
 
     def call_jacobian(self, *args):
-        return self._caller("jac")(*args)
+        return self._call("jac", args)
 
     @property
     def compile_time(self) -> float:
@@ -378,7 +392,8 @@ def run_sensitivities(
     out = []
     for run in runs:
         meas = tuple(int(i) for i in np.flatnonzero(run.output_mask(model) & (w > 0)))
-        funs = chunk_functions(model, run.dt, L, meas, T, n_state_dirs, disc=disc, controller=controller,
+        # every loop state a direction, as a fit's functions (chained by chain_chunk): a fit's are reused
+        funs = chunk_functions(model, run.dt, L, meas, T, n_loop, disc=disc, controller=controller,
                                jit=jit, notes=[], delay_column=delay_column, window=window)
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
         V, dV, first = _run_signals(model, run, p, controller, window, delay_column)
@@ -393,7 +408,8 @@ def run_sensitivities(
                     xl[nx : nx + nc], start, p, first[0], first[1]))
                 xl[nx + nc :] = closed_loop_initial_buffer(model, window, u0.ravel(), run.intervals[0])
                 S[nx + nc : nx + nc + nu * (window - 1)] = np.tile(Ju @ Do, (window - 1, 1))
-        y, u, dy = _simulate_chunks(funs, V, dV, xl, S if nd else None, p, T.shape[1], len(meas), L, nu)
+        y, u, dy = _simulate_chunks(funs, V, dV, xl, S if nd else None, n_state_dirs, p, T.shape[1], len(meas),
+                                    L, nu)
         Y = np.full((run.n_samples, model.ny), np.nan)
         Y[:, list(meas)] = y
         dY = np.full((run.n_samples, model.ny, nd), np.nan)
@@ -406,8 +422,28 @@ def run_sensitivities(
     return out
 
 
-def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, p, nq, nm, L, nu):
+def chain_chunk(S: np.ndarray, n0: int, Se: np.ndarray, Jk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One chunk's derivatives chained onto the sensitivity at its start: ``(rows, S at its end)``.
+
+    The chunk was differentiated from its own start state, along every loop
+    state and every parameter direction: ``Se = [Phi Psi]`` (end state, shape
+    ``(nl, nl + nq)``) and ``Jk = [Jx Jq]`` (its rows).  With ``S`` the
+    sensitivity at its start (``(nl, n0 + nq)``: ``n0`` state-only directions,
+    then the parameter ones), ``rows = Jx S + [0 Jq]`` and ``S_end = Phi S + [0 Psi]``.
+    Plain loops (``einsum``), no BLAS: the same bits whatever the BLAS threads.
+    """
+    nl = S.shape[0]
+    J = np.einsum("ij,jk->ik", Jk[:, :nl], S)
+    J[:, n0:] += Jk[:, nl:]
+    S_next = np.einsum("ij,jk->ik", Se[:, :nl], S)
+    S_next[:, n0:] += Se[:, nl:]
+    return J, S_next
+
+
+def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, n0, p, nq, nm, L, nu):
     """Outputs ``(N, nm)``, inputs ``(N, nu)`` and (``S`` given) output derivatives ``(N, nm, nd)``, chunk by chunk.
+
+    ``S``: the sensitivity at the start, ``n0`` state-only directions first (:func:`chain_chunk`).
 
     With ``ym = 0`` and ``wt = 1`` the residual+Jacobian function's residual
     ``wt (ym - yhat)`` is ``-yhat`` and its Jacobian ``-d yhat``.
@@ -433,10 +469,13 @@ def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, p, nq, nm, L, nu):
                 if dV is not None:
                     dVc = dV[a : a + take]
                     extra = (np.vstack([dVc, np.zeros((L - take, dVc.shape[1]))]) if take < L else dVc,)
-                nd = S.shape[1]
-                xl, Se, R, Jv, U = funs.call_jacobian(xl, S.T, Vc, Ym, Wt, p, q, *extra)
-                S = Se.reshape(nd, nl).T
-                dy[a : a + take] = -Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1)
+                nd = nl + nq  # the function's directions: every loop state, then the parameters
+                S0 = np.zeros((nd, nl))  # S^T, C order = S column-major
+                S0[:nl] = np.eye(nl)
+                xl, Se, R, Jv, U = funs.call_jacobian(xl, S0, Vc, Ym, Wt, p, q, *extra)
+                Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
+                J, S = chain_chunk(S, n0, Se.reshape(nd, nl).T, Jk)
+                dy[a : a + take] = -J.reshape(take, nm, S.shape[1])
                 y[a : a + take] = -R.reshape(L, nm)[:take]
             u[a : a + take] = U.reshape(L, nu)[:take]
     return y, u, dy

@@ -186,6 +186,7 @@ class Identifier:
             method=self.simulation.integrator,
             substeps=self.simulation.substeps,
             jit=self.jit,
+            threads=opts.threads,
         )
 
     # -------------------------------------------------------------- results

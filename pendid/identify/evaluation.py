@@ -11,18 +11,66 @@ structure (layout of ``z``, bounds, scaling, parameters per run) stays in
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from pendid.delay import delayed_input_and_derivative
-from pendid.identify.chunks import ChunkFunctions
+from pendid.identify.chunks import chain_chunk
 from pendid.identify.linearization import Evaluation, Linearization
 from pendid.identify.runs import RunSetup
 
-__all__ = ["ChunkChain"]
+__all__ = ["ChunkChain", "map_threads", "resolve_threads"]
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}  # one pool per thread count, kept
+_POOL_LOCK = threading.Lock()
+
+
+def resolve_threads(threads: int | None) -> int:
+    """Threads a fit evaluates its chunks with: ``threads``, or by default ``$PENDID_THREADS`` or the usable cores.
+
+    A process pool's workers get ``PENDID_THREADS=1`` (:mod:`pendid.executor`):
+    parallel fits use the cores already.
+    """
+    if threads is not None:
+        return max(1, int(threads))
+    env = os.environ.get("PENDID_THREADS", "").strip()
+    if env.isdigit() and int(env) >= 1:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    """The shared pool of ``n`` threads (one per thread count, kept for the process)."""
+    with _POOL_LOCK:
+        pool = _POOLS.get(n)
+        if pool is None:
+            pool = _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix=f"pendid-chunks-{n}")
+        return pool
+
+
+def map_threads(fn, tasks: list, threads: int) -> list:
+    """``[fn(t) for t in tasks]``, on up to ``threads`` threads (one shared pool), in the order of ``tasks``."""
+    n = min(int(threads), len(tasks))
+    if n <= 1:
+        return [fn(t) for t in tasks]
+    return list(_pool(n).map(fn, tasks))
 
 
 class ChunkChain:
-    """Evaluation of the least-squares problem along each run's chain of chunks (mixed into ``Problem``)."""
+    """Evaluation of the least-squares problem along each run's chain of chunks (mixed into ``Problem``).
+
+    ``threads`` (set by the problem) evaluates runs, and the Jacobian chunks
+    of a run, in parallel (:meth:`_linearised_segments`); the results do not
+    depend on it.
+    """
+
+    threads: int = 1
 
     @staticmethod
     def _chunk_data(s: RunSetup, a: int, ln: int, L: int):
@@ -77,7 +125,8 @@ class ChunkChain:
         converge); callers test with ``np.isfinite``.
         """
         try:
-            return self._evaluate(z, jacobian=jacobian, keep_outputs=keep_outputs)
+            with np.errstate(all="ignore"):  # this thread's; the pool's threads set their own
+                return self._evaluate(z, jacobian=jacobian, keep_outputs=keep_outputs)
         except RuntimeError:
             # CasADi raises when an implicit integrator's rootfinder fails: a diverged simulation
             return Evaluation(
@@ -91,93 +140,176 @@ class ChunkChain:
         q_all, x0s, seg_states = self.unpack(z)
         self._apply_delay(q_all)
         pb = self.params.p_fixed
-        nq = self.params.n_free
+        qs = [self.run_q(q_all, r) for r in range(len(self.runs))]
+        if jacobian:
+            segments = self._linearised_segments(z, qs, seg_states, pb)
+            sims = None
+        else:
+            done = map_threads(lambda r: self._run_residuals(r, qs[r], seg_states[r], pb, keep_outputs),
+                               list(range(len(self.runs))), self.threads)
+            segments = [d[0] for d in done]
+            sims = [d[1] for d in done] if keep_outputs else None
+            # the chunk start states, for a Jacobian at this z on several threads (the accepted trial's)
+            self._chunk_starts = (np.array(z, copy=True), [[seg[2] for seg in run] for run in segments])
         sig = self.state_scale
         res: list[np.ndarray] = []
         defects: list[np.ndarray] = []
         lins: list[list[Linearization]] | None = [] if jacobian else None
-        sims: list[np.ndarray] | None = [] if keep_outputs else None
         row = 0
-        with np.errstate(all="ignore"):
-            for r, s in enumerate(self.runs):
-                funs = self._funs(s)
-                q = self.run_q(q_all, r)
-                run_lins: list[Linearization] = []
-                ysim = np.full((s.run.n_samples, len(s.meas)), np.nan) if keep_outputs else None
-                for k, (a, ln) in enumerate(s.segments):
-                    last = k == len(s.segments) - 1
-                    dirs = list(self.x0_free) if self.shooting == "single" else list(range(self.n_loop_states))
-                    S = None
-                    if jacobian:
-                        S = np.zeros((self.n_loop_states, funs.n_state_dirs + nq))
-                        S[dirs, np.arange(len(dirs))] = 1.0
-                    xl, S, rk, seg_J = self._segment(funs, s, a, ln, seg_states[r][k], S, pb, q, ysim)
-                    res.append(rk)
-                    if not last:
-                        defects.append((xl - seg_states[r][k + 1]) / sig)
-                    if jacobian:
-                        rows = slice(row, row + rk.size)
-                        run_lins.append(self._linearization(funs, dirs, seg_J, None if last else (xl, S), rows))
-                    row += rk.size
+        for r, s in enumerate(self.runs):
+            run_lins: list[Linearization] = []
+            for k, seg in enumerate(segments[r]):
+                xl, rk = seg[0], seg[1]
+                last = k == len(s.segments) - 1
+                res.append(rk)
+                if not last:
+                    defects.append((xl - seg_states[r][k + 1]) / sig)
                 if jacobian:
-                    lins.append(run_lins)
-                if keep_outputs:
-                    sims.append(ysim)
+                    rows = slice(row, row + rk.size)
+                    run_lins.append(self._linearization(self._directions(), seg[3], None if last else (xl, seg[2]),
+                                                        rows))
+                row += rk.size
+            if jacobian:
+                lins.append(run_lins)
         r_all = np.concatenate(res) if res else np.zeros(0)
         d_all = np.concatenate(defects) if defects else np.zeros(0)
         return Evaluation(r=r_all, defects=d_all, lin=lins, simulated=sims)
 
-    def _segment(self, funs: ChunkFunctions, s: RunSetup, a: int, ln: int, xl: np.ndarray, S: np.ndarray | None,
-                 pb: np.ndarray, q: np.ndarray, ysim: np.ndarray | None):
-        """Samples ``a .. a+ln-1`` of one run simulated from loop state ``xl``, chunk by chunk.
+    def _directions(self) -> list[int]:
+        """Loop states whose start is a decision variable: a run's estimated ones (single shooting), or all."""
+        return list(self.x0_free) if self.shooting == "single" else list(range(self.n_loop_states))
 
-        Returns the end loop state, the end sensitivity (``S`` given: the
-        residual+Jacobian functions) or None, the weighted residuals of the
-        measured samples, and their Jacobian rows per chunk.  Without ``S``
-        the simulated outputs are written into ``ysim`` when given.
+    @staticmethod
+    def _chunk_spans(a: int, ln: int, L: int) -> list[tuple[int, int]]:
+        """``(first sample, samples)`` of each chunk of samples ``a .. a+ln-1``."""
+        return [(pos, min(L, a + ln - pos)) for pos in range(a, a + ln, L)]
+
+    def _run_residuals(self, r: int, q, starts, pb, keep_outputs: bool):
+        """Run ``r`` simulated segment by segment with the residual chunks (one task of :func:`map_threads`).
+
+        Returns per segment ``(xl_end, residuals of the measured samples, start state of every chunk)``,
+        and the simulated outputs (``keep_outputs``) or None.
         """
-        L = funs.length
-        nm = len(s.meas)
-        seg_rows: list[np.ndarray] = []
-        seg_J: list[np.ndarray] = []
-        pos = a
-        while pos < a + ln:
-            take = min(L, a + ln - pos)
-            V, Ym, Wt = self._chunk_data(s, pos, take, L)
-            valid = (Wt[:take] > 0).ravel()
-            if S is not None:
-                # S is carried as S^T (nd x n_loop_states, C order) = S column-major
-                extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
-                xl_end, Se, R, Jv, _ = funs.call_jacobian(xl, S.T, V, Ym, Wt, pb, q, *extra)
-                xl = xl_end
-                nd = S.shape[1]
-                S = Se.reshape(nd, self.n_loop_states).T
-                # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
-                Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
-                seg_J.append(Jk[valid])
-                Rk = R.reshape(L, nm)[:take]
-            else:
-                XLh, R, Ys, _ = funs.call_residual(xl, V, Ym, Wt, pb, q)
-                xl = XLh.reshape(L, self.n_loop_states)[take - 1]
-                Rk = R.reshape(L, nm)[:take]
-                if ysim is not None:
-                    ysim[pos : pos + take] = Ys.reshape(L, nm)[:take]
-            seg_rows.append(Rk.ravel()[valid])
-            pos += take
-        return xl, S, np.concatenate(seg_rows), seg_J
+        s = self.runs[r]
+        funs = self._funs(s)
+        L, nm = funs.length, len(s.meas)
+        ysim = np.full((s.run.n_samples, nm), np.nan) if keep_outputs else None
+        out = []
+        with np.errstate(all="ignore"):  # per thread
+            for k, (a, ln) in enumerate(s.segments):
+                xl, rows, chunk_starts = starts[k], [], []
+                for pos, take in self._chunk_spans(a, ln, L):
+                    chunk_starts.append(xl)
+                    V, Ym, Wt = self._chunk_data(s, pos, take, L)
+                    XLh, R, Ys, _ = funs.call_residual(xl, V, Ym, Wt, pb, q)
+                    xl = XLh.reshape(L, self.n_loop_states)[take - 1]
+                    rows.append(R.reshape(L, nm)[:take].ravel()[(Wt[:take] > 0).ravel()])
+                    if ysim is not None:
+                        ysim[pos : pos + take] = Ys.reshape(L, nm)[:take]
+                out.append((xl, np.concatenate(rows), chunk_starts))
+        return out, ysim
 
-    def _linearization(self, funs: ChunkFunctions, dirs: list[int], seg_J: list[np.ndarray], end, rows: slice):
+    def _chunk_jacobian(self, job):
+        """One chunk from loop state ``xl`` with the sensitivity seeded at ``[I 0]`` (every loop state, every parameter).
+
+        ``job = (run, first sample, samples, q of the run, xl)``.  Returns ``(xl_end, [Phi Psi], residuals,
+        [Jx Jq])``: the end state's derivatives with respect to the start state and the
+        parameters, and the measured rows' likewise; :meth:`_join_chunks` chains them.
+        """
+        r, pos, take, q, xl = job
+        s = self.runs[r]
+        funs = self._funs(s)
+        L, nl, nm = funs.length, self.n_loop_states, len(s.meas)
+        nd = nl + self.params.n_free
+        S0 = np.zeros((nd, nl))  # S^T, C order = S column-major
+        S0[:nl, :nl] = np.eye(nl)
+        V, Ym, Wt = self._chunk_data(s, pos, take, L)
+        valid = (Wt[:take] > 0).ravel()
+        extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
+        with np.errstate(all="ignore"):
+            xl_end, Se, R, Jv, _ = funs.call_jacobian(xl, S0, V, Ym, Wt, self.params.p_fixed, q, *extra)
+        # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
+        Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)[valid]
+        return xl_end, Se.reshape(nd, nl).T, R.reshape(L, nm)[:take].ravel()[valid], Jk
+
+    def _linearised_segments(self, z, qs, seg_states, pb):
+        """Every run's segments with their sensitivities: ``(xl_end, residuals, S_end, Jacobian rows per chunk)``.
+
+        Each chunk is differentiated from its own start state (:meth:`_chunk_jacobian`).
+        On one thread the chunks run in order, each from the last one's end.
+        On several, this thread walks each segment with the (cheaper) residual
+        chunks and hands every Jacobian chunk to the pool as soon as its start
+        state is known (the segment's own for its first chunk; those of the
+        residual evaluation at the same ``z``, a trial's, when there was one).
+        Either way each chunk sees the same inputs, and the sensitivities are
+        chained in order (:meth:`_join_chunks`): the result does not depend on
+        the threads.
+        """
+        cached = getattr(self, "_chunk_starts", None)
+        known = cached[1] if cached is not None and cached[0].shape == z.shape and np.array_equal(cached[0], z) else None
+        pool = _pool(self.threads) if self.threads > 1 else None
+        chunks, counts = [], []
+        for r, s in enumerate(self.runs):
+            funs = self._funs(s)
+            for k, (a, ln) in enumerate(s.segments):
+                spans = self._chunk_spans(a, ln, funs.length)
+                counts.append(len(spans))
+                xl = seg_states[r][k]
+                for c, (pos, take) in enumerate(spans):
+                    if known is not None:
+                        xl = known[r][k][c]
+                    job = (r, pos, take, qs[r], xl)
+                    if pool is None:
+                        chunks.append(self._chunk_jacobian(job))
+                        xl = chunks[-1][0]
+                        continue
+                    chunks.append(pool.submit(self._chunk_jacobian, job))
+                    if known is None and c + 1 < len(spans):  # the next chunk's start, by the residual chunk
+                        V, Ym, Wt = self._chunk_data(s, pos, take, funs.length)
+                        XLh = funs.call_residual(xl, V, Ym, Wt, pb, qs[r])[0]
+                        xl = XLh.reshape(funs.length, self.n_loop_states)[take - 1]
+        if pool is not None:
+            chunks = [f.result() for f in chunks]
+        out, i, n = [], 0, iter(counts)
+        for s in self.runs:
+            run_out = []
+            for _ in s.segments:
+                m = next(n)
+                run_out.append(self._join_chunks(chunks[i : i + m]))
+                i += m
+            out.append(run_out)
+        return out
+
+    def _join_chunks(self, chunks: list) -> tuple:
+        """One segment from its chunks: the sensitivity to its free start states and the parameters, chained in order.
+
+        :func:`~pendid.identify.chunks.chain_chunk` per chunk, from ``S`` at the
+        segment's start (ones at its free states).
+        """
+        dirs = self._directions()
+        nl, n0 = self.n_loop_states, len(dirs)
+        S = np.zeros((nl, n0 + self.params.n_free))
+        S[dirs, np.arange(n0)] = 1.0
+        rows, seg_J = [], []
+        for xl_end, Se, Rk, Jk in chunks:
+            J, S = chain_chunk(S, n0, Se, Jk)
+            rows.append(Rk)
+            seg_J.append(J)
+        return chunks[-1][0], np.concatenate(rows), S, seg_J
+
+    def _linearization(self, dirs: list[int], seg_J: list[np.ndarray], end, rows: slice):
         """One segment's :class:`Linearization` in scaled units; ``end`` is ``(xl_end, S_end)``, None for the last."""
         sig = self.state_scale
         qs = self.params.scale
+        n0 = len(dirs)
         J = np.vstack(seg_J)
-        Js = J[:, : len(dirs)] * sig[dirs]
-        Jq = J[:, funs.n_state_dirs :] * qs
+        Js = J[:, :n0] * sig[dirs]
+        Jq = J[:, n0:] * qs
         if end is None:
             e = As = Aq = None
         else:
             xl, S = end
             e = xl / sig
-            As = S[:, : len(dirs)] * sig[dirs] / sig[:, None]
-            Aq = S[:, funs.n_state_dirs :] * qs / sig[:, None]
+            As = S[:, :n0] * sig[dirs] / sig[:, None]
+            Aq = S[:, n0:] * qs / sig[:, None]
         return Linearization(rows, Jq, Js, e, As, Aq)

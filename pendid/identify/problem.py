@@ -23,7 +23,11 @@ weights), so one compiled function serves runs of any length, and the
 recorded data are function inputs, never constants baked into the code.
 The chunk functions are compiled to machine code as ``jit`` says
 (:class:`pendid.compile.OnDemand`), falling back to CasADi's virtual machine
-when compilation fails.
+when compilation fails.  A Jacobian chunk is differentiated from its own start
+state (with respect to every loop state and every free parameter) and the
+chunks are chained after, so that the chunks of a run, like the runs, can be
+evaluated in parallel (``threads``, :class:`~pendid.identify.evaluation.ChunkChain`),
+with the same result to the last bit on any number of threads.
 
 Multiple shooting splits each run into segments of ``segment_length`` s,
 each starting from its own state ``s_k`` (decision variables), joined by the
@@ -72,7 +76,7 @@ from pendid.data import Run
 from pendid.discretization import Discretization
 from pendid.errors import ConfigError
 from pendid.identify.chunks import CHUNK_SAMPLES, ChunkFunctions, chunk_functions
-from pendid.identify.evaluation import ChunkChain
+from pendid.identify.evaluation import ChunkChain, resolve_threads
 from pendid.identify.linearization import (
     Evaluation,
     Linearization,
@@ -143,6 +147,7 @@ class Problem(ChunkChain, ParameterEntries):
     q_free: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # (n_q,) index into params.free
     q_names: tuple[str, ...] = ()  # (n_q,) "name" or "name[series]"
     series: tuple[str, ...] = ()  # training series, in the order of the per-run copies
+    threads: int = 1  # chunks evaluated in parallel (runs, and a run's sensitivity directions)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -161,7 +166,9 @@ class Problem(ChunkChain, ParameterEntries):
         substeps: int = 4,
         jit: bool | str = "auto",
         chunk_samples: int = CHUNK_SAMPLES,
+        threads: int | None = 1,
     ) -> "Problem":
+        """The problem of ``runs``; ``threads``: chunks evaluated in parallel (None: :func:`resolve_threads`'s default)."""
         if shooting not in ("single", "multiple"):
             raise ConfigError(f"identify.shooting: expected 'single' or 'multiple', found {shooting!r}")
         if not runs:
@@ -199,6 +206,7 @@ class Problem(ChunkChain, ParameterEntries):
             disc=disc,
             delay_column=delay_column,
             window=window,
+            threads=resolve_threads(threads),
         )
         problem._parameter_layout()
         problem._compile_chunks(int(chunk_samples), jit)
@@ -229,13 +237,14 @@ class Problem(ChunkChain, ParameterEntries):
         model, params, setups, shooting = self.model, self.params, self.runs, self.shooting
         disc, controller, notes, window = self.disc, self.controller, self.notes, self.window
         delay_column = self.delay_column
+        # every loop state a direction: each chunk is differentiated from its own start state and the
+        # chunks chained after (ChunkChain._join_chunks), so that they can run in parallel
+        n_dirs = self.n_loop_states
         if shooting == "single":
             length = min(int(chunk_samples), max(s.run.n_samples for s in setups))
             lengths = {length}
-            n_dirs = len(self.x0_free)
         else:
             lengths = {_segment_chunk_length(s) for s in setups}
-            n_dirs = self.n_loop_states
         # group runs by (dt, measured outputs): one function set each
         for s in setups:
             L = max(lengths) if shooting == "single" else _segment_chunk_length(s)
