@@ -12,23 +12,32 @@ of the equations, and ``km`` acting like ``Br``; see pendid/models/furuta.py,
   single shooting, RK4 with 4 sub-steps per sample; wall time of the whole fit
   (problem set-up, solve, covariance, simulation of the result), with the
   one-time JIT compilation of the residual/Jacobian functions timed apart
-  (a first fit compiles, the timed fits reuse it).
-- **numba peer** (when numba is installed: ``pip install numba``): the same
+  (a first fit compiles, the timed fits reuse it); with ``identify.threads``
+  1 and 2 (``--threads``): the Jacobian chunks of the run evaluated in
+  parallel, the result the same to the last bit (checked).  The time inside
+  the compiled kernel (Jacobian chunks and rollout chunks, :class:`KernelTimer`)
+  is reported against the whole fit.
+- **numba peer** (when numba is installed: ``pip install "pendid[bench]"``): the same
   ``least_squares`` over the baseline's RK4 compiled with numba ``@njit``,
   the strongest peer a user would write without automatic differentiation;
   timed like pendid (best of ``--repeats``, after a first call compiles it).
+- **JAX peer** (when jax is installed, the same extra): the same equations and
+  RK4 as ``jax.jit`` + ``lax.scan``, the Jacobian by ``jax.jacfwd``, and the
+  same ``least_squares`` (trf) with it; timed like the others after a first
+  fit compiles it.
 - **baseline**: ``scipy.optimize.least_squares`` (``trf``, finite-difference
   Jacobian ``2-point``) on the same weighted residuals, over a hand-written
   numpy/math RK4 simulation of the same equations with the same 4 sub-steps,
   started from the same point, with the same bounds and parameter scaling.
 
-Both must reach the same final cost (relative difference 1e-6); the script
-prints a markdown table and exits non-zero if they do not.  ``--scaling``
-also times pendid from 1 000 to 100 000 samples.
+All must reach the same final cost (relative difference 1e-6); the script
+prints a markdown table (wall and CPU time, the spread over the repeats, the
+load average) and exits non-zero if they do not.  ``--scaling`` also times
+pendid from 1 000 to 100 000 samples.
 
 Usage::
 
-    python scripts/bench_identify.py            # 10 000 samples, pendid vs baseline
+    python scripts/bench_identify.py            # 10 000 samples, pendid (1 and 2 threads) vs the peers
     python scripts/bench_identify.py --scaling  # plus 1 000 ... 100 000 samples
     python scripts/bench_identify.py --no-baseline --scaling
 """
@@ -37,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import time
@@ -158,6 +168,92 @@ def numba_simulator():
     return simulate_numba
 
 
+def jax_functions(model, run: Run, p_start: np.ndarray, weights: np.ndarray):
+    """The JAX peer's residuals and Jacobian over the scaled free parameters, or None without JAX (``pip install jax``).
+
+    The same equations (:func:`_furuta_rhs` written on ``jax.numpy``), RK4 with
+    the same sub-steps as ``lax.scan`` over the samples, compiled with
+    ``jax.jit``; the Jacobian by forward-mode AD (``jax.jacfwd``), compiled too.
+    In float64 (``jax_enable_x64``).  Returns ``(residuals, jacobian)``, numpy in
+    and out, non-finite residuals replaced by 1e6 as in :func:`baseline_fit`.
+    """
+    try:
+        import jax
+    except ImportError:
+        return None
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    names = model.parameter_names
+    base = dict(zip(names, p_start))
+    scale = np.array([abs(base[n]) for n in FREE])
+    sw = jnp.asarray(np.sqrt(weights))
+    y_meas, u = jnp.asarray(run.y), jnp.asarray(run.u[:, 0])
+    x0 = jnp.asarray(run.x0, dtype=float)
+    h = run.dt / SUBSTEPS
+    fixed = {n: float(v) for n, v in base.items()}
+
+    def rhs(x, V, pv):
+        gain, Kg, km, mp, lp, r, D22, Jarm, Br, Bp, g = pv
+        th, a, thd, ad = x
+        sa, ca_ = jnp.sin(a), jnp.cos(a)
+        D11 = Jarm + mp * r * r + mp * lp * lp * sa * sa
+        D12 = -mp * lp * r * ca_
+        tau_m = gain * (V - Kg * km * thd)
+        h1 = tau_m - Br * thd - 2.0 * mp * lp * lp * sa * ca_ * thd * ad - mp * lp * r * sa * ad * ad
+        h2 = -Bp * ad + mp * lp * lp * sa * ca_ * thd * thd + mp * g * lp * sa
+        det = D11 * D22 - D12 * D12
+        return jnp.stack([thd, ad, (D22 * h1 - D12 * h2) / det, (D11 * h2 - D12 * h1) / det])
+
+    def residuals(theta):
+        p = dict(fixed)
+        p.update(zip(FREE, theta * scale))
+        gain = p["eta_g"] * p["Kg"] * p["eta_m"] * p["kt"] / p["Rm"]
+        pv = (gain, p["Kg"], p["km"], p["mp"], p["lp"], p["r"], p["Jp"] + p["mp"] * p["lp"] ** 2, p["Jarm"],
+              p["Br"], p["Bp"], 9.81)
+
+        def sample(x, V):
+            y = x[:2]
+            for _ in range(SUBSTEPS):
+                k1 = rhs(x, V, pv)
+                k2 = rhs(x + h / 2 * k1, V, pv)
+                k3 = rhs(x + h / 2 * k2, V, pv)
+                k4 = rhs(x + h * k3, V, pv)
+                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return x, y
+
+        _, y = jax.lax.scan(sample, x0, u)
+        return ((y_meas - y) * sw).ravel()
+
+    res_jit, jac_jit = jax.jit(residuals), jax.jit(jax.jacfwd(residuals))
+
+    def fun(theta):
+        r = np.asarray(res_jit(jnp.asarray(theta)))
+        return np.where(np.isfinite(r), r, 1e6)
+
+    def jac(theta):
+        J = np.asarray(jac_jit(jnp.asarray(theta)))
+        return np.where(np.isfinite(J), J, 0.0)
+
+    return fun, jac
+
+
+def jax_fit(model, run: Run, p_start: np.ndarray, funs):
+    """``least_squares`` (trf, the JAX Jacobian) from the baseline's start, bounds and scaling."""
+    fun, jac = funs
+    names = model.parameter_names
+    base = dict(zip(names, p_start))
+    scale = np.array([abs(base[n]) for n in FREE])
+    lower = np.array([model.parameter(n).lower for n in FREE]) / scale
+    upper = np.array([model.parameter(n).upper for n in FREE]) / scale
+    t0, c0 = time.perf_counter(), time.process_time()
+    sol = least_squares(fun, np.ones(len(FREE)), jac=jac, method="trf", bounds=(lower, upper),
+                        ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=2000)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"time": wall, "cpu": cpu, "cost": float(sol.fun @ sol.fun), "nfev": sol.nfev, "njev": sol.njev,
+            "status": sol.message, "values": sol.x * scale}
+
+
 def baseline_fit(model, run: Run, p_start: np.ndarray, weights: np.ndarray, simulator=None):
     """``least_squares`` (trf, 2-point finite differences) over ``simulator`` (default :func:`baseline_simulate`)."""
     simulator = simulator or baseline_simulate
@@ -177,15 +273,15 @@ def baseline_fit(model, run: Run, p_start: np.ndarray, weights: np.ndarray, simu
         res = ((run.y - y) * sw).ravel()
         return np.where(np.isfinite(res), res, 1e6)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sol = least_squares(
         residuals, np.ones(len(FREE)), jac="2-point", method="trf", bounds=(lower, upper),
         ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=2000,
     )
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     p = dict(base)
     p.update(zip(FREE, sol.x * scale))
-    return {"time": wall, "cost": float(sol.fun @ sol.fun), "nfev": calls[0], "njev": sol.njev,
+    return {"time": wall, "cpu": cpu, "cost": float(sol.fun @ sol.fun), "nfev": calls[0], "njev": sol.njev,
             "status": sol.message, "values": np.array([p[n] for n in FREE])}
 
 
@@ -234,15 +330,22 @@ def pendid_fit(model, run: Run, p_start: np.ndarray, *, jit=True, tolerance=1e-1
     extra = {} if threads is None else {"threads": threads}
     opts = IdentifyConfig(solver="gauss_newton", shooting="single", weights="auto", tolerance=tolerance, **extra)
     with KernelTimer() as kernel:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         est = Identifier(model, parameters=params, preset="srv02_seed003", options=opts, jit=jit).fit([run])
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     res = est.result_
-    return {"time": wall, "solve": res.solve_time, "compile": res.compile_time, "cost": res.cost,
+    return {"time": wall, "cpu": cpu, "solve": res.solve_time, "compile": res.compile_time, "cost": res.cost,
             "iterations": res.iterations, "evaluations": res.evaluations, "status": res.status,
             "values": np.array([res.value(n) for n in FREE]), "jit": res.jit,
             "kernel": kernel.jacobian + kernel.residual, "kernel_jacobian": kernel.jacobian,
             "kernel_residual": kernel.residual, "kernel_calls": dict(kernel.calls)}
+
+
+def _best(fits: list[dict]) -> dict:
+    """The fastest of repeated fits, with the spread of their wall times (``spread``: slowest / fastest)."""
+    best = dict(min(fits, key=lambda r: r["time"]))
+    best["spread"] = max(r["time"] for r in fits) / best["time"]
+    return best
 
 
 def main(argv=None) -> int:
@@ -251,8 +354,11 @@ def main(argv=None) -> int:
     ap.add_argument("--scaling", action="store_true", help="also time pendid on 1 000 ... 100 000 samples")
     ap.add_argument("--no-baseline", action="store_true", help="skip the (slow) scipy baseline")
     ap.add_argument("--no-numba", action="store_true", help="skip the numba peer (also skipped without numba)")
-    ap.add_argument("--repeats", type=int, default=3, help="timed pendid fits (best is reported)")
+    ap.add_argument("--no-jax", action="store_true", help="skip the JAX peer (also skipped without jax)")
+    ap.add_argument("--threads", default="1,2", help="pendid's identify.threads to time, comma-separated")
+    ap.add_argument("--repeats", type=int, default=3, help="timed fits of each method (best is reported)")
     args = ap.parse_args(argv)
+    repeats = max(1, args.repeats)
 
     model = pendid.get_model("furuta")
     p_true = model.parameter_vector("srv02_seed003")
@@ -260,7 +366,7 @@ def main(argv=None) -> int:
     for n, f in START_FACTOR.items():
         p_start[model.parameter_index(n)] *= f
     print(f"pendid {pendid.__version__}, Python {platform.python_version()}, {platform.machine()}, "
-          f"CPU cores: {__import__('os').cpu_count()}")
+          f"CPU cores: {os.cpu_count()}, load average at the start: {os.getloadavg()[0]:.2f}")
     run = make_run(model, p_true, args.samples)
     weights = output_weights(model, [run], "auto")
 
@@ -269,56 +375,69 @@ def main(argv=None) -> int:
     mine = baseline_simulate(dict(zip(model.parameter_names, p_start)), run.x0, run.u[:, 0], DT, SUBSTEPS)
     print(f"baseline vs pendid simulation: max |diff| = {np.max(np.abs(ref - mine)):.2e} rad")
 
-    first = pendid_fit(model, run, p_start)
-    timed = [pendid_fit(model, run, p_start) for _ in range(max(1, args.repeats))]
-    best = min(timed, key=lambda r: r["time"])
-    rows = [
-        ("pendid (bounded Gauss-Newton, CasADi AD, JIT)", best["time"], best["cost"],
-         f"{best['iterations']} iterations, {best['evaluations']} simulations", best["status"]),
-    ]
+    rows, firsts, pendid_rows = [], {}, {}
+    for th in [int(t) for t in args.threads.split(",") if t.strip()]:
+        firsts[th] = pendid_fit(model, run, p_start, threads=th)  # compiles (or loads) this structure's functions
+        best = pendid_rows[th] = _best([pendid_fit(model, run, p_start, threads=th) for _ in range(repeats)])
+        rows.append((f"pendid (bounded Gauss-Newton, CasADi AD, JIT), {th} thread{'s' if th > 1 else ''}", best,
+                     f"{best['iterations']} iterations, {best['evaluations']} simulations"))
+    ref_fit = pendid_rows[min(pendid_rows)]
     ok = True
+    peers = {}
     simulate_numba = None if args.no_numba else numba_simulator()
     if simulate_numba is not None:
         pd = dict(zip(model.parameter_names, p_start))
         print(f"numba vs pendid simulation: max |diff| = "
               f"{np.max(np.abs(ref - simulate_numba(pd, run.x0, run.u[:, 0], DT, SUBSTEPS))):.2e} rad")
         baseline_fit(model, run, p_start, weights[[0, 1]], simulate_numba)  # numba compiles on the first call
-        peer = min((baseline_fit(model, run, p_start, weights[[0, 1]], simulate_numba)
-                    for _ in range(max(1, args.repeats))), key=lambda r: r["time"])
-        rows.append(("numba @njit RK4 + scipy least_squares trf, 2-point FD", peer["time"], peer["cost"],
-                     f"{peer['njev']} Jacobians, {peer['nfev']} simulations", peer["status"]))
-        ok = ok and abs(peer["cost"] - best["cost"]) / best["cost"] <= 1e-6
+        peers["numba"] = _best([baseline_fit(model, run, p_start, weights[[0, 1]], simulate_numba)
+                                for _ in range(repeats)])
+        rows.append(("numba @njit RK4 + scipy least_squares trf, 2-point FD", peers["numba"],
+                     f"{peers['numba']['njev']} Jacobians, {peers['numba']['nfev']} simulations"))
+    funs = None if args.no_jax else jax_functions(model, run, p_start, weights[[0, 1]])
+    if funs is not None:
+        jax_fit(model, run, p_start, funs)  # jax compiles on the first calls
+        peers["jax"] = _best([jax_fit(model, run, p_start, funs) for _ in range(repeats)])
+        rows.append(("JAX jit lax.scan RK4 + jacfwd + scipy least_squares trf", peers["jax"],
+                     f"{peers['jax']['njev']} Jacobians, {peers['jax']['nfev']} simulations"))
     if not args.no_baseline:
         print("running the scipy baseline (takes a while) ...", flush=True)
-        base = baseline_fit(model, run, p_start, weights[[0, 1]])
-        rows.append(("scipy least_squares trf, 2-point FD, numpy RK4", base["time"], base["cost"],
-                     f"{base['njev']} Jacobians, {base['nfev']} simulations", base["status"]))
-        rel = abs(base["cost"] - best["cost"]) / best["cost"]
-        ok = ok and rel <= 1e-6
+        peers["baseline"] = baseline_fit(model, run, p_start, weights[[0, 1]])
+        peers["baseline"]["spread"] = 1.0
+        rows.append(("scipy least_squares trf, 2-point FD, numpy RK4 (one fit)", peers["baseline"],
+                     f"{peers['baseline']['njev']} Jacobians, {peers['baseline']['nfev']} simulations"))
+    for fit in list(peers.values()) + list(pendid_rows.values()):
+        ok = ok and abs(fit["cost"] - ref_fit["cost"]) / ref_fit["cost"] <= 1e-6
     print()
     print(f"Furuta model, {args.samples} samples at {1 / DT:.0f} Hz, {len(FREE)} free parameters "
-          f"({', '.join(FREE)}), RK4 with {SUBSTEPS} sub-steps")
+          f"({', '.join(FREE)}), RK4 with {SUBSTEPS} sub-steps; best of {repeats} fits, spread = slowest / fastest; "
+          f"load average at the end: {os.getloadavg()[0]:.2f}")
     print()
-    print("| method | wall time (s) | final cost | work | stop |")
-    print("|---|---:|---:|---|---|")
-    for name, t, c, work, st in rows:
-        print(f"| {name} | {t:.3f} | {c:.9g} | {work} | {st} |")
+    print("| method | wall time (s) | CPU time (s) | spread | wall time / pendid 1 thread | final cost | work | stop |")
+    print("|---|---:|---:|---:|---:|---:|---|---|")
+    for name, r, work in rows:
+        print(f"| {name} | {r['time']:.3f} | {r['cpu']:.3f} | {r['spread']:.2f} | {r['time'] / ref_fit['time']:.2f} "
+              f"| {r['cost']:.9g} | {work} | {r['status']} |")
     print()
-    print(f"pendid one-time JIT compilation: {first['compile']:.2f} s (first fit, wall {first['time']:.2f} s); "
-          f"solver alone: {best['solve']:.3f} s")
-    print(f"where pendid's fit goes: compiled kernel {best['kernel']:.3f} s ({best['kernel_calls']['jacobian']} "
-          f"Jacobian chunks {best['kernel_jacobian']:.3f} s, {best['kernel_calls']['residual']} rollout chunks "
-          f"{best['kernel_residual']:.3f} s), the rest {best['time'] - best['kernel']:.3f} s; "
-          f"whole fit / kernel = {best['time'] / best['kernel']:.2f} (target 1.5)")
-    if simulate_numba is not None:
-        print(f"numba peer / pendid wall time: {peer['time'] / best['time']:.2f} (above 1: pendid faster); "
-              f"relative cost difference {abs(peer['cost'] - best['cost']) / best['cost']:.1e}")
-    if not args.no_baseline:
-        print(f"speed-up: {base['time'] / best['time']:.0f}x; relative cost difference "
-              f"{abs(base['cost'] - best['cost']) / best['cost']:.1e} ({'ok' if ok else 'NOT within 1e-6'})")
+    for th, best in pendid_rows.items():
+        ratio = f"whole fit / kernel = {best['time'] / best['kernel']:.2f}; " if th == 1 else ""
+        print(f"pendid, {th} thread(s): JIT compilation {firsts[th]['compile']:.2f} s (first fit, wall "
+              f"{firsts[th]['time']:.2f} s); solver alone {best['solve']:.3f} s; inside the compiled kernel "
+              f"{best['kernel']:.3f} s (summed over threads: {best['kernel_calls']['jacobian']} Jacobian chunks "
+              f"{best['kernel_jacobian']:.3f} s, {best['kernel_calls']['residual']} rollout chunks "
+              f"{best['kernel_residual']:.3f} s); {ratio}identical to 1 thread: "
+              f"{bool(np.array_equal(best['values'], ref_fit['values']) and best['cost'] == ref_fit['cost'])}")
+    fastest = min(pendid_rows.values(), key=lambda r: r["time"])
+    for name, peer in peers.items():
+        print(f"{name} / pendid: wall time {peer['time'] / fastest['time']:.2f} (pendid's fastest), CPU time "
+              f"{peer['cpu'] / ref_fit['cpu']:.2f} (pendid 1 thread; above 1: pendid faster); "
+              f"relative cost difference {abs(peer['cost'] - ref_fit['cost']) / ref_fit['cost']:.1e}")
+    print(f"final costs within 1e-6: {'ok' if ok else 'NO'}")
+    if "baseline" in peers:
         print("identified (pendid / baseline / truth):")
         for i, n in enumerate(FREE):
-            print(f"  {n:>5}: {best['values'][i]:.6g} / {base['values'][i]:.6g} / {p_true[model.parameter_index(n)]:.6g}")
+            print(f"  {n:>5}: {ref_fit['values'][i]:.6g} / {peers['baseline']['values'][i]:.6g} / "
+                  f"{p_true[model.parameter_index(n)]:.6g}")
     if args.scaling:
         print()
         print("| samples | pendid wall time (s) | iterations | time per iteration (ms) | per iteration and sample (us) |")
@@ -326,7 +445,7 @@ def main(argv=None) -> int:
         for n in (1_000, 3_000, 10_000, 30_000, 100_000):
             r = make_run(model, p_true, n)
             pendid_fit(model, r, p_start)  # compiles a new chunk length if needed
-            res = min((pendid_fit(model, r, p_start) for _ in range(max(1, args.repeats))), key=lambda x: x["time"])
+            res = min((pendid_fit(model, r, p_start) for _ in range(repeats)), key=lambda x: x["time"])
             per_it = res["time"] / max(res["iterations"], 1)
             print(f"| {n} | {res['time']:.3f} | {res['iterations']} | {1e3 * per_it:.1f} | {1e6 * per_it / n:.2f} |")
     return 0 if ok else 1
