@@ -95,6 +95,16 @@ def test_one_run_in_parallel_chunks_gives_the_same_fit_to_the_last_bit(furuta_ru
         par = _fit(model, runs[:1], threads, monkeypatch, estimate_initial_state=["theta_dot", "alpha_dot"])
         assert len(chunk_threads) == threads  # the chunks of the one run ran side by side
         _same(one, par)
+    # a Jacobian after a residual evaluation at the same point starts its chunks from that one's states
+    z = 0.5 * (one.problem_.initial_z() + one.outcome_.z)
+    par.problem_.evaluate(z)
+    assert np.array_equal(par.problem_._chunk_starts[0], z)
+    J1 = one.problem_.dense_jacobian(one.problem_.evaluate(z, jacobian=True))
+    rollouts = []
+    call = ChunkFunctions.call_residual
+    monkeypatch.setattr(ChunkFunctions, "call_residual", lambda self, *a: rollouts.append(1) or call(self, *a))
+    J3 = par.problem_.dense_jacobian(par.problem_.evaluate(z, jacobian=True))
+    assert not rollouts and np.array_equal(J1, J3)
 
 
 def test_runs_and_segments_in_parallel_give_the_same_multiple_shooting_fit(furuta_runs, chunk_threads, monkeypatch):
