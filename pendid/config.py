@@ -198,7 +198,8 @@ class IdentifyConfig(StrictModel):
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig, description="where parallel fits run")
     threads: int | None = Field(
         None, ge=1, description="threads one fit evaluates its runs and sensitivity columns with (default: "
-        "$PENDID_THREADS, else the usable cores; 1 in a process pool's workers); the result does not depend on it",
+        "$PENDID_THREADS, else the usable cores less the load average; 1 in a process pool's workers); the "
+        "result does not depend on it",
     )
     fleet: FleetConfig | None = Field(
         None, description="refit every run alone for these parameters, the others fixed at the joint fit, and "

@@ -118,11 +118,14 @@ def test_runs_and_segments_in_parallel_give_the_same_multiple_shooting_fit(furut
 
 
 def test_default_threads_follow_the_environment(monkeypatch):
-    """``threads`` unset: ``$PENDID_THREADS`` (a process pool's workers get 1), else the usable cores."""
+    """``threads`` unset: ``$PENDID_THREADS`` (a process pool's workers get 1), else the idle cores."""
     monkeypatch.setenv("PENDID_THREADS", "1")
     assert resolve_threads(None) == 1
     monkeypatch.delenv("PENDID_THREADS")
-    assert resolve_threads(None) >= 1
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    for load, expected in ((0.2, 4), (1.4, 3), (2.6, 1), (9.0, 1)):
+        monkeypatch.setattr("os.getloadavg", lambda load=load: (load, 0.0, 0.0))
+        assert resolve_threads(None) == expected
     assert resolve_threads(3) == 3
     with pytest.raises(Exception, match="threads"):
         IdentifyConfig(threads=0)
