@@ -40,6 +40,8 @@ Usage::
     python scripts/bench_diagnose.py --rig cart_pendulum --seeds 3 --clean 10      # about 4 minutes
     python scripts/bench_diagnose.py --rig double_pendulum_cart --seeds 3 --clean 10 --jobs 2
     python scripts/bench_diagnose.py --rig double_pendulum_cart --realistic --nominal-noise --only input_delay clean
+    python scripts/bench_diagnose.py --jobs 1 --log outcomes.jsonl --spread   # one JSON line per diagnosis as it ends
+    python scripts/bench_diagnose.py --table-from outcomes.jsonl      # the table of what finished (a run cut short)
 
 Prints a Markdown table.
 """
@@ -175,10 +177,10 @@ def one(task: dict) -> dict:
     options = DiagnoseConfig(jit=False, stop_when_white=task.get("stop_when_white", True))
     with tempfile.TemporaryDirectory() as tmp:
         ex = virtual_experiment(Path(tmp), spec)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         dg = diagnose(ex.cfg, ex.model, ex.runs, options)
-        seconds = time.perf_counter() - t0
-    out = {**task, "cause": dg.cause, "seconds": seconds, "verdict": dg.verdict,
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {**task, "cause": dg.cause, "seconds": seconds, "cpu_seconds": cpu, "verdict": dg.verdict,
            "delta_criterion": [s.chosen.delta_criterion for s in dg.steps if s.chosen is not None]}
     out.update(honesty(dg, effect))
     if effect is not None:
@@ -230,6 +232,15 @@ def tasks(seeds: int, quick: bool, clean_draws: int, rig: str = "furuta", *, rea
                 out.append({"rig": rig, "effect": None, "size": "-", "values": {}, "free": None, "fixed": None,
                             "noise": noise, "seed": 100 + seed, "stop_when_white": stop})
     return out
+
+
+def spread(todo: list[dict]) -> list[dict]:
+    """``todo`` reordered by each task's rank within its cell over the cell's size (stable): draw 1 of every cell first."""
+    cells: dict[tuple, list[int]] = {}
+    for i, t in enumerate(todo):
+        cells.setdefault((t["effect"], t["size"], t["noise"], t.get("stop_when_white")), []).append(i)
+    rank = {i: k / len(members) for members in cells.values() for k, i in enumerate(members)}
+    return [todo[i] for i in sorted(range(len(todo)), key=lambda i: rank[i])]
 
 
 def table(results: list[dict], unit: str = "rad") -> str:
@@ -290,27 +301,53 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="*", help="only these effects of the grid (and no clean runs unless 'clean')")
     parser.add_argument("--jobs", type=int, default=1, help="parallel processes")
     parser.add_argument("--json", help="also write every outcome to this JSON file")
+    parser.add_argument("--spread", action="store_true",
+                        help="run the first draw of every cell (effect, size, noise; clean setting) first, then the "
+                        "second...: a run cut short covers the whole grid evenly")
+    parser.add_argument("--log", help="append each outcome to this JSON-lines file as soon as it is known (a run cut "
+                        "short keeps what finished; must not exist)")
+    parser.add_argument("--table-from", metavar="JSONL", help="print the table of the outcomes in this --log file and exit")
     args = parser.parse_args(argv)
+    if args.table_from:
+        results = [json.loads(line) for line in Path(args.table_from).read_text().splitlines() if line.strip()]
+        print(table(results, RIGS[results[0].get("rig", "furuta")][3] if results else "rad"))
+        cpu = sum(r.get("cpu_seconds", 0.0) for r in results)
+        print(f"\n{len(results)} diagnoses in {args.table_from}, {cpu:.0f} s CPU in the diagnoses.")
+        return 0
+    if args.log and Path(args.log).exists():
+        print(f"bench_diagnose: --log {args.log}: expected a new file, found an existing one", file=sys.stderr)
+        return 2
     todo = tasks(1 if args.quick else args.seeds, args.quick, 5 if args.quick else args.clean, args.rig,
                  realistic=args.realistic, nominal_noise=args.nominal_noise)
     if args.only is not None:
         todo = [t for t in todo if t["effect"] in args.only or (t["effect"] is None and "clean" in args.only)]
+    if args.spread:
+        todo = spread(todo)
     t0 = time.perf_counter()
     results = []
+
+    def logged(r: dict) -> dict:
+        if args.log:
+            with open(args.log, "a") as fh:
+                fh.write(json.dumps(r, default=str) + "\n")
+        return r
+
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             for k, r in enumerate(pool.map(one, todo), 1):
-                results.append(r)
+                results.append(logged(r))
                 print(f"[{k}/{len(todo)}] {r['effect']} {r['size']} noise {r['noise']} seed {r['seed']}: {r['cause']}",
                       file=sys.stderr, flush=True)
     else:
         for k, task in enumerate(todo, 1):
             r = one(task)
-            results.append(r)
+            results.append(logged(r))
             print(f"[{k}/{len(todo)}] {r['effect']} {r['size']} noise {r['noise']} seed {r['seed']}: {r['cause']} "
                   f"({r['seconds']:.1f} s)", file=sys.stderr, flush=True)
     print(table(results, RIGS[args.rig][3]))
-    print(f"\n{len(results)} diagnoses in {time.perf_counter() - t0:.0f} s wall time ({args.jobs} process(es)).")
+    cpu = sum(r["cpu_seconds"] for r in results)
+    print(f"\n{len(results)} diagnoses in {time.perf_counter() - t0:.0f} s wall time ({args.jobs} process(es)), "
+          f"{cpu:.0f} s CPU in the diagnoses.")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1, default=str))
     return 0
