@@ -257,7 +257,7 @@ def _flip_checks(ctx: Context, current: Fit, candidates: list[Candidate]) -> set
         sse = np.inf
         for values in trials:
             try:
-                y_sim = simulate_fit(ctx, model, values, reconcile_x0(ctx, model, values, current.x0))
+                y_sim = simulate_fit(ctx, model, values, reconcile_x0(ctx, model, values, current.x0), ctx.train)
             except (RuntimeError, ValueError):
                 continue
             trial = float(sum(g[3] for g in residual_groups(model, ctx.train, y_sim, ctx.weights)))

@@ -65,7 +65,7 @@ def _best_start(ctx: "Context", current: "Fit", cand: "Candidate") -> dict:
     for start in options:
         values = np.concatenate([current.values, [start.get(q.name, q.nominal) for q in info.parameters]])
         try:
-            y_sim = simulate_fit(ctx, model, values, reconcile_x0(ctx, model, values, current.x0))
+            y_sim = simulate_fit(ctx, model, values, reconcile_x0(ctx, model, values, current.x0), ctx.train)
         except (RuntimeError, ValueError):
             continue
         sse = float(sum(g[3] for g in residual_groups(model, ctx.train, y_sim, ctx.weights)))

@@ -263,9 +263,15 @@ def fit_from_result(ctx: Context, model: PlantModel, result: "IdentificationResu
     )
 
 
-def simulate_fit(ctx: Context, model: PlantModel, values: np.ndarray, x0: Mapping[str, np.ndarray]) -> dict:
-    """Run name -> simulated outputs with parameters ``values`` from ``x0``."""
-    sims = simulate_runs(model, values, ctx.runs, controller=ctx.controller, simulation=ctx.simulation, x0=dict(x0))
+def simulate_fit(ctx: Context, model: PlantModel, values: np.ndarray, x0: Mapping[str, np.ndarray],
+                 runs: Sequence[Run] | None = None) -> dict:
+    """Run name -> simulated outputs with parameters ``values`` from ``x0``, of ``runs`` (default: every run).
+
+    A check that compares training SSEs passes ``ctx.train``: each run is
+    simulated on its own, so its outputs are the same either way.
+    """
+    runs = ctx.runs if runs is None else runs
+    sims = simulate_runs(model, values, runs, controller=ctx.controller, simulation=ctx.simulation, x0=dict(x0))
     return {name: s.y for name, s in sims.items()}
 
 
