@@ -15,7 +15,9 @@ One step, from the current rung of the ladder (first: the identified base model)
    refitted in rounds of ``refit``, best p-value first; once one is kept,
    the rest of its round is refitted only if its evidence is comparable
    (``log10 p`` or the share of the residual it explains at least
-   ``evidence_ratio`` times the kept one's); a round
+   ``evidence_ratio`` times the kept one's) and its linearised likelihood
+   gain could bring its criterion within ``tie_margin`` of the kept one's
+   (:mod:`pendid.diagnose.screen`); a round
    that keeps none is followed by the next, up to ``max_refits``.
 4. A refitted candidate is *kept* when the weighted SSE of the validation
    runs falls by at least ``min_validation_gain`` (relative), the
@@ -50,6 +52,7 @@ from pendid.diagnose.jobs import refit_candidate, refit_round, refit_start
 from pendid.diagnose.refit import Context, Fit
 from pendid.diagnose.residuals import ResidualAnalysis, residual_analysis
 from pendid.diagnose.score import ScoreTest, base_linearization, mark_twins, score_test, score_tests
+from pendid.diagnose.screen import screen_reason
 from pendid.effects import candidate_effects, effect_info
 from pendid.errors import PendidError
 
@@ -331,6 +334,11 @@ def _refit_ranked(
                                f"(log10 p {cand.score.log10_p:.1f} against {kept[0].score.log10_p:.1f}, "
                                f"explains {100 * cand.score.explained:.0f} % against "
                                f"{100 * kept[0].score.explained:.0f} %)")
+                continue
+            screened = screen_reason(cand, kept, current, opts)  # pendid.diagnose.screen
+            if screened:
+                cand.reason = screened
+                say(f"step {k}: {cand.name}: {screened}")
                 continue
             progress.update(0, f"refitting {cand.name}")
             if cand.name in ahead:

@@ -103,6 +103,7 @@ __all__ = [
     "ScoreTest",
     "base_linearization",
     "designs",
+    "linearised_lr",
     "score_test",
     "long_run_covariance",
     "bartlett_bandwidth",
@@ -147,6 +148,11 @@ class ScoreTest:
     direction : list of ndarray
         Per training run, the linearised change of the simulated outputs the
         candidate predicts (N, ny), unweighted (for the signature figures).
+    lr_linear : float
+        The fall of ``-2 log L`` (the criteria's likelihood, one variance per
+        training (run, output) group, :mod:`pendid.diagnose.refit`) that the
+        linearised step predicts, :func:`linearised_lr`; the refit's own fall
+        approximates it (the screen of :func:`pendid.diagnose.engine.search`).
     """
 
     name: str
@@ -164,6 +170,7 @@ class ScoreTest:
     direction: list = field(default_factory=list)
     starts: list = field(default_factory=list)
     independent: float = float("nan")
+    lr_linear: float = float("nan")
     confounded_with: list = field(default_factory=list)
     twins: list = field(default_factory=list)
     signature: np.ndarray | None = field(default=None, repr=False)
@@ -183,6 +190,7 @@ class ScoreTest:
             "start": dict(self.start),
             "bandwidth": self.bandwidth,
             "independent": self.independent if math.isfinite(self.independent) else None,
+            "lr_linear": self.lr_linear if math.isfinite(self.lr_linear) else None,
             "confounded_with": list(self.confounded_with),
             "twins": list(self.twins),
         }
@@ -345,6 +353,26 @@ def _lm(base: BaseLinearization, Jt: np.ndarray, signs: Sequence[int], correctio
     return stat, float(math.exp(logsf)), logsf / math.log(10), explained, coef, Lmax
 
 
+def linearised_lr(base: BaseLinearization, step: np.ndarray) -> float:
+    """Fall of ``-2 log L = sum_g n_g log(RSS_g / n_g)`` when the weighted residual rows become ``r - step``.
+
+    ``step`` (rows of ``base.r_all``) is a linearised change of the weighted
+    simulated outputs; ``g`` runs over the (training run, output) groups, as
+    in the criteria of :class:`pendid.diagnose.refit.Fit`.  Infinite when a
+    group's residual would vanish.
+    """
+    out, row = 0.0, 0
+    for rr, idx in zip(base.r, base.index):
+        new = rr - step[row : row + rr.size]
+        row += rr.size
+        for o in np.unique(idx[:, 1]):
+            sel = idx[:, 1] == o
+            rss0, rss1 = float(rr[sel] @ rr[sel]), float(new[sel] @ new[sel])
+            if rss0 > 0:
+                out += int(sel.sum()) * (math.log(rss0 / rss1) if rss1 > 0 else math.inf)
+    return out
+
+
 def _chi2_logsf(x: float, q: int) -> float:
     """``log P(chi2(q) > x)``, finite for large ``x`` (leading term of the asymptotic series beyond scipy's range)."""
     value = float(_stats.chi2.logsf(x, q))
@@ -451,6 +479,7 @@ def _test_one(name: str, base: BaseLinearization, variants: list[Variant], colum
             cand.confounded_with = confounders(base, Js[:, keep][:, int(np.argmax(left_all[keep]))])
         # the signature the base parameters cannot reproduce, unit norm (comparing candidates with each other)
         sig = Jt[:, keep] @ coef_s if np.any(coef_s) else Jt[:, keep][:, 0]
+        cand.lr_linear = linearised_lr(base, Jt[:, keep] @ coef_s)
         nrm = float(np.linalg.norm(sig))
         cand.signature = sig / nrm if nrm > 0 else None
         if variant.starts is not None:
