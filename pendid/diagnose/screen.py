@@ -16,16 +16,19 @@ group); the refit's own fall approximates it.  The rule::
 with ``q_c`` the score test's degrees of freedom (at most the parameters the
 refit frees, so the bound errs towards refitting) and ``penalty`` the
 criterion's price of one parameter (``log n`` for BIC, 2 for AIC).
-:data:`MARGIN` is 5: over the 75 refits of the test suite's diagnoses
+:data:`MARGIN` is 5: over the 143 refits of the test suite's diagnoses
 (``tests/diagnose``, 2026-12-18, before the screen) the refit's fall was at
-most 4.14 times the linearised one (a planted stiction on the cart
-pendulum, whose Stribeck velocity the linearisation holds fixed; a planted
-input delay 3.44, a viscous friction 2.47), and at most 1.53 times for a
-candidate that was not kept.  Not screened: a reversed sign (a jump to -1,
-where the tangent at +1 says little: its refit fell 10.4 times the
-linearised on the Furuta's reversed theta sensor), and a candidate whose
-linearised fall is not positive (the linearised step then says nothing
-about the refit).  A screened candidate is reported with its reason, and
+most 4.23 times the linearised one from a converged rung (the shipped SRV02's
+Coulomb friction, its base fit with five parameters at their bounds; a
+planted stiction on the cart pendulum 4.14, whose Stribeck velocity the
+linearisation holds fixed), and at most 2.46 times for a candidate that was
+not kept.  Not screened: a step whose rung did not converge (the score test
+linearises at an optimum: from a base fit stopped after two iterations a
+Coulomb friction's refit fell 20.8 times the linearised), a reversed sign
+(a jump to -1, where the tangent at +1 says little: 10.4 times on the
+Furuta's reversed theta sensor), and a candidate whose linearised fall is
+not positive (the linearised step then says nothing about the refit).
+A screened candidate is reported with its reason, and
 is not refitted on any worker count (on parallel workers the round's refits
 run at once, so a screened one is computed and dropped, as one that
 ``evidence_ratio`` skips): the diagnosis is the same on 1 or N workers.
@@ -75,7 +78,7 @@ def optimistic_drop(cand: "Candidate", current: "Fit", opts: "DiagnoseConfig") -
 
 def screen_reason(cand: "Candidate", kept: Sequence["Candidate"], current: "Fit", opts: "DiagnoseConfig") -> str:
     """Why ``cand`` need not be refitted after the ``kept`` of its round ('' when it must be refitted)."""
-    if not kept:
+    if not kept or current.status != "converged":
         return ""
     best = max(-c.delta_criterion for c in kept)
     bound = optimistic_drop(cand, current, opts)

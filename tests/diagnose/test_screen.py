@@ -20,7 +20,7 @@ from pendid.diagnose.screen import MARGIN, optimistic_drop, screen_reason
 
 OPTS = DiagnoseConfig()
 #: a rung with 8000 residuals: BIC's price of a parameter is log(8000) = 8.987
-RUNG = SimpleNamespace(n_residuals=8000)
+RUNG = SimpleNamespace(n_residuals=8000, status="converged")
 
 
 def _scored(name, lr, dof=1):
@@ -70,6 +70,14 @@ def test_a_sign_and_a_gain_that_is_not_positive_are_always_refitted():
     assert screen_reason(_scored("input_saturation", -50.0), kept, RUNG, OPTS) == ""
     assert screen_reason(_scored("input_saturation", 0.0), kept, RUNG, OPTS) == ""
     assert screen_reason(_scored("input_saturation", 1.0), kept, RUNG, OPTS) != ""
+
+
+def test_a_rung_that_did_not_converge_screens_nothing():
+    """The linearisation assumes the rung at its optimum: from a fit stopped early a refit can gain far more."""
+    kept = [_kept("coulomb_friction:arm", 3000.0)]
+    stopped = SimpleNamespace(n_residuals=8000, status="iteration limit")
+    assert screen_reason(_scored("input_saturation", 1.0), kept, RUNG, OPTS) != ""
+    assert screen_reason(_scored("input_saturation", 1.0), kept, stopped, OPTS) == ""
 
 
 def test_linearised_lr_sums_each_groups_log_ratio():
