@@ -14,6 +14,14 @@ several noise draws, the base model is identified without the effect and
     (``Cd = 3e-4``: 0.015 N m at 7 rad/s, four times the viscous ``Bp v``),
     a torque ``-A sin(theta)`` on the arm (``A = 0.02`` N m), a hardening
     cable ``-k3 theta^3`` on the arm (``k3 = 0.01`` N m/rad^3).
+``cart``
+    seed 004's pendulum on a velocity-steered cart (:func:`~tests.diagnose.lab.cart_spec`,
+    6 s + 5 s at 100 Hz; the cart is the input, so the pendulum is its only
+    joint): quadratic drag on the pendulum joint (``Cd = 2e-4`` N m s^2/rad^2),
+    a hardening cable on it (``k3 = 0.02`` N m/rad^3) and a torque
+    ``-A sin(theta - q0)`` (``A = 0.003`` N m, ``q0 = 0.1`` rad), whose
+    ``sin(theta)`` part is gravity's and only its ``cos(theta)`` part can be
+    named; sizes in :data:`CASES`.
 
 A draw is a *detection* when a discovered term is kept on the planted joint,
 of the *right form* when it is exactly the planted term, *covered* when the
@@ -25,6 +33,7 @@ Usage::
 
     python scripts/bench_discover.py --quick            # one seed per case (about 1 minute on 2 cores)
     python scripts/bench_discover.py --seeds 5 --clean 10
+    python scripts/bench_discover.py --rigs cart --seeds 3 --clean 5   # one rig only
 
 Prints a Markdown table.  Measured (2026-12-17, by hand over seeds 1 to 3 for
 the pendulum drag, the arm torque and the cable, seed 1 for the Furuta drag;
@@ -37,6 +46,7 @@ of the estimated force on the left-out run).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tempfile
 import time
@@ -49,7 +59,7 @@ from pendid.diagnose.diagnosis import make_context  # noqa: E402
 from pendid.diagnose.refit import fit_from_result  # noqa: E402
 from pendid.discover import discover  # noqa: E402
 from pendid.identify import Identifier  # noqa: E402
-from tests.diagnose.lab import furuta_spec, pendulum_spec, virtual_experiment  # noqa: E402
+from tests.diagnose.lab import cart_spec, furuta_spec, pendulum_spec, virtual_experiment  # noqa: E402
 
 #: (rig, effect, values, planted joint, planted term, planted coefficient)
 CASES = [
@@ -57,8 +67,20 @@ CASES = [
     ("furuta", "quadratic_drag:pendulum", {"Cd_pendulum": 3e-4}, "pendulum", "v_abs_v", -3e-4),
     ("furuta", "angle_torque:arm", {"A_arm": 0.02}, "arm", "sin_q", -0.02),
     ("furuta", "hardening_cable:arm", {"k3_arm": 0.01}, "arm", "q3", -0.01),
+    # the cart pendulum (m = 0.05 kg, L = 0.1258 m, zeta = 0.0327) swings at up to about 3 rad/s; its viscous
+    # damping 2 zeta omega_n m L^2 = 4.6e-4 N m s gives 1.4e-3 N m there, which Cd = 2e-4 matches (a vane on the
+    # bob, not the bare bob's air drag, which is a hundred times smaller): visible, not dominant
+    ("cart", "quadratic_drag:pendulum", {"Cd_pendulum": 2e-4}, "pendulum", "v_abs_v", -2e-4),
+    # gravity gives m g L sin(theta) = 0.062 N m/rad near hanging; at the runs' 0.3 rad a cable with k3 = 0.02
+    # adds 5.4e-4 N m, 3 % of gravity's 0.018 N m (a stiff encoder cable over the pivot)
+    ("cart", "hardening_cable:pendulum", {"k3_pendulum": 0.02}, "pendulum", "q3", -0.02),
+    # a cable pulling towards q0 = 0.1 rad with A = 0.003 N m (5 % of m g L): -A sin(theta - q0) is
+    # -A cos(q0) sin(theta), a change of g that the free length L absorbs (measured: with q0 = 0 nothing is
+    # found, seed 1), plus A sin(q0) cos(theta) = 3.0e-4 N m, the part a model without it cannot make
+    ("cart", "angle_torque:pendulum", {"A_pendulum": 0.003, "q0_pendulum": 0.1}, "pendulum", "cos_q",
+     0.003 * math.sin(0.1)),
 ]
-SPECS = {"pendulum": pendulum_spec, "furuta": furuta_spec}
+SPECS = {"pendulum": pendulum_spec, "furuta": furuta_spec, "cart": cart_spec}
 OPTIONS = DiagnoseConfig(jit=False)
 
 
@@ -78,12 +100,16 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="noise draws per planted case")
     ap.add_argument("--clean", type=int, default=5, help="clean draws per rig")
     ap.add_argument("--quick", action="store_true", help="one draw per case and rig")
+    ap.add_argument("--rigs", nargs="+", choices=sorted(SPECS), default=list(SPECS),
+                    help="rigs to run (default: all)")
     args = ap.parse_args(argv)
     seeds = 1 if args.quick else args.seeds
     clean = 1 if args.quick else args.clean
     print("| rig | planted | draws | detected | right form | covered | located | other joint | s per draw |")
     print("|---|---|---|---|---|---|---|---|---|")
     for rig, effect, values, joint, term, truth in CASES:
+        if rig not in args.rigs:
+            continue
         counts = dict(detected=0, form=0, covered=0, located=0, other=0)
         seconds = 0.0
         for seed in range(1, seeds + 1):
@@ -104,7 +130,7 @@ def main(argv=None) -> int:
     print()
     print("| rig | clean draws | false alarms (term kept) | force located | s per draw |")
     print("|---|---|---|---|---|")
-    for rig in SPECS:
+    for rig in args.rigs:
         kept = located = 0
         seconds = 0.0
         for seed in range(1, clean + 1):
