@@ -22,6 +22,11 @@ several noise draws, the base model is identified without the effect and
     ``-A sin(theta - q0)`` (``A = 0.006`` N m, ``q0 = 0.1`` rad), whose
     ``sin(theta)`` part is gravity's and only its ``cos(theta)`` part can be
     named; sizes in :data:`CASES`.
+``double``
+    seed 001's double pendulum on a motor-driven cart
+    (:func:`~tests.diagnose.lab.double_pendulum_spec`, 1.5 s + 1 s at 500 Hz):
+    quadratic drag on the upper arm (``link2``, ``Cd = 5e-4`` N m s^2/rad^2)
+    and a hardening cable on the cart (``k3 = 1000`` N/m^3).
 
 A draw is a *detection* when a discovered term is kept on the planted joint,
 of the *right form* when it is exactly the planted term, *covered* when the
@@ -59,7 +64,8 @@ from pendid.diagnose.diagnosis import make_context  # noqa: E402
 from pendid.diagnose.refit import fit_from_result  # noqa: E402
 from pendid.discover import discover  # noqa: E402
 from pendid.identify import Identifier  # noqa: E402
-from tests.diagnose.lab import cart_spec, furuta_spec, pendulum_spec, virtual_experiment  # noqa: E402
+from tests.diagnose.lab import (cart_spec, double_pendulum_spec, furuta_spec, pendulum_spec,  # noqa: E402
+                                 virtual_experiment)
 
 #: (rig, effect, values, planted joint, planted term, planted coefficient)
 CASES = [
@@ -80,8 +86,16 @@ CASES = [
     # (over the runs' +-0.3 rad cos(theta) is within 5 % of a constant)
     ("cart", "angle_torque:pendulum", {"A_pendulum": 0.006, "q0_pendulum": 0.1}, "pendulum", "cos_q",
      0.006 * math.sin(0.1)),
+    # the double pendulum on a cart (seed 001, chirps of the command): the upper arm turns at up to 1.7 rad/s, its
+    # joint's dry friction Kd2 = 4e-4 N m; drag Cd = 5e-4 gives 1.4e-3 N m there, 3.6 times that friction
+    ("double", "quadratic_drag:link2", {"Cd_link2": 5e-4}, "link2", "v_abs_v", -5e-4),
+    # the cart moves up to 7 cm; a cable chain with k3 = 1000 N/m^3 pulls 0.34 N there, a tenth of the about
+    # 4 N that accelerates the cart, arms and reflected motor inertia (2.5 kg) at 1.5 m/s^2
+    ("double", "hardening_cable:cart", {"k3_cart": 1000.0}, "cart", "q3", -1000.0),
+    # no angle torque: about the hanging arms (theta = pi) a torque -A sin(theta - q0) is a torsion spring, which
+    # the library has (spring:<joint>)
 ]
-SPECS = {"pendulum": pendulum_spec, "furuta": furuta_spec, "cart": cart_spec}
+SPECS = {"pendulum": pendulum_spec, "furuta": furuta_spec, "cart": cart_spec, "double": double_pendulum_spec}
 OPTIONS = DiagnoseConfig(jit=False)
 
 
@@ -106,12 +120,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     seeds = 1 if args.quick else args.seeds
     clean = 1 if args.quick else args.clean
-    print("| rig | planted | draws | detected | right form | covered | located | other joint | s per draw |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| rig | planted | draws | detected | right form | covered | located | other joint | first named: seed, "
+          "value [95 %] | s per draw |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for rig, effect, values, joint, term, truth in CASES:
         if rig not in args.rigs:
             continue
         counts = dict(detected=0, form=0, covered=0, located=0, other=0)
+        first = ""
         seconds = 0.0
         for seed in range(1, seeds + 1):
             dg, s = run_case(rig, [{"name": effect, "values": values}], seed)
@@ -122,12 +138,14 @@ def main(argv=None) -> int:
                 counts["other"] += found_joint != joint
                 if dg.chosen.name == f"discovered_term:{joint}:{term}":
                     counts["form"] += 1
-                    lo, hi = dg.coefficient(term)["ci95"]
+                    co = dg.coefficient(term)
+                    lo, hi = co["ci95"]
+                    first = first or f"{seed}: {co['value']:.4g} [{lo:.4g}, {hi:.4g}]"
                     counts["covered"] += lo <= truth <= hi
             elif any(loc.joint == joint for loc in dg.located):
                 counts["located"] += 1
         print(f"| {rig} | {effect} {values} | {seeds} | {counts['detected']} | {counts['form']} | {counts['covered']} "
-              f"| {counts['located']} | {counts['other']} | {seconds / seeds:.1f} |", flush=True)
+              f"| {counts['located']} | {counts['other']} | {first} | {seconds / seeds:.1f} |", flush=True)
     print()
     print("| rig | clean draws | false alarms (term kept) | force located | s per draw |")
     print("|---|---|---|---|---|")
