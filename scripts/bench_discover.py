@@ -25,7 +25,7 @@ several noise draws, the base model is identified without the effect and
 ``double``
     seed 001's double pendulum on a motor-driven cart
     (:func:`~tests.diagnose.lab.double_pendulum_spec`, 1.5 s + 1 s at 500 Hz):
-    quadratic drag on the upper arm (``link2``, ``Cd = 5e-4`` N m s^2/rad^2)
+    quadratic drag on the upper arm (``link2``, ``Cd = 5e-4`` and ``5e-3`` N m s^2/rad^2)
     and a hardening cable on the cart (``k3 = 1000`` N/m^3).
 
 A draw is a *detection* when a discovered term is kept on the planted joint,
@@ -89,6 +89,9 @@ CASES = [
     # the double pendulum on a cart (seed 001, chirps of the command): the upper arm turns at up to 1.7 rad/s, its
     # joint's dry friction Kd2 = 4e-4 N m; drag Cd = 5e-4 gives 1.4e-3 N m there, 3.6 times that friction
     ("double", "quadratic_drag:link2", {"Cd_link2": 5e-4}, "link2", "v_abs_v", -5e-4),
+    # ten times that, 0.0145 N m at 1.7 rad/s (a paddle on the arm, not air drag): the smallest size named at seed 1
+    # (2.5e-3 is not), to show where the double pendulum's 2.5 s of runs start to see a drag
+    ("double", "quadratic_drag:link2", {"Cd_link2": 5e-3}, "link2", "v_abs_v", -5e-3),
     # the cart moves up to 7 cm; a cable chain with k3 = 1000 N/m^3 pulls 0.34 N there, a tenth of the about
     # 4 N that accelerates the cart, arms and reflected motor inertia (2.5 kg) at 1.5 m/s^2
     ("double", "hardening_cable:cart", {"k3_cart": 1000.0}, "cart", "q3", -1000.0),
