@@ -36,7 +36,9 @@ the false alarms: a kept term or a located force on any joint.
 
 Usage::
 
-    python scripts/bench_discover.py --quick            # one seed per case (about 1 minute on 2 cores)
+    python scripts/bench_discover.py --quick            # one seed per case (the simple pendulum and the
+                                                        # Furuta about 1 minute on 2 cores, the cart and the
+                                                        # double pendulum 1 s and 3-9 s a draw)
     python scripts/bench_discover.py --seeds 5 --clean 10
     python scripts/bench_discover.py --rigs cart --seeds 3 --clean 5   # one rig only
 
@@ -45,7 +47,14 @@ the pendulum drag, the arm torque and the cable, seed 1 for the Furuta drag;
 clean: 8 pendulum and 5 Furuta draws): every planted case detected, of the
 right form and covered; no false alarm and nothing located on clean runs.  A
 Furuta pendulum drag of ``Cd = 1e-4`` is not seen (its terms predict nothing
-of the estimated force on the left-out run).
+of the estimated force on the left-out run).  Measured 2026-12-18 with
+``--rigs cart --seeds 3 --clean 5`` and ``--rigs double --seeds 3 --clean 5``:
+the cart's drag 3 of 3 named and covered, its cable 2 of 3 (one located),
+its torque's ``cos(theta)`` part 1 of 3 (``const`` in the others), no false
+alarm on 5 clean draws; the double pendulum's arm drag ``5e-4`` and cart
+cable not seen, the drag ``5e-3`` 3 of 3 named and covered, no term kept on
+5 clean draws but a force located on the cart in 2 (README, "Beyond the
+library").
 """
 
 from __future__ import annotations
