@@ -76,9 +76,33 @@ def optimistic_drop(cand: "Candidate", current: "Fit", opts: "DiagnoseConfig") -
     return MARGIN * lr - cand.score.dof * _penalty(current, opts.criterion)
 
 
+def _acts_on(name: str) -> tuple[str, str | None]:
+    """What an effect acts on: ``("joint", "trolley")``, ``("input", None)`` (the input, named or the only one),
+    ``("output", "alpha")``."""
+    from pendid.effects import effect_info
+
+    info = effect_info(name)
+    if info.kind.startswith("input_"):
+        return "input", None
+    if info.kind.startswith("output_"):
+        return "output", info.target
+    return "joint", info.target
+
+
 def screen_reason(cand: "Candidate", kept: Sequence["Candidate"], current: "Fit", opts: "DiagnoseConfig") -> str:
-    """Why ``cand`` need not be refitted after the ``kept`` of its round ('' when it must be refitted)."""
+    """Why ``cand`` need not be refitted after the ``kept`` of its round ('' when it must be refitted).
+
+    A rival of a kept candidate (acting on the same joint, the input, or the
+    same output: Coulomb friction beside stiction on one joint, a dead zone
+    beside a saturation) is always refitted: those are the alternatives the
+    choice and its near-tie notes weigh, and a large dry friction's refit
+    from a base without it falls far more than its linearised step says (60 N
+    on the gantry crane of tests/models/test_user_rig.py: screened after
+    stiction at the margin of 5, the stiction was named first).
+    """
     if not kept or current.status != "converged":
+        return ""
+    if any(_acts_on(cand.name) == _acts_on(k.name) for k in kept):
         return ""
     best = max(-c.delta_criterion for c in kept)
     bound = optimistic_drop(cand, current, opts)

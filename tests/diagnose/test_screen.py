@@ -57,9 +57,24 @@ def test_the_best_kept_sets_the_window_and_aic_prices_a_parameter_at_two():
     aic = DiagnoseConfig(criterion="aic")
     # the window's edge under AIC against the stiction's 400: MARGIN * lr - 2 * 2 = 400 - 10
     edge = (390.0 + 4.0) / MARGIN
-    assert optimistic_drop(_scored("spring:arm", edge, dof=2), RUNG, aic) == pytest.approx(390.0)
-    assert "kept stiction:arm's AIC" in screen_reason(_scored("spring:arm", edge - 1.0, dof=2), kept, RUNG, aic)
-    assert screen_reason(_scored("spring:arm", edge + 1.0, dof=2), kept, RUNG, aic) == ""
+    assert optimistic_drop(_scored("spring:pendulum", edge, dof=2), RUNG, aic) == pytest.approx(390.0)
+    assert "kept stiction:arm's AIC" in screen_reason(_scored("spring:pendulum", edge - 1.0, dof=2), kept, RUNG, aic)
+    assert screen_reason(_scored("spring:pendulum", edge + 1.0, dof=2), kept, RUNG, aic) == ""
+
+
+def test_a_rival_of_a_kept_candidate_is_always_refitted():
+    """The same joint, the input, or the same output as a kept one: the alternatives the choice weighs (a 60 N
+    Coulomb friction screened after a stiction on the gantry crane would have named the stiction first)."""
+    far_below = 1.0  # a linearised fall far below any window
+    assert screen_reason(_scored("coulomb_friction:trolley", far_below), [_kept("stiction:trolley", 3000.0)],
+                         RUNG, OPTS) == ""
+    assert screen_reason(_scored("input_deadzone", far_below), [_kept("input_saturation", 3000.0)], RUNG, OPTS) == ""
+    assert screen_reason(_scored("output_offset:alpha", far_below), [_kept("output_offset:alpha", 3000.0)],
+                         RUNG, OPTS) == ""
+    # another joint, or an input effect after a joint's: screened as before
+    assert screen_reason(_scored("coulomb_friction:pendulum", far_below), [_kept("stiction:trolley", 3000.0)],
+                         RUNG, OPTS) != ""
+    assert screen_reason(_scored("input_deadzone", far_below), [_kept("stiction:trolley", 3000.0)], RUNG, OPTS) != ""
 
 
 def test_a_sign_and_a_gain_that_is_not_positive_are_always_refitted():

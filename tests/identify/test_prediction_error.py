@@ -72,18 +72,23 @@ def test_truth_inside_the_likelihood_intervals_and_result_files(tmp_path):
     assert "| 95 % interval (likelihood) |" in report and "(one-step " in report and "| process:q_dot |" in report
 
 
-def test_the_likelihood_is_that_of_the_filters_own_innovations(tmp_path):
-    """One EKF: the objective at the start equals the Gaussian likelihood of ``pendid estimate``'s filter's innovations."""
+def _likelihood_problem(directory):
+    """The recorded pendulum's training runs and their LikelihoodProblem (VM, no JIT)."""
     from pendid.identify.parameters import ParameterSet
     from pendid.identify.prediction_error import LikelihoodProblem
     from pendid.identify.run_simulation import output_weights
 
-    cfg = load_config(record(tmp_path / "lab", pendulum_config()))
+    cfg = load_config(record(directory, pendulum_config()))
     model = config_model(cfg)
     train = [r for r in load_runs(cfg, model) if r.role == "train"]
     params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset)
-    problem = LikelihoodProblem.build(model, params, train, weights=output_weights(model, train, "auto"),
-                                      options=cfg.identify, jit=False)
+    return train, LikelihoodProblem.build(model, params, train, weights=output_weights(model, train, "auto"),
+                                          options=cfg.identify, jit=False)
+
+
+def test_the_likelihood_is_that_of_the_filters_own_innovations(tmp_path):
+    """One EKF: the objective at the start equals the Gaussian likelihood of ``pendid estimate``'s filter's innovations."""
+    train, problem = _likelihood_problem(tmp_path / "lab")
     z = problem.initial_z()
     run = train[0]
     res = problem.filters(z, train)[run.name].filter(run.y, run.u, x0=run.x0)
@@ -121,16 +126,7 @@ def test_score_parts_sum_to_the_reverse_mode_gradient(tmp_path):
     """The per-sample gradients the LM test sums are the NLL's gradient (CasADi reverse-mode AD of the same roll)."""
     import casadi as ca
 
-    from pendid.identify.parameters import ParameterSet
-    from pendid.identify.prediction_error import LikelihoodProblem
-    from pendid.identify.run_simulation import output_weights
-
-    cfg = load_config(record(tmp_path / "lab", pendulum_config()))
-    model = config_model(cfg)
-    train = [r for r in load_runs(cfg, model) if r.role == "train"]
-    params = ParameterSet.build(model, parameters=cfg.parameters, preset=cfg.preset)
-    problem = LikelihoodProblem.build(model, params, train, weights=output_weights(model, train, "auto"),
-                                      options=cfg.identify, jit=False)
+    train, problem = _likelihood_problem(tmp_path / "lab")
     z = problem.initial_z() * 1.01  # off the optimum: a gradient that is not zero
     grads, info = problem.score_parts(z)
     w = ca.MX.sym("w", problem.n_z)
