@@ -77,16 +77,13 @@ def optimistic_drop(cand: "Candidate", current: "Fit", opts: "DiagnoseConfig") -
 
 
 def _acts_on(name: str) -> tuple[str, str | None]:
-    """What an effect acts on: ``("joint", "trolley")``, ``("input", None)`` (the input, named or the only one),
-    ``("output", "alpha")``."""
-    from pendid.effects import effect_info
+    """What an effect acts on: ``("joint", "trolley")``, ``("input", None)`` (the input, named or the only one;
+    the input delay, whose effect has no target, acts on it too), ``("output", "alpha")``."""
+    from pendid.effects import effect_info, get_effect
 
     info = effect_info(name)
-    if info.kind.startswith("input_"):
-        return "input", None
-    if info.kind.startswith("output_"):
-        return "output", info.target
-    return "joint", info.target
+    kind = get_effect(info.kind).target_type or "input"
+    return kind, None if kind == "input" else info.target
 
 
 def screen_reason(cand: "Candidate", kept: Sequence["Candidate"], current: "Fit", opts: "DiagnoseConfig") -> str:
