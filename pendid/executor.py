@@ -41,7 +41,29 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pendid.errors import ConfigError, PendidError
 
-__all__ = ["ExecutorConfig", "Executor", "WorkerLost", "RETRIES", "BLAS_THREAD_VARIABLES"]
+__all__ = ["ExecutorConfig", "Executor", "WorkerLost", "RETRIES", "BLAS_THREAD_VARIABLES", "usable_cores", "idle_cores"]
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity; the CPU count where there is none)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+def idle_cores() -> float | None:
+    """:func:`usable_cores` less the 1-minute load average; None where the load average is unknown.
+
+    How many more busy threads or processes this machine takes without one
+    only taking turns with another (a fit's ``identify.threads``, the figure
+    workers of :mod:`pendid.plotting.pool`).
+    """
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+    return usable_cores() - load
+
 
 #: times a job lost with its worker process is run again
 RETRIES = 1

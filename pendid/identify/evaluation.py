@@ -43,15 +43,10 @@ def resolve_threads(threads: int | None) -> int:
     env = os.environ.get("PENDID_THREADS", "").strip()
     if env.isdigit() and int(env) >= 1:
         return int(env)
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        cores = os.cpu_count() or 1
-    try:
-        load = os.getloadavg()[0]
-    except OSError:  # pragma: no cover - no load average
-        load = 0.0
-    return max(1, min(cores, round(cores - load)))
+    from pendid.executor import idle_cores, usable_cores
+
+    cores, idle = usable_cores(), idle_cores()
+    return max(1, min(cores, round(cores if idle is None else idle)))  # no load average: every core
 
 
 def _pool(n: int) -> ThreadPoolExecutor:

@@ -39,20 +39,12 @@ Job = tuple[Callable, tuple]
 _PRELOAD = ["pendid.plotting", "pendid.plotting.jobs", "pendid.metrics", "scipy.signal"]
 
 
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on Linux
-        return os.cpu_count() or 1
-
-
 def free_cores() -> float:
-    """Usable cores less the 1-minute load average (0 where the load average is unknown)."""
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        return 0.0
-    return _usable_cores() - load
+    """Usable cores less the 1-minute load average (0 where the load average is unknown: no pool then)."""
+    from pendid.executor import idle_cores
+
+    idle = idle_cores()
+    return 0.0 if idle is None else idle
 
 
 def _warm() -> int:
