@@ -43,6 +43,10 @@ __all__ = ["CHUNK_SAMPLES", "ChunkFunctions", "chunk_functions", "RunSensitivity
 
 #: samples per chunk function call in single shooting
 CHUNK_SAMPLES = 1024
+#: run_sensitivities propagates its seeds themselves (not every loop state, chained) when the loop state is
+#: more than this many times the number of seeds: its functions are then not a fit's, but the step's cost,
+#: which grows with its directions, falls by that factor or more
+DIRECT_FACTOR = 2
 
 
 def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
@@ -389,12 +393,15 @@ def run_sensitivities(
         delay_column = int(cols[0]) if cols.size else None
     L = min(CHUNK_SAMPLES, max(r.n_samples for r in runs)) if runs else 1
     w = np.asarray(weights, dtype=float)
+    # every loop state a direction, as a fit's functions (chained by chain_chunk): a fit's are reused; but a
+    # long delay buffer makes the loop state long (a closed-loop Furuta carrying an input delay of up to 0.2 s at
+    # 2 ms: 112 states, a 158 000-instruction step), and then the seeds themselves are propagated (direct)
+    direct = n_loop > DIRECT_FACTOR * nd
     out = []
     for run in runs:
         meas = tuple(int(i) for i in np.flatnonzero(run.output_mask(model) & (w > 0)))
-        # every loop state a direction, as a fit's functions (chained by chain_chunk): a fit's are reused
-        funs = chunk_functions(model, run.dt, L, meas, T, n_loop, disc=disc, controller=controller,
-                               jit=jit, notes=[], delay_column=delay_column, window=window)
+        funs = chunk_functions(model, run.dt, L, meas, T, n_state_dirs if direct else n_loop, disc=disc,
+                               controller=controller, jit=jit, notes=[], delay_column=delay_column, window=window)
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
         V, dV, first = _run_signals(model, run, p, controller, window, delay_column)
         xl = np.zeros(n_loop)
@@ -409,7 +416,7 @@ def run_sensitivities(
                 xl[nx + nc :] = closed_loop_initial_buffer(model, window, u0.ravel(), run.intervals[0])
                 S[nx + nc : nx + nc + nu * (window - 1)] = np.tile(Ju @ Do, (window - 1, 1))
         y, u, dy = _simulate_chunks(funs, V, dV, xl, S if nd else None, n_state_dirs, p, T.shape[1], len(meas),
-                                    L, nu)
+                                    L, nu, direct=direct)
         Y = np.full((run.n_samples, model.ny), np.nan)
         Y[:, list(meas)] = y
         dY = np.full((run.n_samples, model.ny, nd), np.nan)
@@ -440,10 +447,12 @@ def chain_chunk(S: np.ndarray, n0: int, Se: np.ndarray, Jk: np.ndarray) -> tuple
     return J, S_next
 
 
-def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, n0, p, nq, nm, L, nu):
+def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, n0, p, nq, nm, L, nu, *, direct: bool = False):
     """Outputs ``(N, nm)``, inputs ``(N, nu)`` and (``S`` given) output derivatives ``(N, nm, nd)``, chunk by chunk.
 
     ``S``: the sensitivity at the start, ``n0`` state-only directions first (:func:`chain_chunk`).
+    ``direct``: the functions' directions are these ``n0 + nq`` seeds themselves (built with ``n0``
+    state directions): ``S`` is carried through each chunk, no chaining.
 
     With ``ym = 0`` and ``wt = 1`` the residual+Jacobian function's residual
     ``wt (ym - yhat)`` is ``-yhat`` and its Jacobian ``-d yhat``.
@@ -469,12 +478,18 @@ def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, n0, p, nq, nm, L, nu):
                 if dV is not None:
                     dVc = dV[a : a + take]
                     extra = (np.vstack([dVc, np.zeros((L - take, dVc.shape[1]))]) if take < L else dVc,)
-                nd = nl + nq  # the function's directions: every loop state, then the parameters
-                S0 = np.zeros((nd, nl))  # S^T, C order = S column-major
-                S0[:nl] = np.eye(nl)
-                xl, Se, R, Jv, U = funs.call_jacobian(xl, S0, Vc, Ym, Wt, p, q, *extra)
-                Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
-                J, S = chain_chunk(S, n0, Se.reshape(nd, nl).T, Jk)
+                if direct:  # the seeds themselves, carried through the chunk
+                    nd = S.shape[1]
+                    xl, Se, R, Jv, U = funs.call_jacobian(xl, np.ascontiguousarray(S.T), Vc, Ym, Wt, p, q, *extra)
+                    J = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
+                    S = Se.reshape(nd, nl).T.copy()
+                else:
+                    nd = nl + nq  # the function's directions: every loop state, then the parameters
+                    S0 = np.zeros((nd, nl))  # S^T, C order = S column-major
+                    S0[:nl] = np.eye(nl)
+                    xl, Se, R, Jv, U = funs.call_jacobian(xl, S0, Vc, Ym, Wt, p, q, *extra)
+                    Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
+                    J, S = chain_chunk(S, n0, Se.reshape(nd, nl).T, Jk)
                 dy[a : a + take] = -J.reshape(take, nm, S.shape[1])
                 y[a : a + take] = -R.reshape(L, nm)[:take]
             u[a : a + take] = U.reshape(L, nu)[:take]

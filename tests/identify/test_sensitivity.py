@@ -24,6 +24,7 @@ from pendid.controllers import FilteredPD
 from pendid.data import Run
 from pendid.discretization import Discretization
 from pendid.effects import apply_effects
+from pendid.identify import chunks
 from pendid.identify.chunks import run_sensitivities
 from pendid.identify.parameters import ParameterSet
 from pendid.identify.problem import Problem
@@ -44,8 +45,14 @@ def _pulses(n, seed):
     return np.repeat(rng.uniform(-0.5, 0.5, (n // 40 + 1, 1)), 40, axis=0)[:n]
 
 
-def test_closed_loop_with_a_delay_matches_casadi_ad_of_the_whole_run():
+@pytest.mark.parametrize("direct", [False, True], ids=["chained", "direct"])
+def test_closed_loop_with_a_delay_matches_casadi_ad_of_the_whole_run(direct, monkeypatch):
     """QUBE upright under its filtered PD, a 2.5-sample delay: outputs, input and derivatives along mixed seeds.
+
+    Both ways of the engine: every loop state a direction, chained from chunk
+    to chunk (what a fit's functions do), and the seeds themselves carried
+    through (``DIRECT_FACTOR``, used when a long delay buffer makes the loop
+    state long); chunks of 128 samples so that the 300 samples cross two joins.
 
     Seeds: a velocity's initial state, a fixed parameter (``Bp``), the delay,
     and one column mixing a state with the pendulum inertia.  The reference
@@ -53,6 +60,8 @@ def test_closed_loop_with_a_delay_matches_casadi_ad_of_the_whole_run():
     simulator, with the controller started where the engine starts it; the
     agreement is to rounding (relative 1e-8 of each column's size).
     """
+    monkeypatch.setattr(chunks, "CHUNK_SAMPLES", 128)
+    monkeypatch.setattr(chunks, "DIRECT_FACTOR", 0 if direct else 10**9)
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
     p = model.parameter_vector("qube_servo2")
     p[model.parameter_index("tau_delay")] = 2.5 * DT
