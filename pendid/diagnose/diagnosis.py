@@ -14,7 +14,7 @@ from pendid.data import Run
 from pendid.diagnose.config import DiagnoseConfig, parse_diagnose_config
 from pendid.diagnose.engine import Step, search
 from pendid.diagnose.refit import Context, Fit, fit_from_result, simulate_fit, assemble_fit
-from pendid.diagnose.plausibility import fit_warnings
+from pendid.diagnose.plausibility import fit_warnings, unfollowed
 from pendid.diagnose.verdict import (caution_sentences, choice_sentences, confounded_sentence, effect_sentence,
                                      no_cause_sentence, unseen_items, unseen_sentence)
 from pendid.effects import effect_info
@@ -79,12 +79,13 @@ class Diagnosis:
     def verdict(self) -> str:
         """The plain sentence(s), one per kept effect."""
         rungs = self.ladder
+        lead = [self.restart_sentence()] if self.steps[0].restart is not None else []
         if len(rungs) == 1:
             first = (confounded_sentence(self.steps[0], self.model) if self.steps[0].confounded is not None
                      else no_cause_sentence(self.steps, self.options.alpha, missing=self._beyond_the_library()))
-            return " ".join([first] + self._honesty_sentences())
+            return " ".join(lead + [first] + self._honesty_sentences())
         chosen = [s for s in self.steps if s.chosen is not None]
-        parts = []
+        parts = list(lead)
         for k, step in enumerate(chosen):
             text = effect_sentence(rungs[k], rungs[k + 1], step.chosen.name, rungs[-1])
             if k:
@@ -103,6 +104,19 @@ class Diagnosis:
             else:
                 parts.append(f"Nothing further explains what remains: {last.stop_reason}.")
         return " ".join(parts + self._honesty_sentences())
+
+    def restart_sentence(self) -> str:
+        """What the restart of the base fit did (:class:`pendid.diagnose.engine.Restart`; '' when there was none)."""
+        r = self.steps[0].restart
+        if r is None:
+            return ""
+        sign = effect_info(r.donor.name, r.donor.fit.model).parameter_names[0]
+        fits = ", ".join(f"{k} {v:.0f} %" for k, v in self.steps[0].start.mean_fit("validation").items())
+        return (f"The base fit from the config's start did not follow these runs ({'; '.join(unfollowed(r.original))}): "
+                f"the fitter stayed where its simulation leaves the data. The {r.donor.name} refit, which starts "
+                f"with that sign reversed, found a model that follows them with the sign back at "
+                f"{r.donor.fit.value(sign):+.2f}; refitted from there, the base model follows them (validation fit "
+                f"{fits}), and the diagnosis below starts from that fit.")
 
     @property
     def discovery(self):
@@ -236,6 +250,10 @@ class Diagnosis:
             "unseen": self.unseen,
             "discovery": self.discovery.to_dict() if self.discovery is not None else None,
             "base_warnings": self.base_warnings,
+            "base_restart": ({"original": self._fit_entry(self.steps[0].restart.original),
+                              "from": self.steps[0].restart.donor.name, "why": self.restart_sentence()}
+                             if self.steps and self.steps[0].restart is not None else None),
+            "base_unfollowed": list(self.steps[0].unfollowed) if self.steps else [],
             "steps": [
                 {"step": s.index, "start": s.start.label, "chosen": s.chosen.name if s.chosen else None,
                  "confounded": ({"name": s.confounded.name, "with": list(s.confounded.score.confounded_with)}

@@ -47,7 +47,7 @@ import numpy as np
 from pendid import progress
 from pendid.diagnose.choice import Choice, WidthRefit, choose, confounded_rivals, width_refit
 from pendid.diagnose.config import DiagnoseConfig
-from pendid.diagnose.plausibility import fit_warnings
+from pendid.diagnose.plausibility import fit_warnings, unfollowed
 from pendid.diagnose.jobs import refit_candidate, refit_round, refit_start
 from pendid.diagnose.refit import Context, Fit
 from pendid.diagnose.residuals import ResidualAnalysis, residual_analysis
@@ -56,7 +56,7 @@ from pendid.diagnose.screen import screen_reason
 from pendid.effects import candidate_effects, effect_info
 from pendid.errors import PendidError
 
-__all__ = ["Candidate", "Step", "search"]
+__all__ = ["Candidate", "Restart", "Step", "search"]
 
 
 @dataclass
@@ -78,6 +78,14 @@ class Candidate:
 
 
 @dataclass
+class Restart:
+    """A base fit that did not follow its runs, replaced by the base refitted from a candidate's refit that does."""
+
+    original: Fit
+    donor: Candidate
+
+
+@dataclass
 class Step:
     """One step of the search: the fit it started from, its residual analysis and candidates."""
 
@@ -92,6 +100,10 @@ class Step:
     width: WidthRefit | None = None
     discovery: object | None = None  # pendid.discover.Discovery, on the last step when it ran
     confounded: Candidate | None = None
+    #: where the start fit's simulation does not follow its runs (pendid.diagnose.plausibility.unfollowed)
+    unfollowed: list[str] = field(default_factory=list)
+    #: on the first step: the base fit this search replaced, restarted from a refit that follows the runs
+    restart: "Restart | None" = None
 
     @property
     def rung(self) -> Fit | None:
@@ -183,6 +195,31 @@ def _stretched(fit: Fit, effect: str) -> str:
     return text
 
 
+#: a refitted sign at or below this is a reversal (nearer -1 than 0); above it, not
+REVERSED_SIGN = -0.5
+
+
+def _not_reversed(fit: Fit, effect: str) -> str:
+    """Why a refitted sign effect is not a reversal ('' when it is: the sign at or below :data:`REVERSED_SIGN`).
+
+    A sign refitted near 0 is a model that stops predicting the output (or
+    stops driving the plant): what a fit does with an output it cannot
+    follow (real QUBE runs simulated closed loop over 19 s, issue 14, gave
+    ``y_sign_alpha`` = +0.0008), not a sensor wired the other way round.
+    """
+    info = effect_info(effect, fit.model)
+    name = info.parameter_names[0]
+    s = fit.value(name)
+    if s <= REVERSED_SIGN:
+        return ""
+    if abs(s) < 0.5:
+        what = (f"the refit stops predicting {info.target}: a model that cannot follow it, not a reversed sensor"
+                if info.kind == "output_sign" else
+                "the refit stops driving the plant: a model that cannot follow the runs, not a reversed input")
+        return f"the sign is not reversed ({name} = {s:+.2f}; {what})"
+    return f"the sign is not reversed ({name} = {s:+.2f}: a gain, not a sign)"
+
+
 def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -> None:
     fit = cand.fit
     base_v = current.validation_sse
@@ -198,9 +235,12 @@ def _decide(ctx: Context, cand: Candidate, current: Fit, opts: DiagnoseConfig) -
         reasons.append("the refit leaves it at its neutral value")
     info = effect_info(cand.name, fit.model)
     if info.kind in SIGN_KINDS:
-        s = fit.value(info.parameter_names[0])
-        if not s < 0:
-            reasons.append(f"the sign is not reversed ({info.parameter_names[0]} = {s:+.2f}: a gain, not a sign)")
+        reason = _not_reversed(fit, cand.name)
+        if reason:
+            reasons.append(reason)
+    lost = unfollowed(fit)
+    if lost:  # a model whose simulation still leaves the runs explains nothing, however much it rescues
+        reasons.append(f"its simulation does not follow the runs either ({'; '.join(lost)})")
     stretched = _stretched(fit, cand.name)
     if stretched:
         reasons.append(stretched)
@@ -287,6 +327,39 @@ def _candidate_names(model, opts: DiagnoseConfig) -> list[str]:
 
 def _admissible(t: ScoreTest, alpha: float) -> bool:
     return t.status == "tested" and t.p_adjusted < alpha
+
+
+def _evidence(ctx: Context, current: Fit, opts: DiagnoseConfig, step: Step,
+              say: Callable[[str], None]) -> tuple[list[Candidate], int]:
+    """Score-test the candidates at ``current``; returns those to refit, best first, and how many were tested.
+
+    When the simulation of ``current`` does not follow its runs
+    (:func:`pendid.diagnose.plausibility.unfollowed`) it is kept on
+    ``step.unfollowed``: the candidates are scored and refitted as ever (a
+    sensor wired the other way round makes a base model fail that badly, and
+    its refit follows the runs), but a refit is kept only if its own
+    simulation follows them (:func:`_decide`): an effect that only rescues
+    part of a lost simulation is not named.
+    """
+    k = step.index
+    lost = unfollowed(current)
+    if lost:
+        step.unfollowed = lost
+        say(f"step {k}: the simulation does not follow the runs ({'; '.join(lost)})")
+    with progress.phase(f"step {k}: scoring candidates", unit="candidates"):
+        _score_candidates(ctx, current, opts, step, say)
+    # a reversed sign is a discrete alternative: try it directly (one simulation each)
+    flips = _flip_checks(ctx, current, step.candidates) if current.objective != "prediction_error" else set()
+    # Bonferroni over the candidates tested at this step: family-wise level alpha
+    n_tested = sum(1 for c in step.candidates if c.score.status == "tested")
+    for c in step.candidates:
+        if c.score.status == "tested":
+            c.score.p_adjusted = min(1.0, c.score.p_value * n_tested)
+    ranked = sorted(
+        (c for c in step.candidates if _admissible(c.score, opts.alpha) or c.name in flips),
+        key=lambda c: (c.name not in flips, c.score.log10_p, -c.score.explained),
+    )
+    return ranked, n_tested
 
 
 def _score_candidates(ctx: Context, current: Fit, opts: DiagnoseConfig, step: Step, say: Callable[[str], None]) -> None:
@@ -403,8 +476,44 @@ def _confounded_lead(ctx: Context, step: Step, best: Candidate, opts: DiagnoseCo
     return None
 
 
+def _restarted_base(ctx: Context, step: Step, say: Callable[[str], None]) -> tuple[Fit, Candidate] | None:
+    """The base refitted from a sign refit of ``step`` that follows the runs with its sign near +1, if it follows.
+
+    The sign refits start with the sign reversed and fixed, then free it: a
+    base fit stuck at its start (four real 19 s QUBE-Servo 2 runs closed
+    loop: the simulation from the maker's values leaves the runs, and
+    Gauss-Newton stays there) can be carried by that detour into a model
+    that follows the runs, the sign back at +0.98 (validation 92 % and 90 %,
+    issue 14).  Such a refit says the base fit, not the model, failed; the
+    base is refitted from its base parameters, and used when it follows.
+    """
+    from pendid.diagnose.refit import refit_base_from
+
+    def near_plus_one(c: Candidate) -> bool:
+        info = effect_info(c.name, c.fit.model)
+        return info.kind in SIGN_KINDS and c.fit.value(info.parameter_names[0]) >= -REVERSED_SIGN
+
+    donors = [c for c in step.candidates if c.fit is not None and not unfollowed(c.fit) and near_plus_one(c)]
+    for donor in sorted(donors, key=lambda c: c.fit.validation_sse):
+        try:
+            fit = refit_base_from(ctx, step.start, donor.fit)
+        except PendidError as exc:
+            say(f"step {step.index}: the base restarted from the {donor.name} refit failed: {exc}")
+            continue
+        if not unfollowed(fit):
+            say(f"step {step.index}: the base restarted from the {donor.name} refit follows the runs")
+            return fit, donor
+    return None
+
+
 def _no_gain_reason(step: Step, opts: DiagnoseConfig) -> str:
     """Why a step that kept no candidate ends the search."""
+    if step.unfollowed:
+        refitted = [c.name for c in step.candidates if c.fit is not None]
+        tried = (f"no refitted candidate ({', '.join(refitted)}) makes it follow" if refitted
+                 else "no candidate was refitted")
+        return (f"the model's simulation does not follow the runs ({'; '.join(step.unfollowed)}); "
+                f"no effect is named from a simulation that has left the data, and {tried}")
     tested = [c for c in step.candidates if c.score.status == "tested"]
     if not any(_admissible(c.score, opts.alpha) for c in step.candidates):
         return (
@@ -430,6 +539,8 @@ def discovery_wanted(ctx: Context, steps: list[Step], opts: DiagnoseConfig) -> b
     if any(s.chosen is not None for s in steps):
         return False
     last = steps[-1]
+    if last.unfollowed:  # a force fitted to a simulation that has left the data would be its rescue, not the rig's
+        return False
     if not last.analysis.white:
         return True
     from pendid.diagnose.likelihood import noise_alarms
@@ -444,11 +555,16 @@ def search(
     *,
     log: Callable[[str], None] | None = None,
     executor=None,
+    restart: bool = True,
 ) -> list[Step]:
     """Run the diagnosis loop from the base fit; returns the steps (the ladder is each step's start + the last chosen).
 
     ``executor`` (a :class:`pendid.executor.Executor`) runs each round's
     candidate refits (:mod:`pendid.diagnose.jobs`); default: in this process.
+    ``restart``: when the base fit does not follow its runs and a sign's
+    refit does, with the sign left near +1 (:func:`_restarted_base`), search
+    again from the base refitted from there (once); the first step's
+    ``restart`` then records the base fit it replaced.
     """
     from pendid.diagnose.jobs import job_source
 
@@ -467,19 +583,7 @@ def search(
         if k > opts.max_effects:
             step.stop_reason = f"max_effects = {opts.max_effects} effects added"
             break
-        with progress.phase(f"step {k}: scoring candidates", unit="candidates"):
-            _score_candidates(ctx, current, opts, step, say)
-        # a reversed sign is a discrete alternative: try it directly (one simulation each)
-        flips = _flip_checks(ctx, current, step.candidates) if current.objective != "prediction_error" else set()
-        # Bonferroni over the candidates tested at this step: family-wise level alpha
-        n_tested = sum(1 for c in step.candidates if c.score.status == "tested")
-        for c in step.candidates:
-            if c.score.status == "tested":
-                c.score.p_adjusted = min(1.0, c.score.p_value * n_tested)
-        ranked = sorted(
-            (c for c in step.candidates if _admissible(c.score, opts.alpha) or c.name in flips),
-            key=lambda c: (c.name not in flips, c.score.log10_p, -c.score.explained),
-        )
+        ranked, n_tested = _evidence(ctx, current, opts, step, say)
         with progress.phase(f"step {k}: refitting candidates", total=min(len(ranked), opts.max_refits),
                             unit="candidates") as ph:
             kept = _refit_ranked(ctx, current, opts, ranked, k, say, executor, source)
@@ -507,6 +611,13 @@ def search(
             ph.summary = f"{best.name} refitted with its width free" if step.width is not None else "not needed"
         step.seconds = time.perf_counter() - t0
         current = step.rung
+    if steps[0].unfollowed and restart:  # the base fit stuck where its simulation leaves the runs: restart it
+        rebased = _restarted_base(ctx, steps[0], say)
+        if rebased is not None:
+            fit, donor = rebased
+            again = search(ctx, fit, opts, log=log, executor=executor, restart=False)
+            again[0].restart = Restart(original=base, donor=donor)
+            return again
     if discovery_wanted(ctx, steps, opts):  # beyond the library: the force the last rung lacks (pendid.discover)
         from pendid.discover import discover_after_ladder
 

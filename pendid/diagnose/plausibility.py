@@ -45,7 +45,11 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.diagnose.refit import Context, Fit
 
-__all__ = ["REBUILD_FACTOR", "REBUILDS", "fit_warnings", "rebuilt"]
+__all__ = ["FOLLOW_FIT", "REBUILD_FACTOR", "REBUILDS", "fit_warnings", "rebuilt", "unfollowed"]
+
+#: an output whose simulation fits the runs of a role no better than their mean (mean fit % at or below this)
+#: is not followed: the simulation has left the recorded motion (:func:`unfollowed`)
+FOLLOW_FIT = 0.0
 
 #: a base parameter moved by more than this factor (against both the extended fit and the config's start) is rebuilt
 REBUILD_FACTOR = 3.0
@@ -118,4 +122,28 @@ def fit_warnings(ctx: "Context", fit: "Fit", reference: "Fit | None" = None) -> 
         moved = rebuilt(ctx, fit, reference)
         if moved:
             out.append(f"{REBUILDS}: " + "; ".join(moved))
+    return out
+
+
+def unfollowed(fit: "Fit") -> list[str]:
+    """Where the simulation of ``fit`` does not follow its runs, in words (empty: it follows them).
+
+    Per role (training, validation), the outputs whose mean fit % over the
+    role's runs is at or below :data:`FOLLOW_FIT`, or not finite (a simulation
+    that diverged): a prediction no better than the runs' mean.  A closed-loop
+    simulation of long runs can leave the recorded motion for good (four
+    real 19 s QUBE-Servo 2 runs: validation fit theta -35 432 %, issue 14);
+    every effect refitted to such a simulation is judged by how much of it
+    it rescues, not by what the rig does.  By prediction error the fits
+    are of one-step predictions, which follow the runs by construction:
+    nothing is said.
+    """
+    if fit.objective == "prediction_error":
+        return []
+    out = []
+    for role, label in (("train", "training"), ("validation", "validation")):
+        bad = [f"{name} {value:.0f} %" if np.isfinite(value) else f"{name} diverges"
+               for name, value in fit.mean_fit(role).items() if not value > FOLLOW_FIT]
+        if bad:
+            out.append(f"{label} fit " + ", ".join(bad))
     return out

@@ -361,6 +361,22 @@ def refit(ctx: Context, current: Fit, effect: str, starts: Mapping[str, float], 
     return fit_from_result(ctx, model, result, effects, time.perf_counter() - t0)
 
 
+def refit_base_from(ctx: Context, base: Fit, donor: Fit) -> Fit:
+    """The base model refitted from the base parameters of ``donor`` (a refit of base + effect), with identify's limit.
+
+    A base fit that stayed where its simulation leaves the runs (a closed-loop
+    simulation of long runs, stuck at its start) can be restarted from the
+    values of a candidate's refit that did find a model following the runs.
+    """
+    t0 = time.perf_counter()
+    model = base.model
+    start = dataclasses.replace(base, values=np.asarray(donor.values[: model.np_], dtype=float).copy())
+    specs = _parameter_specs(ctx, start, model, {})
+    runs = consistent_runs(ctx, model, ParameterSet.build(model, parameters=specs, preset=ctx.preset).values)
+    result = _identify(ctx, model, specs, runs, f"the base restarted from the {donor.label} refit")
+    return fit_from_result(ctx, model, result, (), time.perf_counter() - t0)
+
+
 def _candidate_context(ctx: Context) -> Context:
     """``ctx`` with a candidate refit's iteration limit (``refit_iterations``, when below ``identify.max_iterations``).
 

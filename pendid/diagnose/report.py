@@ -80,6 +80,9 @@ def _ladder_lines(data: dict) -> list[str]:
     """The ladder table: fit of each model of the search on the training and validation runs."""
     lines: list[str] = []
     ladder = data.get("ladder", [])
+    restart = data.get("base_restart")
+    if restart:  # the base fit from the config's start, which did not follow the runs, first
+        ladder = [{**restart["original"], "label": "base from the config's start (replaced)"}] + ladder
     outputs: list[str] = []
     for rung in ladder:
         for role in ("mean_train_fit", "mean_validation_fit"):

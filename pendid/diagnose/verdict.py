@@ -192,6 +192,8 @@ def no_cause_sentence(steps, alpha: float, *, missing: bool = False) -> str:
     explains the runs.
     """
     step = steps[0]
+    if step.unfollowed:
+        return unfollowed_sentence(step)
     if step.analysis.white:
         if missing:
             return ("No effect of the library is needed by the training residuals, which are white; but the base "
@@ -212,6 +214,23 @@ def no_cause_sentence(steps, alpha: float, *, missing: bool = False) -> str:
     return (f"No effect of the library explains the misfit: of {len(refitted)} refitted candidates none both "
             f"improves the validation runs and lowers the information criterion (closest: {best.name}: "
             f"{best.reason}){remains}.")
+
+
+def unfollowed_sentence(step) -> str:
+    """The verdict when the base model's simulation does not follow the runs (``step.unfollowed``): nothing named, and why.
+
+    Said before anything else: an effect refitted to a simulation that has
+    left the data is judged by how much of the simulation it rescues, not by
+    what the rig does (a sign refitted to 0, a spring at its bound).
+    """
+    refitted = [c.name for c in step.candidates if c.fit is not None]
+    tried = (f" No refitted candidate ({', '.join(refitted)}) makes it follow." if refitted else "")
+    return (f"The base model does not follow these runs: its simulation leaves the recorded motion "
+            f"({'; '.join(step.unfollowed)}), so no effect is named from them: an effect refitted to such a "
+            f"simulation is judged by how much of it it rescues, not by what the rig does.{tried} Fit shorter "
+            f"pieces of the runs (runs[].split, or a shorter runs[].window), over which the simulation stays "
+            f"with the data, or fit by prediction error (identify.objective: prediction_error), which follows "
+            f"the runs one step at a time; then diagnose again.")
 
 
 # ------------------------------------------------------------------ what the runs cannot show
