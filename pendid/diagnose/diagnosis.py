@@ -110,13 +110,11 @@ class Diagnosis:
         r = self.steps[0].restart
         if r is None:
             return ""
-        sign = effect_info(r.donor.name, r.donor.fit.model).parameter_names[0]
         fits = ", ".join(f"{k} {v:.0f} %" for k, v in self.steps[0].start.mean_fit("validation").items())
-        return (f"The base fit from the config's start did not follow these runs ({'; '.join(unfollowed(r.original))}): "
-                f"the fitter stayed where its simulation leaves the data. The {r.donor.name} refit, which starts "
-                f"with that sign reversed, found a model that follows them with the sign back at "
-                f"{r.donor.fit.value(sign):+.2f}; refitted from there, the base model follows them (validation fit "
-                f"{fits}), and the diagnosis below starts from that fit.")
+        return (f"The base fit from the config's start did not follow these runs ({'; '.join(unfollowed(r.original))}). "
+                f"The {r.donor.name} refit found, from another start, a model that follows them; refitted from its "
+                f"base parameters, the base model follows them too (validation fit {fits}): the base fit was stuck, "
+                f"not the model wrong, and the diagnosis below starts from that fit.")
 
     @property
     def discovery(self):

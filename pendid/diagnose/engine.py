@@ -477,24 +477,24 @@ def _confounded_lead(ctx: Context, step: Step, best: Candidate, opts: DiagnoseCo
 
 
 def _restarted_base(ctx: Context, step: Step, say: Callable[[str], None]) -> tuple[Fit, Candidate] | None:
-    """The base refitted from a sign refit of ``step`` that follows the runs with its sign near +1, if it follows.
+    """The base refitted from the best refit of ``step`` whose simulation follows the runs, if the base then follows.
 
-    The sign refits start with the sign reversed and fixed, then free it: a
-    base fit stuck at its start (four real 19 s QUBE-Servo 2 runs closed
-    loop: the simulation from the maker's values leaves the runs, and
-    Gauss-Newton stays there) can be carried by that detour into a model
-    that follows the runs, the sign back at +0.98 (validation 92 % and 90 %,
-    issue 14).  Such a refit says the base fit, not the model, failed; the
-    base is refitted from its base parameters, and used when it follows.
+    A base fit can stay stuck where its simulation leaves the runs (four
+    real 19 s QUBE-Servo 2 runs closed loop: from the maker's values
+    Gauss-Newton did not move) while a candidate's refit, from another start,
+    finds a model that follows them: the sign refits start with the sign
+    reversed and fixed (the theta sign came back at +0.98, validation 92 %
+    and 90 %, issue 14), and a spring's refit got there too.  Whether the
+    effect or only the new start did it is settled by refitting the base
+    model from that refit's base parameters: when the base then follows, the
+    search starts again from it, and every effect must prove itself against
+    a base that follows; when it does not (a sensor that is reversed), the
+    effect is needed to follow the runs and the step's decision stands.
     """
     from pendid.diagnose.refit import refit_base_from
 
-    def near_plus_one(c: Candidate) -> bool:
-        info = effect_info(c.name, c.fit.model)
-        return info.kind in SIGN_KINDS and c.fit.value(info.parameter_names[0]) >= -REVERSED_SIGN
-
-    donors = [c for c in step.candidates if c.fit is not None and not unfollowed(c.fit) and near_plus_one(c)]
-    for donor in sorted(donors, key=lambda c: c.fit.validation_sse):
+    donors = [c for c in step.candidates if c.fit is not None and not unfollowed(c.fit)]
+    for donor in sorted(donors, key=lambda c: c.fit.validation_sse)[:1]:
         try:
             fit = refit_base_from(ctx, step.start, donor.fit)
         except PendidError as exc:
@@ -561,10 +561,11 @@ def search(
 
     ``executor`` (a :class:`pendid.executor.Executor`) runs each round's
     candidate refits (:mod:`pendid.diagnose.jobs`); default: in this process.
-    ``restart``: when the base fit does not follow its runs and a sign's
-    refit does, with the sign left near +1 (:func:`_restarted_base`), search
-    again from the base refitted from there (once); the first step's
-    ``restart`` then records the base fit it replaced.
+    ``restart``: when a step's start does not follow its runs and a refit
+    does, the base refitted from that refit's base parameters
+    (:func:`_restarted_base`) replaces it if it follows, and the search
+    starts again from there (once); the first step's ``restart`` then records
+    the base fit it replaced.
     """
     from pendid.diagnose.jobs import job_source
 
@@ -590,6 +591,13 @@ def search(
             ph.summary = f"{ph.done} refitted, {', '.join(c.name for c in kept) or 'none'} improving the fit"
             ph.total = ph.done  # the rest of the ranking was not needed
         step.seconds = time.perf_counter() - t0
+        if step.unfollowed and restart:  # stuck where its simulation leaves the runs, or in need of the effect?
+            rebased = _restarted_base(ctx, step, say)
+            if rebased is not None:
+                fit, donor = rebased
+                again = search(ctx, fit, opts, log=log, executor=executor, restart=False)
+                again[0].restart = Restart(original=base, donor=donor)
+                return again
         if not kept:
             step.stop_reason = _no_gain_reason(step, opts)
             break
@@ -611,13 +619,6 @@ def search(
             ph.summary = f"{best.name} refitted with its width free" if step.width is not None else "not needed"
         step.seconds = time.perf_counter() - t0
         current = step.rung
-    if steps[0].unfollowed and restart:  # the base fit stuck where its simulation leaves the runs: restart it
-        rebased = _restarted_base(ctx, steps[0], say)
-        if rebased is not None:
-            fit, donor = rebased
-            again = search(ctx, fit, opts, log=log, executor=executor, restart=False)
-            again[0].restart = Restart(original=base, donor=donor)
-            return again
     if discovery_wanted(ctx, steps, opts):  # beyond the library: the force the last rung lacks (pendid.discover)
         from pendid.discover import discover_after_ladder
 
