@@ -77,3 +77,40 @@ def test_a_base_that_does_not_follow_19_s_closed_loop_runs_names_no_effect(tmp_p
     data = json.loads(json.dumps(dg.to_dict()))
     assert data["base_unfollowed"] == step.unfollowed and data["base_restart"] is None
     assert "does not follow" in data["steps"][0]["stop_reason"]
+
+
+def test_a_stuck_base_is_restarted_from_the_refit_that_follows_best_and_only_if_it_then_follows(monkeypatch):
+    """The logic of :func:`pendid.diagnose.engine._restarted_base`, with the base refit stubbed.
+
+    The end-to-end case (four real 19 s QUBE runs closed loop, 730 s) was run
+    by hand: restarted from the spring:pendulum refit, the base followed
+    them at 92 / 91 % and the diagnosis named what the shipped 6 s windows
+    name (README, the diagnosis section).
+    """
+    from pendid.diagnose import engine, refit
+
+    lost = {"theta": -27147.1}
+    follows = {"theta": 92.0}
+
+    def fit(label, validation, sse):
+        return SimpleNamespace(label=label, objective="simulation_error", validation_sse=sse,
+                               mean_fit=lambda role: validation)
+
+    cands = [SimpleNamespace(name="spring:arm", fit=fit("base + spring:arm", follows, 3.0)),
+             SimpleNamespace(name="spring:pendulum", fit=fit("base + spring:pendulum", follows, 2.0)),
+             SimpleNamespace(name="input_sign", fit=fit("base + input_sign", lost, 1.0)),
+             SimpleNamespace(name="stiction:arm", fit=None)]
+    step = SimpleNamespace(candidates=cands, start=fit("base", lost, 9.0), index=1)
+    seen = []
+
+    def rebase(ctx, base, donor, result):
+        seen.append(donor.label)
+        return fit("base", result, 2.5)
+
+    monkeypatch.setattr(refit, "refit_base_from", lambda ctx, base, donor: rebase(ctx, base, donor, follows))
+    got = engine._restarted_base(None, step, lambda m: None)
+    # the donor is the following refit with the lowest validation SSE; the lost one (input_sign) is not
+    assert got is not None and got[1].name == "spring:pendulum" and seen == ["base + spring:pendulum"]
+    # a base that still does not follow from there (a sensor really reversed): no restart, the step stands
+    monkeypatch.setattr(refit, "refit_base_from", lambda ctx, base, donor: rebase(ctx, base, donor, lost))
+    assert engine._restarted_base(None, step, lambda m: None) is None
