@@ -38,11 +38,13 @@ from pendid.identify.runs import run_reference
 from pendid.models.base import Derived, PlantModel
 from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
-__all__ = ["CHUNK_SAMPLES", "ChunkFunctions", "chunk_functions", "RunSensitivity",
-           "run_sensitivities", "chain_chunk"]
+__all__ = ["CHUNK_SAMPLES", "ACCUMULATION_BLOCK", "ChunkFunctions", "chunk_functions", "accumulate_to_end",
+           "RunSensitivity", "run_sensitivities", "chain_chunk"]
 
 #: samples per chunk function call in single shooting
 CHUNK_SAMPLES = 1024
+#: samples per block when a chunk's Jacobian function accumulates its sensitivities (:func:`accumulate_to_end`)
+ACCUMULATION_BLOCK = 32
 
 
 def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
@@ -222,6 +224,47 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     return sym, G_res, G_jac
 
 
+def _accumulated(F: ca.Function, n: int, name: str, n_acc: int) -> ca.Function:
+    """``F`` over ``n`` samples (``mapaccum``), its accumulator outputs the last sample's only."""
+    if n == 1:
+        return F
+    M = F.mapaccum(name, n, n_acc)
+    args = M.mx_in()
+    res = M(*args)
+    return ca.Function(f"{name}_end", args, [r[:, -1] if i < n_acc else r for i, r in enumerate(res)])
+
+
+def accumulate_to_end(G: ca.Function, name: str, args: list, n_acc: int, length: int,
+                      block: int = ACCUMULATION_BLOCK) -> list:
+    """``G`` stepped over ``length`` samples on MX ``args``: the accumulators' final values, other outputs per sample.
+
+    ``G``'s first ``n_acc`` inputs are accumulators fed by its first
+    ``n_acc`` outputs; the other inputs in ``args`` have ``length`` columns,
+    one per sample, and so have the other outputs.  The samples run in
+    blocks of ``block`` (``mapaccum`` of ``G``, then ``mapaccum`` of the
+    blocks, then the remainder), so the accumulators are written once per
+    block, not per sample: the same operations in the same order as one
+    ``mapaccum`` over ``length`` samples, so the same bits, without the
+    per-sample history of the accumulators, which ``mapaccum`` builds and
+    writes (measured on the QUBE closed loop with an input-delay window: 112
+    loop states, 14 448 sensitivities, 1024 samples: one ``mapaccum`` took
+    24.6 s and 5.9 GB to build and 4.76 s per call; in blocks of 32, 0.31 s
+    and 1.07 s per call, bit-for-bit the same outputs).
+    """
+    nb, rest = divmod(int(length), int(block))
+    state, pieces, start = list(args[:n_acc]), [], 0
+    for count, size in ((nb, block), (1 if rest else 0, rest)):
+        if not count:
+            continue
+        F = _accumulated(G, size, f"{name}_{size}", n_acc)
+        F = _accumulated(F, count, f"{name}_{count}x{size}", n_acc)
+        stop = start + count * size
+        out = F(*state, *[a[:, start:stop] for a in args[n_acc:]])
+        state, start = list(out[:n_acc]), stop
+        pieces.append(out[n_acc:])
+    return state + [ca.horzcat(*parts) for parts in zip(*pieces)]
+
+
 def _build_chunk_functions(
     model: PlantModel, dt: float, length: int, meas: tuple[int, ...], T: np.ndarray, n_state_dirs: int, *,
     disc: Discretization, controller, jit: bool | str, notes: list[str], delay_column: int | None, window: int,
@@ -247,18 +290,15 @@ def _build_chunk_functions(
     res_fun = ca.Function(
         f"pendid_res_{L}", [XL0, V, Ym, Wt, Pb, Q], [ca.densify(XLh), ca.densify(R), ca.densify(Ys), ca.densify(Us)]
     )
-    acc_j = G_jac.mapaccum("jac_acc", L, [0, 1], [0, 1])
     ins = [XL0, S0, V, Ym, Wt, Pb, Q]
     args = [XL0, S0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L)]
     if delay_column is not None:
         dV = ca.MX.sym("dV", nv, L)
         ins.append(dV)
         args.append(dV)
-    XLj, Sj, Rj, Jj, Uj = acc_j(*args)
+    XLj, Sj, Rj, Jj, Uj = accumulate_to_end(G_jac, "jac_acc", args, 2, L)
     jac_fun = ca.Function(
-        f"pendid_jac_{L}",
-        ins,
-        [ca.densify(XLj[:, -1]), ca.densify(Sj[:, -1]), ca.densify(Rj), ca.densify(Jj), ca.densify(Uj)],
+        f"pendid_jac_{L}", ins, [ca.densify(XLj), ca.densify(Sj), ca.densify(Rj), ca.densify(Jj), ca.densify(Uj)]
     )
     funs = ChunkFunctions(residual=res_fun, jacobian=jac_fun, length=L, n_state_dirs=n_state_dirs,
                           instructions=instructions, mode=jit, notes=notes)
