@@ -37,6 +37,10 @@ it once the samples it has evaluated would have paid for a compile
 better of the two choices made in hindsight).  The rule counts samples, not
 seconds, so when a function is compiled does not depend on the machine's
 load, and (the results being bit-for-bit equal) neither do the numbers.
+A function may come with a costlier-to-build form of itself that evaluates
+faster (``better``: the chunk functions' common subexpressions merged,
+:mod:`pendid.identify.chunks`): that is built at the same point, and is what
+gets compiled (or, never compiling, what the VM runs from then on).
 
 Call
 ----
@@ -207,23 +211,36 @@ class OnDemand:
         :data:`ON_DEMAND_SAMPLES` samples in the virtual machine.
     notes : list of str
         Where a failed compilation is reported (the VM is then kept).
+    better : callable, optional
+        Builds a function giving the same outputs bit for bit that is
+        costlier to build and cheaper to evaluate; built when the function
+        is compiled (at once with ``mode=True``) or, with ``mode=False``,
+        after :data:`ON_DEMAND_SAMPLES` samples, and used from then on.
     """
 
-    def __init__(self, fun: ca.Function, samples_per_call: int, mode: bool | str, notes: list[str]):
+    def __init__(self, fun: ca.Function, samples_per_call: int, mode: bool | str, notes: list[str],
+                 better=None):
         self.fun, self.samples_per_call, self.notes = fun, int(samples_per_call), notes
         self.samples = 0
         self.compile_time = 0.0
         self.compiled = False
-        self._pending = mode == "auto" or mode is True
+        self._better = better
+        self._compiling = mode == "auto" or mode is True
+        self._pending = self._compiling or better is not None
         self._caller = ZeroCopy(fun)
         if mode is True:
-            self._compile()
+            self._buy()
 
-    def _compile(self) -> None:
+    def _buy(self) -> None:
+        """Build the better form (if any) and compile it (if asked): the rule's one purchase."""
         self._pending = False
-        fun, self.compile_time = _compiled(self.fun, self.notes)
-        if fun is not None:
-            self._caller, self.compiled = ZeroCopy(fun), True
+        if self._better is not None:
+            self.fun, self._better = self._better(), None
+            self._caller = ZeroCopy(self.fun)
+        if self._compiling:
+            fun, self.compile_time = _compiled(self.fun, self.notes)
+            if fun is not None:
+                self._caller, self.compiled = ZeroCopy(fun), True
 
     def function(self) -> ca.Function:
         """Count one call's samples, compile when due, and give the function to call now (compiled or VM).
@@ -232,7 +249,7 @@ class OnDemand:
         a buffer serves one call at a time); not thread-safe itself.
         """
         if self._pending and self.samples >= ON_DEMAND_SAMPLES:
-            self._compile()
+            self._buy()
         self.samples += self.samples_per_call
         return self._caller.fun
 

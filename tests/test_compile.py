@@ -132,6 +132,37 @@ def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
     assert compile_.OnDemand(f, 1, True, []).compiled
 
 
+def test_on_demand_builds_the_better_form_once_it_pays_and_gives_the_same_bits(cache):
+    """``better``: never compiling, the VM runs it after ON_DEMAND_SAMPLES; asked to compile, it is what is compiled."""
+    f = _test_function()
+    x, A = ca.SX.sym("x", 3), ca.SX.sym("A", 3, 2)
+    # the same outputs through ca.cse, as a chunk's Jacobian gets its merged form
+    outs = [ca.sin(x) * x[0], ca.mtimes(A.T, x)]
+    built = []
+
+    def better():
+        built.append(1)
+        return ca.Function("f_test", [x, A], ca.cse(outs))
+
+    per_call = compile_.ON_DEMAND_SAMPLES // 2 + 1  # the third call finds 2 x per_call > the threshold
+    never = compile_.OnDemand(f, per_call, False, [], better)
+    xv, Av = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    funs, outs_seen = [], []
+    for _ in range(4):
+        outs_seen.append(never(xv, Av))
+        funs.append(never._caller.fun)
+    assert built == [1] and not never.compiled  # built once, at the third call, never compiled
+    assert funs[0] is f and funs[1] is f and funs[2] is not f and funs[3] is funs[2]
+    for out in outs_seen[1:]:
+        for a, b in zip(out, outs_seen[0]):
+            np.testing.assert_array_equal(a, b)
+    if HAVE_CC:  # compiling now: the better form is built and compiled at once
+        now = compile_.OnDemand(f, 1, True, [], better)
+        assert built == [1, 1] and now.compiled and now.fun is not f
+        for a, b in zip(now(xv, Av), outs_seen[0]):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_model_cache_builds_once_per_kind_and_key():
     model = get_model("simple_pendulum").with_changes()  # a fresh cache
     calls = []

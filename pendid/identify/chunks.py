@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -87,6 +88,10 @@ class ChunkFunctions:
     :class:`~pendid.compile.OnDemand`, compiled as ``jit`` says.  Calls are
     thread-safe: each thread calls through a buffer of its own (CasADi's
     buffered call releases the GIL, so threads run chunks in parallel).
+    ``merged`` builds the Jacobian function with its common subexpressions
+    merged (``ca.cse``, the same bits): what is compiled, or what the VM runs
+    once the chunk has evaluated :data:`~pendid.compile.ON_DEMAND_SAMPLES`
+    samples; ``instructions`` counts the unmerged step's.
     """
 
     residual: ca.Function  # (xl0, V, Ym, Wt, pb, q) -> (xl_hist, R, Ysim, U)
@@ -96,14 +101,15 @@ class ChunkFunctions:
     instructions: int
     mode: bool | str = False  # jit: True, False or "auto"
     notes: list = field(default_factory=list)
+    merged: Callable[[], ca.Function] | None = None  # builds ``jacobian`` with common subexpressions merged
     _callers: dict = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _local: threading.local = field(default_factory=threading.local, repr=False)
 
     def _caller(self, which: str) -> OnDemand:
         if which not in self._callers:
-            fun = self.residual if which == "res" else self.jacobian
-            self._callers[which] = OnDemand(fun, self.length, self.mode, self.notes)
+            fun, better = (self.residual, None) if which == "res" else (self.jacobian, self.merged)
+            self._callers[which] = OnDemand(fun, self.length, self.mode, self.notes, better)
         return self._callers[which]
 
     def _call(self, which: str, args) -> list[np.ndarray]:
@@ -206,7 +212,8 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     S = sym.sym("S", nl, nd)
     # one Jacobian of the step over [xl; q] (reverse mode, its sweeps shared by state and parameter
     # columns), times the seed [S; 0 I]: 33 % fewer instructions than separate state and parameter
-    # Jacobians, and common subexpressions merged (ca.cse) another 6 % (Furuta, 7 parameters: 8151 against 12990)
+    # Jacobians, and common subexpressions merged (ca.cse, once the chunk has paid for it) another 6 %
+    # (Furuta, 7 parameters: 8151 against 12990)
     zs = ca.vertcat(xls, q)
     seed = ca.vertcat(S, ca.horzcat(sym(nq, n_state_dirs), sym.eye(nq)))
     Sn = ca.mtimes(ca.jacobian(xln, zs), seed)
@@ -218,10 +225,12 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
         Sn = Sn + ca.horzcat(sym.zeros(nl, col), ca.mtimes(ca.jacobian(xln, vs), dv), sym.zeros(nl, nd - col - 1))
         jac_in.append(dv)
     outs = [xln, ca.vec(Sn), r, ca.vec(Jr), us]
-    if sym is ca.SX:
-        outs = ca.cse(outs)
     G_jac = ca.Function("jac_step", jac_in, outs)
-    return sym, G_res, G_jac
+    # common subexpressions merged (the same bits): built only when the chunk has evaluated enough samples
+    # to pay for it (pendid.compile.OnDemand's ``better``): on the double pendulum with a Coulomb friction
+    # ca.cse took 0.83 s and cut 80 800 instructions to 68 138, 0.047 s per 1024-sample call in the VM
+    merged = (lambda: ca.Function("jac_step", jac_in, ca.cse(outs))) if sym is ca.SX else None
+    return sym, G_res, G_jac, merged
 
 
 def _accumulated(F: ca.Function, n: int, name: str, n_acc: int) -> ca.Function:
@@ -270,7 +279,7 @@ def _build_chunk_functions(
     disc: Discretization, controller, jit: bool | str, notes: list[str], delay_column: int | None, window: int,
 ) -> ChunkFunctions:
     """The sample steps of :func:`_sample_functions` mapped over ``length`` samples and compiled."""
-    sym, G_res, G_jac = _sample_functions(
+    sym, G_res, G_jac, merged = _sample_functions(
         model, dt, meas, T, n_state_dirs, disc=disc, controller=controller, delay_column=delay_column, window=window
     )
     instructions = G_jac.n_instructions() if sym is ca.SX else 0
@@ -296,12 +305,14 @@ def _build_chunk_functions(
         dV = ca.MX.sym("dV", nv, L)
         ins.append(dV)
         args.append(dV)
-    XLj, Sj, Rj, Jj, Uj = accumulate_to_end(G_jac, "jac_acc", args, 2, L)
-    jac_fun = ca.Function(
-        f"pendid_jac_{L}", ins, [ca.densify(XLj), ca.densify(Sj), ca.densify(Rj), ca.densify(Jj), ca.densify(Uj)]
-    )
-    funs = ChunkFunctions(residual=res_fun, jacobian=jac_fun, length=L, n_state_dirs=n_state_dirs,
-                          instructions=instructions, mode=jit, notes=notes)
+
+    def jacobian_chunk(G: ca.Function) -> ca.Function:
+        out = accumulate_to_end(G, "jac_acc", args, 2, L)
+        return ca.Function(f"pendid_jac_{L}", ins, [ca.densify(o) for o in out])
+
+    funs = ChunkFunctions(residual=res_fun, jacobian=jacobian_chunk(G_jac), length=L, n_state_dirs=n_state_dirs,
+                          instructions=instructions, mode=jit, notes=notes,
+                          merged=None if merged is None else (lambda: jacobian_chunk(merged())))
     if jit is True:  # compiled now, as asked
         funs._caller("res"), funs._caller("jac")
     return funs

@@ -127,6 +127,34 @@ def test_open_loop_seeds_of_a_fit_reuse_its_functions_and_give_its_jacobian():
     assert any(k == Derived.IDENTIFY_CHUNKS for k, _ in model._cache)
 
 
+def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
+    """The chunk's Jacobian function (blocks of ACCUMULATION_BLOCK samples, common subexpressions merged or not)
+    against one ``mapaccum`` of the unmerged sample step over the chunk: bit for bit, at a chunk length that
+    is not a multiple of the block; the merged step has fewer instructions (Furuta with a free delay)."""
+    from pendid.identify import chunks
+
+    model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
+    T = np.zeros((model.np_, 3))
+    T[[model.parameter_index("Jarm"), model.parameter_index("Bp"), model.parameter_index("tau_delay")], [0, 1, 2]] = 1
+    L = 3 * chunks.ACCUMULATION_BLOCK + 5
+    funs = chunks.chunk_functions(model, DT, L, (0, 1), T, model.nx, disc=Discretization("rk4", 4), controller=None,
+                                  jit=False, notes=[], delay_column=2)
+    _, _, step, merged = chunks._sample_functions(model, DT, (0, 1), T, model.nx, disc=Discretization("rk4", 4),
+                                                  controller=None, delay_column=2, window=1)
+    assert merged().n_instructions() < step.n_instructions()
+    rng = np.random.default_rng(7)
+    p = model.parameter_vector("srv02_seed002_nominal")
+    p[model.parameter_index("tau_delay")] = 2.5 * DT
+    args = [np.array([0.1, 0.2, -0.5, 1.0]), rng.normal(size=funs.jacobian.size1_in(1)),
+            np.vstack([_pulses(L, 2).T, np.full((1, L), DT)]), rng.normal(size=(2, L)), rng.uniform(0.5, 2, (2, L)),
+            p, np.zeros(3), rng.normal(size=(2, L))]
+    one = step.mapaccum("acc", L, [0, 1], [0, 1])(*args[:5], np.tile(p[:, None], (1, L)), np.zeros((3, L)), args[7])
+    expected = [np.array(one[0])[:, -1], np.array(one[1])[:, -1]] + [np.array(o) for o in one[2:]]
+    for fun in (funs.jacobian, funs.merged()):
+        for got, want in zip(fun(*args), expected):
+            np.testing.assert_array_equal(np.array(got).ravel(), want.ravel())
+
+
 def test_a_delay_moved_along_two_directions_is_refused():
     """Open loop the delay's derivative is added in one column, by a unit step: anything else is an error."""
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
