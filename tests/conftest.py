@@ -37,6 +37,10 @@ def shipped_experiment():
 # ------------------------------------------------------------------ the order tests run in (pytest -n 2 --dist loadgroup)
 #: test packages whose every test is expensive (a diagnosis: a base fit and refits), run first
 EXPENSIVE_PACKAGES = ("tests/diagnose/",)
+#: of those, the longest start first: the real QUBE closed-loop diagnoses, the double pendulum's and the shipped
+#: Furuta dataset's (per-test CPU, 2026-12-18: 10-37 s each, against 0-12 s for the other diagnosis tests), so
+#: that no worker is left alone with one of them at the end
+LONGEST_FIRST = ("::test_qube_planted", "double_pendulum", "::test_shipped_furuta_srv02")
 
 
 def pytest_configure(config):
@@ -63,20 +67,22 @@ def pytest_collection_modifyitems(config, items):
     Tests that share a module- (or class-) scoped fixture are put in one
     ``xdist_group`` (their module), so that ``--dist loadgroup`` sends them to
     one worker and the fixture is built once, not on both.  Then the order:
-    the diagnosis tests, then the grouped and ``slow`` tests, then the rest,
-    each in collection order (a worker left with the last long test while
-    the other idles is what makes a run long).
+    the diagnosis tests (the :data:`LONGEST_FIRST` of them first), then the
+    grouped and ``slow`` tests, then the rest, each in collection order (a
+    worker left with the last long test while the other idles is what makes
+    a run long).
     """
     for item in items:
         group = _module_fixture_group(item)
         if group is not None and item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(group))
 
-    def tier(item) -> int:
+    def tier(item) -> tuple[int, int]:
         if item.nodeid.startswith(EXPENSIVE_PACKAGES):
-            return 0
+            first = [k for k, key in enumerate(LONGEST_FIRST) if key in item.nodeid]
+            return (0, first[0]) if first else (1, 0)
         if item.get_closest_marker("xdist_group") is not None or item.get_closest_marker("slow") is not None:
-            return 1
-        return 2
+            return 2, 0
+        return 3, 0
 
     items.sort(key=tier)  # stable: collection order within a tier
