@@ -31,7 +31,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from pendid.compile import OnDemand, ZeroCopy
+from pendid.compile import OnDemand, ZeroCopy, accumulate_to_end
 from pendid.data import Run
 from pendid.delay import delayed_input_and_derivative
 from pendid.discretization import Discretization, step_function
@@ -39,13 +39,11 @@ from pendid.identify.runs import run_reference
 from pendid.models.base import Derived, PlantModel
 from pendid.simulate import _window_size, closed_loop_initial_buffer, closed_loop_step
 
-__all__ = ["CHUNK_SAMPLES", "ACCUMULATION_BLOCK", "ChunkFunctions", "chunk_functions", "accumulate_to_end",
-           "RunSensitivity", "run_sensitivities", "chain_chunk"]
+__all__ = ["CHUNK_SAMPLES", "ChunkFunctions", "chunk_functions", "RunSensitivity", "run_sensitivities",
+           "chain_chunk"]
 
 #: samples per chunk function call in single shooting
 CHUNK_SAMPLES = 1024
-#: samples per block when a chunk's Jacobian function accumulates its sensitivities (:func:`accumulate_to_end`)
-ACCUMULATION_BLOCK = 32
 
 
 def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
@@ -231,47 +229,6 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     # ca.cse took 0.83 s and cut 80 800 instructions to 68 138, 0.047 s per 1024-sample call in the VM
     merged = (lambda: ca.Function("jac_step", jac_in, ca.cse(outs))) if sym is ca.SX else None
     return sym, G_res, G_jac, merged
-
-
-def _accumulated(F: ca.Function, n: int, name: str, n_acc: int) -> ca.Function:
-    """``F`` over ``n`` samples (``mapaccum``), its accumulator outputs the last sample's only."""
-    if n == 1:
-        return F
-    M = F.mapaccum(name, n, n_acc)
-    args = M.mx_in()
-    res = M(*args)
-    return ca.Function(f"{name}_end", args, [r[:, -1] if i < n_acc else r for i, r in enumerate(res)])
-
-
-def accumulate_to_end(G: ca.Function, name: str, args: list, n_acc: int, length: int,
-                      block: int = ACCUMULATION_BLOCK) -> list:
-    """``G`` stepped over ``length`` samples on MX ``args``: the accumulators' final values, other outputs per sample.
-
-    ``G``'s first ``n_acc`` inputs are accumulators fed by its first
-    ``n_acc`` outputs; the other inputs in ``args`` have ``length`` columns,
-    one per sample, and so have the other outputs.  The samples run in
-    blocks of ``block`` (``mapaccum`` of ``G``, then ``mapaccum`` of the
-    blocks, then the remainder), so the accumulators are written once per
-    block, not per sample: the same operations in the same order as one
-    ``mapaccum`` over ``length`` samples, so the same bits, without the
-    per-sample history of the accumulators, which ``mapaccum`` builds and
-    writes (measured on the QUBE closed loop with an input-delay window: 112
-    loop states, 14 448 sensitivities, 1024 samples: one ``mapaccum`` took
-    24.6 s and 5.9 GB to build and 4.76 s per call; in blocks of 32, 0.31 s
-    and 1.07 s per call, bit-for-bit the same outputs).
-    """
-    nb, rest = divmod(int(length), int(block))
-    state, pieces, start = list(args[:n_acc]), [], 0
-    for count, size in ((nb, block), (1 if rest else 0, rest)):
-        if not count:
-            continue
-        F = _accumulated(G, size, f"{name}_{size}", n_acc)
-        F = _accumulated(F, count, f"{name}_{count}x{size}", n_acc)
-        stop = start + count * size
-        out = F(*state, *[a[:, start:stop] for a in args[n_acc:]])
-        state, start = list(out[:n_acc]), stop
-        pieces.append(out[n_acc:])
-    return state + [ca.horzcat(*parts) for parts in zip(*pieces)]
 
 
 def _build_chunk_functions(

@@ -131,12 +131,13 @@ def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
     """The chunk's Jacobian function (blocks of ACCUMULATION_BLOCK samples, common subexpressions merged or not)
     against one ``mapaccum`` of the unmerged sample step over the chunk: bit for bit, at a chunk length that
     is not a multiple of the block; the merged step has fewer instructions (Furuta with a free delay)."""
+    from pendid.compile import ACCUMULATION_BLOCK
     from pendid.identify import chunks
 
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
     T = np.zeros((model.np_, 3))
     T[[model.parameter_index("Jarm"), model.parameter_index("Bp"), model.parameter_index("tau_delay")], [0, 1, 2]] = 1
-    L = 3 * chunks.ACCUMULATION_BLOCK + 5
+    L = 3 * ACCUMULATION_BLOCK + 5
     funs = chunks.chunk_functions(model, DT, L, (0, 1), T, model.nx, disc=Discretization("rk4", 4), controller=None,
                                   jit=False, notes=[], delay_column=2)
     _, _, step, merged = chunks._sample_functions(model, DT, (0, 1), T, model.nx, disc=Discretization("rk4", 4),
