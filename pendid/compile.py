@@ -36,7 +36,11 @@ it once the samples it has evaluated would have paid for a compile
 (:data:`ON_DEMAND_SAMPLES`, a rent-or-buy rule: never worse than twice the
 better of the two choices made in hindsight).  The rule counts samples, not
 seconds, so when a function is compiled does not depend on the machine's
-load, and (the results being bit-for-bit equal) neither do the numbers.
+load, and (the results being bit-for-bit equal) neither do the numbers.  A
+function whose library the cache already holds (:func:`cached_machine_code`:
+an earlier process compiled it) costs nothing to compile, so it runs as
+machine code from its first call: a second ``pendid identify`` of the same
+model evaluates nothing in the VM.
 
 Call
 ----
@@ -67,7 +71,7 @@ from pendid.errors import ConfigError
 
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
-    "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
+    "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -118,6 +122,50 @@ def _prune(folder: Path) -> None:
         pass
 
 
+def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> tuple[Path, Path, str, str]:
+    """C source of ``fun`` written into ``work``, and where its library goes: ``(source, library, flag, compiler)``.
+
+    The library's name is keyed by the SHA-256 of the source, the flag, the
+    compiler and the CasADi version, in the cache folder (:func:`cache_dir`; ``work`` without one).
+    """
+    cname = f"{fun.name()}.c"
+    gen = ca.CodeGenerator(cname, {"with_header": False})
+    gen.add(fun)
+    if jacobian:
+        gen.add(fun.jacobian())
+    gen.generate(str(work) + os.sep)
+    source = (work / cname).read_bytes()
+    flag = flag or optimisation_flag(source.count(b"\n"))
+    cc = c_compiler()
+    ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
+    key = hashlib.sha256(ident).hexdigest()[:24]
+    return work / cname, (cache_dir() or work) / f"{fun.name()}-{key}.so", flag, cc
+
+
+def cached_machine_code(fun: ca.Function, *, jacobian: bool = False) -> ca.Function | None:
+    """``fun``'s machine code when the cache already holds it (loaded, nothing compiled), else None.
+
+    What :func:`machine_code` would load without compiling: the C source is
+    generated to find the library's name (a few ms), and None is returned
+    when there is no cache folder, no such library, or it cannot be loaded.
+    """
+    if cache_dir() is None:
+        return None
+    work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
+    try:
+        _, target, _, _ = _library(fun, work, None, jacobian)
+        if not target.exists():
+            return None
+        try:
+            loaded = ca.external(fun.name(), str(target))
+        except RuntimeError:  # removed by a pruning meanwhile, or unreadable: compile as usual
+            return None
+        os.utime(target)  # recently used: kept by the pruning
+        return loaded
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = False) -> ca.Function:
     """``fun`` compiled to machine code and loaded back (names kept), through the cache.
 
@@ -133,24 +181,13 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
     """
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        cname = f"{fun.name()}.c"
-        gen = ca.CodeGenerator(cname, {"with_header": False})
-        gen.add(fun)
-        if jacobian:
-            gen.add(fun.jacobian())
-        gen.generate(str(work) + os.sep)
-        source = (work / cname).read_bytes()
-        flag = flag or optimisation_flag(source.count(b"\n"))
-        cc = c_compiler()
-        ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
-        key = hashlib.sha256(ident).hexdigest()[:24]
-        folder = cache_dir() or work
-        target = folder / f"{fun.name()}-{key}.so"
+        source, target, flag, cc = _library(fun, work, flag, jacobian)
+        folder = target.parent
         if target.exists():
             os.utime(target)  # recently used: kept by the pruning
         else:
             partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
-            cmd = [cc, flag, "-fPIC", "-shared", str(work / cname), "-o", str(partial), "-lm"]
+            cmd = [cc, flag, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
             try:
                 done = subprocess.run(cmd, capture_output=True, text=True)
             except OSError as exc:
@@ -160,7 +197,7 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
                 lines = (done.stderr or done.stdout).strip().splitlines()
                 raise RuntimeError(lines[-1][:160] if lines else f"{cc} exited with {done.returncode}")
             os.replace(partial, target)
-            if folder is not work:
+            if folder != work:
                 _prune(folder)
         return ca.external(fun.name(), str(target))
     finally:
@@ -204,7 +241,8 @@ class OnDemand:
         Samples one call evaluates (a chunk's length).
     mode : bool or "auto"
         True: compile now; False: never; ``"auto"``: after
-        :data:`ON_DEMAND_SAMPLES` samples in the virtual machine.
+        :data:`ON_DEMAND_SAMPLES` samples in the virtual machine, or at once
+        when the cache holds its library (:func:`cached_machine_code`).
     notes : list of str
         Where a failed compilation is reported (the VM is then kept).
     """
@@ -218,10 +256,18 @@ class OnDemand:
         self._caller = ZeroCopy(fun)
         if mode is True:
             self._compile()
+        elif mode == "auto":  # compiled by an earlier process: its machine code now, for the price of a look-up
+            t0 = time.perf_counter()
+            cached = cached_machine_code(fun)
+            self.compile_time = time.perf_counter() - t0
+            if cached is not None:
+                self._pending = False
+                self._caller, self.compiled = ZeroCopy(cached), True
 
     def _compile(self) -> None:
         self._pending = False
-        fun, self.compile_time = _compiled(self.fun, self.notes)
+        fun, seconds = _compiled(self.fun, self.notes)
+        self.compile_time += seconds
         if fun is not None:
             self._caller, self.compiled = ZeroCopy(fun), True
 

@@ -132,6 +132,21 @@ def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
     assert compile_.OnDemand(f, 1, True, []).compiled
 
 
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_on_demand_runs_machine_code_at_once_when_an_earlier_process_compiled_it(cache):
+    f = _test_function()
+    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    assert compile_.cached_machine_code(f) is None  # an empty cache: nothing to load, nothing compiled
+    assert not compile_.OnDemand(f, 1, "auto", []).compiled and not list(cache.glob("*.so"))
+    vm = OnDemand(f, 1, False, [])(x, A)
+    compile_.machine_code(f)  # what an earlier process leaves in the cache
+    auto = OnDemand(f, 1, "auto", [])
+    assert auto.compiled and auto.samples == 0  # from its first call, before any sample in the VM
+    for a, b in zip(auto(x, A), vm):
+        np.testing.assert_array_equal(a, b)
+    assert len(list(cache.glob("f_test-*.so"))) == 1  # loaded, not compiled again
+
+
 def test_model_cache_builds_once_per_kind_and_key():
     model = get_model("simple_pendulum").with_changes()  # a fresh cache
     calls = []
