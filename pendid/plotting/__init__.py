@@ -8,29 +8,40 @@ One module per kind of work: :mod:`~pendid.plotting.identification`, :mod:`~pend
 ``plt``, :func:`save`, :func:`~pendid.plotting.base.envelope` (long traces thinned to the pixels) and
 :func:`~pendid.plotting.base.fixed_layout`.  :mod:`~pendid.plotting.jobs` draws an identification's
 figures one picklable job each, and :mod:`~pendid.plotting.pool` runs such jobs in worker processes.
+
+The names below are imported on first use: ``from pendid.plotting import plot_fleet`` imports
+:mod:`~pendid.plotting.fleet` (and matplotlib) then, while importing :mod:`~pendid.plotting.pool`
+imports no matplotlib, so a command whose figures are drawn by workers never loads it itself.
 """
 
 from __future__ import annotations
 
-from pendid.plotting.base import plt, save
-from pendid.plotting.diagnosis import plot_residual_spectrum, plot_score_ranking, plot_signature
-from pendid.plotting.estimation import plot_estimates_with_bands, plot_nis
-from pendid.plotting.fleet import plot_fleet
-from pendid.plotting.identification import (
-    plot_correlation_matrix,
-    plot_correlations,
-    plot_frequency_response,
-    plot_measured_vs_simulated,
-    plot_residuals,
-)
-from pendid.plotting.swingup import animate_rig, plot_solve_times, plot_swingup_input, plot_swingup_states
+import importlib
 
-__all__ = [
-    "plt", "save",
-    "plot_measured_vs_simulated", "plot_residuals", "plot_correlations", "plot_correlation_matrix",
-    "plot_frequency_response",
-    "plot_estimates_with_bands", "plot_nis",
-    "plot_fleet",
-    "plot_swingup_states", "plot_swingup_input", "plot_solve_times", "animate_rig",
-    "plot_signature", "plot_score_ranking", "plot_residual_spectrum",
-]
+#: each public name and the submodule it comes from; imported on first use (PEP 562), so that importing
+#: :mod:`pendid.plotting.pool` (a command's figure workers) does not import matplotlib in the calling process
+_WHERE = {
+    "plt": "base", "save": "base",
+    "plot_measured_vs_simulated": "identification", "plot_residuals": "identification",
+    "plot_correlations": "identification", "plot_correlation_matrix": "identification",
+    "plot_frequency_response": "identification",
+    "plot_estimates_with_bands": "estimation", "plot_nis": "estimation",
+    "plot_fleet": "fleet",
+    "plot_swingup_states": "swingup", "plot_swingup_input": "swingup", "plot_solve_times": "swingup",
+    "animate_rig": "swingup",
+    "plot_signature": "diagnosis", "plot_score_ranking": "diagnosis", "plot_residual_spectrum": "diagnosis",
+}
+
+__all__ = list(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+    globals()[name] = value  # the next look-up is an ordinary attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

@@ -36,7 +36,7 @@ log = logging.getLogger("pendid.plotting")
 Job = tuple[Callable, tuple]
 
 #: modules a worker imports before its first job (what the identification figures use: the chirp check's scipy.signal)
-_PRELOAD = ["pendid.plotting", "pendid.plotting.jobs", "pendid.metrics", "scipy.signal"]
+_PRELOAD = ["pendid.plotting.identification", "pendid.plotting.jobs", "pendid.metrics", "scipy.signal"]
 
 
 def free_cores() -> float:

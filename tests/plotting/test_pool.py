@@ -51,3 +51,14 @@ def test_a_worker_that_dies_leaves_its_figures_to_the_calling_process(tmp_path):
         drawn = pool.draw([(_dies_in_a_worker, (tmp_path / "d.png",))] + _jobs(tmp_path))
     assert drawn == ["d.png", "m3.png", "m2.png"]
     assert all((tmp_path / name).is_file() for name in drawn)
+
+
+def test_the_pool_and_the_identify_command_import_no_matplotlib_in_the_calling_process():
+    """The workers draw; the process that runs the fit must not pay for matplotlib (0.4 s) as well."""
+    import subprocess
+    import sys
+
+    code = ("import sys, pendid.commands.identify, pendid.plotting.pool, pendid.plotting as p; "
+            "print('matplotlib' in sys.modules, p.save.__module__, 'matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "pendid.plotting.base", "True"]  # imported on first use of a figure name
