@@ -103,6 +103,51 @@ def _history(M: ca.MX, window: int, first) -> ca.MX:
     return ca.vertcat(*blocks)
 
 
+#: the longest ``mapaccum`` built in one piece.  CasADi nests a ``mapaccum`` of ``N >= 10**k`` steps k levels
+#: deep, which costs far more to build than to evaluate: measured on the Furuta RK4 step (1 232 instructions),
+#: 10 ms for 999 steps, 53 ms for 1 000, 0.52 s for 10 000 (its VM evaluation: 0.09 s for 10 500 steps)
+ACCUMULATE_BLOCK = 999
+
+
+def _accumulate(F: ca.Function, name: str, m: int, x0, columns, constants=()) -> list:
+    """``F.mapaccum(name, m, [0], [0])(x0, *columns, *constants)`` built as a chain of short ``mapaccum`` blocks.
+
+    Each block of at most :data:`ACCUMULATE_BLOCK` steps starts from the last
+    accumulated state of the one before, so the steps, and every number they
+    give, are the ones of one long ``mapaccum``; only the building is cheaper.
+
+    Parameters
+    ----------
+    F : casadi.Function
+        ``F(x, *column inputs, *constant inputs) -> (x_next, ...)``.
+    m : int
+        Steps.
+    x0 : casadi.MX
+        The accumulated input at the first step.
+    columns : sequence of casadi.MX
+        Inputs with one column per step (``m`` columns).
+    constants : sequence of casadi.MX
+        Inputs the same at every step (one column; repeated per block).
+
+    Returns
+    -------
+    list of casadi.MX
+        Every output of ``F`` over the ``m`` steps, one column per step.
+    """
+    block = min(m, ACCUMULATE_BLOCK)
+    full = F.mapaccum(name, block, [0], [0])
+    pieces: list[list] = []
+    x = x0
+    for a in range(0, m, block):
+        k = min(block, m - a)
+        acc = full if k == block else F.mapaccum(name, k, [0], [0])
+        outs = acc(x, *[c[:, a : a + k] for c in columns], *[ca.repmat(c, 1, k) for c in constants])
+        outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
+        pieces.append(outs)
+        x = outs[0][:, k - 1]
+    return [ca.horzcat(*[piece[i] for piece in pieces]) for i in range(len(pieces[0]))]
+
+
 def interval_rollout_function(
     model: PlantModel, n_samples: int, disc: Discretization, min_interval: float
 ) -> ca.Function:
@@ -129,7 +174,7 @@ def _build_rollout(model: PlantModel, n_samples: int, disc: Discretization, W: i
     H = ca.MX.sym("H", 1, n_samples)
     Ub = _history(U[:, :m], W, U[:, 0])
     Hb = _history(H[:, :m], W, H[:, 0])[1:, :] if W > 1 else ca.MX(0, m)
-    Xn = G.mapaccum("acc", m)(x0, Ub, Hb, H[:, :m], ca.repmat(p, 1, m))
+    (Xn,) = _accumulate(G, "acc", m, x0, [Ub, Hb, H[:, :m]], [p])
     X = ca.horzcat(x0, Xn)
     Y = model.h.map(n_samples)(X, ca.repmat(p, 1, n_samples))
     return ca.Function("sim", [x0, U, p, H], [X, Y], ["x0", "U", "p", "H"], ["X", "Y"])
@@ -234,7 +279,6 @@ def interval_closed_loop_function(
     nc = controller.n_states
     nu = model.nu
     m = n_samples - 1
-    acc = step.mapaccum("cl_acc", m, [0], [0])
     x0, c0 = ca.MX.sym("x0", model.nx), ca.MX.sym("c0", nc)
     R, Uff = ca.MX.sym("R", nr, n_samples), ca.MX.sym("Uff", nu, n_samples)
     ps, H = ca.MX.sym("p", model.np_), ca.MX.sym("H", 1, n_samples)
@@ -243,7 +287,7 @@ def interval_closed_loop_function(
         buf0 = ca.vertcat(ca.repmat(u_first, W - 1, 1), ca.repmat(H[0, 0], W - 1, 1))
     else:
         buf0 = ca.MX(0, 1)
-    Z, Uc = acc(ca.vertcat(x0, c0, buf0), ca.vertcat(R, Uff, H)[:, :m], ca.repmat(ps, 1, m))
+    Z, Uc = _accumulate(step, "cl_acc", m, ca.vertcat(x0, c0, buf0), [ca.vertcat(R, Uff, H)[:, :m]], [ps])
     X = ca.horzcat(x0, Z[: model.nx, :])
     Cs = ca.horzcat(c0, Z[model.nx : model.nx + nc, :])
     Y = model.h.map(n_samples)(X, ca.repmat(ps, 1, n_samples))

@@ -75,6 +75,28 @@ def test_rollout_equals_step_by_step():
     assert np.allclose(res.x[-1], x, atol=1e-14)
 
 
+def test_rollouts_built_in_blocks_give_the_numbers_of_one_long_mapaccum(monkeypatch):
+    """Open and closed loop, with an input delay: runs longer than a block (here 7 steps) chain blocks of
+    ``mapaccum`` (:func:`pendid.simulate._accumulate`); every state is the one mapaccum of all steps gives."""
+    import pendid.simulate as sim
+    from pendid.effects import apply_effects
+
+    def runs():
+        model = apply_effects(pendulum(0.05), ["input_delay"])  # a fresh model: nothing built yet
+        p = model.parameter_vector(overrides={"tau_delay": 0.013})  # between samples: a window of inputs
+        u = np.cos(np.arange(40) * 0.3)
+        ctrl = StateFeedback(K=np.array([[2.0, 0.3]]), x_ref=np.zeros(2), u_ref=np.zeros(1), u_limit=0.5)
+        ol = simulate(model, p, [0.1, 0.2], u, 0.01)
+        cl = simulate_closed_loop(model, ctrl, p, [0.3, 0.0], 0.01, 40)
+        return ol.x, ol.y, cl.x, cl.y, cl.u
+
+    whole = runs()  # 39 steps: one block
+    monkeypatch.setattr(sim, "ACCUMULATE_BLOCK", 7)
+    blocks = runs()  # 5 blocks of 7 and one of 4
+    for a, b in zip(whole, blocks):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_energy_conserved_and_damping_dissipates():
     model = pendulum()
     E = model.energy_function
