@@ -6,7 +6,7 @@ each phase, and prints one line per phase: wall time and CPU time (this
 process and its children, s).  Phases: imports of the command's modules,
 config and data load, build, each JIT compile (``pendid.compile``), the fit,
 intervals and validation, the starting model's simulation, the residual
-tests and chirp summary, each figure (drawn, then saved as PNG; in this
+tests and chirp checks, each figure (drawn, then saved as PNG; in this
 process unless ``--pool``) and the reports.  A phase inside another (a
 compile inside the fit, a figure's draw inside its job) is counted in both.
 
@@ -84,7 +84,7 @@ def _one(config: str, out: str, no_figures: bool) -> dict[str, list[float]]:
     phases.wrap(estimator, "gauss_newton", "fit (Gauss-Newton)")
     phases.wrap(estimator.Identifier, "_result", "intervals and validation")
     phases.wrap(writer, "residual_tests", "residual tests")
-    phases.wrap(writer, "_chirp_summary", "chirp summary")
+    phases.wrap(writer, "_chirp_checks", "chirp checks")
     phases.wrap(writer, "write_reports", "reports (md, html)")
     from pendid.identify.result import IdentificationResult
 

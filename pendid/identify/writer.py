@@ -117,41 +117,72 @@ def _labels(model):
                            nu=model.nu, outputs=signals(model.outputs), inputs=signals(model.inputs))
 
 
-def _start_figures(result, model, tmp: Path, stems: dict[str, str], pool=None):
+#: the order the workers take the figures in, most expensive first (so that none is left alone at the end):
+#: CPU s per figure measured on the quickstart (a 10 500-sample chirp): frequency 0.55, parameter
+#: correlation 0.3, residual correlations 0.23-0.26, fit 0.2-0.39, residuals 0.1
+_FIGURE_ORDER = ("frequency", "matrix", "correlation", "fit", "residuals")
+
+
+def _start_figures(result, model, tmp: Path, stems: dict[str, str], pool=None, checks=None, start=None):
     """Start the figures of an identification into ``tmp``; ``stems``: each recorded run's file stem.
 
-    Each figure is a job of :mod:`pendid.plotting.jobs`, handed now to
-    ``pool``'s workers (a :class:`~pendid.plotting.pool.FigurePool`), or drawn
-    here without one.  Returns a function that waits for them and returns the
-    file names, in the same order either way.
+    Each figure is a job of :mod:`pendid.plotting.jobs`, handed to ``pool``'s
+    workers (a :class:`~pendid.plotting.pool.FigurePool`), or drawn here
+    without one.  The figures that show the identified model only are handed
+    over first; then ``start()`` (the starting model's simulation) runs here
+    while they are drawn, and the measured-against-simulated figures, which
+    show that simulation too, follow.  ``checks``: the chirp checks
+    (:func:`_chirp_checks`), drawn as they are.  Returns a function that waits
+    for them and returns the file names, in the same order either way
+    (per recorded run: fit, residuals, correlation, frequency; then the
+    parameter correlation; then the fleet).
     """
     from pendid.plotting import jobs as figure_jobs
     from pendid.plotting.pool import submit_jobs
 
     labels = _labels(model)
+    checks = checks or {}
+    ranked: list = []  # (kind, -samples, place, job)
+
+    def add(kind: str, place: tuple, rf, job) -> None:
+        ranked.append((_FIGURE_ORDER.index(kind), -len(rf.t) if rf is not None else 0, place, job))
+
+    for k, rf in enumerate(_series_views(result)):
+        if rf.diverged:
+            continue
+        stem = stems[rf.name]
+        measured = [i for i, n in enumerate(labels.output_names) if n in rf.measured]
+        add("residuals", (k, 1), rf, (figure_jobs.residuals_figure, (rf, labels, measured, tmp / f"residuals_{stem}.png")))
+        add("correlation", (k, 2), rf,
+            (figure_jobs.correlation_figure, (rf, labels, measured, tmp / f"correlation_{stem}.png")))
+        if rf.pieces == 1 and rf.name in checks:
+            add("frequency", (k, 3), rf, (figure_jobs.frequency_figure,
+                                          (rf, labels, checks[rf.name][0], tmp / f"frequency_{stem}.png",
+                                           checks[rf.name][1])))
+    if result.free_names:
+        undetermined, notes = correlation_entries(result)
+        add("matrix", (len(result.runs) + 1, 0), None,
+            (figure_jobs.correlation_matrix_figure, (np.atleast_2d(result.correlation), list(result.entry_names),
+                                                     undetermined, notes, tmp / "parameter_correlation.png")))
+    first = sorted(ranked, key=lambda e: e[:2])
+    pending = [(first, submit_jobs([e[3] for e in first], pool))]
+    if start is not None:
+        start()  # the starting model, simulated while the workers draw
     fits = {series: per for role in result.fit.values() for series, per in role.items()}
     initial = result.initial_fit
     initial = {series: per for role in initial.values() for series, per in role.items()} if initial else {}
-    jobs: list = []
-    for rf in _series_views(result):
-        stem = stems[rf.name]
-        jobs.append((figure_jobs.fit_figure, (rf, labels, fits.get(rf.name, {}), initial.get(rf.name),
-                                              tmp / f"fit_{stem}.png")))
-        if rf.diverged:
-            continue
-        measured = [i for i, n in enumerate(labels.output_names) if n in rf.measured]
-        jobs.append((figure_jobs.residuals_figure, (rf, labels, measured, tmp / f"residuals_{stem}.png")))
-        jobs.append((figure_jobs.correlation_figure, (rf, labels, measured, tmp / f"correlation_{stem}.png")))
-        jobs.append((figure_jobs.frequency_figure, (rf, labels, measured, tmp / f"frequency_{stem}.png")))
-    if result.free_names:
-        undetermined, notes = correlation_entries(result)
-        jobs.append((figure_jobs.correlation_matrix_figure,
-                     (np.atleast_2d(result.correlation), list(result.entry_names), undetermined, notes,
-                      tmp / "parameter_correlation.png")))
-    pending = submit_jobs(jobs, pool)
+    ranked.clear()
+    for k, rf in enumerate(_series_views(result)):  # views again: with the starting model's simulation now
+        add("fit", (k, 0), rf, (figure_jobs.fit_figure, (rf, labels, fits.get(rf.name, {}), initial.get(rf.name),
+                                                         tmp / f"fit_{stems[rf.name]}.png")))
+    ranked.sort(key=lambda e: e[:2])
+    pending.append((ranked, submit_jobs([e[3] for e in ranked], pool)))
 
     def collect() -> list[str]:
-        files = [name for name in pending() if name]
+        placed = []
+        for entries, wait in pending:
+            placed += [(e[2], name) for e, name in zip(entries, wait())]
+        files = [name for _, name in sorted(placed, key=lambda e: e[0]) if name]
         if result.fleet is not None:  # each run's own values over run order (pendid.identify.fleet)
             from pendid.identify.fleet import fleet_figure
 
@@ -162,7 +193,15 @@ def _start_figures(result, model, tmp: Path, stems: dict[str, str], pool=None):
     return collect
 
 
-def _chirp_summary(result, model) -> dict:
+def _chirp_checks(result, model) -> dict:
+    """Each chirp run's check (measured against simulated ``Y/U``, :func:`pendid.metrics.chirp_check`), once.
+
+    Returns run name -> (indices of its measured outputs, the check): what
+    result.json's ``frequency_mismatch_db`` (:func:`_chirp_summary`) and the
+    frequency figure show.  A diverged run, a model of several inputs, an
+    input that is not a chirp and an output with masked samples (the spectra
+    need every sample) have none.
+    """
     from pendid.metrics import chirp_check, looks_like_chirp
 
     out = {}
@@ -171,11 +210,16 @@ def _chirp_summary(result, model) -> dict:
         if rf.diverged or model.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
             continue
         measured = [i for i, n in enumerate(model.output_names) if n in rf.measured]
-        if not np.all(np.isfinite(rf.y[:, measured])):  # masked samples: the spectra need every sample
+        if not np.all(np.isfinite(rf.y[:, measured])):
             continue
-        check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
-        out[rf.name] = {model.output_names[i]: float(check.mismatch_db[k]) for k, i in enumerate(measured)}
+        out[rf.name] = (measured, chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt))
     return out
+
+
+def _chirp_summary(checks: dict, model) -> dict:
+    """result.json ``frequency_mismatch_db``: per chirp run and output, the RMS of the |Y/U| ratio in dB over the band."""
+    return {name: {model.output_names[i]: float(check.mismatch_db[k]) for k, i in enumerate(measured)}
+            for name, (measured, check) in checks.items()}
 
 
 def _per_run_files(data: dict, runs) -> None:
@@ -241,11 +285,17 @@ def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool =
     """
     from pendid.io import file_stems
 
-    result.simulate_start(model, runs)
     stems = (run_file_stems(cfg, runs, series=True) if cfg is not None else
              file_stems([(r.series or r.name, f"run {r.name!r}") for r in runs]))
-    # a pool's workers draw while the residual tests and the chirp summary are computed here
-    figures_done = _start_figures(result, model, tmp, stems, pool) if figures else None
+    checks = _chirp_checks(result, model)  # once: result.json's mismatch and the frequency figure
+
+    def start() -> None:
+        result.simulate_start(model, runs)
+
+    # a pool's workers draw while the starting model is simulated and the residual tests are computed here
+    figures_done = _start_figures(result, model, tmp, stems, pool, checks, start) if figures else None
+    if not figures:
+        start()
     data = result.to_dict()
     _per_run_files(data, runs)
     data.update({
@@ -255,7 +305,7 @@ def write_identification(tmp: Path, cfg, model, runs, result, *, figures: bool =
         "effects": list(model.effects),
         "runs": _run_entries(runs),
         "residual_tests": residual_tests(result, model),
-        "frequency_mismatch_db": _chirp_summary(result, model),
+        "frequency_mismatch_db": _chirp_summary(checks, model),
         **provenance(cfg, runs),
     })
     copy = _copy_config(tmp, cfg)

@@ -70,17 +70,23 @@ def correlation_figure(rf, labels, measured: list[int], path: Path) -> str:
     return plotting.save(fig, path, crop=False).name
 
 
-def frequency_figure(rf, labels, measured: list[int], path: Path) -> str | None:
-    """The chirp check (measured and simulated ``Y/U``, magnitude and phase) of a chirp run, else None."""
-    from pendid.metrics import chirp_check, looks_like_chirp
+def frequency_figure(rf, labels, measured: list[int], path: Path, check=None) -> str | None:
+    """The chirp check (measured and simulated ``Y/U``, magnitude and phase) of a chirp run, else None.
 
-    dt = _median_step(rf.t)
-    if rf.pieces != 1 or labels.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
-        return None
-    if not np.all(np.isfinite(rf.y[:, measured])):  # masked samples: the spectra need every sample
-        return None
+    ``check``: the run's :func:`pendid.metrics.chirp_check` when the caller has
+    it already (:func:`pendid.identify.writer._chirp_checks`, also result.json's
+    mismatch), so it is not computed twice; None: computed here, when the run is a chirp.
+    """
+    if check is None:
+        from pendid.metrics import chirp_check, looks_like_chirp
+
+        dt = _median_step(rf.t)
+        if rf.pieces != 1 or labels.nu != 1 or not looks_like_chirp(rf.u[:, 0], dt):
+            return None
+        if not np.all(np.isfinite(rf.y[:, measured])):  # masked samples: the spectra need every sample
+            return None
+        check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
     names = labels.output_names
-    check = chirp_check(rf.u[:, 0], rf.y[:, measured], rf.y_sim[:, measured], dt)
     band = check.band
     fig = plotting.plot_frequency_response(
         check.frequency[band],

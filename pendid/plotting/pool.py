@@ -35,8 +35,9 @@ log = logging.getLogger("pendid.plotting")
 #: one figure: ``(function, args)``; ``function(*args)`` draws and saves it and returns its file name (or None)
 Job = tuple[Callable, tuple]
 
-#: modules a worker imports before its first job (what the identification figures use: the chirp check's scipy.signal)
-_PRELOAD = ["pendid.plotting.identification", "pendid.plotting.jobs", "pendid.metrics", "scipy.signal"]
+#: modules a worker imports before its first job: what the identification figures use (not scipy.signal and
+#: scipy.stats, 0.6 s: the chirp check comes computed with its job, :func:`pendid.plotting.jobs.frequency_figure`)
+_PRELOAD = ["pendid.plotting.identification", "pendid.plotting.jobs", "pendid.metrics"]
 
 
 def free_cores() -> float:

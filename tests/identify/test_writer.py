@@ -26,17 +26,29 @@ QUICKSTART = CONFIGS / "identify_furuta_srv02.yaml"
 
 @pytest.fixture(scope="module")
 def quickstart(tmp_path_factory):
-    """One `pendid identify` of the quickstart config: (result directory, result.json, the correlation figure's data)."""
+    """One `pendid identify` of the quickstart config: (result directory, result.json, the correlation figure's data).
+
+    The figures are drawn in this process (``PENDID_FIGURE_WORKERS=0``), where the recording functions see them;
+    ``drawn["chirp_checks"]`` counts the chirp spectra computed.
+    """
+    import pendid.metrics
+
     out = tmp_path_factory.mktemp("quickstart") / "out"
-    drawn = {}
-    real = plotting.plot_correlation_matrix
+    drawn = {"chirp_checks": 0}
+    real, real_check = plotting.plot_correlation_matrix, pendid.metrics.chirp_check
 
     def recording(corr, names, **kwargs):
         drawn.update(names=list(names), **kwargs)
         return real(corr, names, **kwargs)
 
+    def counting(*args, **kwargs):
+        drawn["chirp_checks"] += 1
+        return real_check(*args, **kwargs)
+
     with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("PENDID_FIGURE_WORKERS", "0")  # an idle machine would otherwise start workers that draw
         mp.setattr(plotting, "plot_correlation_matrix", recording)
+        mp.setattr(pendid.metrics, "chirp_check", counting)
         assert main(["identify", str(QUICKSTART), "--out", str(out)]) == 0
     return out, json.loads((out / "result.json").read_text()), drawn
 
@@ -105,6 +117,13 @@ def test_the_correlation_figure_greys_the_parameter_without_an_interval(quicksta
     assert drawn["undetermined"] == no_interval and no_interval == [n == "Br" for n in names]
     assert drawn["notes"][names.index("Br")] == "not identifiable"
     assert drawn["notes"][names.index("Jarm")] == "at bound" and drawn["notes"][names.index("lp")] == ""
+
+
+@pytest.mark.xdist_group("quickstart")
+def test_the_chirp_spectrum_is_computed_once_for_result_json_and_its_figure(quickstart):
+    out, data, drawn = quickstart
+    assert list(data["frequency_mismatch_db"]) == ["chirp"] and (out / "frequency_chirp.png").is_file()
+    assert drawn["chirp_checks"] == 1  # the one chirp run; the figure draws the check result.json summarises
 
 
 @pytest.mark.xdist_group("quickstart")
