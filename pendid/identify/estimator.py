@@ -200,6 +200,8 @@ class Identifier:
         ev = outcome.evaluation
         units = [par.unit for par in model.parameters]
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
+        # the training runs simulated with the estimate (compiled chunks) while the intervals are computed here
+        compiled = _in_background(lambda: _compiled_simulations(problem, z, finite), getattr(problem, "threads", 1))
         likelihood = opts.objective == "prediction_error"
         if likelihood:
             from pendid.identify.likelihood_intervals import likelihood_intervals, prediction_fits
@@ -217,7 +219,7 @@ class Identifier:
             warnings.append(
                 f"{outcome.diverged_trials} trial step(s) were rejected because the simulation diverged"
             )
-        fits = self._run_fits(problem, params, p, runs, weights, z, x0s, finite, warnings, per_run)
+        fits = self._run_fits(problem, params, p, runs, weights, z, x0s, finite, warnings, per_run, compiled)
         if likelihood:  # beside the simulation fit, the filter's one-step predictions with the estimate
             predicted = prediction_fits(problem, z, runs)
             for rf in fits:
@@ -275,8 +277,10 @@ class Identifier:
         )
 
     def _run_fits(self, problem: Problem, params: ParameterSet, p, runs, weights, z, x0s, finite, warnings,
-                  per_run: dict) -> list:
+                  per_run: dict, compiled: Callable[[], dict]) -> list:
         """Every run simulated with the estimate (and, in multiple shooting, segment by segment): its fits.
+
+        ``compiled()`` gives the training runs the compiled chunks simulated (:func:`_compiled_simulations`).
 
         A run simulates with its own values of the per-run parameters: a
         training run's fitted ones, a validation run's re-estimated ones
@@ -295,7 +299,7 @@ class Identifier:
         run_p.update(val_p)
         for name, entries in val_entries.items():
             per_run.setdefault(name, {}).update(entries)
-        sims = _compiled_simulations(problem, z, finite)
+        sims = compiled()
         rest = [r for r in runs if r.name not in sims]
         sims.update(simulate_runs(model, p, rest, controller=self.controller, simulation=self.simulation,
                                   x0=x0_map, c0=c0_map if self.controller is not None else None,
@@ -332,6 +336,37 @@ class Identifier:
                 )
             )
         return fits
+
+
+def _in_background(fn: Callable[[], Any], threads: int) -> Callable[[], Any]:
+    """``fn()`` on a thread of its own when ``threads > 1``; returns a function that waits and gives its result.
+
+    For compiled-kernel work (which releases the GIL) beside numpy work in the
+    calling thread; with one thread ``fn`` runs when its result is asked for.
+    An exception of ``fn`` is raised there.
+    """
+    if threads <= 1:
+        return fn
+    import threading
+
+    box: dict = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # re-raised in the caller's thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=target, name="pendid-background", daemon=True)
+    worker.start()
+
+    def wait():
+        worker.join()
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+
+    return wait
 
 
 def _compiled_simulations(problem: Problem, z: np.ndarray, finite: bool) -> dict:

@@ -272,34 +272,32 @@ class ChunkChain:
                         V, Ym, Wt = self._chunk_data(s, pos, take, funs.length)
                         XLh = funs.call_residual(xl, V, Ym, Wt, pb, qs[r])[0]
                         xl = XLh.reshape(funs.length, self.n_loop_states)[take - 1]
-        if pool is not None:
-            chunks = [f.result() for f in chunks]
-        out, i, n = [], 0, iter(counts)
+        # each chunk chained as soon as it is done (pool: in order, while the later ones are still evaluated)
+        done = iter(chunks) if pool is None else (f.result() for f in chunks)
+        out, n = [], iter(counts)
         for s in self.runs:
-            run_out = []
-            for _ in s.segments:
-                m = next(n)
-                run_out.append(self._join_chunks(chunks[i : i + m]))
-                i += m
-            out.append(run_out)
+            out.append([self._join_chunks(done, next(n)) for _ in s.segments])
         return out
 
-    def _join_chunks(self, chunks: list) -> tuple:
-        """One segment from its chunks: the sensitivity to its free start states and the parameters, chained in order.
+    def _join_chunks(self, chunks, count: int) -> tuple:
+        """One segment from its next ``count`` chunks: the sensitivity to its free start states and the
+        parameters, chained in order.
 
         :func:`~pendid.identify.chunks.chain_chunk` per chunk, from ``S`` at the
-        segment's start (ones at its free states).
+        segment's start (ones at its free states); ``chunks`` is an iterator of
+        :meth:`_chunk_jacobian` results, taken one at a time.
         """
         dirs = self._directions()
         nl, n0 = self.n_loop_states, len(dirs)
         S = np.zeros((nl, n0 + self.params.n_free))
         S[dirs, np.arange(n0)] = 1.0
         rows, seg_J = [], []
-        for xl_end, Se, Rk, Jk in chunks:
+        for _ in range(count):
+            xl_end, Se, Rk, Jk = next(chunks)
             J, S = chain_chunk(S, n0, Se, Jk)
             rows.append(Rk)
             seg_J.append(J)
-        return chunks[-1][0], np.concatenate(rows), S, seg_J
+        return xl_end, np.concatenate(rows), S, seg_J
 
     def _linearization(self, dirs: list[int], seg_J: list[np.ndarray], end, rows: slice):
         """One segment's :class:`Linearization` in scaled units; ``end`` is ``(xl_end, S_end)``, None for the last."""
