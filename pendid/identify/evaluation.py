@@ -22,7 +22,7 @@ from pendid.identify.chunks import chain_chunk
 from pendid.identify.linearization import Evaluation, Linearization
 from pendid.identify.runs import RunSetup
 
-__all__ = ["ChunkChain", "map_threads", "resolve_threads"]
+__all__ = ["ChunkChain", "DenseRows", "map_threads", "resolve_threads"]
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}  # one pool per thread count, kept
 _POOL_LOCK = threading.Lock()
@@ -146,12 +146,12 @@ class ChunkChain:
         pb = self.params.p_fixed
         qs = [self.run_q(q_all, r) for r in range(len(self.runs))]
         if jacobian:
-            segments = self._linearised_segments(z, qs, seg_states, pb)
+            segments, dense = self._linearised_segments(z, qs, seg_states, pb)
             sims = None
         else:
             done = map_threads(lambda r: self._run_residuals(r, qs[r], seg_states[r], pb, keep_outputs),
                                list(range(len(self.runs))), self.threads)
-            segments = [d[0] for d in done]
+            segments, dense = [d[0] for d in done], None
             sims = [d[1] for d in done] if keep_outputs else None
             # the chunk start states, for a Jacobian at this z on several threads (the accepted trial's)
             self._chunk_starts = (np.array(z, copy=True), [[seg[2] for seg in run] for run in segments])
@@ -177,7 +177,8 @@ class ChunkChain:
                 lins.append(run_lins)
         r_all = np.concatenate(res) if res else np.zeros(0)
         d_all = np.concatenate(defects) if defects else np.zeros(0)
-        return Evaluation(r=r_all, defects=d_all, lin=lins, simulated=sims)
+        return Evaluation(r=r_all, defects=d_all, lin=lins, simulated=sims,
+                          dense=dense.finish() if dense is not None else None)
 
     def _directions(self) -> list[int]:
         """Loop states whose start is a decision variable: a run's estimated ones (single shooting), or all."""
@@ -237,7 +238,8 @@ class ChunkChain:
         return xl_end, Se.reshape(nd, nl).T, R.reshape(L, nm)[:take].ravel()[valid], Jk
 
     def _linearised_segments(self, z, qs, seg_states, pb):
-        """Every run's segments with their sensitivities: ``(xl_end, residuals, S_end, Jacobian rows per chunk)``.
+        """Every run's segments with their sensitivities: ``(xl_end, residuals, S_end, Jacobian rows per chunk)``,
+        and (single shooting) the dense Jacobian filled as they came (:class:`DenseRows`, else None).
 
         Each chunk is differentiated from its own start state (:meth:`_chunk_jacobian`).
         On one thread the chunks run in order, each from the last one's end.
@@ -274,18 +276,20 @@ class ChunkChain:
                         xl = XLh.reshape(funs.length, self.n_loop_states)[take - 1]
         # each chunk chained as soon as it is done (pool: in order, while the later ones are still evaluated)
         done = iter(chunks) if pool is None else (f.result() for f in chunks)
+        dense = DenseRows(self) if self.shooting == "single" else None
         out, n = [], iter(counts)
-        for s in self.runs:
-            out.append([self._join_chunks(done, next(n)) for _ in s.segments])
-        return out
+        for r, s in enumerate(self.runs):
+            out.append([self._join_chunks(done, next(n), r, dense) for _ in s.segments])
+        return out, dense
 
-    def _join_chunks(self, chunks, count: int) -> tuple:
-        """One segment from its next ``count`` chunks: the sensitivity to its free start states and the
-        parameters, chained in order.
+    def _join_chunks(self, chunks, count: int, r: int, dense: "DenseRows | None" = None) -> tuple:
+        """One segment of run ``r`` from its next ``count`` chunks: the sensitivity to its free start states and
+        the parameters, chained in order.
 
         :func:`~pendid.identify.chunks.chain_chunk` per chunk, from ``S`` at the
         segment's start (ones at its free states); ``chunks`` is an iterator of
-        :meth:`_chunk_jacobian` results, taken one at a time.
+        :meth:`_chunk_jacobian` results, taken one at a time.  ``dense`` (single
+        shooting): each chunk's rows go into the dense Jacobian (:class:`DenseRows`) at once.
         """
         dirs = self._directions()
         nl, n0 = self.n_loop_states, len(dirs)
@@ -297,6 +301,8 @@ class ChunkChain:
             J, S = chain_chunk(S, n0, Se, Jk)
             rows.append(Rk)
             seg_J.append(J)
+            if dense is not None:
+                dense.add(r, J, Rk)
         return xl_end, np.concatenate(rows), S, seg_J
 
     def _linearization(self, dirs: list[int], seg_J: list[np.ndarray], end, rows: slice):
@@ -315,3 +321,54 @@ class ChunkChain:
             As = S[:, :n0] * sig[dirs] / sig[:, None]
             Aq = S[:, n0:] * qs / sig[:, None]
         return Linearization(rows, Jq, Js, e, As, Aq)
+
+
+class DenseRows:
+    """Single shooting: the dense Jacobian (scaled ``z``) and the first level of its TSQR, filled chunk by chunk.
+
+    :meth:`ChunkChain._join_chunks` hands over each chunk's chained rows as
+    they come (on several threads, while the later chunks are still
+    evaluated); their columns scaled and placed as
+    :meth:`~pendid.identify.problem.Problem.dense_jacobian` places them, and
+    each complete block of ``[J r]`` of :data:`~pendid.identify.steps.TSQR_BLOCK`
+    rows factored as :func:`~pendid.identify.steps._tall_qr_r` would factor it
+    first: the step generator (:class:`~pendid.identify.steps._DenseSteps`)
+    then has only the rest of the factorisation to do, and the same numbers.
+    """
+
+    def __init__(self, problem) -> None:
+        from pendid.identify.steps import TSQR_BLOCK
+
+        n, nz = problem.n_residuals, problem.n_z
+        self.problem, self.block = problem, TSQR_BLOCK
+        self.J, self.r = np.zeros((n, nz)), np.empty(n)
+        self.filled = 0
+        self.first: list[np.ndarray] | None = [] if n > 2 * TSQR_BLOCK else None  # the first level, when there is one
+        dirs = problem._directions()
+        self.n0, self.x_scale, self.q_scale = len(dirs), problem.state_scale[dirs], problem.params.scale
+
+    def add(self, r: int, J: np.ndarray, Rk: np.ndarray) -> None:
+        """Rows ``J`` (unscaled, ``[state directions, parameters]``) and residuals ``Rk`` of the next chunk of run ``r``."""
+        p, n0, a = self.problem, self.n0, self.filled
+        b = a + Rk.size
+        self.J[a:b, p.q_columns[r]] = J[:, n0:] * self.q_scale  # a per-run parameter: this run's copy
+        self.J[a:b, p.n_q + r * n0 : p.n_q + (r + 1) * n0] = J[:, :n0] * self.x_scale
+        self.r[a:b] = Rk
+        self.filled = b
+        while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:
+            self._factor(len(self.first) * self.block, self.block)
+
+    def _factor(self, i: int, rows: int) -> None:
+        A = np.column_stack([self.J[i : i + rows], self.r[i : i + rows]])
+        if not np.all(np.isfinite(A)):  # a diverged simulation: no steps will be taken from it
+            self.first = None
+            return
+        self.first.append(np.linalg.qr(A, mode="r"))
+
+    def finish(self) -> tuple[np.ndarray, list[np.ndarray] | None] | None:
+        """``(J, first level of the TSQR of [J r] or None)`` once every row is in, else None."""
+        if self.filled != self.J.shape[0]:
+            return None
+        if self.first is not None and len(self.first) * self.block < self.filled:
+            self._factor(len(self.first) * self.block, self.filled - len(self.first) * self.block)
+        return self.J, self.first

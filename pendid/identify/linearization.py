@@ -41,6 +41,8 @@ class Evaluation:
     defects: np.ndarray  # scaled continuity defects, all runs (empty in single shooting)
     lin: list[list[Linearization]] | None = None
     simulated: list[np.ndarray] | None = None  # per run (N, nm) segment-wise simulated outputs
+    # single shooting with a linearisation: (dense Jacobian, first level of its TSQR or None), see evaluation.DenseRows
+    dense: tuple | None = None
 
     @property
     def cost(self) -> float:

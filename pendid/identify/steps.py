@@ -59,14 +59,23 @@ def _bounded_step(R, a, D, lam, lo, hi) -> np.ndarray:
     return np.clip(sol.x / D, lo, hi)
 
 
-def _tall_qr_r(A: np.ndarray, block: int = 512) -> np.ndarray:
+#: rows per block of :func:`_tall_qr_r`
+TSQR_BLOCK = 512
+
+
+def _tall_qr_r(A: np.ndarray, block: int = TSQR_BLOCK, first: list[np.ndarray] | None = None) -> np.ndarray:
     """R factor of a tall matrix by blocks (TSQR): QR of each block, then of the stacked R's.
 
     With ``A = [J, r]`` the last column of ``R`` holds ``Q^T r`` (no ``Q`` is formed).
     Small blocks also keep clear of a multithreaded OpenBLAS whose QR of a
-    few thousand rows can take seconds instead of milliseconds.
+    few thousand rows can take seconds instead of milliseconds.  ``first``:
+    the R's of the first level, already computed block by block
+    (:class:`pendid.identify.evaluation.DenseRows`); ``A`` is then not read
+    but for its number of columns.
     """
     n = A.shape[1]
+    if first is not None:
+        A = np.vstack(first)
     while A.shape[0] > 2 * block:
         A = np.vstack([np.linalg.qr(A[i : i + block], mode="r") for i in range(0, A.shape[0], block)])
     R = np.linalg.qr(A, mode="r")
@@ -79,7 +88,8 @@ class _DenseSteps:
     """Single shooting: bounded LM steps from the QR factor of the dense Jacobian."""
 
     def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
-        self.J = problem.dense_jacobian(ev)
+        dense = getattr(ev, "dense", None)  # built while the Jacobian chunks were evaluated (DenseRows)
+        self.J = dense[0] if dense is not None else problem.dense_jacobian(ev)
         self.finite = bool(np.all(np.isfinite(self.J)))
         self.dmax = np.maximum(dmax, np.linalg.norm(self.J, axis=0)) if self.finite else dmax
         top = float(self.dmax.max()) if self.dmax.size else 1.0
@@ -87,7 +97,9 @@ class _DenseSteps:
         self.D = np.where(self.D > 0, self.D, 1.0)
         if self.finite:
             n = self.J.shape[1]
-            Raug = _tall_qr_r(np.column_stack([self.J, ev.r]))
+            first = dense[1] if dense is not None else None
+            A = np.empty((0, n + 1)) if first is not None else np.column_stack([self.J, ev.r])  # [J r]
+            Raug = _tall_qr_r(A, first=first)
             self.R, self.a = Raug[:n, :n], Raug[:n, n]
         self.lo, self.hi = lo, hi
 

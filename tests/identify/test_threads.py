@@ -107,6 +107,30 @@ def test_one_run_in_parallel_chunks_gives_the_same_fit_to_the_last_bit(furuta_ru
     assert not rollouts and np.array_equal(J1, J3)
 
 
+def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_ones_built_after(
+        furuta_runs, monkeypatch):
+    """Two runs (2 100 residual rows: a first TSQR level of 5 blocks), Bp per run, both initial velocities
+    estimated: what :class:`~pendid.identify.evaluation.DenseRows` fills as the chunks come, on 1 and 2
+    threads, is bit for bit ``dense_jacobian`` and ``_tall_qr_r([J r])`` of the whole evaluation."""
+    from pendid.identify.steps import _tall_qr_r
+
+    model, runs = furuta_runs
+    monkeypatch.setattr(Problem, "build", classmethod(lambda cls, *a, **k: _BUILD(cls, *a, **{**k, "chunk_samples": 256})))
+    p = model.parameter_vector("srv02_seed003")
+    params = {n: ParameterConfig(value=float(p[model.parameter_index(n)]) * f, free=True, per_run=n == "Bp")
+              for n, f in zip(FREE, (1.2, 1.25, 0.7))}
+    for threads in (1, 2):
+        opts = IdentifyConfig(threads=threads, max_iterations=1, estimate_initial_state=["theta_dot", "alpha_dot"])
+        problem = Identifier(model, parameters=params, preset="srv02_seed003", options=opts, jit=False).fit(runs).problem_
+        ev = problem.evaluate(problem.initial_z(), jacobian=True)
+        J, first = ev.dense
+        assert problem.n_residuals == 2100 and len(first) == 5
+        assert not np.array_equal(problem.q_columns[0], problem.q_columns[1])  # Bp: a column per run
+        assert np.array_equal(J, problem.dense_jacobian(ev))
+        assert np.array_equal(_tall_qr_r(np.empty((0, J.shape[1] + 1)), first=first),
+                              _tall_qr_r(np.column_stack([J, ev.r])))
+
+
 def test_runs_and_segments_in_parallel_give_the_same_multiple_shooting_fit(furuta_runs, chunk_threads, monkeypatch):
     """Two runs in 0.4 s segments (multiple shooting, one chunk each): 1 and 2 threads."""
     model, runs = furuta_runs
