@@ -234,8 +234,11 @@ class ChunkChain:
         with np.errstate(all="ignore"):
             xl_end, Se, R, Jv, _ = funs.call_jacobian(xl, S0, V, Ym, Wt, self.params.p_fixed, q, *extra)
         # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
-        Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)[valid]
-        return xl_end, Se.reshape(nd, nl).T, R.reshape(L, nm)[:take].ravel()[valid], Jk
+        Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
+        Rk = R.reshape(L, nm)[:take].ravel()
+        if not valid.all():  # masked samples: their rows left out (a copy; without any, none)
+            Jk, Rk = Jk[valid], Rk[valid]
+        return xl_end, Se.reshape(nd, nl).T, Rk, Jk
 
     def _linearised_segments(self, z, qs, seg_states, pb):
         """Every run's segments with their sensitivities: ``(xl_end, residuals, S_end, Jacobian rows per chunk)``,
