@@ -81,6 +81,7 @@ def _one(config: str, out: str, no_figures: bool) -> dict[str, list[float]]:
         phases.wrap(command, attr, "config and data load")
     phases.wrap(estimator.Identifier, "_build", "build (problem, chunks)")
     phases.wrap(jit, "machine_code", lambda fun, **_: f"compile {fun.name()}")
+    phases.wrap(jit, "cached_machine_code", lambda fun, **_: f"JIT cache look-up {fun.name()}")
     phases.wrap(estimator, "gauss_newton", "fit (Gauss-Newton)")
     phases.wrap(estimator.Identifier, "_result", "intervals and validation")
     phases.wrap(writer, "residual_tests", "residual tests")
@@ -104,18 +105,37 @@ def _wrap_figures(phases: _Phases) -> None:
     """Time each figure: drawn (its plotting function) and saved as PNG; importing matplotlib is its own phase.
 
     The figures are drawn in this process (``PENDID_FIGURE_WORKERS=0``, set by
-    :func:`main` unless ``--pool``): a pool's workers are not timed here.
+    :func:`main` unless ``--pool``): a pool's workers are not timed here, only
+    the wait for them (the ``figures`` phase of the command's progress).
     """
+    if os.environ.get("PENDID_FIGURE_WORKERS") != "0":  # drawn by worker processes, not timed here
+        from pendid.plotting import pool  # no matplotlib in this process then
+
+        submit = pool.submit_jobs
+
+        def submitted(jobs, figure_pool=None):
+            wait = submit(jobs, figure_pool)
+
+            def timed():
+                start = _clock()
+                try:
+                    return wait()
+                finally:
+                    phases.add("figures: waiting for the workers", start)
+
+            return timed
+
+        pool.submit_jobs = submitted
+        return
     start = _clock()
     import pendid.plotting as plotting
+    import pendid.plotting.identification  # noqa: F401  (pendid.plotting imports its figure modules on first use)
     from pendid.plotting import jobs
 
     phases.add("import pendid.plotting (matplotlib)", start)
     for attr in ("plot_measured_vs_simulated", "plot_residuals", "plot_correlations", "plot_correlation_matrix",
                  "plot_frequency_response"):
         phases.wrap(plotting, attr, f"figure draw: {attr}")
-    if os.environ.get("PENDID_FIGURE_WORKERS") != "0":
-        return  # the jobs go to worker processes: they must stay picklable module functions
     phases.wrap(plotting, "save", lambda fig, path, **_: f"figure save: {Path(path).name}")
     for attr in jobs.__all__:  # a figure's whole job: its residual correlations or chirp check, draw and save
         phases.wrap(jobs, attr, "figures (all jobs)")
