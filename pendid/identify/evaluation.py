@@ -344,7 +344,7 @@ class DenseRows:
 
         n, nz = problem.n_residuals, problem.n_z
         self.problem, self.block = problem, TSQR_BLOCK
-        self.J, self.r = np.zeros((n, nz)), np.empty(n)
+        self.A = np.zeros((n, nz + 1))  # [J r], row-major: a block of rows is contiguous, as _tall_qr_r's
         self.filled = 0
         self.first: list[np.ndarray] | None = [] if n > 2 * TSQR_BLOCK else None  # the first level, when there is one
         dirs = problem._directions()
@@ -354,24 +354,19 @@ class DenseRows:
         """Rows ``J`` (unscaled, ``[state directions, parameters]``) and residuals ``Rk`` of the next chunk of run ``r``."""
         p, n0, a = self.problem, self.n0, self.filled
         b = a + Rk.size
-        self.J[a:b, p.q_columns[r]] = J[:, n0:] * self.q_scale  # a per-run parameter: this run's copy
-        self.J[a:b, p.n_q + r * n0 : p.n_q + (r + 1) * n0] = J[:, :n0] * self.x_scale
-        self.r[a:b] = Rk
+        self.A[a:b, p.q_columns[r]] = J[:, n0:] * self.q_scale  # a per-run parameter: this run's copy
+        self.A[a:b, p.n_q + r * n0 : p.n_q + (r + 1) * n0] = J[:, :n0] * self.x_scale
+        self.A[a:b, -1] = Rk
         self.filled = b
         while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:
-            self._factor(len(self.first) * self.block, self.block)
-
-    def _factor(self, i: int, rows: int) -> None:
-        A = np.column_stack([self.J[i : i + rows], self.r[i : i + rows]])
-        if not np.all(np.isfinite(A)):  # a diverged simulation: no steps will be taken from it
-            self.first = None
-            return
-        self.first.append(np.linalg.qr(A, mode="r"))
+            i = len(self.first) * self.block
+            self.first.append(np.linalg.qr(self.A[i : i + self.block], mode="r"))
 
     def finish(self) -> tuple[np.ndarray, list[np.ndarray] | None] | None:
         """``(J, first level of the TSQR of [J r] or None)`` once every row is in, else None."""
-        if self.filled != self.J.shape[0]:
+        if self.filled != self.A.shape[0]:
             return None
-        if self.first is not None and len(self.first) * self.block < self.filled:
-            self._factor(len(self.first) * self.block, self.filled - len(self.first) * self.block)
-        return self.J, self.first
+        i = len(self.first) * self.block if self.first is not None else 0
+        if self.first is not None and i < self.filled:
+            self.first.append(np.linalg.qr(self.A[i:], mode="r"))
+        return np.ascontiguousarray(self.A[:, :-1]), self.first  # J contiguous: the steps' products as before
