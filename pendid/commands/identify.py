@@ -67,7 +67,7 @@ def run_identify(config: str | Path, out: str | Path, *, overwrite: bool = False
 
 def _figure_pool(figures: bool, workers: int | None):
     """The figures' worker processes (:class:`~pendid.plotting.pool.FigurePool`): none without figures or with
-    ``--workers 1``, else two when more than one core is free."""
+    ``--workers 1``, else two when half a core is free (:data:`~pendid.plotting.pool.MIN_FREE_CORES`)."""
     if not figures or workers == 1:
         import contextlib
 

@@ -11,10 +11,15 @@ and saves it (:func:`pendid.plotting.save`) and returns its file name.
 
 The workers come from one ``forkserver`` process that imports the figure
 modules once (``set_forkserver_preload``), so each worker is a fork of a
-process that already has them.  A pool is only started when more than one
-core is free (the number of usable cores less the 1-minute load average):
-on a busy machine a worker would only take turns with the computation, and
-the figures are drawn in the calling process as before.
+process that already has them.  A pool is only started when at least
+:data:`MIN_FREE_CORES` cores are free (the number of usable cores less the
+1-minute load average): on a busy machine a worker would only take turns
+with the computation, and the figures are drawn in the calling process as
+before.  Half a core is enough: while the workers draw, the calling process
+only waits, so they have its core as well; and the command's own previous
+run leaves the load average near 1 on an otherwise idle machine for a
+minute (``pendid identify`` run twice in a row drew its figures in the
+calling process at 5.4 s, in two workers at 4.3 s, load 1.0-1.1 on 2 cores).
 ``PENDID_FIGURE_WORKERS=N`` sets the number of workers (0: none).  Figures, their
 files and their order are the same either way.
 """
@@ -28,12 +33,15 @@ from typing import Callable, Sequence
 
 from pendid import progress
 
-__all__ = ["FigurePool", "free_cores", "run_jobs", "submit_jobs", "Job"]
+__all__ = ["FigurePool", "MIN_FREE_CORES", "default_workers", "free_cores", "run_jobs", "submit_jobs", "Job"]
 
 log = logging.getLogger("pendid.plotting")
 
 #: one figure: ``(function, args)``; ``function(*args)`` draws and saves it and returns its file name (or None)
 Job = tuple[Callable, tuple]
+
+#: free cores (usable cores less the 1-minute load average) from which a pool is started
+MIN_FREE_CORES = 0.5
 
 #: modules a worker imports before its first job: what the identification figures use (not scipy.signal and
 #: scipy.stats, 0.6 s: the chirp check comes computed with its job, :func:`pendid.plotting.jobs.frequency_figure`)
@@ -46,6 +54,12 @@ def free_cores() -> float:
 
     idle = idle_cores()
     return 0.0 if idle is None else idle
+
+
+def default_workers() -> int:
+    """``$PENDID_FIGURE_WORKERS`` when set, else 2 when at least :data:`MIN_FREE_CORES` cores are free, else 0."""
+    env = os.environ.get("PENDID_FIGURE_WORKERS", "").strip()
+    return int(env) if env.isdigit() else (2 if free_cores() >= MIN_FREE_CORES else 0)
 
 
 def _warm() -> int:
@@ -63,14 +77,13 @@ class FigurePool:
     Parameters
     ----------
     workers : int or None
-        Processes; None: ``$PENDID_FIGURE_WORKERS`` when set, else 2 when
-        more than one core is free (:func:`free_cores`), else none; 0 or 1: none.
+        Processes; None: :func:`default_workers` (``$PENDID_FIGURE_WORKERS`` when set, else 2
+        when at least :data:`MIN_FREE_CORES` cores are free); 0 or 1: none.
     """
 
     def __init__(self, workers: int | None = None):
         if workers is None:
-            env = os.environ.get("PENDID_FIGURE_WORKERS", "").strip()
-            workers = int(env) if env.isdigit() else (2 if free_cores() > 1.0 else 0)
+            workers = default_workers()
         self.workers = int(workers) if workers and workers > 1 else 0
         self._executor = None
         if self.workers:

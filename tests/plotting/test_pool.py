@@ -29,7 +29,15 @@ def test_two_workers_write_the_same_png_bytes_in_the_same_order_as_the_calling_p
 
 
 def test_no_pool_for_one_worker_and_on_request_by_the_environment(monkeypatch):
+    import pendid.plotting.pool as pool
+
     assert FigurePool(workers=1).workers == 0
+    monkeypatch.delenv("PENDID_FIGURE_WORKERS", raising=False)
+    for free, workers in ((0.0, 0), (0.45, 0), (0.5, 2), (0.9, 2), (1.6, 2)):  # half a core free is enough
+        monkeypatch.setattr(pool, "free_cores", lambda free=free: free)
+        assert pool.default_workers() == workers
+    monkeypatch.setenv("PENDID_FIGURE_WORKERS", "3")
+    assert pool.default_workers() == 3
     monkeypatch.setenv("PENDID_FIGURE_WORKERS", "0")
     with FigurePool() as pool:
         assert pool.workers == 0 and pool._executor is None
