@@ -279,7 +279,8 @@ class ChunkChain:
                         xl = XLh.reshape(funs.length, self.n_loop_states)[take - 1]
         # each chunk chained as soon as it is done (pool: in order, while the later ones are still evaluated)
         done = iter(chunks) if pool is None else (f.result() for f in chunks)
-        dense = DenseRows(self) if self.shooting == "single" else None
+        # on several threads the dense Jacobian is built while the chunks come (on one, after: no work to hide behind)
+        dense = DenseRows(self) if self.shooting == "single" and pool is not None else None
         out, n = [], iter(counts)
         for r, s in enumerate(self.runs):
             out.append([self._join_chunks(done, next(n), r, dense) for _ in s.segments])
@@ -330,8 +331,8 @@ class DenseRows:
     """Single shooting: the dense Jacobian (scaled ``z``) and the first level of its TSQR, filled chunk by chunk.
 
     :meth:`ChunkChain._join_chunks` hands over each chunk's chained rows as
-    they come (on several threads, while the later chunks are still
-    evaluated); their columns scaled and placed as
+    they come, on several threads (``identify.threads``), while the later
+    chunks are still evaluated; their columns scaled and placed as
     :meth:`~pendid.identify.problem.Problem.dense_jacobian` places them, and
     each complete block of ``[J r]`` of :data:`~pendid.identify.steps.TSQR_BLOCK`
     rows factored as :func:`~pendid.identify.steps._tall_qr_r` would factor it
