@@ -40,7 +40,12 @@ load, and (the results being bit-for-bit equal) neither do the numbers.
 A function may come with a costlier-to-build form of itself that evaluates
 faster (``better``: the chunk functions' common subexpressions merged,
 :mod:`pendid.identify.chunks`): that is built at the same point, and is what
-gets compiled (or, never compiling, what the VM runs from then on).
+gets compiled (or, never compiling, what the VM runs from then on).  A
+function whose library the cache already holds (:func:`cached_machine_code`:
+an earlier process compiled it, or its better form, recorded under the
+function's own name by an alias file) costs nothing to compile, so it runs
+as machine code from its first call: a second ``pendid identify`` of the
+same model evaluates nothing in the VM.
 
 Accumulate
 ----------
@@ -77,7 +82,8 @@ from pendid.errors import ConfigError
 
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
-    "compile_copy", "OnDemand", "ZeroCopy", "evaluate", "ACCUMULATION_BLOCK", "accumulate_to_end",
+    "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate", "ACCUMULATION_BLOCK",
+    "accumulate_to_end",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -130,6 +136,86 @@ def _prune(folder: Path) -> None:
         pass
 
 
+def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> tuple[Path, Path, str, str]:
+    """C source of ``fun`` written into ``work``, and where its library goes: ``(source, library, flag, compiler)``.
+
+    The library's name is keyed by the SHA-256 of the source, the flag, the
+    compiler and the CasADi version, in the cache folder (:func:`cache_dir`; ``work`` without one).
+    """
+    cname = f"{fun.name()}.c"
+    gen = ca.CodeGenerator(cname, {"with_header": False})
+    gen.add(fun)
+    if jacobian:
+        gen.add(fun.jacobian())
+    gen.generate(str(work) + os.sep)
+    source = (work / cname).read_bytes()
+    flag = flag or optimisation_flag(source.count(b"\n"))
+    cc = c_compiler()
+    ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
+    key = hashlib.sha256(ident).hexdigest()[:24]
+    return work / cname, (cache_dir() or work) / f"{fun.name()}-{key}.so", flag, cc
+
+
+def cached_machine_code(fun: ca.Function, *, jacobian: bool = False) -> ca.Function | None:
+    """``fun``'s machine code when the cache already holds it (loaded, nothing compiled), else None.
+
+    What :func:`machine_code` would load without compiling: the C source is
+    generated to find the library's name (a few ms), and None is returned
+    when there is no cache folder, no such library, or it cannot be loaded.
+    """
+    if cache_dir() is None:
+        return None
+    work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
+    try:
+        _, target, _, _ = _library(fun, work, None, jacobian)
+        alias = target.with_suffix(ALIAS_SUFFIX)
+        if not target.exists() and alias.exists():  # its better form was compiled in its place
+            try:
+                target = target.parent / alias.read_text().strip()
+            except OSError:
+                return None
+        if not target.exists():
+            return None
+        try:
+            loaded = ca.external(fun.name(), str(target))
+        except RuntimeError:  # removed by a pruning meanwhile, or unreadable: compile as usual
+            return None
+        os.utime(target)  # recently used: kept by the pruning
+        return loaded
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+#: an alias file beside a library: ``<plain name>-<plain key>.alias`` holds the file name of the library of its
+#: better form (:class:`OnDemand`'s ``better``), which gives the same outputs bit for bit
+ALIAS_SUFFIX = ".alias"
+
+
+def record_alias(plain: ca.Function, better: ca.Function) -> None:
+    """Record in the cache that ``plain``'s machine code is ``better``'s library (same outputs, bit for bit).
+
+    Written to a temporary file and renamed, so that a concurrent reader sees
+    the whole name or nothing; nothing is recorded without a cache folder.
+    """
+    if cache_dir() is None:
+        return
+    work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
+    try:
+        _, target, _, _ = _library(plain, work, None, False)
+        _, library, _, _ = _library(better, work, None, False)
+        if not library.exists():
+            return
+        alias = target.with_suffix(ALIAS_SUFFIX)
+        partial = alias.parent / f".{alias.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
+        try:
+            partial.write_text(library.name)
+            os.replace(partial, alias)
+        except OSError:  # a read-only or vanished cache: the next process builds the better form again
+            partial.unlink(missing_ok=True)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = False) -> ca.Function:
     """``fun`` compiled to machine code and loaded back (names kept), through the cache.
 
@@ -145,24 +231,13 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
     """
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        cname = f"{fun.name()}.c"
-        gen = ca.CodeGenerator(cname, {"with_header": False})
-        gen.add(fun)
-        if jacobian:
-            gen.add(fun.jacobian())
-        gen.generate(str(work) + os.sep)
-        source = (work / cname).read_bytes()
-        flag = flag or optimisation_flag(source.count(b"\n"))
-        cc = c_compiler()
-        ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
-        key = hashlib.sha256(ident).hexdigest()[:24]
-        folder = cache_dir() or work
-        target = folder / f"{fun.name()}-{key}.so"
+        source, target, flag, cc = _library(fun, work, flag, jacobian)
+        folder = target.parent
         if target.exists():
             os.utime(target)  # recently used: kept by the pruning
         else:
             partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
-            cmd = [cc, flag, "-fPIC", "-shared", str(work / cname), "-o", str(partial), "-lm"]
+            cmd = [cc, flag, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
             try:
                 done = subprocess.run(cmd, capture_output=True, text=True)
             except OSError as exc:
@@ -172,7 +247,7 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
                 lines = (done.stderr or done.stdout).strip().splitlines()
                 raise RuntimeError(lines[-1][:160] if lines else f"{cc} exited with {done.returncode}")
             os.replace(partial, target)
-            if folder is not work:
+            if folder != work:
                 _prune(folder)
         return ca.external(fun.name(), str(target))
     finally:
@@ -216,7 +291,8 @@ class OnDemand:
         Samples one call evaluates (a chunk's length).
     mode : bool or "auto"
         True: compile now; False: never; ``"auto"``: after
-        :data:`ON_DEMAND_SAMPLES` samples in the virtual machine.
+        :data:`ON_DEMAND_SAMPLES` samples in the virtual machine, or at once
+        when the cache holds its library (:func:`cached_machine_code`).
     notes : list of str
         Where a failed compilation is reported (the VM is then kept).
     better : callable, optional
@@ -238,17 +314,28 @@ class OnDemand:
         self._caller = ZeroCopy(fun)
         if mode is True:
             self._buy()
+        elif mode == "auto":  # compiled by an earlier process: its machine code now, for the price of a look-up
+            t0 = time.perf_counter()
+            cached = cached_machine_code(fun)
+            self.compile_time = time.perf_counter() - t0
+            if cached is not None:
+                self._pending, self._better = False, None
+                self._caller, self.compiled = ZeroCopy(cached), True
 
     def _buy(self) -> None:
         """Build the better form (if any) and compile it (if asked): the rule's one purchase."""
         self._pending = False
+        plain = self.fun
         if self._better is not None:
             self.fun, self._better = self._better(), None
             self._caller = ZeroCopy(self.fun)
         if self._compiling:
-            fun, self.compile_time = _compiled(self.fun, self.notes)
+            fun, seconds = _compiled(self.fun, self.notes)
+            self.compile_time += seconds
             if fun is not None:
                 self._caller, self.compiled = ZeroCopy(fun), True
+                if self.fun is not plain:  # found by the plain form's name next time (cached_machine_code)
+                    record_alias(plain, self.fun)
 
     def function(self) -> ca.Function:
         """Count one call's samples, compile when due, and give the function to call now (compiled or VM).

@@ -163,6 +163,49 @@ def test_on_demand_builds_the_better_form_once_it_pays_and_gives_the_same_bits(c
             np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_on_demand_runs_machine_code_at_once_when_an_earlier_process_compiled_it(cache):
+    f = _test_function()
+    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    assert compile_.cached_machine_code(f) is None  # an empty cache: nothing to load, nothing compiled
+    assert not compile_.OnDemand(f, 1, "auto", []).compiled and not list(cache.glob("*.so"))
+    vm = OnDemand(f, 1, False, [])(x, A)
+    compile_.machine_code(f)  # what an earlier process leaves in the cache
+    auto = OnDemand(f, 1, "auto", [])
+    assert auto.compiled and auto.samples == 0  # from its first call, before any sample in the VM
+    for a, b in zip(auto(x, A), vm):
+        np.testing.assert_array_equal(a, b)
+    assert len(list(cache.glob("f_test-*.so"))) == 1  # loaded, not compiled again
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_a_compiled_better_form_is_found_by_the_plain_functions_name_in_the_next_process(cache):
+    """The Jacobian chunks compile their merged form (``better``); the next process looks up the plain one.
+
+    An alias file beside the better form's library records it under the
+    plain function's key, so the second ``OnDemand`` (as a second ``pendid
+    identify`` would build it) runs machine code from its first call,
+    without building the better form again, with the same bits.
+    """
+    f = _test_function()
+    x, A = ca.SX.sym("x", 3), ca.SX.sym("A", 3, 2)
+    outs = [ca.sin(x) * x[0], ca.mtimes(A.T, x)]
+    built = []
+
+    def better():
+        built.append(1)
+        return ca.Function("f_test", [x, A], ca.cse(outs))
+
+    xv, Av = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    first = OnDemand(f, 1, True, [], better)
+    assert first.compiled and built == [1] and len(list(cache.glob("f_test-*.alias"))) == 1
+    again = OnDemand(f, 1, "auto", [], better)
+    assert again.compiled and again.samples == 0 and built == [1]  # loaded: the better form not rebuilt
+    for a, b in zip(again(xv, Av), first(xv, Av)):
+        np.testing.assert_array_equal(a, b)
+    assert len(list(cache.glob("f_test-*.so"))) == 1
+
+
 def test_model_cache_builds_once_per_kind_and_key():
     model = get_model("simple_pendulum").with_changes()  # a fresh cache
     calls = []

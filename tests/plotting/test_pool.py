@@ -29,7 +29,15 @@ def test_two_workers_write_the_same_png_bytes_in_the_same_order_as_the_calling_p
 
 
 def test_no_pool_for_one_worker_and_on_request_by_the_environment(monkeypatch):
+    import pendid.plotting.pool as pool
+
     assert FigurePool(workers=1).workers == 0
+    monkeypatch.delenv("PENDID_FIGURE_WORKERS", raising=False)
+    for free, workers in ((0.0, 0), (0.45, 0), (0.5, 2), (0.9, 2), (1.6, 2)):  # half a core free is enough
+        monkeypatch.setattr(pool, "free_cores", lambda free=free: free)
+        assert pool.default_workers() == workers
+    monkeypatch.setenv("PENDID_FIGURE_WORKERS", "3")
+    assert pool.default_workers() == 3
     monkeypatch.setenv("PENDID_FIGURE_WORKERS", "0")
     with FigurePool() as pool:
         assert pool.workers == 0 and pool._executor is None
@@ -51,3 +59,14 @@ def test_a_worker_that_dies_leaves_its_figures_to_the_calling_process(tmp_path):
         drawn = pool.draw([(_dies_in_a_worker, (tmp_path / "d.png",))] + _jobs(tmp_path))
     assert drawn == ["d.png", "m3.png", "m2.png"]
     assert all((tmp_path / name).is_file() for name in drawn)
+
+
+def test_the_pool_and_the_identify_command_import_no_matplotlib_in_the_calling_process():
+    """The workers draw; the process that runs the fit must not pay for matplotlib (0.4 s) as well."""
+    import subprocess
+    import sys
+
+    code = ("import sys, pendid.commands.identify, pendid.plotting.pool, pendid.plotting as p; "
+            "print('matplotlib' in sys.modules, p.save.__module__, 'matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "pendid.plotting.base", "True"]  # imported on first use of a figure name
