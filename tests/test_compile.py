@@ -132,18 +132,24 @@ def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
     assert compile_.OnDemand(f, 1, True, []).compiled
 
 
-def test_on_demand_builds_the_better_form_once_it_pays_and_gives_the_same_bits(cache):
-    """``better``: never compiling, the VM runs it after ON_DEMAND_SAMPLES; asked to compile, it is what is compiled."""
-    f = _test_function()
+def _merged_form(built: list[int]):
+    """A ``better`` builder for :func:`_test_function`: its outputs through ``ca.cse`` (as a chunk's Jacobian
+    gets its merged form); each build appends to ``built``."""
     x, A = ca.SX.sym("x", 3), ca.SX.sym("A", 3, 2)
-    # the same outputs through ca.cse, as a chunk's Jacobian gets its merged form
     outs = [ca.sin(x) * x[0], ca.mtimes(A.T, x)]
-    built = []
 
     def better():
         built.append(1)
         return ca.Function("f_test", [x, A], ca.cse(outs))
 
+    return better
+
+
+def test_on_demand_builds_the_better_form_once_it_pays_and_gives_the_same_bits(cache):
+    """``better``: never compiling, the VM runs it after ON_DEMAND_SAMPLES; asked to compile, it is what is compiled."""
+    f = _test_function()
+    built: list[int] = []
+    better = _merged_form(built)
     per_call = compile_.ON_DEMAND_SAMPLES // 2 + 1  # the third call finds 2 x per_call > the threshold
     never = compile_.OnDemand(f, per_call, False, [], better)
     xv, Av = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
@@ -188,14 +194,8 @@ def test_a_compiled_better_form_is_found_by_the_plain_functions_name_in_the_next
     without building the better form again, with the same bits.
     """
     f = _test_function()
-    x, A = ca.SX.sym("x", 3), ca.SX.sym("A", 3, 2)
-    outs = [ca.sin(x) * x[0], ca.mtimes(A.T, x)]
-    built = []
-
-    def better():
-        built.append(1)
-        return ca.Function("f_test", [x, A], ca.cse(outs))
-
+    built: list[int] = []
+    better = _merged_form(built)
     xv, Av = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
     first = OnDemand(f, 1, True, [], better)
     assert first.compiled and built == [1] and len(list(cache.glob("f_test-*.alias"))) == 1
