@@ -212,7 +212,7 @@ def _not_reversed(fit: Fit, effect: str) -> str:
     s = fit.value(name)
     if s <= REVERSED_SIGN:
         return ""
-    if abs(s) < 0.5:
+    if s < -REVERSED_SIGN:  # between -0.5 and +0.5: nearer 0 than either sign
         what = (f"the refit stops predicting {info.target}: a model that cannot follow it, not a reversed sensor"
                 if info.kind == "output_sign" else
                 "the refit stops driving the plant: a model that cannot follow the runs, not a reversed input")
@@ -494,16 +494,18 @@ def _restarted_base(ctx: Context, step: Step, say: Callable[[str], None]) -> tup
     from pendid.diagnose.refit import refit_base_from
 
     donors = [c for c in step.candidates if c.fit is not None and not unfollowed(c.fit)]
-    for donor in sorted(donors, key=lambda c: c.fit.validation_sse)[:1]:
-        try:
-            fit = refit_base_from(ctx, step.start, donor.fit)
-        except PendidError as exc:
-            say(f"step {step.index}: the base restarted from the {donor.name} refit failed: {exc}")
-            continue
-        if not unfollowed(fit):
-            say(f"step {step.index}: the base restarted from the {donor.name} refit follows the runs")
-            return fit, donor
-    return None
+    if not donors:
+        return None
+    donor = min(donors, key=lambda c: c.fit.validation_sse)
+    try:
+        fit = refit_base_from(ctx, step.start, donor.fit)
+    except PendidError as exc:
+        say(f"step {step.index}: the base restarted from the {donor.name} refit failed: {exc}")
+        return None
+    if unfollowed(fit):
+        return None
+    say(f"step {step.index}: the base restarted from the {donor.name} refit follows the runs")
+    return fit, donor
 
 
 def _no_gain_reason(step: Step, opts: DiagnoseConfig) -> str:
