@@ -19,7 +19,7 @@ import numpy as np
 
 from pendid.delay import delayed_input_and_derivative
 from pendid.identify.chunks import chain_chunk
-from pendid.identify.linearization import Evaluation, Linearization
+from pendid.identify.linearization import Evaluation, Linearization, place_run_rows
 from pendid.identify.runs import RunSetup
 
 __all__ = ["ChunkChain", "DenseRows", "map_threads", "resolve_threads"]
@@ -353,10 +353,9 @@ class DenseRows:
 
     def add(self, r: int, J: np.ndarray, Rk: np.ndarray) -> None:
         """Rows ``J`` (unscaled, ``[state directions, parameters]``) and residuals ``Rk`` of the next chunk of run ``r``."""
-        p, n0, a = self.problem, self.n0, self.filled
+        n0, a = self.n0, self.filled
         b = a + Rk.size
-        self.A[a:b, p.q_columns[r]] = J[:, n0:] * self.q_scale  # a per-run parameter: this run's copy
-        self.A[a:b, p.n_q + r * n0 : p.n_q + (r + 1) * n0] = J[:, :n0] * self.x_scale
+        place_run_rows(self.problem, self.A, slice(a, b), r, J[:, n0:] * self.q_scale, J[:, :n0] * self.x_scale)
         self.A[a:b, -1] = Rk
         self.filled = b
         while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:

@@ -18,7 +18,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.identify.problem import Problem
 
-__all__ = ["Linearization", "Evaluation", "dense_jacobian", "segment_columns", "sparse_system"]
+__all__ = ["Linearization", "Evaluation", "dense_jacobian", "place_run_rows", "segment_columns", "sparse_system"]
 
 
 @dataclass
@@ -54,14 +54,24 @@ def dense_jacobian(problem: "Problem", ev: Evaluation) -> np.ndarray:
     """Single shooting: Jacobian ``(n_res, n_z)`` of the residuals w.r.t. the scaled ``z``."""
     if problem.shooting != "single":
         raise ValueError("dense_jacobian is for single shooting; use sparse_system")
-    nq = problem.n_q
-    n0 = len(problem.x0_free)
     J = np.zeros((ev.r.size, problem.n_z))
     for r, lins in enumerate(ev.lin):
         lin = lins[0]
-        J[lin.rows, problem.q_columns[r]] = lin.Jq  # a per-run parameter: this run's copy
-        J[lin.rows, nq + r * n0 : nq + (r + 1) * n0] = lin.Js
+        place_run_rows(problem, J, lin.rows, r, lin.Jq, lin.Js)
     return J
+
+
+def place_run_rows(problem: "Problem", J: np.ndarray, rows, r: int, Jq: np.ndarray, Js: np.ndarray) -> None:
+    """Single shooting: rows of run ``r`` into the dense Jacobian ``J``, at the columns of ``z`` they belong to.
+
+    ``Jq``: derivatives along the parameters (a per-run parameter's go to this
+    run's copy), ``Js``: along the run's free start states (its block after
+    the parameters).  :func:`dense_jacobian` and
+    :class:`pendid.identify.evaluation.DenseRows` both place rows this way.
+    """
+    n0, nq = len(problem.x0_free), problem.n_q
+    J[rows, problem.q_columns[r]] = Jq
+    J[rows, nq + r * n0 : nq + (r + 1) * n0] = Js
 
 
 def segment_columns(problem: "Problem", r: int, k: int) -> tuple[np.ndarray, np.ndarray]:
