@@ -142,7 +142,10 @@ class ObserverConfig(StrictModel):
 class BalanceConfig(StrictModel):
     """Balancing near the target: by the swing-up controller itself, or by an LQR it hands over to."""
 
-    type: Literal["none", "lqr"] = Field("none", description="none: the swing-up controller balances too")
+    type: Literal["none", "lqr", "tvlqr"] = Field(
+        "none", description="none: the swing-up controller balances too; lqr: an LQR at the target; tvlqr: the "
+        "time-varying LQR along the offline plan (plan.reference) on the plan's clock, into the upright LQR "
+        "past its end (the NMPC's weights, pendid.nmpc.tvlqr)")
     K: list[float] | list[list[float]] | None = Field(None, description="state-feedback gain, model state order")
     lqr_q: list[float] | None = Field(None, description="LQR state weights (diagonal), when K is not given")
     lqr_r: list[float] | float | None = Field(None, description="LQR input weight(s)")
@@ -188,9 +191,12 @@ class SolverConfig(StrictModel):
 
 
 class TerminalConfig(StrictModel):
-    """Terminal cost: the LQR cost-to-go at the target, diagonal weights, or none."""
+    """Terminal cost: the LQR cost-to-go at the target, the plan's time-varying one, diagonal weights, or none."""
 
-    type: Literal["lqr", "weights", "none"] = Field("lqr")
+    type: Literal["lqr", "riccati", "weights", "none"] = Field(
+        "lqr", description="lqr: the upright LQR's cost-to-go; riccati: tracking a plan, the cost-to-go of the "
+        "plan's time-varying LQR at the horizon's end (pendid.nmpc.tvlqr), the upright LQR's past the plan"
+    )
     scale: float = Field(1.0, gt=0, description="factor on the terminal cost")
     weights: dict[str, float] = Field(default_factory=dict, description="type weights: state -> weight")
 
@@ -241,11 +247,17 @@ class PlanConfig(StrictModel):
         None, description="CSV of a swing-up planned offline with this section's settings "
         "(scripts/plan_swingup.py), relative to the config: tracked as it is, no planner is built at run time"
     )
+    tracker: Literal["nmpc", "tvlqr"] = Field(
+        "nmpc", description="what tracks the offline plan (reference): the NMPC, or the plan's time-varying LQR "
+        "alone (the NMPC's weights, no optimisation at run time; pendid.nmpc.tvlqr)"
+    )
 
     @model_validator(mode="after")
     def _offline(self):
         if self.reference is not None and self.replan is not None:
             raise ValueError("replan needs a planner at run time; a reference planned offline cannot be re-planned")
+        if self.tracker == "tvlqr" and self.reference is None:
+            raise ValueError("tracker tvlqr needs a plan planned offline (reference)")
         return self
 
 
@@ -266,6 +278,15 @@ class NMPCConfig(StrictModel):
     energy_weight: float = Field(0.0, ge=0, description="weight of ((E - E_target) / E_target)^2 in the stage cost")
     plan: PlanConfig | None = Field(None, description="tracking mode: plan the swing-up once, then track it")
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
+
+    @model_validator(mode="after")
+    def _plan_feedback(self):
+        offline = self.plan is not None and self.plan.reference is not None
+        if self.terminal.type == "riccati" and not offline:
+            raise ValueError("terminal type riccati needs a plan planned offline (plan.reference)")
+        if self.balance.type == "tvlqr" and not offline:
+            raise ValueError("balance type tvlqr needs a plan planned offline (plan.reference)")
+        return self
 
 
 class EnergyConfig(StrictModel):
@@ -457,6 +478,8 @@ def _check_controllers(cfg, sw: SwingupConfig, model, fail, where: str) -> None:
     used = [name for name in CONTROLLER_NAMES if getattr(sw.controllers, name) is not None]
     if sw.controllers.energy is not None and cfg.model != "furuta":
         fail("controllers.energy", f"seed 002's energy swing-up is for the furuta model, not {cfg.model}")
+    if sw.controllers.energy is not None and sw.controllers.energy.balance.type == "tvlqr":
+        fail("controllers.energy.balance.type", "tvlqr follows an offline plan: only the nmpc controller has one")
     for name in used:
         section = getattr(sw.controllers, name)
         bal = section.balance

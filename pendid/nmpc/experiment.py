@@ -31,6 +31,7 @@ from pendid.nmpc.harness import ClosedLoopResult, closed_loop, swingup_metrics
 from pendid.nmpc.ocp import NMPC
 from pendid.nmpc.plant import TruePlant, make_observer, true_plant
 from pendid.nmpc.policies import EnergySwingup, NMPCPolicy, SwingupController, design_catch
+from pendid.nmpc.tvlqr import TVLQRPolicy, plan_feedback
 
 __all__ = [
     "SwingupSetup",
@@ -371,7 +372,15 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
                 plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
             if nc.plan.replan is not None:
                 replan = max(1, int(round(nc.plan.replan / nc.dt)))
-        swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference)
+        tvlqr_tracker = nc.plan is not None and nc.plan.tracker == "tvlqr"
+        feedback = None  # the plan's TVLQR (pendid.nmpc.tvlqr); the config checks that the plan is offline
+        if nc.terminal.type == "riccati" or nc.balance.type == "tvlqr" or tvlqr_tracker:
+            feedback = plan_feedback(nmpc, *reference)
+        if tvlqr_tracker:
+            swing = TVLQRPolicy(feedback, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, nc.dt, sw.dt)
+        else:
+            swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference,
+                               feedback=feedback if nc.terminal.type == "riccati" else None)
     else:
         swing = EnergySwingup(
             s.model,
@@ -386,7 +395,9 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
         )
     bal = section.balance
     catch = None
-    if bal.type == "lqr":
+    if bal.type == "tvlqr":  # the plan's TVLQR on the run's clock, into the upright LQR past the plan
+        catch = TVLQRPolicy(feedback, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, section.dt, sw.dt)
+    elif bal.type == "lqr":
         catch = design_catch(
             bal, s.model, s.p, x_ref=s.x_ref, u_ref=s.u_ref, angles=sw.angles, u_limits=s.u_limits, fast_states=fast
         )

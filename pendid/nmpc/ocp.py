@@ -34,6 +34,11 @@ equation of the exact Jacobians of ``F``), made periodic in the angles:
 ``e_i -> sin e_i`` and ``+ P_ii (1 - cos e_i)^2``, which equals ``e' P e`` to
 second order near the target and is ``4 P_ii`` (not zero) hanging down.
 
+Terminal cost ``riccati``: the same periodic form with ``P`` an NLP parameter
+(``solve(..., P_end=...)``, the upright LQR's ``P`` when not given): a tracker of
+a plan sets it at every step to the cost-to-go of the plan's time-varying LQR at
+the horizon's end (:mod:`pendid.nmpc.tvlqr`).
+
 Fast states (``fast_states``, e.g. a motor current with a 0.1 ms time
 constant) are replaced by their quasi-steady value: one Newton step on
 ``f_z(x, z, u) = 0`` from ``z = 0``, which is exact when ``f_z`` is affine in
@@ -77,7 +82,7 @@ from pendid.errors import ConfigError
 from pendid.models.base import PlantModel
 from pendid.nmpc.dynamics import ReducedDynamics, wrap_angle
 from pendid.nmpc.solvers import RealTimeIteration, nlp_solver
-from pendid.nmpc.transcription import gauss_newton_hessians, transcribe
+from pendid.nmpc.transcription import gauss_newton_hessians, terminal_root, transcribe
 
 __all__ = ["ReducedDynamics", "NMPC", "NMPCStep", "RealTimeIteration", "wrap_angle"]
 
@@ -143,7 +148,7 @@ class NMPC:
         Exact (AD), L-BFGS (cheaper iterations for an expensive model, more
         of them), or Gauss-Newton of the least-squares cost (no second
         derivatives; required by ``rti``).
-    terminal : {"lqr", "weights", "none"}
+    terminal : {"lqr", "riccati", "weights", "none"}
     terminal_scale : float
     terminal_weights : dict
         For ``terminal="weights"``: state -> weight.
@@ -242,6 +247,7 @@ class NMPC:
                 lo[i], hi[i] = a + constraint_margin, b - constraint_margin
         self.x_lo, self.x_hi = lo, hi
 
+        self.terminal = terminal
         nlp, R, self.P_terminal = transcribe(self, energy_weight, terminal, terminal_scale, terminal_weights,
                                              sym=ca.MX if structured else ca.SX)
         params = nlp["p"]
@@ -387,6 +393,7 @@ class NMPC:
         U_ref: np.ndarray | None = None,
         *,
         guess: tuple[np.ndarray, np.ndarray] | None = None,
+        P_end: np.ndarray | None = None,
     ) -> NMPCStep:
         """Solve the problem from the full state estimate ``x_full``; returns the first input and the plan.
 
@@ -397,10 +404,15 @@ class NMPC:
             Time-varying references over the horizon (default: the target).
         guess : (X, U), optional
             Initial guess of a cold solve (default: :meth:`initial_guess`).
+        P_end : ndarray, shape (nx, nx), optional
+            Terminal ``riccati``: the cost-to-go at the horizon's end (default: the upright LQR's).
         """
         x0 = self.reduce(x_full)
         Xr, Ur = self.references(X_ref, U_ref)
-        params = np.concatenate([self.p, Xr.ravel(), Ur.ravel()])
+        params = [self.p, Xr.ravel(), Ur.ravel()]
+        if self.terminal == "riccati":
+            params.append(terminal_root(self.P_terminal if P_end is None else P_end))
+        params = np.concatenate(params)
         lbx, ubx = self._bounds(x0)
         cold = self._w is None
         if cold:

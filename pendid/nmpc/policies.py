@@ -95,6 +95,9 @@ class NMPCPolicy:
     reference : (X, U), optional
         A swing-up planned offline (NMPC nodes), tracked instead of a plan
         solved at the start (no ``planner``).
+    feedback : pendid.nmpc.tvlqr.PlanFeedback, optional
+        The reference's time-varying LQR: at step ``j`` the NMPC's terminal
+        weight is its cost-to-go ``P_{j+N}`` (terminal ``riccati``).
     """
 
     name = "nmpc"
@@ -107,10 +110,12 @@ class NMPCPolicy:
         replan_every: int | None = None,
         plan_guess: tuple[np.ndarray, np.ndarray] | None = None,
         reference: tuple[np.ndarray, np.ndarray] | None = None,
+        feedback=None,
     ):
         if planner is not None and reference is not None:
             raise ValueError("NMPCPolicy: a planner or an offline reference, not both")
         self.nmpc = nmpc
+        self.feedback = feedback
         self.reference = reference
         self.planner = planner
         self.replan_every = replan_every
@@ -168,7 +173,8 @@ class NMPCPolicy:
             cold = self.nmpc.cold
             Xr, Ur = self._references(j)
             guess = (Xr, Ur) if (cold and Xr is not None) else None
-            step = self.nmpc.solve(x, Xr, Ur, guess=guess)
+            P_end = None if self.feedback is None else self.feedback.cost_to_go(j + self.nmpc.N)
+            step = self.nmpc.solve(x, Xr, Ur, guess=guess, P_end=P_end)
             self.solves.append(
                 SolveRecord(t, step.solve_time, step.iterations, step.success, step.status, step.used_fallback, cold)
             )
@@ -295,7 +301,8 @@ class LQRCatch:
         self.x_set = self.x_ref.copy()
         self.x_set[self.hold] = np.asarray(x, dtype=float)[self.hold]
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def __call__(self, x: np.ndarray, t: float | None = None) -> np.ndarray:
+        """The input at state ``x`` (``t``, s, unused: the gain is constant)."""
         e = np.asarray(x, dtype=float) - self.x_set
         e[self.angle] = wrap_angle(e[self.angle])
         return np.clip(self.u_ref - self.K @ e, -self.u_limits, self.u_limits)
@@ -377,5 +384,5 @@ class SwingupController:
                 self.release_times.append(t)
                 self.swing.reset()
         if self.mode == "balance":
-            return self.catch(x)
+            return self.catch(x, t)
         return self.swing.step(k, t, y, x)

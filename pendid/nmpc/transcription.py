@@ -21,7 +21,7 @@ from pendid.errors import ConfigError
 if TYPE_CHECKING:  # pragma: no cover
     from pendid.nmpc.ocp import NMPC
 
-__all__ = ["transcribe", "gauss_newton_hessians"]
+__all__ = ["transcribe", "gauss_newton_hessians", "upright_riccati", "terminal_root"]
 
 
 def transcribe(nmpc: "NMPC", energy_weight: float, terminal: str, terminal_scale: float,
@@ -51,7 +51,8 @@ def transcribe(nmpc: "NMPC", energy_weight: float, terminal: str, terminal_scale
                 np.sqrt(nmpc.dt) * ca.sqrt(ca.DM(r)) * (U[k] - UR[k]),
                 np.sqrt(nmpc.dt) * energy_residual(X[k])]
         g.append(nmpc.F(X[k], U[k], P) - X[k + 1])
-    J_end, res_end, P_terminal = _terminal_cost(nmpc, X[nmpc.N], XR[nmpc.N], terminal, terminal_scale, terminal_weights)
+    J_end, res_end, P_terminal, terminal_params = _terminal_cost(nmpc, X[nmpc.N], XR[nmpc.N], terminal,
+                                                                 terminal_scale, terminal_weights, sym)
     if res_end:  # terminal "none": no term at all
         J += J_end
         res += res_end
@@ -59,7 +60,8 @@ def transcribe(nmpc: "NMPC", energy_weight: float, terminal: str, terminal_scale
     for k in range(nmpc.N):
         w += [X[k], U[k]]
     w.append(X[nmpc.N])
-    nlp = {"x": ca.vertcat(*w), "f": J, "g": ca.vertcat(*g), "p": ca.vertcat(P, *XR, *UR)}
+    nlp = {"x": ca.vertcat(*w), "f": J, "g": ca.vertcat(*g),
+           "p": ca.vertcat(P, *XR, *UR, *[ca.vec(t) for t in terminal_params])}
     return nlp, ca.vertcat(*res), P_terminal
 
 
@@ -79,25 +81,39 @@ def _err_residual(nmpc: "NMPC", x, xr, w):
 
 
 def _terminal_cost(nmpc: "NMPC", x_end, xr_end, terminal: str, terminal_scale: float,
-                   terminal_weights: Mapping[str, float] | None) -> tuple:
-    """Terminal cost ``V_f`` and its residuals (``lqr``, ``weights`` or ``none``; module docstring)."""
+                   terminal_weights: Mapping[str, float] | None, sym=ca.SX) -> tuple:
+    """Terminal cost ``V_f``, its residuals, the upright LQR's ``P`` (or None) and the cost's own NLP parameters.
+
+    ``lqr``, ``weights`` or ``none`` (module docstring); ``riccati``: ``e' L' L e`` made periodic
+    in the angles as ``lqr``'s, with ``L`` (``P = L' L``) and ``d = sqrt(diag P)`` NLP parameters
+    that the tracker sets at every step (the plan's cost-to-go, :mod:`pendid.nmpc.tvlqr`).
+    """
     ang = ca.DM(nmpc.is_angle.astype(float))
     if terminal == "lqr":
-        Pt = _riccati(nmpc, nmpc.q, nmpc.r)
+        Pt = upright_riccati(nmpc, nmpc.q, nmpc.r)[0]
         e = x_end - xr_end
         es = ang * ca.sin(e) + (1 - ang) * e
         J = terminal_scale * (ca.mtimes([es.T, ca.DM(Pt), es]) + ca.dot(ang * ca.DM(np.diag(Pt)), (1 - ca.cos(e)) ** 2))
         lam, vec = np.linalg.eigh(Pt)  # e' P e = |diag(sqrt(lam)) V' e|^2
         root = np.diag(np.sqrt(np.maximum(lam, 0.0))) @ vec.T
         return J, [np.sqrt(terminal_scale) * ca.mtimes(ca.DM(root), es),
-                   np.sqrt(terminal_scale) * ang * ca.sqrt(ca.DM(np.diag(Pt))) * (1 - ca.cos(e))], Pt
+                   np.sqrt(terminal_scale) * ang * ca.sqrt(ca.DM(np.diag(Pt))) * (1 - ca.cos(e))], Pt, []
+    if terminal == "riccati":  # e' P e with P = L' L an NLP parameter: the plan's cost-to-go at the horizon's end
+        Pt = upright_riccati(nmpc, nmpc.q, nmpc.r)[0]
+        L = sym.sym("terminal_root", nmpc.nx, nmpc.nx)
+        d = sym.sym("terminal_diag", nmpc.nx)
+        e = x_end - xr_end
+        es = ang * ca.sin(e) + (1 - ang) * e
+        Le = ca.mtimes(L, es)
+        J = terminal_scale * (ca.dot(Le, Le) + ca.dot(ang * d**2, (1 - ca.cos(e)) ** 2))
+        return J, [np.sqrt(terminal_scale) * Le, np.sqrt(terminal_scale) * ang * d * (1 - ca.cos(e))], Pt, [L, d]
     if terminal == "weights":
         tw = np.array([float((terminal_weights or {}).get(n, 0.0)) for n in nmpc.dyn.names])
         return (terminal_scale * _err_cost(nmpc, x_end, xr_end, tw),
-                [np.sqrt(terminal_scale) * _err_residual(nmpc, x_end, xr_end, tw)], None)
+                [np.sqrt(terminal_scale) * _err_residual(nmpc, x_end, xr_end, tw)], None, [])
     if terminal != "none":
-        raise ConfigError(f"nmpc.terminal.type: expected lqr, weights or none, found {terminal!r}")
-    return None, [], None
+        raise ConfigError(f"nmpc.terminal.type: expected lqr, riccati, weights or none, found {terminal!r}")
+    return None, [], None, []
 
 
 def _energy_cost(nmpc: "NMPC", weight: float, P: ca.SX):
@@ -124,8 +140,8 @@ def _energy_residual(nmpc: "NMPC", weight: float, P: ca.SX):
     return lambda x: np.sqrt(weight) * (E(x, P) - E_ref) / scale
 
 
-def _riccati(nmpc: "NMPC", q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``P`` of the discrete LQR at the target with weights ``dt q``, ``dt r``."""
+def upright_riccati(nmpc: "NMPC", q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``P`` of the discrete LQR at the target with weights ``dt q``, ``dt r``, and the step's ``A``, ``B`` there."""
     x = ca.SX.sym("x", nmpc.nx)
     u = ca.SX.sym("u", nmpc.nu)
     Fx = nmpc.F(x, u, nmpc.p)
@@ -140,7 +156,19 @@ def _riccati(nmpc: "NMPC", q: np.ndarray, r: np.ndarray) -> np.ndarray:
             f"nmpc.terminal: no LQR cost-to-go at the target ({exc}); give every state a weight or use "
             "terminal type weights"
         ) from None
-    return 0.5 * (P + P.T)
+    return 0.5 * (P + P.T), A, B
+
+
+def terminal_root(P: np.ndarray) -> np.ndarray:
+    """The ``riccati`` terminal cost's parameters of a cost-to-go ``P``: ``L`` (``L' L = P``) and ``sqrt(diag P)``, flat.
+
+    ``L = diag(sqrt(lambda)) V'`` from ``P = V diag(lambda) V'`` (negative rounding clipped), in
+    the NLP parameter's column-major order, then ``sqrt(diag P)``.
+    """
+    P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
+    lam, vec = np.linalg.eigh(P)
+    L = np.diag(np.sqrt(np.maximum(lam, 0.0))) @ vec.T
+    return np.concatenate([L.ravel(order="F"), np.sqrt(np.maximum(np.diag(P), 0.0))])
 
 
 def gauss_newton_hessians(nlp: dict, R: ca.SX) -> dict:
