@@ -222,6 +222,17 @@ def _plan_intervals(nc) -> int:
     return intervals
 
 
+def _plan_values(s: SwingupSetup, nc) -> np.ndarray:
+    """The plan's model values: the controller's with ``plan.parameters`` put in."""
+    p = s.p.copy()
+    for name, value in nc.plan.parameters.items():
+        if name not in s.model.parameter_names:
+            raise ConfigError(f"swingup.controllers.nmpc.plan.parameters.{name}: model {s.model.name} has no such "
+                              f"parameter")
+        p[s.model.parameter_index(name)] = float(value)
+    return p
+
+
 def build_planner(s: SwingupSetup, nc=None) -> NMPC:
     """The long-horizon problem of ``nmpc.plan``: IPOPT with the plan's Hessian, or Gauss-Newton SQP.
 
@@ -243,12 +254,7 @@ def build_planner(s: SwingupSetup, nc=None) -> NMPC:
     gn = nc.plan.solver == "gauss-newton"
     if gn:
         settings["tol"] = nc.plan.tol
-    p = s.p.copy()
-    for name, value in nc.plan.parameters.items():
-        if name not in s.model.parameter_names:
-            raise ConfigError(f"swingup.controllers.nmpc.plan.parameters.{name}: model {s.model.name} has no such "
-                              f"parameter")
-        p[s.model.parameter_index(name)] = float(value)
+    p = _plan_values(s, nc)
     return NMPC(
         s.model,
         p,
@@ -372,15 +378,17 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
                 plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
             if nc.plan.replan is not None:
                 replan = max(1, int(round(nc.plan.replan / nc.dt)))
+        # the plan's TVLQR (pendid.nmpc.tvlqr; the config checks that the plan is offline): at the NMPC's
+        # nodes for its terminal cost, at the plant's sample for a TVLQR that acts on the plant
         tvlqr_tracker = nc.plan is not None and nc.plan.tracker == "tvlqr"
-        feedback = None  # the plan's TVLQR (pendid.nmpc.tvlqr); the config checks that the plan is offline
-        if nc.terminal.type == "riccati" or nc.balance.type == "tvlqr" or tvlqr_tracker:
-            feedback = plan_feedback(nmpc, *reference)
+        fine = None
+        if nc.balance.type == "tvlqr" or tvlqr_tracker:
+            fine = plan_feedback(nmpc, *reference, dt=sw.dt, p_plan=_plan_values(s, nc))
         if tvlqr_tracker:
-            swing = TVLQRPolicy(feedback, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, nc.dt, sw.dt)
+            swing = TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt)
         else:
-            swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference,
-                               feedback=feedback if nc.terminal.type == "riccati" else None)
+            coarse = plan_feedback(nmpc, *reference) if nc.terminal.type == "riccati" else None
+            swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference, feedback=coarse)
     else:
         swing = EnergySwingup(
             s.model,
@@ -396,7 +404,7 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     bal = section.balance
     catch = None
     if bal.type == "tvlqr":  # the plan's TVLQR on the run's clock, into the upright LQR past the plan
-        catch = TVLQRPolicy(feedback, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, section.dt, sw.dt)
+        catch = TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt)
     elif bal.type == "lqr":
         catch = design_catch(
             bal, s.model, s.p, x_ref=s.x_ref, u_ref=s.u_ref, angles=sw.angles, u_limits=s.u_limits, fast_states=fast

@@ -231,6 +231,7 @@ class NMPC:
         q = np.array([float(weights.get(n, 0.0)) for n in names])
         r = np.array([float(weights.get(n, 0.0)) for n in model.input_names])
         self.q, self.r = q, r
+        self.substeps = int(substeps)
         self.F = self.dyn.step(self.dt, substeps)
         self.hessian = hessian
         self.solver_name = solver

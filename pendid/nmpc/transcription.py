@@ -140,15 +140,21 @@ def _energy_residual(nmpc: "NMPC", weight: float, P: ca.SX):
     return lambda x: np.sqrt(weight) * (E(x, P) - E_ref) / scale
 
 
-def upright_riccati(nmpc: "NMPC", q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``P`` of the discrete LQR at the target with weights ``dt q``, ``dt r``, and the step's ``A``, ``B`` there."""
+def upright_riccati(nmpc: "NMPC", q: np.ndarray, r: np.ndarray, F: ca.Function | None = None,
+                    dt: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``P`` of the discrete LQR at the target with weights ``dt q``, ``dt r``, and the step's ``A``, ``B`` there.
+
+    The step is the NMPC's ``F`` over its ``dt`` unless another (``F`` over ``dt`` s) is given.
+    """
+    F = nmpc.F if F is None else F
+    dt = nmpc.dt if dt is None else float(dt)
     x = ca.SX.sym("x", nmpc.nx)
     u = ca.SX.sym("u", nmpc.nu)
-    Fx = nmpc.F(x, u, nmpc.p)
+    Fx = F(x, u, nmpc.p)
     jac = ca.Function("step_jacobians", [x, u], [ca.jacobian(Fx, x), ca.jacobian(Fx, u)])
     A, B = (np.array(m, dtype=float) for m in jac(nmpc.x_ref, nmpc.u_ref))
-    Q = np.diag(nmpc.dt * q)
-    R = np.diag(nmpc.dt * np.maximum(r, 1e-12))
+    Q = np.diag(dt * q)
+    R = np.diag(dt * np.maximum(r, 1e-12))
     try:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:

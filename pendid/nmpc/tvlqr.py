@@ -127,6 +127,8 @@ class PlanFeedback:
         The upright LQR's gain and cost-to-go (used past the plan's end).
     x_ref, u_ref : ndarray
         The target (reduced state) and its input.
+    dt : float
+        The node spacing, s (the NMPC's, or the plant's sample for a refined plan).
     """
 
     X: np.ndarray
@@ -137,6 +139,7 @@ class PlanFeedback:
     P_inf: np.ndarray
     x_ref: np.ndarray
     u_ref: np.ndarray
+    dt: float
 
     @property
     def N(self) -> int:
@@ -153,28 +156,58 @@ class PlanFeedback:
         return self.P[j] if j <= self.N else self.P_inf
 
 
-def plan_feedback(nmpc, X: np.ndarray, U: np.ndarray) -> PlanFeedback:
-    """The TVLQR along the plan ``(X, U)`` with ``nmpc``'s step, weights and upright LQR.
+def plan_feedback(nmpc, X: np.ndarray, U: np.ndarray, *, dt: float | None = None,
+                  p_plan: np.ndarray | None = None) -> PlanFeedback:
+    """The TVLQR along the plan ``(X, U)`` with ``nmpc``'s model, weights and upright LQR.
 
     Parameters
     ----------
     nmpc : pendid.nmpc.ocp.NMPC
-        The tracker: its ``F`` (controller model, RK4), ``dt``, stage weights ``q``,
-        ``r``, target and the discrete algebraic Riccati solution at the target.
+        The tracker: its controller model and step ``F``, ``dt``, stage weights ``q``,
+        ``r``, target and parameter values (the Jacobians' and the LQR's).
     X, U : ndarray
         The plan at ``nmpc``'s nodes (reduced states (N + 1, nx), inputs (N, nu)).
+    dt : float, optional
+        The feedback's own period, s, a whole fraction of ``nmpc.dt`` (default: ``nmpc.dt``,
+        the NMPC's nodes).  A finer one (the plant's sample) refines the plan: each interval
+        is rolled out from its node under its held input with the model's RK4 at that step
+        (sub-steps no longer than the NMPC's), and the recursion runs at every fine node.
+    p_plan : array, optional
+        The plan's own model values for that rollout (``plan.parameters``, e.g. its lower
+        current limit; default the tracker's), so the fine nodes join up as the plan does.
     """
     from pendid.nmpc.transcription import upright_riccati
 
-    A, B = step_jacobians(nmpc.F, X, U, nmpc.p)
-    Q = np.diag(nmpc.dt * nmpc.q)
-    R = np.diag(nmpc.dt * np.maximum(nmpc.r, 1e-12))
-    P_inf, A_inf, B_inf = upright_riccati(nmpc, nmpc.q, nmpc.r)
+    X = np.asarray(X, dtype=float)
+    U = np.asarray(U, dtype=float)
+    F, h = nmpc.F, nmpc.dt
+    if dt is not None and abs(dt - nmpc.dt) > 1e-12:
+        m = int(round(nmpc.dt / dt))
+        if m < 1 or abs(m * dt - nmpc.dt) > 1e-9 * nmpc.dt:
+            raise ValueError(f"plan_feedback: dt {dt:g} s is not a whole fraction of the NMPC's {nmpc.dt:g} s")
+        h = nmpc.dt / m
+        F = nmpc.dyn.step(h, max(1, -(-nmpc.substeps // m)))
+        X, U = _refine(F, X, U, m, nmpc.p if p_plan is None else np.asarray(p_plan, dtype=float))
+    A, B = step_jacobians(F, X, U, nmpc.p)
+    Q = np.diag(h * nmpc.q)
+    R = np.diag(h * np.maximum(nmpc.r, 1e-12))
+    P_inf, A_inf, B_inf = upright_riccati(nmpc, nmpc.q, nmpc.r, F=F, dt=h)
     P, K = riccati_recursion(A, B, Q, R, P_inf)
     BtP = B_inf.T @ P_inf
     K_inf = np.linalg.solve(R + BtP @ B_inf, BtP @ A_inf)
-    return PlanFeedback(np.asarray(X, dtype=float), np.asarray(U, dtype=float), K, P, K_inf, P_inf,
-                        nmpc.x_ref.copy(), nmpc.u_ref.copy())
+    return PlanFeedback(X, U, K, P, K_inf, P_inf, nmpc.x_ref.copy(), nmpc.u_ref.copy(), h)
+
+
+def _refine(F: ca.Function, X: np.ndarray, U: np.ndarray, m: int, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plan at ``m`` fine nodes per interval: each interval rolled out from its node, its input held."""
+    roll = F.mapaccum(m)
+    N, nx = U.shape[0], X.shape[1]
+    Xf = np.empty((N * m + 1, nx))
+    for k in range(N):
+        Xf[k * m] = X[k]
+        Xf[k * m + 1:(k + 1) * m + 1] = np.array(roll(X[k], np.tile(U[k][:, None], (1, m)), p), dtype=float).T
+    Xf[N * m] = X[N]
+    return Xf, np.repeat(U, m, axis=0)
 
 
 class TVLQRPolicy:
@@ -194,19 +227,19 @@ class TVLQRPolicy:
         Reduced states that are angles.
     u_limits : array
         Symmetric input bounds.
-    period : float
-        Control period, s (the plan's node spacing).
     plant_dt : float
-        Plant sampling period, s.
+        Plant sampling period, s; the period is the feedback's node spacing ``feedback.dt``
+        (a whole multiple of it).
     """
 
     name = "tvlqr"
 
-    def __init__(self, feedback: PlanFeedback, slow, is_angle, u_limits, period: float, plant_dt: float):
+    def __init__(self, feedback: PlanFeedback, slow, is_angle, u_limits, plant_dt: float):
         self.fb = feedback
         self.slow = list(slow)
         self.angle = np.asarray(is_angle, dtype=bool)
         self.u_limits = np.asarray(u_limits, dtype=float)
+        period = feedback.dt
         self.period = float(period)
         self.ratio = int(round(period / plant_dt))
         self.solves: list = []

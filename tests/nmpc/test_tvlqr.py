@@ -75,13 +75,12 @@ def _feedback():
     return PlanFeedback(
         X=np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]), U=np.array([[0.5], [0.25]]),
         K=np.array([[[1.0, 0.0]], [[2.0, 0.0]]]), P=np.stack([np.eye(2) * k for k in (3.0, 2.0, 1.0)]),
-        K_inf=np.array([[10.0, 0.0]]), P_inf=np.eye(2) * 7.0, x_ref=np.zeros(2), u_ref=np.zeros(1))
+        K_inf=np.array([[10.0, 0.0]]), P_inf=np.eye(2) * 7.0, x_ref=np.zeros(2), u_ref=np.zeros(1), dt=0.01)
 
 
 def test_tvlqr_policy_holds_each_nodes_law_over_the_period_and_uses_the_target_lqr_past_the_plan():
     """u = U_j - K_j (x - X_j) computed once per period (5 plant samples here), the target's LQR after node N - 1."""
-    pol = TVLQRPolicy(_feedback(), slow=[0, 1], is_angle=[False, True], u_limits=[100.0], period=0.01,
-                      plant_dt=0.002)
+    pol = TVLQRPolicy(_feedback(), slow=[0, 1], is_angle=[False, True], u_limits=[100.0], plant_dt=0.002)
     x = np.array([1.5, 0.0])
     assert pol.step(0, 0.0, None, x)[0] == pytest.approx(0.5 - 1.0 * 0.5)
     assert pol.step(3, 0.006, None, x + 5.0)[0] == pytest.approx(0.0)  # held: no new law mid-period
@@ -154,3 +153,42 @@ def test_riccati_terminal_without_an_offline_plan_is_one_config_error(tmp_path):
         parse_swingup_config(load_config(path))
     msg = str(err.value)
     assert "\n" not in msg and "riccati" in msg and "plan.reference" in msg and "bad.yaml" in msg
+
+
+def test_funnel_catch_refines_the_plan_to_the_plant_sample():
+    """balance tvlqr: the catch is the plan's TVLQR at the plant's 2 ms, its nodes joining the 50 ms plan's.
+
+    Every 50 ms interval of swingup_double_pendulum_cart_margin_funnel.yaml's plan, rolled out in 25 steps
+    of 2 ms (RK4 x 2) under the plan's model (I_max 6 A), ends within 1e-3 of the plan's next node (measured
+    7.6e-4: RK4 at 1 ms against the plan's 1.25 ms; the plan's own gaps are 2e-7); past the plan the catch
+    is the upright LQR of the same 2 ms step and weights.
+    """
+    import scipy.linalg
+
+    from pendid.config import load_config
+    from pendid.nmpc import parse_swingup_config, setup_swingup
+    from pendid.nmpc.experiment import _plan_values, build_controller, read_plan_reference
+
+    from tests.paths import CONFIGS
+
+    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_margin_funnel.yaml")
+    sw = parse_swingup_config(cfg)
+    s = setup_swingup(cfg, sw)
+    controller = build_controller(s, "nmpc")
+    catch = controller.catch
+    assert isinstance(catch, TVLQRPolicy) and catch.ratio == 1
+    fb = catch.fb
+    X, U = read_plan_reference(s, sw.controllers.nmpc)
+    assert fb.dt == pytest.approx(0.002) and fb.X.shape == (2501, 6) and fb.U.shape == (2500, 1)
+    np.testing.assert_array_equal(fb.U[25 * 7: 25 * 8], np.repeat(U[7:8], 25, axis=0))
+    nmpc = controller.swing.nmpc
+    fine = nmpc.dyn.step(0.002, 2)
+    p_plan = _plan_values(s, sw.controllers.nmpc)
+    ends = np.array([np.array(fine(fb.X[25 * k + 24], fb.U[25 * k + 24], p_plan)).ravel() for k in range(100)])
+    assert np.max(np.abs(ends - X[1:])) < 1e-3
+    # past the plan: the discrete LQR of the 2 ms step at upright with the tracker's weights x 2 ms
+    A, B = step_jacobians(fine, fb.x_ref[None, :], fb.u_ref[None, :], nmpc.p)
+    Q, R = np.diag(0.002 * nmpc.q), np.diag(0.002 * nmpc.r)
+    P = scipy.linalg.solve_discrete_are(A[0], B[0], Q, R)
+    np.testing.assert_allclose(fb.P_inf, P, rtol=1e-8)
+    np.testing.assert_array_equal(fb.node(2500)[2], fb.K_inf)
