@@ -346,6 +346,48 @@ def delay_trajectory(X: np.ndarray, U: np.ndarray, intervals: int, u_rest: Seque
     return Xd, Ud
 
 
+def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
+    """The swing policy of ``controllers.nmpc``, the plan's TVLQR at the plant's sample, the NMPC.
+
+    The policy is the NMPC's, or the plan's TVLQR (``plan.tracker: tvlqr``); the TVLQR at the
+    plant's sample is ``None`` unless a policy acts with it (that tracker, ``balance: tvlqr``).
+    """
+    sw = s.sw
+    nmpc = NMPC(
+        s.model,
+        s.p,
+        horizon=nc.horizon,
+        terminal_scale=nc.terminal.scale,
+        solver=nc.solver.type,
+        max_iter=nc.solver.max_iter,
+        first_max_iter=nc.solver.first_max_iter,
+        hessian=nc.solver.hessian,
+        **_nmpc_settings(s, nc),
+    )
+    planner = None
+    reference = None
+    plan_guess = None
+    replan = None
+    if nc.plan is not None and nc.plan.reference is not None:
+        reference = read_plan_reference(s, nc)
+    elif nc.plan is not None:
+        planner = build_planner(s, nc)
+        if nc.plan.guess is not None:
+            plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
+        if nc.plan.replan is not None:
+            replan = max(1, int(round(nc.plan.replan / nc.dt)))
+    # the plan's TVLQR (pendid.nmpc.tvlqr; the config checks that the plan is offline): at the NMPC's
+    # nodes for its terminal cost, at the plant's sample for a TVLQR that acts on the plant
+    tvlqr_tracker = nc.plan is not None and nc.plan.tracker == "tvlqr"
+    fine = None
+    if nc.balance.type == "tvlqr" or tvlqr_tracker:
+        fine = plan_feedback(nmpc, *reference, dt=sw.dt, p_plan=_plan_values(s, nc))
+    if tvlqr_tracker:
+        return TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt), fine, nmpc
+    coarse = plan_feedback(nmpc, *reference) if nc.terminal.type == "riccati" else None
+    return NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference, feedback=coarse), fine, nmpc
+
+
 def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     """The controller ``name`` (``nmpc`` or ``energy``) of the config, with its catch."""
     sw = s.sw
@@ -353,42 +395,9 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     if section is None:
         raise ConfigError(f"swingup.controllers.{name}: not in the config")
     fast = sw.controller_model.fast_states
+    fine = nmpc = None
     if name == "nmpc":
-        nc = section
-        nmpc = NMPC(
-            s.model,
-            s.p,
-            horizon=nc.horizon,
-            terminal_scale=nc.terminal.scale,
-            solver=nc.solver.type,
-            max_iter=nc.solver.max_iter,
-            first_max_iter=nc.solver.first_max_iter,
-            hessian=nc.solver.hessian,
-            **_nmpc_settings(s, nc),
-        )
-        planner = None
-        reference = None
-        plan_guess = None
-        replan = None
-        if nc.plan is not None and nc.plan.reference is not None:
-            reference = read_plan_reference(s, nc)
-        elif nc.plan is not None:
-            planner = build_planner(s, nc)
-            if nc.plan.guess is not None:
-                plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
-            if nc.plan.replan is not None:
-                replan = max(1, int(round(nc.plan.replan / nc.dt)))
-        # the plan's TVLQR (pendid.nmpc.tvlqr; the config checks that the plan is offline): at the NMPC's
-        # nodes for its terminal cost, at the plant's sample for a TVLQR that acts on the plant
-        tvlqr_tracker = nc.plan is not None and nc.plan.tracker == "tvlqr"
-        fine = None
-        if nc.balance.type == "tvlqr" or tvlqr_tracker:
-            fine = plan_feedback(nmpc, *reference, dt=sw.dt, p_plan=_plan_values(s, nc))
-        if tvlqr_tracker:
-            swing = TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt)
-        else:
-            coarse = plan_feedback(nmpc, *reference) if nc.terminal.type == "riccati" else None
-            swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference, feedback=coarse)
+        swing, fine, nmpc = _nmpc_swing(s, section)
     else:
         swing = EnergySwingup(
             s.model,
