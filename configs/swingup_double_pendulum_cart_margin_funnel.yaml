@@ -9,7 +9,14 @@
 # the funnel follows the rest of the plan into it.  At the plant's sample, not the RTI's 50 ms: the tacho loop
 # demands about 120 A per volt of velocity-command error, so the 8 A limiter clamps within 0.07 V of the
 # command, and a gain held for 50 ms (the same recursion at the NMPC's nodes) does not even hold the
-# controller model from 1 mrad off upright (it does with the limiter removed, and at 2 ms it holds 0.1 rad).
+# controller model from 1 mrad off upright (with the limiter removed it stays within 0.22 rad for 5 s; at 2 ms the
+# upright LQR of the same weights holds 0.1 rad).
+#
+# Measured (scripts/bench_swingup.py --parts double --double this file, true state, 2026-12-18 at load 2-3): the
+# nominal plant swings up in 4.99 s; 7/16 one at a time (m1 -10 %, m1 +10 %, I1 +10 %, l1cm +10 %, Kdm -10 %,
+# Kdm +10 %, Kref +10 %: the LQR catch's six and Kref +10 %) and 2/20 all at once (draws 4 and 14; the LQR
+# catch's 1/20).  Switching at 0.3 rad lost m1 +10 % (6/16), at 0.4 rad everything (0/16, the nominal plant
+# too); the riccati terminal cost with it 6/16 and 1/20.  Through the EKF: _funnel_ekf.yaml.
 name: swingup_double_pendulum_cart_margin_funnel
 model: double_pendulum_cart
 preset: seed001

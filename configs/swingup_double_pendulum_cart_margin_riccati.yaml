@@ -7,6 +7,13 @@
 # Why: a horizon of 20 (1 s) rescued m1 +10 % on the margin config but took twice the period; the cost-to-go
 # of the rest of the plan is the long horizon's effect at the short horizon's cost (MPC with an LQR terminal
 # cost, Rawlings, Mayne and Diehl 2017; along a trajectory the TVLQR's cost-to-go, Tedrake 2010).
+#
+# Measured (scripts/bench_swingup.py --parts double --double this file, true state, 2026-12-18 at load 2-3): the
+# nominal plant swings up in 4.99 s; 5/16 one at a time (m1 -10 %, I1 -10 %, I1 +10 %, Kdm -10 %, Kdm +10 %: the
+# margin config's 5/16 with I1 -10 % gained and Kref +10 % lost) and 0/20 all at once (the margin config's 1/20):
+# no better.  m1 +10 %, which a horizon of 20 rescued, still fails: the cost-to-go comes from the linearisation,
+# which sees the 8 A limiter only at the plan's nodes (a node at the clamp has no input authority, one off it all
+# of the tacho loop's 120 A per volt), not the clamp the horizon of 20 simulated.
 name: swingup_double_pendulum_cart_margin_riccati
 model: double_pendulum_cart
 preset: seed001

@@ -60,7 +60,10 @@ RIGS = [
 PERTURBED = ["mp", "lp", "r", "Jp", "Jarm", "Br", "Bp", "Rm", "kt", "km", "eta_m"]
 # Double pendulum on a cart (issue #18): the true plant's parameters off by +-10 %.
 DOUBLE = ["swingup_double_pendulum_cart.yaml", "swingup_double_pendulum_cart_robust.yaml",
-          "swingup_double_pendulum_cart_margin.yaml"]  # _margin_ekf.yaml: the EKF, ~5 times slower a run
+          "swingup_double_pendulum_cart_margin.yaml",
+          "swingup_double_pendulum_cart_margin_funnel.yaml"]  # the TVLQR funnel catch, the most successes so far
+# with --double: _margin_catch, _margin_riccati, _margin_tvlqr (the pure TVLQR check), and the EKF's
+# _margin_ekf, _margin_catch_ekf, _margin_funnel_ekf (1.5-5 times slower a run)
 DOUBLE_PERTURBED = ["m1", "m2", "I1", "I2", "l1cm", "l2cm", "Kdm", "Kref"]
 DOUBLE_SEED = 18
 

@@ -147,7 +147,8 @@ class BalanceConfig(StrictModel):
         "time-varying LQR along the offline plan (plan.reference) on the plan's clock, into the upright LQR "
         "past its end (the NMPC's weights, pendid.nmpc.tvlqr)")
     K: list[float] | list[list[float]] | None = Field(None, description="state-feedback gain, model state order")
-    lqr_q: list[float] | None = Field(None, description="LQR state weights (diagonal), when K is not given")
+    lqr_q: list[float] | None = Field(None, description="LQR state weights (diagonal), when K is not given "
+                                      "(tvlqr: the recursion's, default the NMPC's stage weights)")
     lqr_r: list[float] | float | None = Field(None, description="LQR input weight(s)")
     switch_angle: float = Field(0.3, gt=0, description="hand over when every angle is this close, rad (seed 002 §5.2.1)")
     release_angle: float = Field(0.5, gt=0, description="hand back when an angle is this far, rad (seed 002 §5.2.1)")

@@ -381,7 +381,11 @@ def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
     tvlqr_tracker = nc.plan is not None and nc.plan.tracker == "tvlqr"
     fine = None
     if nc.balance.type == "tvlqr" or tvlqr_tracker:
-        fine = plan_feedback(nmpc, *reference, dt=sw.dt, p_plan=_plan_values(s, nc))
+        q = r = None  # the catch's own weights (balance.lqr_q, lqr_r), else the NMPC's
+        if nc.balance.type == "tvlqr" and nc.balance.lqr_q is not None:
+            q = np.asarray(nc.balance.lqr_q, dtype=float)[nmpc.dyn.slow]
+            r = np.atleast_1d(np.asarray(nc.balance.lqr_r if nc.balance.lqr_r is not None else 1.0, dtype=float))
+        fine = plan_feedback(nmpc, *reference, dt=sw.dt, p_plan=_plan_values(s, nc), q=q, r=r)
     if tvlqr_tracker:
         return TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt), fine, nmpc
     coarse = plan_feedback(nmpc, *reference) if nc.terminal.type == "riccati" else None

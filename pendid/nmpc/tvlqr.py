@@ -157,7 +157,8 @@ class PlanFeedback:
 
 
 def plan_feedback(nmpc, X: np.ndarray, U: np.ndarray, *, dt: float | None = None,
-                  p_plan: np.ndarray | None = None) -> PlanFeedback:
+                  p_plan: np.ndarray | None = None, q: np.ndarray | None = None,
+                  r: np.ndarray | None = None) -> PlanFeedback:
     """The TVLQR along the plan ``(X, U)`` with ``nmpc``'s model, weights and upright LQR.
 
     Parameters
@@ -175,6 +176,8 @@ def plan_feedback(nmpc, X: np.ndarray, U: np.ndarray, *, dt: float | None = None
     p_plan : array, optional
         The plan's own model values for that rollout (``plan.parameters``, e.g. its lower
         current limit; default the tracker's), so the fine nodes join up as the plan does.
+    q, r : array, optional
+        State (reduced order) and input weights of the recursion (default the NMPC's stage weights).
     """
     from pendid.nmpc.transcription import upright_riccati
 
@@ -189,9 +192,11 @@ def plan_feedback(nmpc, X: np.ndarray, U: np.ndarray, *, dt: float | None = None
         F = nmpc.dyn.step(h, max(1, -(-nmpc.substeps // m)))
         X, U = _refine(F, X, U, m, nmpc.p if p_plan is None else np.asarray(p_plan, dtype=float))
     A, B = step_jacobians(F, X, U, nmpc.p)
-    Q = np.diag(h * nmpc.q)
-    R = np.diag(h * np.maximum(nmpc.r, 1e-12))
-    P_inf, A_inf, B_inf = upright_riccati(nmpc, nmpc.q, nmpc.r, F=F, dt=h)
+    q = nmpc.q if q is None else np.asarray(q, dtype=float)
+    r = nmpc.r if r is None else np.asarray(r, dtype=float)
+    Q = np.diag(h * q)
+    R = np.diag(h * np.maximum(r, 1e-12))
+    P_inf, A_inf, B_inf = upright_riccati(nmpc, q, r, F=F, dt=h)
     P, K = riccati_recursion(A, B, Q, R, P_inf)
     BtP = B_inf.T @ P_inf
     K_inf = np.linalg.solve(R + BtP @ B_inf, BtP @ A_inf)

@@ -192,3 +192,29 @@ def test_funnel_catch_refines_the_plan_to_the_plant_sample():
     P = scipy.linalg.solve_discrete_are(A[0], B[0], Q, R)
     np.testing.assert_allclose(fb.P_inf, P, rtol=1e-8)
     np.testing.assert_array_equal(fb.node(2500)[2], fb.K_inf)
+
+
+def test_plan_feedback_runs_the_recursion_on_the_nmpcs_step_with_its_or_the_given_weights():
+    """plan_feedback = riccati_recursion on the AD Jacobians of the NMPC's step along the plan, from the upright P.
+
+    The weights are the NMPC's stage weights times its dt, or the ones given (a catch's lqr_q, lqr_r).
+    """
+    import scipy.linalg
+
+    from pendid.nmpc.tvlqr import plan_feedback
+
+    nmpc = _pendulum_nmpc("lqr")
+    U = 0.2 * np.sin(np.arange(8) / 3.0)[:, None]
+    X = nmpc.rollout(np.array([np.pi - 0.3, 0.0]), U)
+    for q, r in ((None, None), (np.array([3.0, 0.5]), np.array([0.2]))):
+        fb = plan_feedback(nmpc, X, U, q=q, r=r)
+        qq, rr = (nmpc.q, nmpc.r) if q is None else (q, r)
+        A, B = step_jacobians(nmpc.F, X, U, nmpc.p)
+        A_up, B_up = step_jacobians(nmpc.F, nmpc.x_ref[None, :], nmpc.u_ref[None, :], nmpc.p)
+        Q, R = np.diag(0.04 * qq), np.diag(0.04 * rr)
+        P_inf = scipy.linalg.solve_discrete_are(A_up[0], B_up[0], Q, R)
+        P, K = riccati_recursion(A, B, Q, R, P_inf)
+        np.testing.assert_allclose(fb.P_inf, P_inf, rtol=1e-8)
+        np.testing.assert_allclose(fb.P, P, rtol=1e-8)
+        np.testing.assert_allclose(fb.K, K, rtol=1e-8)
+        assert fb.dt == pytest.approx(0.04)
