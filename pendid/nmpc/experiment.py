@@ -31,7 +31,7 @@ from pendid.nmpc.harness import ClosedLoopResult, closed_loop, swingup_metrics
 from pendid.nmpc.ocp import NMPC
 from pendid.nmpc.plant import TruePlant, make_observer, true_plant
 from pendid.nmpc.policies import EnergySwingup, NMPCPolicy, SwingupController, design_catch
-from pendid.nmpc.tvlqr import TVLQRPolicy, plan_feedback
+from pendid.nmpc.tvlqr import TVLQRCatch, TVLQRPolicy, plan_feedback
 
 __all__ = [
     "SwingupSetup",
@@ -417,7 +417,7 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     bal = section.balance
     catch = None
     if bal.type == "tvlqr":  # the plan's TVLQR on the run's clock, into the upright LQR past the plan
-        catch = TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt)
+        catch = TVLQRCatch(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits)
     elif bal.type == "lqr":
         catch = design_catch(
             bal, s.model, s.p, x_ref=s.x_ref, u_ref=s.u_ref, angles=sw.angles, u_limits=s.u_limits, fast_states=fast

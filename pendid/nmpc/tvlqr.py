@@ -19,8 +19,9 @@ Past the plan's end the plan is the target, so ``P_k = P_inf`` and
 ``K_k = K_inf`` there.  Two consumers:
 
 * :class:`TVLQRPolicy`: ``u = sat(U_k - K_k (x - X_k))`` (angle errors wrapped),
-  the TVLQR tracker of the plan with no MPC, and, engaged near the end, the
-  funnel into the upright LQR (the same recursion continued into ``K_inf``);
+  the TVLQR tracker of the plan with no MPC; :class:`TVLQRCatch`, the same law
+  engaged near the end, the funnel into the upright LQR (the same recursion
+  continued into ``K_inf``);
 * the NMPC's ``riccati`` terminal cost: at step ``j`` the horizon-``N`` RTI ends
   with ``e' P_{j+N} e``, the cost-to-go of the rest of the plan (MPC with an LQR
   terminal cost, Rawlings, Mayne and Diehl 2017 §2.5; along a trajectory the
@@ -36,7 +37,7 @@ import numpy as np
 
 from pendid.nmpc.dynamics import wrap_angle
 
-__all__ = ["step_jacobians", "riccati_recursion", "PlanFeedback", "plan_feedback", "TVLQRPolicy"]
+__all__ = ["step_jacobians", "riccati_recursion", "PlanFeedback", "plan_feedback", "TVLQRPolicy", "TVLQRCatch"]
 
 
 def step_jacobians(F: ca.Function, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -215,13 +216,8 @@ def _refine(F: ca.Function, X: np.ndarray, U: np.ndarray, m: int, p: np.ndarray)
     return Xf, np.repeat(U, m, axis=0)
 
 
-class TVLQRPolicy:
-    """The TVLQR along a plan in the loop: ``u = sat(U_j - K_j (x - X_j))``, held over each period.
-
-    ``j`` counts the periods since the policy started (its first call); the
-    state error's angles are wrapped into ``[-pi, pi)``.  As a swing policy it
-    tracks the whole plan; as a catch (:meth:`engage`, ``__call__``) it keeps the
-    plan's clock, so engaged near the plan's end it funnels into the upright LQR.
+class _PlanLaw:
+    """``u = sat(U_j - K_j (x - X_j))`` at plan node ``j``, angle errors wrapped into ``[-pi, pi)``.
 
     Parameters
     ----------
@@ -232,29 +228,14 @@ class TVLQRPolicy:
         Reduced states that are angles.
     u_limits : array
         Symmetric input bounds.
-    plant_dt : float
-        Plant sampling period, s; the period is the feedback's node spacing ``feedback.dt``
-        (a whole multiple of it).
     """
 
-    name = "tvlqr"
-
-    def __init__(self, feedback: PlanFeedback, slow, is_angle, u_limits, plant_dt: float):
+    def __init__(self, feedback: PlanFeedback, slow, is_angle, u_limits):
         self.fb = feedback
         self.slow = list(slow)
         self.angle = np.asarray(is_angle, dtype=bool)
         self.u_limits = np.asarray(u_limits, dtype=float)
-        period = feedback.dt
-        self.period = float(period)
-        self.ratio = int(round(period / plant_dt))
-        self.solves: list = []
-        self.plans: list = []
-        self.reset()
-
-    def reset(self) -> None:
-        self._k0 = None
-        self._j = None  # the catch's last plan node
-        self._u = np.asarray(self.fb.u_ref, dtype=float).copy()
+        self.period = float(feedback.dt)
 
     def law(self, j: int, x_full: np.ndarray) -> np.ndarray:
         """The input at plan node ``j`` for the (full) state ``x_full``."""
@@ -262,6 +243,28 @@ class TVLQRPolicy:
         e = np.asarray(x_full, dtype=float)[self.slow] - xr
         e[self.angle] = wrap_angle(e[self.angle])
         return np.clip(ur - K @ e, -self.u_limits, self.u_limits)
+
+
+class TVLQRPolicy(_PlanLaw):
+    """The plan's TVLQR as the swing policy (:class:`_PlanLaw`), a new input every period, held in between.
+
+    ``j`` counts the periods since the policy started (its first call).  The
+    period is the feedback's node spacing ``feedback.dt``, a whole multiple of
+    the plant's sampling period ``plant_dt`` (s).
+    """
+
+    name = "tvlqr"
+
+    def __init__(self, feedback: PlanFeedback, slow, is_angle, u_limits, plant_dt: float):
+        super().__init__(feedback, slow, is_angle, u_limits)
+        self.ratio = int(round(self.period / plant_dt))
+        self.solves: list = []
+        self.plans: list = []
+        self.reset()
+
+    def reset(self) -> None:
+        self._k0 = None
+        self._u = np.asarray(self.fb.u_ref, dtype=float).copy()
 
     def step(self, k: int, t: float, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         """A new input every period (plan node ``(k - k_0) / ratio``), held in between."""
@@ -271,13 +274,26 @@ class TVLQRPolicy:
             self._u = self.law((k - self._k0) // self.ratio, x)
         return self._u
 
-    # the catch protocol of pendid.nmpc.policies.SwingupController: the plan's clock is the run's
-    def engage(self, x: np.ndarray) -> None:
-        """Start holding a new input at the next call (the catch's first)."""
+
+class TVLQRCatch(_PlanLaw):
+    """The plan's TVLQR as the catch of :class:`pendid.nmpc.policies.SwingupController` (a funnel).
+
+    On the run's clock: called at time ``t`` it acts at plan node ``floor(t / period)``,
+    so engaged near the plan's end it follows the rest of the plan into the upright
+    LQR past it; a new input once per period (zero-order hold, as the gains were designed).
+    """
+
+    def __init__(self, feedback: PlanFeedback, slow, is_angle, u_limits):
+        super().__init__(feedback, slow, is_angle, u_limits)
+        self.engage(None)
+
+    def engage(self, x) -> None:
+        """Compute a new input at the next call (the catch's first)."""
         self._j = None
+        self._u = np.asarray(self.fb.u_ref, dtype=float).copy()
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
-        """The input at plan node ``floor(t / period)``, recomputed once per period (zero-order hold, as designed)."""
+        """The input at plan node ``floor(t / period)`` for the state ``x``."""
         j = int(np.floor(t / self.period + 1e-9))
         if self._j != j:
             self._j = j

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pendid.nmpc.tvlqr import PlanFeedback, TVLQRPolicy, riccati_recursion, step_jacobians
+from pendid.nmpc.tvlqr import PlanFeedback, TVLQRCatch, TVLQRPolicy, riccati_recursion, step_jacobians
 
 
 def _ltv_system(N=6, nx=3, nu=2, seed=0):
@@ -88,6 +88,13 @@ def test_tvlqr_policy_holds_each_nodes_law_over_the_period_and_uses_the_target_l
     assert pol.step(10, 0.02, None, x)[0] == pytest.approx(-10.0 * 1.5)  # past the plan: K_inf at the target
     # an angle error is wrapped: 2 pi off is no error
     assert pol.law(0, np.array([1.0, 2 * np.pi]))[0] == pytest.approx(0.5)
+    assert "__call__" not in vars(TVLQRPolicy)  # one policy protocol (tests/lab/test_lab.py)
+    # the catch: on the run's clock, engaged mid-plan, one input per period
+    catch = TVLQRCatch(_feedback(), slow=[0, 1], is_angle=[False, True], u_limits=[100.0])
+    catch.engage(x)
+    assert catch(x, 0.013)[0] == pytest.approx(0.25 - 2.0 * (1.5 - 2.0))
+    assert catch(x + 5.0, 0.017)[0] == pytest.approx(0.25 - 2.0 * (1.5 - 2.0))  # held to the period's end
+    assert catch(x, 0.021)[0] == pytest.approx(-10.0 * 1.5)
     fb = _feedback()
     np.testing.assert_array_equal(fb.cost_to_go(1), np.eye(2) * 2.0)
     np.testing.assert_array_equal(fb.cost_to_go(5), np.eye(2) * 7.0)
@@ -176,7 +183,7 @@ def test_funnel_catch_refines_the_plan_to_the_plant_sample():
     s = setup_swingup(cfg, sw)
     controller = build_controller(s, "nmpc")
     catch = controller.catch
-    assert isinstance(catch, TVLQRPolicy) and catch.ratio == 1
+    assert isinstance(catch, TVLQRCatch) and catch.period == pytest.approx(0.002)
     fb = catch.fb
     X, U = read_plan_reference(s, sw.controllers.nmpc)
     assert fb.dt == pytest.approx(0.002) and fb.X.shape == (2501, 6) and fb.U.shape == (2500, 1)
