@@ -1,11 +1,15 @@
 # The pure TVLQR check of issue #18 (no MPC): the 5 s plan inside 6 A of swingup_double_pendulum_cart_margin.yaml
 # tracked by the plan's time-varying LQR alone (plan.tracker: tvlqr; pendid.nmpc.tvlqr), u = U_k - K_k (x - X_k)
-# at every 2 ms plant sample, the upright LQR past the plan.  It does NOT swing up the nominal plant: it follows
-# the plan within 0.03-0.1 rad until about 2.25 s, then loses it with the current at the 8 A limit 60 % of the
-# time (the tacho loop demands about 120 A per volt of velocity-command error, so a linear feedback on the command
-# saturates the limiter almost always).  With the limiter removed from plant and controller (I_max 1000 A) and the
-# inputs re-solved so that the 1000 A model follows the 6 A plan, the same TVLQR follows the plan within 1 mrad
-# and swings up at 4.98 s: saturation, not the recursion (whose test is tests/nmpc/test_tvlqr.py).
+# at every 2 ms plant sample, the upright LQR past the plan.  It does NOT swing up the nominal plant (measured
+# 2026-12-18): it follows the plan within 0.12 rad until 2 s and loses it between 2.25 and 2.5 s, the current at
+# the 8 A limit 64 % of the time until 5 s.  The tacho loop demands about 120 A per volt of velocity-command error,
+# so any linear feedback on the command saturates the limiter almost always.  Saturation, not the recursion
+# (tests/nmpc/test_tvlqr.py checks the recursion against the dense solution, and that the limiter defeats an
+# upright LQR held for 50 ms): in a scratch run with the limiter removed (I_max 1000 A in plant and controller)
+# and the inputs re-solved every 2 ms so that the 1000 A model follows the 6 A plan, this TVLQR followed the
+# plan within 1 mrad and swung up at 4.98 s.  Held for 50 ms instead (the recursion at the NMPC's nodes) it
+# followed the plan within 0.3 rad on the controller model to the plan's end and then fell: the upright LQR
+# held for 50 ms does not hold the model from 1 mrad.
 name: swingup_double_pendulum_cart_margin_tvlqr
 model: double_pendulum_cart
 preset: seed001

@@ -162,7 +162,22 @@ def test_riccati_terminal_without_an_offline_plan_is_one_config_error(tmp_path):
     assert "\n" not in msg and "riccati" in msg and "plan.reference" in msg and "bad.yaml" in msg
 
 
-def test_funnel_catch_refines_the_plan_to_the_plant_sample():
+@pytest.fixture(scope="module")
+def funnel_controller():
+    """swingup_double_pendulum_cart_margin_funnel.yaml's setup and controller (the 6 A plan, the 2 ms funnel)."""
+    from pendid.config import load_config
+    from pendid.nmpc import parse_swingup_config, setup_swingup
+    from pendid.nmpc.experiment import build_controller
+
+    from tests.paths import CONFIGS
+
+    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_margin_funnel.yaml")
+    sw = parse_swingup_config(cfg)
+    s = setup_swingup(cfg, sw)
+    return s, build_controller(s, "nmpc")
+
+
+def test_funnel_catch_refines_the_plan_to_the_plant_sample(funnel_controller):
     """balance tvlqr: the catch is the plan's TVLQR at the plant's 2 ms, its nodes joining the 50 ms plan's.
 
     Every 50 ms interval of swingup_double_pendulum_cart_margin_funnel.yaml's plan, rolled out in 25 steps
@@ -172,16 +187,10 @@ def test_funnel_catch_refines_the_plan_to_the_plant_sample():
     """
     import scipy.linalg
 
-    from pendid.config import load_config
-    from pendid.nmpc import parse_swingup_config, setup_swingup
-    from pendid.nmpc.experiment import _plan_values, build_controller, read_plan_reference
+    from pendid.nmpc.experiment import _plan_values, read_plan_reference
 
-    from tests.paths import CONFIGS
-
-    cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_margin_funnel.yaml")
-    sw = parse_swingup_config(cfg)
-    s = setup_swingup(cfg, sw)
-    controller = build_controller(s, "nmpc")
+    s, controller = funnel_controller
+    sw = s.sw
     catch = controller.catch
     assert isinstance(catch, TVLQRCatch) and catch.period == pytest.approx(0.002)
     fb = catch.fb
@@ -225,3 +234,41 @@ def test_plan_feedback_runs_the_recursion_on_the_nmpcs_step_with_its_or_the_give
         np.testing.assert_allclose(fb.P, P, rtol=1e-8)
         np.testing.assert_allclose(fb.K, K, rtol=1e-8)
         assert fb.dt == pytest.approx(0.04)
+
+
+def test_the_current_limiter_defeats_a_gain_held_for_50_ms_and_not_one_at_the_plant_sample(funnel_controller):
+    """Why the TVLQR acts at 2 ms (the pure TVLQR check of issue #18): saturation, not the recursion.
+
+    The tacho loop demands about 120 A per volt of velocity-command error (Kref Ktacho / Ra = 60 / 0.5),
+    so the 8 A limiter clamps within 0.07 V.  The upright LQR of the tracker's weights held over the NMPC's
+    50 ms lets the controller model fall from 1 mrad off upright (measured: both links more than 10 rad off
+    within 5 s) though its linear closed loop is stable; with the limiter at 1000 A the same gain keeps the
+    links within 0.22 rad (measured 0.216); at 2 ms the same weights hold 0.1 rad (measured: back within
+    1e-3 rad after 3 s).
+    """
+    import scipy.linalg
+
+    s, controller = funnel_controller
+    nmpc = controller.swing.nmpc
+    p_open = s.p.copy()
+    p_open[s.model.parameter_index("I_max")] = 1000.0
+
+    def run(F, dt, steps, amplitude, p):
+        A, B = step_jacobians(F, nmpc.x_ref[None, :], nmpc.u_ref[None, :], nmpc.p)
+        Q, R = np.diag(dt * nmpc.q), np.diag(dt * nmpc.r)
+        P = scipy.linalg.solve_discrete_are(A[0], B[0], Q, R)
+        K = np.linalg.solve(R + B[0].T @ P @ B[0], B[0].T @ P @ A[0])
+        assert np.max(np.abs(np.linalg.eigvals(A[0] - B[0] @ K))) < 1.0  # the linear closed loop is stable
+        x = np.zeros(nmpc.nx)
+        x[1] = amplitude
+        worst = 0.0
+        for _ in range(steps):
+            x = np.array(F(x, np.clip(-K @ x, -10.0, 10.0), p)).ravel()
+            worst = max(worst, float(np.max(np.abs(x[1:3]))))
+        return worst, float(np.max(np.abs(x[1:3])))
+
+    assert run(nmpc.F, 0.05, 100, 1e-3, s.p)[0] > 10.0
+    assert run(nmpc.F, 0.05, 100, 1e-3, p_open)[0] < 0.25
+    fine = nmpc.dyn.step(0.002, 2)
+    worst, last = run(fine, 0.002, 1500, 0.1, s.p)
+    assert worst < 0.11 and last < 1e-3
