@@ -7,7 +7,8 @@
 # (tests/nmpc/test_tvlqr.py checks the recursion against the dense solution, and that the limiter defeats an
 # upright LQR held for 50 ms): in a scratch run with the limiter removed (I_max 1000 A in plant and controller)
 # and the inputs re-solved every 2 ms so that the 1000 A model follows the 6 A plan, this TVLQR followed the
-# plan within 1 mrad and swung up at 4.98 s.  Held for 50 ms instead (the recursion at the NMPC's nodes) it
+# plan within 1 mrad and swung both links up at 4.98 s (|x| 0.40 m; no success by the grid's rule, which
+# bounds the current at 8 A).  Held for 50 ms instead (the recursion at the NMPC's nodes) it
 # followed the plan within 0.3 rad on the controller model to the plan's end and then fell: the upright LQR
 # held for 50 ms does not hold the model from 1 mrad.
 name: swingup_double_pendulum_cart_margin_tvlqr
