@@ -15,8 +15,11 @@
 # Measured (scripts/bench_swingup.py --parts double --double this file, true state, 2026-12-18 at load 2-3): the
 # nominal plant swings up in 4.99 s; 7/16 one at a time (m1 -10 %, m1 +10 %, I1 +10 %, l1cm +10 %, Kdm -10 %,
 # Kdm +10 %, Kref +10 %: the LQR catch's six and Kref +10 %) and 2/20 all at once (draws 4 and 14; the LQR
-# catch's 1/20).  Switching at 0.3 rad lost m1 +10 % (6/16), at 0.4 rad everything (0/16, the nominal plant
-# too); the riccati terminal cost with it 6/16 and 1/20.  Through the EKF: _funnel_ekf.yaml.
+# catch's 1/20).  Tried on the one-at-a-time grid: switching at 0.25 rad kept the same 7/16, at 0.15 and 0.3 rad
+# 6/16, at 0.4 rad nothing (0/16, the nominal plant too); the LQR catch's weights in the recursion (balance.lqr_q
+# [50, 100, 100, 1, 1, 1, 0], lqr_r 0.1) 6/16; the riccati terminal cost with it 6/16 and 1/20; the same funnel
+# on a plan inside 5.75 A (60 Gauss-Newton iterations from this 6 A plan, 45 s, 129 MB, gaps 5e-9) 5/16 and
+# 1/20.  Through the EKF: _funnel_ekf.yaml.
 name: swingup_double_pendulum_cart_margin_funnel
 model: double_pendulum_cart
 preset: seed001
