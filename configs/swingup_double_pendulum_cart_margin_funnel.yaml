@@ -19,7 +19,8 @@
 # 6/16, at 0.4 rad nothing (0/16, the nominal plant too); the LQR catch's weights in the recursion (balance.lqr_q
 # [50, 100, 100, 1, 1, 1, 0], lqr_r 0.1) 6/16; the riccati terminal cost with it 6/16 and 1/20; the same funnel
 # on a plan inside 5.75 A (60 Gauss-Newton iterations from this 6 A plan, 45 s, 129 MB, gaps 5e-9) 5/16 and
-# 1/20.  Through the EKF: _funnel_ekf.yaml.
+# 1/20; with the RTI's horizon 20 (1 s) 5/16 and 0/20 (m1 +10 % lost, though horizon 20 without a catch
+# swings it up; solve median 30-34 ms at load 2-3, under the period there).  Through the EKF: _funnel_ekf.yaml.
 name: swingup_double_pendulum_cart_margin_funnel
 model: double_pendulum_cart
 preset: seed001
