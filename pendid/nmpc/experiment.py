@@ -31,6 +31,7 @@ from pendid.nmpc.harness import ClosedLoopResult, closed_loop, swingup_metrics
 from pendid.nmpc.ocp import NMPC
 from pendid.nmpc.plant import TruePlant, make_observer, true_plant
 from pendid.nmpc.policies import EnergySwingup, NMPCPolicy, SwingupController, design_catch
+from pendid.nmpc.tvlqr import TVLQRCatch, TVLQRPolicy, plan_feedback
 
 __all__ = [
     "SwingupSetup",
@@ -221,6 +222,17 @@ def _plan_intervals(nc) -> int:
     return intervals
 
 
+def _plan_values(s: SwingupSetup, nc) -> np.ndarray:
+    """The plan's model values: the controller's with ``plan.parameters`` put in."""
+    p = s.p.copy()
+    for name, value in nc.plan.parameters.items():
+        if name not in s.model.parameter_names:
+            raise ConfigError(f"swingup.controllers.nmpc.plan.parameters.{name}: model {s.model.name} has no such "
+                              f"parameter")
+        p[s.model.parameter_index(name)] = float(value)
+    return p
+
+
 def build_planner(s: SwingupSetup, nc=None) -> NMPC:
     """The long-horizon problem of ``nmpc.plan``: IPOPT with the plan's Hessian, or Gauss-Newton SQP.
 
@@ -242,12 +254,7 @@ def build_planner(s: SwingupSetup, nc=None) -> NMPC:
     gn = nc.plan.solver == "gauss-newton"
     if gn:
         settings["tol"] = nc.plan.tol
-    p = s.p.copy()
-    for name, value in nc.plan.parameters.items():
-        if name not in s.model.parameter_names:
-            raise ConfigError(f"swingup.controllers.nmpc.plan.parameters.{name}: model {s.model.name} has no such "
-                              f"parameter")
-        p[s.model.parameter_index(name)] = float(value)
+    p = _plan_values(s, nc)
     return NMPC(
         s.model,
         p,
@@ -339,6 +346,52 @@ def delay_trajectory(X: np.ndarray, U: np.ndarray, intervals: int, u_rest: Seque
     return Xd, Ud
 
 
+def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
+    """The swing policy of ``controllers.nmpc``, the plan's TVLQR at the plant's sample, the NMPC.
+
+    The policy is the NMPC's, or the plan's TVLQR (``plan.tracker: tvlqr``); the TVLQR at the
+    plant's sample is ``None`` unless a policy acts with it (that tracker, ``balance: tvlqr``).
+    """
+    sw = s.sw
+    nmpc = NMPC(
+        s.model,
+        s.p,
+        horizon=nc.horizon,
+        terminal_scale=nc.terminal.scale,
+        solver=nc.solver.type,
+        max_iter=nc.solver.max_iter,
+        first_max_iter=nc.solver.first_max_iter,
+        hessian=nc.solver.hessian,
+        **_nmpc_settings(s, nc),
+    )
+    planner = None
+    reference = None
+    plan_guess = None
+    replan = None
+    if nc.plan is not None and nc.plan.reference is not None:
+        reference = read_plan_reference(s, nc)
+    elif nc.plan is not None:
+        planner = build_planner(s, nc)
+        if nc.plan.guess is not None:
+            plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
+        if nc.plan.replan is not None:
+            replan = max(1, int(round(nc.plan.replan / nc.dt)))
+    # the plan's TVLQR (pendid.nmpc.tvlqr; the config checks that the plan is offline): at the NMPC's
+    # nodes for its terminal cost, at the plant's sample for a TVLQR that acts on the plant
+    tvlqr_tracker = nc.plan is not None and nc.plan.tracker == "tvlqr"
+    fine = None
+    if nc.balance.type == "tvlqr" or tvlqr_tracker:
+        q = r = None  # the catch's own weights (balance.lqr_q, lqr_r), else the NMPC's
+        if nc.balance.type == "tvlqr" and nc.balance.lqr_q is not None:
+            q = np.asarray(nc.balance.lqr_q, dtype=float)[nmpc.dyn.slow]
+            r = np.atleast_1d(np.asarray(nc.balance.lqr_r if nc.balance.lqr_r is not None else 1.0, dtype=float))
+        fine = plan_feedback(nmpc, *reference, dt=sw.dt, p_plan=_plan_values(s, nc), q=q, r=r)
+    if tvlqr_tracker:
+        return TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt), fine, nmpc
+    coarse = plan_feedback(nmpc, *reference) if nc.terminal.type == "riccati" else None
+    return NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference, feedback=coarse), fine, nmpc
+
+
 def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     """The controller ``name`` (``nmpc`` or ``energy``) of the config, with its catch."""
     sw = s.sw
@@ -346,32 +399,9 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     if section is None:
         raise ConfigError(f"swingup.controllers.{name}: not in the config")
     fast = sw.controller_model.fast_states
+    fine = nmpc = None
     if name == "nmpc":
-        nc = section
-        nmpc = NMPC(
-            s.model,
-            s.p,
-            horizon=nc.horizon,
-            terminal_scale=nc.terminal.scale,
-            solver=nc.solver.type,
-            max_iter=nc.solver.max_iter,
-            first_max_iter=nc.solver.first_max_iter,
-            hessian=nc.solver.hessian,
-            **_nmpc_settings(s, nc),
-        )
-        planner = None
-        reference = None
-        plan_guess = None
-        replan = None
-        if nc.plan is not None and nc.plan.reference is not None:
-            reference = read_plan_reference(s, nc)
-        elif nc.plan is not None:
-            planner = build_planner(s, nc)
-            if nc.plan.guess is not None:
-                plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
-            if nc.plan.replan is not None:
-                replan = max(1, int(round(nc.plan.replan / nc.dt)))
-        swing = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference)
+        swing, fine, nmpc = _nmpc_swing(s, section)
     else:
         swing = EnergySwingup(
             s.model,
@@ -386,7 +416,9 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
         )
     bal = section.balance
     catch = None
-    if bal.type == "lqr":
+    if bal.type == "tvlqr":  # the plan's TVLQR on the run's clock, into the upright LQR past the plan
+        catch = TVLQRCatch(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits)
+    elif bal.type == "lqr":
         catch = design_catch(
             bal, s.model, s.p, x_ref=s.x_ref, u_ref=s.u_ref, angles=sw.angles, u_limits=s.u_limits, fast_states=fast
         )
