@@ -341,8 +341,9 @@ class DenseRows:
     """
 
     def __init__(self, problem) -> None:
-        from pendid.identify.steps import TSQR_BLOCK
+        from pendid.identify.steps import TSQR_BLOCK, _qr_r
 
+        self.qr_r = _qr_r
         n, nz = problem.n_residuals, problem.n_z
         self.problem, self.block = problem, TSQR_BLOCK
         self.A = np.zeros((n, nz + 1))  # [J r], row-major: a block of rows is contiguous, as _tall_qr_r's
@@ -360,7 +361,7 @@ class DenseRows:
         self.filled = b
         while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:
             i = len(self.first) * self.block
-            self.first.append(np.linalg.qr(self.A[i : i + self.block], mode="r"))
+            self.first.append(self.qr_r(self.A[i : i + self.block]))
 
     def finish(self) -> tuple[np.ndarray, list[np.ndarray] | None] | None:
         """``(J, first level of the TSQR of [J r] or None)`` once every row is in, else None."""
@@ -368,5 +369,5 @@ class DenseRows:
             return None
         i = len(self.first) * self.block if self.first is not None else 0
         if self.first is not None and i < self.filled:
-            self.first.append(np.linalg.qr(self.A[i:], mode="r"))
+            self.first.append(self.qr_r(self.A[i:]))
         return np.ascontiguousarray(self.A[:, :-1]), self.first  # J contiguous: the steps' products as before

@@ -16,11 +16,12 @@ says why a multiple-shooting step could not join a run's segments.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 from scipy.optimize import lsq_linear
 
 from pendid.identify.problem import Evaluation, Problem
 
-__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_dot", "_matvec", "continuity_hint",
+__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_qr_r", "_dot", "_matvec", "continuity_hint",
            "CONTINUITY_GROWTH_HINT"]
 
 #: a multiple-shooting fit that fails names a run whose continuity grows a state error more than this
@@ -55,12 +56,33 @@ def _bounded_step(R, a, D, lam, lo, hi) -> np.ndarray:
         if keep.any():
             d[keep] = _bounded_step(R[:, keep], a, D[keep], lam, lo[keep], hi[keep])
         return d
-    sol = lsq_linear(A, b, bounds=(lo * D, hi * D), method="bvls", tol=1e-12, max_iter=None)
-    return np.clip(sol.x / D, lo, hi)
+    lb, ub = lo * D, hi * D
+    # lsq_linear's first move, without its checks (0.2 ms of a 0.3 ms step): the unbounded solution, kept when
+    # it is inside the bounds; else the active set of bvls from it
+    x = np.linalg.lstsq(A, b, rcond=-1)[0]
+    if not np.all((x >= lb) & (x <= ub)):
+        x = lsq_linear(A, b, bounds=(lb, ub), method="bvls", tol=1e-12, max_iter=None).x
+    return np.clip(x / D, lo, hi)
 
 
 #: rows per block of :func:`_tall_qr_r`
 TSQR_BLOCK = 512
+
+
+def _qr_r(A: np.ndarray) -> np.ndarray:
+    """R factor ``(min(m, n), n)`` of ``A`` by LAPACK's ``dgeqrf``: ``np.linalg.qr(A, mode="r")`` without its overhead.
+
+    numpy's wrapper costs about 30 us a call around a 13 us factorisation of a
+    512 x 8 block (measured), and a fit factors some 400 of them.  The
+    workspace is ample for a blocked factorisation (64 columns a block).
+    """
+    m, n = A.shape
+    if m == 0 or n == 0:
+        return np.zeros((min(m, n), n))
+    qr, _, _, info = lapack.dgeqrf(A, lwork=max(1, 64 * n))
+    if info != 0:  # pragma: no cover - only for an invalid argument
+        raise ValueError(f"dgeqrf: argument {-info} invalid")
+    return np.triu(qr[: min(m, n)])
 
 
 def _tall_qr_r(A: np.ndarray, block: int = TSQR_BLOCK, first: list[np.ndarray] | None = None) -> np.ndarray:
@@ -77,8 +99,8 @@ def _tall_qr_r(A: np.ndarray, block: int = TSQR_BLOCK, first: list[np.ndarray] |
     if first is not None:
         A = np.vstack(first)
     while A.shape[0] > 2 * block:
-        A = np.vstack([np.linalg.qr(A[i : i + block], mode="r") for i in range(0, A.shape[0], block)])
-    R = np.linalg.qr(A, mode="r")
+        A = np.vstack([_qr_r(A[i : i + block]) for i in range(0, A.shape[0], block)])
+    R = _qr_r(A)
     if R.shape[0] < n:  # fewer rows than columns
         R = np.vstack([R, np.zeros((n - R.shape[0], n))])
     return R
