@@ -126,9 +126,8 @@ def _linearise(problem: Problem, it: _Iterate, Steps, lb, ub, tolerance: float) 
     it.dl1 = float(np.sum(np.abs(it.ev.defects)))
     dinf = float(np.max(np.abs(it.ev.defects))) if it.ev.defects.size else 0.0
     # first-order test: the (almost) undamped Gauss-Newton step
-    _, v_gn, _ = it.steps.step(1e-12)
-    rho_gn = r + v_gn
-    pred_gn = 0.5 * (it.rr - _dot(rho_gn, rho_gn))
+    d_gn, _ = it.steps.step(1e-12)
+    pred_gn = it.steps.decrease(d_gn)
     if dinf <= FEASIBILITY_TOLERANCE and pred_gn <= tolerance * max(0.5 * it.rr, 1e-300):
         return "converged", f"the Gauss-Newton step predicts a relative decrease of the cost below {tolerance:g}"
     return None
@@ -140,13 +139,12 @@ def _line_search(problem: Problem, it: _Iterate, lb, ub, alphas, cost0: float, m
     Single shooting: ``alphas = [1]`` (pure Levenberg-Marquardt, merit = cost);
     multiple shooting: backtracking on ``0.5 ||r||^2 + nu ||defects||_1``.
     """
-    dz, v, mult = it.steps.step(it.lam)
-    r = it.ev.r
+    dz, mult = it.steps.step(it.lam)
     if multiple:
-        # the step must descend on the merit: nu above the continuity multipliers and above 2 r.v / ||defects||_1
+        # the step must descend on the merit: nu above the continuity multipliers and above 2 r.Jdz / ||defects||_1
         it.nu = max(it.nu, 1.01 * mult)
         if it.dl1 > 0:
-            it.nu = max(it.nu, 2.0 * _dot(r, v) / it.dl1)
+            it.nu = max(it.nu, 2.0 * it.steps.r_dot_jd(dz) / it.dl1)
     phi = 0.5 * it.rr + it.nu * it.dl1
     trial = _Trial(accepted=False, phi=phi)
     for alpha in alphas:
@@ -154,8 +152,7 @@ def _line_search(problem: Problem, it: _Iterate, lb, ub, alphas, cost0: float, m
         it.step = float(np.max(np.abs(zt - it.z))) if zt.size else 0.0
         if it.step <= 1e-14 * (1.0 + float(np.max(np.abs(it.z)))):
             break
-        rt = r + alpha * v
-        pred = phi - (0.5 * _dot(rt, rt) + it.nu * (1.0 - alpha) * it.dl1)
+        pred = it.steps.decrease(dz, alpha) + it.nu * alpha * it.dl1
         # single shooting after an accepted step: the trial is linearised at once (one Jacobian
         # evaluation, which gives the residuals too, instead of a residual evaluation and then a
         # Jacobian one); after a rejection only its residuals, as a rejected trial's Jacobian is wasted

@@ -9,8 +9,11 @@ method ``bvls``); ``_KKTSteps`` (multiple shooting) solves the damped
 subproblem subject to the linearised continuity constraints by a sparse KKT
 system, the bounds by an active set.  Both take the step generator's
 scaling ``D`` (Moré: the largest column norm of ``J`` seen so far) from the
-solver and return ``(step, J step, largest continuity multiplier)``.  :func:`continuity_hint`
-says why a multiple-shooting step could not join a run's segments.
+solver; ``step(lam)`` returns ``(step, largest continuity multiplier)``,
+``decrease(step, alpha)`` the decrease of ``0.5 ||r||^2`` the linearisation
+predicts along it and ``r_dot_jd(step)`` the product ``r . J step`` (the
+merit's penalty weight).  :func:`continuity_hint` says why a
+multiple-shooting step could not join a run's segments.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from scipy.optimize import lsq_linear
 
 from pendid.identify.problem import Evaluation, Problem
 
-__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_qr_r", "_dot", "_matvec", "continuity_hint",
+__all__ = ["_DenseSteps", "_KKTSteps", "_bounded_step", "_tall_qr_r", "_qr_r", "_dot", "continuity_hint",
            "CONTINUITY_GROWTH_HINT"]
 
 #: a multiple-shooting fit that fails names a run whose continuity grows a state error more than this
@@ -32,11 +35,6 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
     """``a . b`` without BLAS: a multithreaded OpenBLAS makes such small calls slow when a core is busy."""
     with np.errstate(over="ignore", invalid="ignore"):
         return float(np.einsum("i,i->", a, b))
-
-
-def _matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A @ x`` for a tall dense ``A``, without BLAS (see :func:`_dot`)."""
-    return np.einsum("ij,j->i", A, x)
 
 
 def _bounded_step(R, a, D, lam, lo, hi) -> np.ndarray:
@@ -107,27 +105,44 @@ def _tall_qr_r(A: np.ndarray, block: int = TSQR_BLOCK, first: list[np.ndarray] |
 
 
 class _DenseSteps:
-    """Single shooting: bounded LM steps from the QR factor of the dense Jacobian."""
+    """Single shooting: bounded LM steps from the QR factor of the dense Jacobian.
+
+    After the factorisation everything is done in the ``n_z`` space of
+    ``Q^T [J r] = [R a; 0 rho]``: ``||r + J d||^2 = rho^2 + ||a + R d||^2``, so
+    a step's predicted decrease of ``0.5 ||r||^2`` is
+    ``0.5 (||a||^2 - ||a + R d||^2)`` (no product with the tall ``J``, and no
+    cancellation against ``||r||^2``), and the column norms of ``J`` (Moré's
+    scaling) are those of ``R``.
+    """
 
     def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
         dense = getattr(ev, "dense", None)  # built while the Jacobian chunks were evaluated (DenseRows)
-        self.J = dense[0] if dense is not None else problem.dense_jacobian(ev)
-        self.finite = bool(np.all(np.isfinite(self.J)))
-        self.dmax = np.maximum(dmax, np.linalg.norm(self.J, axis=0)) if self.finite else dmax
+        J, first = dense if dense is not None else (problem.dense_jacobian(ev), None)
+        self.finite = bool(np.all(np.isfinite(J)))
+        self.dmax = dmax
+        if self.finite:
+            n = J.shape[1]
+            A = np.empty((0, n + 1)) if first is not None else np.column_stack([J, ev.r])  # [J r]
+            Raug = _tall_qr_r(A, first=first)
+            self.R, self.a = Raug[:n, :n], Raug[:n, n]
+            self.dmax = np.maximum(dmax, np.sqrt(np.einsum("ij,ij->j", self.R, self.R)))
         top = float(self.dmax.max()) if self.dmax.size else 1.0
         self.D = np.maximum(self.dmax, 1e-12 * (top if top > 0 else 1.0))
         self.D = np.where(self.D > 0, self.D, 1.0)
-        if self.finite:
-            n = self.J.shape[1]
-            first = dense[1] if dense is not None else None
-            A = np.empty((0, n + 1)) if first is not None else np.column_stack([self.J, ev.r])  # [J r]
-            Raug = _tall_qr_r(A, first=first)
-            self.R, self.a = Raug[:n, :n], Raug[:n, n]
         self.lo, self.hi = lo, hi
 
     def step(self, lam: float):
-        d = _bounded_step(self.R, self.a, self.D, lam, self.lo, self.hi)
-        return d, _matvec(self.J, d), 0.0
+        """The damped, bounded step ``d`` for damping ``lam``, and the largest continuity multiplier (none: 0)."""
+        return _bounded_step(self.R, self.a, self.D, lam, self.lo, self.hi), 0.0
+
+    def decrease(self, d: np.ndarray, alpha: float = 1.0) -> float:
+        """Decrease of ``0.5 ||r||^2`` the linearisation predicts for the step ``alpha d``."""
+        ra = self.a + alpha * np.einsum("ij,j->i", self.R, d)
+        return 0.5 * (_dot(self.a, self.a) - _dot(ra, ra))
+
+    def r_dot_jd(self, d: np.ndarray) -> float:
+        """``r . (J d)``."""
+        return _dot(self.a, np.einsum("ij,j->i", self.R, d))
 
 
 class _KKTSteps:
@@ -146,6 +161,7 @@ class _KKTSteps:
         self.finite = bool(np.all(np.isfinite(self.J.data)) and np.all(np.isfinite(self.G.data)))
         self.H = (self.J.T @ self.J).tocsc()
         self.g = self.J.T @ ev.r
+        self.r, self._last = ev.r, None
         self.d = ev.defects
         diag = np.sqrt(np.abs(self.H.diagonal()))
         self.dmax = np.maximum(dmax, diag) if self.finite else dmax
@@ -194,7 +210,22 @@ class _KKTSteps:
                 continue
             break
         dw = np.clip(dw, np.minimum(self.lo, 0.0), np.maximum(self.hi, 0.0))
-        return dw, self.J @ dw, float(np.max(np.abs(mu))) if mu.size else 0.0
+        return dw, float(np.max(np.abs(mu))) if mu.size else 0.0
+
+    def _jd(self, d: np.ndarray) -> np.ndarray:
+        """``J d``, kept for the last ``d`` (a line search asks for several step lengths along one)."""
+        if self._last is None or self._last[0] is not d:
+            self._last = (d, self.J @ d)
+        return self._last[1]
+
+    def decrease(self, d: np.ndarray, alpha: float = 1.0) -> float:
+        """Decrease of ``0.5 ||r||^2`` the linearisation predicts for the step ``alpha d``."""
+        rt = self.r + alpha * self._jd(d)
+        return 0.5 * (_dot(self.r, self.r) - _dot(rt, rt))
+
+    def r_dot_jd(self, d: np.ndarray) -> float:
+        """``r . (J d)``."""
+        return _dot(self.r, self._jd(d))
 
 
 def continuity_hint(problem, ev: Evaluation | None) -> str:
