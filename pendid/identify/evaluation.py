@@ -20,6 +20,7 @@ import numpy as np
 from pendid.delay import delayed_input_and_derivative
 from pendid.identify.chunks import chain_chunk
 from pendid.identify.linearization import Evaluation, Linearization, place_run_rows
+from pendid.identify.pieces import ChunkCosts, differentiate_pieces, plan_pieces, timed
 from pendid.identify.runs import RunSetup
 
 __all__ = ["ChunkChain", "DenseRows", "map_threads", "resolve_threads"]
@@ -219,7 +220,7 @@ class ChunkChain:
 
         ``job = (run, first sample, samples, q of the run, xl)``.  Returns ``(xl_end, [Phi Psi], residuals,
         [Jx Jq])``: the end state's derivatives with respect to the start state and the
-        parameters, and the measured rows' likewise; :meth:`_join_chunks` chains them.
+        parameters, and the measured rows' likewise; :class:`_SegmentJoin` chains them.
         """
         r, pos, take, q, xl = job
         s = self.runs[r]
@@ -244,70 +245,52 @@ class ChunkChain:
         """Every run's segments with their sensitivities: ``(xl_end, residuals, S_end, Jacobian rows per chunk)``,
         and (single shooting) the dense Jacobian filled as they came (:class:`DenseRows`, else None).
 
-        Each chunk is differentiated from its own start state (:meth:`_chunk_jacobian`).
-        On one thread the chunks run in order, each from the last one's end.
-        On several, this thread walks each segment with the (cheaper) residual
-        chunks and hands every Jacobian chunk to the pool as soon as its start
-        state is known (the segment's own for its first chunk; those of the
-        residual evaluation at the same ``z``, a trial's, when there was one).
-        Either way each chunk sees the same inputs, and the sensitivities are
-        chained in order (:meth:`_join_chunks`): the result does not depend on
-        the threads.
+        Each chunk is differentiated from its own start state (:meth:`_chunk_jacobian`),
+        along the pieces of :func:`~pendid.identify.pieces.plan_pieces`: on one
+        thread the chunks in order, each from the last one's end; on several,
+        pieces of consecutive chunks, started by this thread's rollout with the
+        (cheaper) residual chunks, or from the start states of a residual
+        evaluation at the same ``z`` (a trial's) when there was one.  Either
+        way each chunk sees the same inputs, and the sensitivities are chained
+        in order (:class:`_SegmentJoin`): the result does not depend on the threads.
         """
         cached = getattr(self, "_chunk_starts", None)
         known = cached[1] if cached is not None and cached[0].shape == z.shape and np.array_equal(cached[0], z) else None
-        pool = _pool(self.threads) if self.threads > 1 else None
-        chunks, counts = [], []
+        jobs, starts, counts = [], [], []
         for r, s in enumerate(self.runs):
             funs = self._funs(s)
+            run_counts = []
             for k, (a, ln) in enumerate(s.segments):
                 spans = self._chunk_spans(a, ln, funs.length)
-                counts.append(len(spans))
-                xl = seg_states[r][k]
+                run_counts.append(len(spans))
                 for c, (pos, take) in enumerate(spans):
-                    if known is not None:
-                        xl = known[r][k][c]
-                    job = (r, pos, take, qs[r], xl)
-                    if pool is None:
-                        chunks.append(self._chunk_jacobian(job))
-                        xl = chunks[-1][0]
-                        continue
-                    chunks.append(pool.submit(self._chunk_jacobian, job))
-                    if known is None and c + 1 < len(spans):  # the next chunk's start, by the residual chunk
-                        V, Ym, Wt = self._chunk_data(s, pos, take, funs.length)
-                        XLh = funs.call_residual(xl, V, Ym, Wt, pb, qs[r])[0]
-                        xl = XLh.reshape(funs.length, self.n_loop_states)[take - 1]
-        # each chunk chained as soon as it is done (pool: in order, while the later ones are still evaluated)
-        done = iter(chunks) if pool is None else (f.result() for f in chunks)
-        # on several threads the dense Jacobian is built while the chunks come (on one, after: no work to hide behind)
-        dense = DenseRows(self) if self.shooting == "single" and pool is not None else None
-        out, n = [], iter(counts)
-        for r, s in enumerate(self.runs):
-            out.append([self._join_chunks(done, next(n), r, dense) for _ in s.segments])
-        return out, dense
+                    jobs.append((r, pos, take, qs[r]))
+                    starts.append(known[r][k][c] if known is not None else (seg_states[r][k] if c == 0 else None))
+            counts.append(run_counts)
+        costs = self._costs()
+        dense = DenseRows(self) if self.shooting == "single" else None
+        join = _SegmentJoin(self, counts, dense)
 
-    def _join_chunks(self, chunks, count: int, r: int, dense: "DenseRows | None" = None) -> tuple:
-        """One segment of run ``r`` from its next ``count`` chunks: the sensitivity to its free start states and
-        the parameters, chained in order.
+        def rollout(c, xl):
+            r, pos, take, q = jobs[c]
+            s = self.runs[r]
+            funs = self._funs(s)
+            V, Ym, Wt = self._chunk_data(s, pos, take, funs.length)
+            return funs.call_residual(xl, V, Ym, Wt, pb, q)[0].reshape(funs.length, self.n_loop_states)[take - 1]
 
-        :func:`~pendid.identify.chunks.chain_chunk` per chunk, from ``S`` at the
-        segment's start (ones at its free states); ``chunks`` is an iterator of
-        :meth:`_chunk_jacobian` results, taken one at a time.  ``dense`` (single
-        shooting): each chunk's rows go into the dense Jacobian (:class:`DenseRows`) at once.
-        """
-        dirs = self._directions()
-        nl, n0 = self.n_loop_states, len(dirs)
-        S = np.zeros((nl, n0 + self.params.n_free))
-        S[dirs, np.arange(n0)] = 1.0
-        rows, seg_J = [], []
-        for _ in range(count):
-            xl_end, Se, Rk, Jk = next(chunks)
-            J, S = chain_chunk(S, n0, Se, Jk)
-            rows.append(Rk)
-            seg_J.append(J)
-            if dense is not None:
-                dense.add(r, J, Rk)
-        return xl_end, np.concatenate(rows), S, seg_J
+        plan = plan_pieces([x is not None for x in starts], self.threads, costs.ratio("residual"),
+                           costs.ratio("chain"))
+        differentiate_pieces(starts, plan, timed(costs, "jacobian", lambda c, xl: self._chunk_jacobian((*jobs[c], xl))),
+                             timed(costs, "residual", rollout), timed(costs, "chain", join.add),
+                             _pool(self.threads - 1) if len(plan) > 1 else None)
+        return join.out, dense
+
+    def _costs(self) -> ChunkCosts:
+        """The measured costs of this problem's chunks (:class:`~pendid.identify.pieces.ChunkCosts`)."""
+        costs = self.__dict__.get("_chunk_costs")
+        if costs is None:
+            costs = self.__dict__["_chunk_costs"] = ChunkCosts()
+        return costs
 
     def _linearization(self, dirs: list[int], seg_J: list[np.ndarray], end, rows: slice):
         """One segment's :class:`Linearization` in scaled units; ``end`` is ``(xl_end, S_end)``, None for the last."""
@@ -327,12 +310,56 @@ class ChunkChain:
         return Linearization(rows, Jq, Js, e, As, Aq)
 
 
+class _SegmentJoin:
+    """Chains each segment's chunks, in order, as :func:`~pendid.identify.pieces.differentiate_pieces` hands them over.
+
+    :func:`~pendid.identify.chunks.chain_chunk` per chunk, from ``S`` at the
+    segment's start (ones at its free states).  ``out[r]`` collects run
+    ``r``'s segments as ``(xl_end, residuals, S_end, Jacobian rows per chunk)``;
+    ``dense`` (single shooting): each chunk's rows go into the dense Jacobian
+    (:class:`DenseRows`) at once.
+    """
+
+    def __init__(self, chain: "ChunkChain", counts: list[list[int]], dense: "DenseRows | None") -> None:
+        self.dirs = chain._directions()
+        self.nl, self.nq = chain.n_loop_states, chain.params.n_free
+        self.dense = dense
+        self.todo = [(r, count) for r, run in enumerate(counts) for count in run]
+        self.out: list[list[tuple]] = [[] for _ in counts]
+        self.segment = -1
+        self.left = 0
+        self._next_segment()
+
+    def _next_segment(self) -> None:
+        self.segment += 1
+        if self.segment < len(self.todo):
+            n0 = len(self.dirs)
+            self.S = np.zeros((self.nl, n0 + self.nq))
+            self.S[self.dirs, np.arange(n0)] = 1.0
+            self.left = self.todo[self.segment][1]
+            self.rows, self.seg_J = [], []
+
+    def add(self, result: tuple) -> None:
+        """The next chunk's :meth:`ChunkChain._chunk_jacobian` result."""
+        xl_end, Se, Rk, Jk = result
+        r = self.todo[self.segment][0]
+        J, self.S = chain_chunk(self.S, len(self.dirs), Se, Jk)
+        self.rows.append(Rk)
+        self.seg_J.append(J)
+        if self.dense is not None:
+            self.dense.add(r, J, Rk)
+        self.left -= 1
+        if self.left == 0:
+            self.out[r].append((xl_end, np.concatenate(self.rows), self.S, self.seg_J))
+            self._next_segment()
+
+
 class DenseRows:
     """Single shooting: the dense Jacobian (scaled ``z``) and the first level of its TSQR, filled chunk by chunk.
 
-    :meth:`ChunkChain._join_chunks` hands over each chunk's chained rows as
-    they come, on several threads (``identify.threads``), while the later
-    chunks are still evaluated; their columns scaled and placed as
+    :class:`_SegmentJoin` hands over each chunk's chained rows as they come
+    (on several threads, ``identify.threads``, while the later chunks are
+    still evaluated); their columns scaled and placed as
     :meth:`~pendid.identify.problem.Problem.dense_jacobian` places them, and
     each complete block of ``[J r]`` of :data:`~pendid.identify.steps.TSQR_BLOCK`
     rows factored as :func:`~pendid.identify.steps._tall_qr_r` would factor it
@@ -370,4 +397,4 @@ class DenseRows:
         i = len(self.first) * self.block if self.first is not None else 0
         if self.first is not None and i < self.filled:
             self.first.append(self.qr_r(self.A[i:]))
-        return np.ascontiguousarray(self.A[:, :-1]), self.first  # J contiguous: the steps' products as before
+        return self.A[:, :-1], self.first

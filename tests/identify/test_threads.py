@@ -110,8 +110,8 @@ def test_one_run_in_parallel_chunks_gives_the_same_fit_to_the_last_bit(furuta_ru
 def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_ones_built_after(
         furuta_runs, monkeypatch):
     """Two runs (2 100 residual rows: a first TSQR level of 5 blocks), Bp per run, both initial velocities
-    estimated: what :class:`~pendid.identify.evaluation.DenseRows` fills as the chunks come on 2 threads is
-    bit for bit ``dense_jacobian`` and ``_tall_qr_r([J r])`` of the whole evaluation (on 1 thread, built after)."""
+    estimated: what :class:`~pendid.identify.evaluation.DenseRows` fills as the chunks come on 1 and 2 threads is
+    bit for bit the same, and ``dense_jacobian`` and ``_tall_qr_r([J r])`` of the whole evaluation (built after)."""
     from pendid.identify.steps import _tall_qr_r
 
     model, runs = furuta_runs
@@ -123,12 +123,11 @@ def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_
         opts = IdentifyConfig(threads=threads, max_iterations=1, estimate_initial_state=["theta_dot", "alpha_dot"])
         problem = Identifier(model, parameters=params, preset="srv02_seed003", options=opts, jit=False).fit(runs).problem_
         ev = problem.evaluate(problem.initial_z(), jacobian=True)
-        if threads == 1:
-            assert ev.dense is None
-            J1 = problem.dense_jacobian(ev)
-            continue
         J, first = ev.dense
-        assert np.array_equal(J, J1)  # and the same as one thread's
+        if threads == 1:
+            J1, first1 = J, first
+            continue
+        assert np.array_equal(J, J1) and all(map(np.array_equal, first, first1))  # and the same as one thread's
         assert problem.n_residuals == 2100 and len(first) == 5
         assert not np.array_equal(problem.q_columns[0], problem.q_columns[1])  # Bp: a column per run
         assert np.array_equal(J, problem.dense_jacobian(ev))
