@@ -171,8 +171,11 @@ class ChunkChain:
                     defects.append((xl - seg_states[r][k + 1]) / sig)
                 if jacobian:
                     rows = slice(row, row + rk.size)
-                    run_lins.append(self._linearization(self._directions(), seg[3], None if last else (xl, seg[2]),
-                                                        rows))
+                    if dense is not None:  # single shooting: the rows are scaled and placed already
+                        run_lins.append(Linearization(rows, *dense.blocks(r, rows), None, None, None))
+                    else:
+                        run_lins.append(self._linearization(self._directions(), seg[3],
+                                                            None if last else (xl, seg[2]), rows))
                 row += rk.size
             if jacobian:
                 lins.append(run_lins)
@@ -389,6 +392,17 @@ class DenseRows:
         while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:
             i = len(self.first) * self.block
             self.first.append(self.qr_r(self.A[i : i + self.block]))
+
+    def blocks(self, r: int, rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        """Run ``r``'s rows of the scaled Jacobian as a :class:`Linearization` holds them: ``(Jq, Js)``.
+
+        Views into the dense Jacobian when the run's parameter columns are the
+        first ones in order (no per-run parameter), else ``Jq`` is a copy.
+        """
+        p, n0 = self.problem, self.n0
+        nq, cols = p.n_q, p.q_columns[r]
+        Jq = self.A[rows, :nq] if np.array_equal(cols, np.arange(nq)) else self.A[rows][:, cols]
+        return Jq, self.A[rows, nq + r * n0 : nq + (r + 1) * n0]
 
     def finish(self) -> tuple[np.ndarray, list[np.ndarray] | None] | None:
         """``(J, first level of the TSQR of [J r] or None)`` once every row is in, else None."""

@@ -67,8 +67,10 @@ def _pieces_within(T: float, last_known: Sequence[int], agents: int, roll: float
 
     Pieces before the last are the pool threads': each starts when the
     calling thread's rollout reaches it and takes the chunks that fit before
-    ``T``.  The last is the calling thread's, after its rollout, with the
-    chaining of every chunk (``chain`` each) on top.
+    ``T``, less the chaining of its last chunk and of every later one (which
+    waits for it).  The last is the calling thread's, after its rollout, with
+    the chaining of every chunk (``chain`` each: the others' between its own
+    chunks, its own after) on top.
     """
     n = len(last_known)
     starts, t, cursor, g = [], 0.0, 0, 0
@@ -80,7 +82,8 @@ def _pieces_within(T: float, last_known: Sequence[int], agents: int, roll: float
         starts.append(g)
         if p == agents - 1:
             return starts if t + (n - g) + chain * n <= T + 1e-9 else None
-        take = math.floor(T - t + 1e-9)
+        # t + take + chain (n - (g + take) + 1) <= T
+        take = math.floor((T - t - chain * (n - g + 1)) / (1.0 - chain) + 1e-9) if chain < 1 else 0
         if take < 1:
             return None
         g += take

@@ -118,13 +118,15 @@ class _DenseSteps:
     def __init__(self, problem: Problem, ev: Evaluation, lo, hi, dmax):
         dense = getattr(ev, "dense", None)  # built while the Jacobian chunks were evaluated (DenseRows)
         J, first = dense if dense is not None else (problem.dense_jacobian(ev), None)
-        self.finite = bool(np.all(np.isfinite(J)))
+        n = J.shape[1]
+        A = np.empty((0, n + 1)) if first is not None else np.column_stack([J, ev.r])  # [J r]
+        Raug = _tall_qr_r(A, first=first)
+        self.R, self.a = Raug[:n, :n], Raug[:n, n]
+        # a NaN or inf in J reaches R (the reflector of its column has an infinite or NaN norm); the residuals
+        # are finite here (the solver rejects a trial before)
+        self.finite = bool(np.all(np.isfinite(Raug)))
         self.dmax = dmax
         if self.finite:
-            n = J.shape[1]
-            A = np.empty((0, n + 1)) if first is not None else np.column_stack([J, ev.r])  # [J r]
-            Raug = _tall_qr_r(A, first=first)
-            self.R, self.a = Raug[:n, :n], Raug[:n, n]
             self.dmax = np.maximum(dmax, np.sqrt(np.einsum("ij,ij->j", self.R, self.R)))
         top = float(self.dmax.max()) if self.dmax.size else 1.0
         self.D = np.maximum(self.dmax, 1e-12 * (top if top > 0 else 1.0))

@@ -22,6 +22,7 @@ import pendid
 from pendid.config import IdentifyConfig, ParameterConfig
 from pendid.data import Run
 from pendid.identify import Identifier, Problem
+from pendid.identify.linearization import Evaluation
 from pendid.identify.chunks import ChunkFunctions
 from pendid.identify.evaluation import resolve_threads
 from pendid.simulate import simulate
@@ -130,7 +131,15 @@ def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_
         assert np.array_equal(J, J1) and all(map(np.array_equal, first, first1))  # and the same as one thread's
         assert problem.n_residuals == 2100 and len(first) == 5
         assert not np.array_equal(problem.q_columns[0], problem.q_columns[1])  # Bp: a column per run
-        assert np.array_equal(J, problem.dense_jacobian(ev))
+        # the chained rows of every segment, scaled and placed after (Problem._linearization, dense_jacobian)
+        z = problem.initial_z()
+        q, _, seg_states = problem.unpack(z)
+        segments, _ = problem._linearised_segments(z, [problem.run_q(q, r) for r in range(2)], seg_states,
+                                                   problem.params.p_fixed)
+        dirs = problem._directions()
+        after = Evaluation(r=ev.r, defects=ev.defects, lin=[
+            [problem._linearization(dirs, segments[r][0][3], None, lin.rows)] for r, (lin,) in enumerate(ev.lin)])
+        assert np.array_equal(J, problem.dense_jacobian(after))
         assert np.array_equal(_tall_qr_r(np.empty((0, J.shape[1] + 1)), first=first),
                               _tall_qr_r(np.column_stack([J, ev.r])))
 
