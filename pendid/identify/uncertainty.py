@@ -155,9 +155,17 @@ def covariance_factor(problem, ev) -> tuple[np.ndarray, np.ndarray, list[np.ndar
     if problem.shooting == "single":
         from pendid.identify.solvers import _tall_qr_r
 
-        J = problem.dense_jacobian(ev)
+        dense = getattr(ev, "dense", None)  # the Jacobian and the first level of the QR of [J r], as the steps had them
+        if dense is not None:
+            J = dense[0]
+            R = _tall_qr_r(np.empty((0, J.shape[1] + 1)), first=dense[1]) if dense[1] is not None else \
+                _tall_qr_r(np.column_stack([J, ev.r]))
+            R = R[: J.shape[1], : J.shape[1]]  # the R of [J r] starts with the R of J
+        else:
+            J = problem.dense_jacobian(ev)
+            R = _tall_qr_r(J)
         # J = Q R, so J^T J = R^T R: the SVD of the small R gives H's pseudo-inverse
-        _, sv, Vt = np.linalg.svd(_tall_qr_r(J))
+        _, sv, Vt = np.linalg.svd(R)
         tol = (sv[0] if sv.size else 0.0) * max(J.shape) * np.finfo(float).eps * 1e3
         keep = sv > tol
         Hpinv = (Vt[keep].T / sv[keep] ** 2) @ Vt[keep]
@@ -249,7 +257,11 @@ def robust_covariance(
         rows = row_runs == k
         samples = row_samples[rows]
         h = np.zeros((int(samples.max()) + 1, n))
-        np.add.at(h, samples, contrib[rows])  # outputs of one sample summed
+        m = samples.size // h.shape[0]
+        if m * h.shape[0] == samples.size and np.array_equal(samples, np.repeat(np.arange(h.shape[0]), m)):
+            h[:] = contrib[rows].reshape(-1, m, n).sum(axis=1)  # every output of every sample: the sums in order
+        else:
+            np.add.at(h, samples, contrib[rows])  # outputs of one sample summed
         L = bartlett_bandwidth(h)
         bandwidth.append(L)
         if L > 0:
