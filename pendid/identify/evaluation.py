@@ -271,8 +271,10 @@ class ChunkChain:
                     starts.append(known[r][k][c] if known is not None else (seg_states[r][k] if c == 0 else None))
             counts.append(run_counts)
         costs = self._costs()
-        dense = DenseRows(self) if self.shooting == "single" else None
-        join = _SegmentJoin(self, counts, dense)
+        made: list[_SegmentJoin] = []
+
+        def prepare() -> None:  # while the pool thread starts on its piece
+            made.append(_SegmentJoin(self, counts, DenseRows(self) if self.shooting == "single" else None))
 
         def rollout(c, xl):
             r, pos, take, q = jobs[c]
@@ -284,9 +286,11 @@ class ChunkChain:
         plan = plan_pieces([x is not None for x in starts], self.threads, costs.ratio("residual"),
                            costs.ratio("chain"))
         differentiate_pieces(starts, plan, timed(costs, "jacobian", lambda c, xl: self._chunk_jacobian((*jobs[c], xl))),
-                             timed(costs, "residual", rollout), timed(costs, "chain", join.add),
-                             _pool(self.threads - 1) if len(plan) > 1 else None)
-        return join.out, dense
+                             timed(costs, "residual", rollout), timed(costs, "chain", lambda res: made[0].add(res)),
+                             _pool(self.threads - 1) if len(plan) > 1 else None, prepare)
+        if not made:  # no chunks
+            prepare()
+        return made[0].out, made[0].dense
 
     def _costs(self) -> ChunkCosts:
         """The measured costs of this problem's chunks (:class:`~pendid.identify.pieces.ChunkCosts`)."""

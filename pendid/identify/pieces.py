@@ -123,7 +123,7 @@ def plan_pieces(known: Sequence[bool], agents: int, roll: float, chain: float = 
         last_known.append(k)
     lo, hi = n / agents, float(n) * (1.0 + chain) + 1.0
     best = _pieces_within(hi, last_known, agents, roll, chain) or [0]
-    for _ in range(40):
+    for _ in range(24):  # to about 1e-6 of the run's chunks
         mid = 0.5 * (lo + hi)
         got = _pieces_within(mid, last_known, agents, roll, chain)
         if got is None:
@@ -140,6 +140,7 @@ def differentiate_pieces(
     rollout: Callable[[int, object], object],
     consume: Callable[[tuple], None],
     pool=None,
+    started: Callable[[], None] | None = None,
 ) -> None:
     """Differentiate every chunk along ``plan`` (:func:`plan_pieces`) and ``consume`` the results in order.
 
@@ -160,6 +161,10 @@ def differentiate_pieces(
         (while the pool threads work: after each chunk of its own piece).
     pool : concurrent.futures.Executor, optional
         Needed when the plan has more than one piece.
+    started : callable, optional
+        Called once every piece that starts from a known state is with the
+        pool (before ``consume`` is first): the caller's own preparations,
+        while the pool threads already work.
 
     An exception in any chunk is raised here, after every pool thread of
     this call has finished (none still reads the caller's data).
@@ -196,6 +201,9 @@ def differentiate_pieces(
     try:
         cursor, xl = 0, starts[0]  # the calling thread's rollout: the start state of chunk ``cursor``
         for p, a in enumerate(plan):  # roll out to the start of each piece, from the last start state known
+            if started is not None and (p == len(plan) - 1 or starts[a] is None):
+                started()
+                started = None
             k = max((c for c in range(cursor, a + 1) if starts[c] is not None), default=cursor)
             xl = starts[k] if starts[k] is not None else xl
             for c in range(k, a):
