@@ -97,7 +97,7 @@ class ChunkFunctions:
     """
 
     residual: ca.Function  # (xl0, V, Ym, Wt, pb, q) -> (xl_hist, R, Ysim, U)
-    jacobian: ca.Function | None  # (xl0, S0, V, Ym, Wt, pb, q[, dV]) -> (xl_end, S_end, R, Jv, U)
+    jacobian: ca.Function | None  # (xl0, S0, V, Ym, Wt, pb, q[, dV]) -> (xl_end, S_end, R, Jv, U, Ysim)
     length: int
     n_state_dirs: int
     instructions: int
@@ -192,7 +192,7 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     """One sample's residual step and residual+sensitivity step, and the symbol class.
 
     ``res_step(xl, v, ym, wt, pb, q) -> (xl_next, r, yhat, u)`` and
-    ``jac_step(xl, vec(S), v, ym, wt, pb, q[, dv]) -> (xl_next, vec(S_next), r, vec(Jr), u)``
+    ``jac_step(xl, vec(S), v, ym, wt, pb, q[, dv]) -> (xl_next, vec(S_next), r, vec(Jr), u, yhat)``
     with ``p = pb + T q`` and ``S`` the sensitivity of the loop state to the
     ``n_state_dirs`` state directions and the ``T.shape[1]`` parameter
     directions (any ``T``: the free parameters of a fit, or seed directions).
@@ -226,7 +226,7 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
         col = n_state_dirs + delay_column
         Sn = Sn + ca.horzcat(sym.zeros(nl, col), ca.mtimes(ca.jacobian(xln, vs), dv), sym.zeros(nl, nd - col - 1))
         jac_in.append(dv)
-    outs = [xln, ca.vec(Sn), r, ca.vec(Jr), us]
+    outs = [xln, ca.vec(Sn), r, ca.vec(Jr), us, yhat]  # yhat: a Jacobian evaluation simulates the outputs too
     G_jac = ca.Function("jac_step", jac_in, outs)
     # common subexpressions merged (the same bits): built only when the chunk has evaluated enough samples
     # to pay for it (pendid.compile.OnDemand's ``better``): on the double pendulum with a Coulomb friction
@@ -488,14 +488,14 @@ def _simulate_chunks(funs: ChunkFunctions, V, dV, xl, S, n0, p, nq, nm, L, nu, *
                     extra = (np.vstack([dVc, np.zeros((L - take, dVc.shape[1]))]) if take < L else dVc,)
                 if direct:  # the seeds themselves, carried through the chunk
                     nd = S.shape[1]
-                    xl, Se, R, Jv, U = funs.call_jacobian(xl, np.ascontiguousarray(S.T), Vc, Ym, Wt, p, q, *extra)
+                    xl, Se, R, Jv, U, _ = funs.call_jacobian(xl, np.ascontiguousarray(S.T), Vc, Ym, Wt, p, q, *extra)
                     J = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
                     S = Se.reshape(nd, nl).T.copy()
                 else:
                     nd = nl + nq  # the function's directions: every loop state, then the parameters
                     S0 = np.zeros((nd, nl))  # S^T, C order = S column-major
                     S0[:nl] = np.eye(nl)
-                    xl, Se, R, Jv, U = funs.call_jacobian(xl, S0, Vc, Ym, Wt, p, q, *extra)
+                    xl, Se, R, Jv, U, _ = funs.call_jacobian(xl, S0, Vc, Ym, Wt, p, q, *extra)
                     Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
                     J, S = chain_chunk(S, n0, Se.reshape(nd, nl).T, Jk)
                 dy[a : a + take] = -J.reshape(take, nm, S.shape[1])

@@ -236,7 +236,7 @@ class ChunkChain:
         valid = (Wt[:take] > 0).ravel()
         extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
         with np.errstate(all="ignore"):
-            xl_end, Se, R, Jv, _ = funs.call_jacobian(xl, S0, V, Ym, Wt, self.params.p_fixed, q, *extra)
+            xl_end, Se, R, Jv, _, _ = funs.call_jacobian(xl, S0, V, Ym, Wt, self.params.p_fixed, q, *extra)
         # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
         Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
         Rk = R.reshape(L, nm)[:take].ravel()
