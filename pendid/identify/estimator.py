@@ -200,8 +200,14 @@ class Identifier:
         ev = outcome.evaluation
         units = [par.unit for par in model.parameters]
         finite = ev is not None and np.all(np.isfinite(ev.r)) and ev.lin is not None
-        # the training runs simulated with the estimate (compiled chunks) while the intervals are computed here
-        compiled = _in_background(lambda: _compiled_simulations(problem, z, finite), getattr(problem, "threads", 1))
+        # the training runs simulated with the estimate (compiled chunks): the last Jacobian evaluation's outputs,
+        # or a rollout while the intervals are computed here
+        if finite and getattr(ev, "simulated", None) is not None:
+            done = _compiled_simulations(problem, z, finite, ev)
+            compiled = lambda: done  # noqa: E731
+        else:
+            compiled = _in_background(lambda: _compiled_simulations(problem, z, finite),
+                                      getattr(problem, "threads", 1))
         likelihood = opts.objective == "prediction_error"
         if likelihood:
             from pendid.identify.likelihood_intervals import likelihood_intervals, prediction_fits
@@ -306,8 +312,10 @@ class Identifier:
                                   run_parameters=run_p))
         seg_outputs: dict[str, np.ndarray] = {}
         if problem.shooting == "multiple" and finite:
-            evo = problem.evaluate(z, keep_outputs=True)
-            for s, ys in zip(problem.runs, evo.simulated):
+            ev = self.outcome_.evaluation  # at z; a Jacobian evaluation has the segments' outputs
+            if getattr(ev, "simulated", None) is None:
+                ev = problem.evaluate(z, keep_outputs=True)
+            for s, ys in zip(problem.runs, ev.simulated):
                 full = np.full((s.run.n_samples, model.ny), np.nan)
                 full[:, list(s.meas)] = ys
                 seg_outputs[s.run.name] = full
@@ -369,14 +377,16 @@ def _in_background(fn: Callable[[], Any], threads: int) -> Callable[[], Any]:
     return wait
 
 
-def _compiled_simulations(problem: Problem, z: np.ndarray, finite: bool) -> dict:
+def _compiled_simulations(problem: Problem, z: np.ndarray, finite: bool, ev=None) -> dict:
     """Training runs simulated with the estimate by the problem's compiled chunk functions, where they can be.
 
     A single-shooting, open-loop training run that measures every output of
-    the model: the residual chunks of its fit simulate it from the fitted
-    initial state with its own parameters, the rollout :func:`simulate_runs`
-    would do in CasADi's virtual machine (the same discretisation; 20 % of a
-    10 000-sample fit there).  Other runs: none (``simulate_runs``).
+    the model: the chunks of its fit simulate it from the fitted initial
+    state with its own parameters, the rollout :func:`simulate_runs` would do
+    in CasADi's virtual machine (the same discretisation; 20 % of a
+    10 000-sample fit there).  ``ev``: an evaluation at ``z`` that has the
+    outputs (the fit's last, a Jacobian evaluation), else the residual chunks
+    roll the runs out.  Other runs: none (``simulate_runs``).
 
     Returns
     -------
@@ -391,7 +401,8 @@ def _compiled_simulations(problem: Problem, z: np.ndarray, finite: bool) -> dict
     full = [k for k, s in enumerate(problem.runs) if len(s.meas) == model.ny]
     if not full:
         return {}
-    ev = problem.evaluate(z, keep_outputs=True)
+    if ev is None or ev.simulated is None:
+        ev = problem.evaluate(z, keep_outputs=True)
     out = {}
     for k in full:
         run, y = problem.runs[k].run, ev.simulated[k]

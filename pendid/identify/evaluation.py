@@ -125,6 +125,8 @@ class ChunkChain:
     def evaluate(self, z: np.ndarray, *, jacobian: bool = False, keep_outputs: bool = False) -> Evaluation:
         """Weighted residuals (and linearisations) at scaled decision vector ``z``.
 
+        ``keep_outputs``: the simulated outputs too (``Evaluation.simulated``);
+        a ``jacobian`` evaluation always has them (its chunks compute them).
         Non-finite simulations give non-finite residuals, and so does an
         implicit integrator that fails (its Newton iteration does not
         converge); callers test with ``np.isfinite``.
@@ -147,8 +149,7 @@ class ChunkChain:
         pb = self.params.p_fixed
         qs = [self.run_q(q_all, r) for r in range(len(self.runs))]
         if jacobian:
-            segments, dense = self._linearised_segments(z, qs, seg_states, pb)
-            sims = None
+            segments, dense, sims = self._linearised_segments(z, qs, seg_states, pb)
         else:
             done = map_threads(lambda r: self._run_residuals(r, qs[r], seg_states[r], pb, keep_outputs),
                                list(range(len(self.runs))), self.threads)
@@ -222,8 +223,8 @@ class ChunkChain:
         """One chunk from loop state ``xl`` with the sensitivity seeded at ``[I 0]`` (every loop state, every parameter).
 
         ``job = (run, first sample, samples, q of the run, xl)``.  Returns ``(xl_end, [Phi Psi], residuals,
-        [Jx Jq])``: the end state's derivatives with respect to the start state and the
-        parameters, and the measured rows' likewise; :class:`_SegmentJoin` chains them.
+        [Jx Jq], simulated outputs (samples, nm))``: the end state's derivatives with respect to the start
+        state and the parameters, and the measured rows' likewise; :class:`_SegmentJoin` chains them.
         """
         r, pos, take, q, xl = job
         s = self.runs[r]
@@ -236,17 +237,18 @@ class ChunkChain:
         valid = (Wt[:take] > 0).ravel()
         extra = () if self.delay_column is None else (self._chunk_dV(s, pos, take, L),)
         with np.errstate(all="ignore"):
-            xl_end, Se, R, Jv, _, _ = funs.call_jacobian(xl, S0, V, Ym, Wt, self.params.p_fixed, q, *extra)
+            xl_end, Se, R, Jv, _, Ys = funs.call_jacobian(xl, S0, V, Ym, Wt, self.params.p_fixed, q, *extra)
         # Jv: sample k, output i, direction j at k*nm*nd + j*nm + i
         Jk = Jv.reshape(L, nd, nm)[:take].transpose(0, 2, 1).reshape(take * nm, nd)
         Rk = R.reshape(L, nm)[:take].ravel()
         if not valid.all():  # masked samples: their rows left out (a copy; without any, none)
             Jk, Rk = Jk[valid], Rk[valid]
-        return xl_end, Se.reshape(nd, nl).T, Rk, Jk
+        return xl_end, Se.reshape(nd, nl).T, Rk, Jk, Ys.reshape(L, nm)[:take]
 
     def _linearised_segments(self, z, qs, seg_states, pb):
         """Every run's segments with their sensitivities: ``(xl_end, residuals, S_end, Jacobian rows per chunk)``,
-        and (single shooting) the dense Jacobian filled as they came (:class:`DenseRows`, else None).
+        (single shooting) the dense Jacobian filled as they came (:class:`DenseRows`, else None), and every
+        run's simulated outputs ``(N, nm)`` (segment by segment).
 
         Each chunk is differentiated from its own start state (:meth:`_chunk_jacobian`),
         along the pieces of :func:`~pendid.identify.pieces.plan_pieces`: on one
@@ -272,6 +274,12 @@ class ChunkChain:
             counts.append(run_counts)
         costs = self._costs()
         made: list[_SegmentJoin] = []
+        sims = [np.full((s.run.n_samples, len(s.meas)), np.nan) for s in self.runs]
+
+        def consume(res) -> None:
+            r, pos, take, _ = jobs[res[5]]
+            sims[r][pos : pos + take] = res[4]
+            made[0].add(res[:4])
 
         def prepare() -> None:  # while the pool thread starts on its piece
             made.append(_SegmentJoin(self, counts, DenseRows(self) if self.shooting == "single" else None))
@@ -285,12 +293,13 @@ class ChunkChain:
 
         plan = plan_pieces([x is not None for x in starts], self.threads, costs.ratio("residual"),
                            costs.ratio("chain"))
-        differentiate_pieces(starts, plan, timed(costs, "jacobian", lambda c, xl: self._chunk_jacobian((*jobs[c], xl))),
-                             timed(costs, "residual", rollout), timed(costs, "chain", lambda res: made[0].add(res)),
+        differentiate_pieces(starts, plan,
+                             timed(costs, "jacobian", lambda c, xl: (*self._chunk_jacobian((*jobs[c], xl)), c)),
+                             timed(costs, "residual", rollout), timed(costs, "chain", consume),
                              _pool(self.threads - 1) if len(plan) > 1 else None, prepare)
         if not made:  # no chunks
             prepare()
-        return made[0].out, made[0].dense
+        return made[0].out, made[0].dense, sims
 
     def _costs(self) -> ChunkCosts:
         """The measured costs of this problem's chunks (:class:`~pendid.identify.pieces.ChunkCosts`)."""

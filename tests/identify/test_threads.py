@@ -134,7 +134,7 @@ def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_
         # the chained rows of every segment, scaled and placed after (Problem._linearization, dense_jacobian)
         z = problem.initial_z()
         q, _, seg_states = problem.unpack(z)
-        segments, _ = problem._linearised_segments(z, [problem.run_q(q, r) for r in range(2)], seg_states,
+        segments, _, _ = problem._linearised_segments(z, [problem.run_q(q, r) for r in range(2)], seg_states,
                                                    problem.params.p_fixed)
         dirs = problem._directions()
         after = Evaluation(r=ev.r, defects=ev.defects, lin=[
