@@ -145,13 +145,21 @@ def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_
 
 
 def test_runs_and_segments_in_parallel_give_the_same_multiple_shooting_fit(furuta_runs, chunk_threads, monkeypatch):
-    """Two runs in 0.4 s segments (multiple shooting, one chunk each): 1 and 2 threads."""
+    """Two runs in 0.4 s segments (multiple shooting, one chunk each): 1 and 2 threads.  The segment outputs a
+    Jacobian evaluation keeps (those of the result) are bit for bit those of a residual evaluation."""
     model, runs = furuta_runs
     one = _fit(model, runs, 1, monkeypatch, shooting="multiple", segment_length=0.4)
     chunk_threads.clear()
     par = _fit(model, runs, 2, monkeypatch, shooting="multiple", segment_length=0.4)
     assert len(chunk_threads) == 2
     _same(one, par)
+    for fa, fb in zip(one.result_.runs, par.result_.runs):
+        assert np.array_equal(fa.y_segments, fb.y_segments)
+    z = par.outcome_.z
+    with_jacobian = par.problem_.evaluate(z, jacobian=True)
+    residuals_only = par.problem_.evaluate(z, keep_outputs=True)
+    for a, b in zip(with_jacobian.simulated, residuals_only.simulated):
+        assert np.isfinite(a).all() and np.array_equal(a, b)
 
 
 def test_default_threads_follow_the_environment(monkeypatch):
