@@ -15,9 +15,10 @@ load: the double pendulum's 164 000-line chunk function compiles in 9-17 s at
 ``-O0``, 4x faster than CasADi's virtual machine, and in 26 s at ``-O1``,
 6x; at ``-O2`` it was stopped after 9 minutes; the 9 900-line QUBE
 closed-loop chunk compiles in 1.6 s at ``-O0``, 3.6x, 2.4-4.8 s at ``-O1``,
-6.5x, and 6.1 s at ``-O2``, no faster than ``-O1``).  Compiled results are
-bit-for-bit those of the virtual machine (no ``-ffast-math``; checked on
-both functions above).
+6.5x, and 6.1 s at ``-O2``, no faster than ``-O1``), with ``-mavx`` where
+the CPU has it (:func:`target_flags`).  Compiled results are bit-for-bit
+those of the virtual machine (no ``-ffast-math``, no FMA; checked on both
+functions above).
 
 Compiled libraries are kept in a cache folder (:func:`cache_dir`), keyed by
 the SHA-256 of the C source, the flags, the compiler and the CasADi
@@ -81,7 +82,7 @@ from pendid import progress
 from pendid.errors import ConfigError
 
 __all__ = [
-    "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
+    "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "target_flags", "machine_code",
     "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate", "ACCUMULATION_BLOCK",
     "accumulate_to_end",
 ]
@@ -123,6 +124,34 @@ def optimisation_flag(lines: int) -> str:
     return "-O1" if lines <= O1_MAX_LINES else "-O0"
 
 
+_TARGET: list[list[str]] = []
+
+
+def target_flags() -> list[str]:
+    """``["-mavx"]`` on an x86-64 Linux machine whose CPU has AVX, else none.
+
+    The same arithmetic in the VEX encoding (no FMA: AVX alone has none, and
+    nothing is vectorised at ``-O1``), so the same bits: the identify
+    Jacobian chunk of the 10 000-sample Furuta benchmark ran 5 % faster (2.86
+    against 3.02 ms a call, the same compile time), where ``-march=native``
+    also retunes for the CPU and compiled 30 % longer for no more.  Part of a
+    library's cache key, so a machine without AVX never loads such a library.
+    """
+    if not _TARGET:
+        flags: list[str] = []
+        try:
+            if os.uname().machine in ("x86_64", "amd64"):
+                with open("/proc/cpuinfo") as f:
+                    for line in f:
+                        if line.startswith("flags"):
+                            flags = ["-mavx"] if "avx" in line.split(":", 1)[1].split() else []
+                            break
+        except (OSError, AttributeError):  # not Linux
+            flags = []
+        _TARGET.append(flags)
+    return list(_TARGET[0])
+
+
 def _prune(folder: Path) -> None:
     """Delete the least recently used libraries while the folder holds more than :data:`CACHE_MAX_BYTES`."""
     try:
@@ -151,6 +180,7 @@ def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> 
     source = (work / cname).read_bytes()
     flag = flag or optimisation_flag(source.count(b"\n"))
     cc = c_compiler()
+    flag = " ".join([flag, *target_flags()])
     ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
     key = hashlib.sha256(ident).hexdigest()[:24]
     return work / cname, (cache_dir() or work) / f"{fun.name()}-{key}.so", flag, cc
@@ -237,7 +267,7 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
             os.utime(target)  # recently used: kept by the pruning
         else:
             partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
-            cmd = [cc, flag, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
+            cmd = [cc, *flag.split(), "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
             try:
                 done = subprocess.run(cmd, capture_output=True, text=True)
             except OSError as exc:
