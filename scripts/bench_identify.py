@@ -14,9 +14,11 @@ of the equations, and ``km`` acting like ``Br``; see pendid/models/furuta.py,
   one-time JIT compilation of the residual/Jacobian functions timed apart
   (a first fit compiles, the timed fits reuse it); with ``identify.threads``
   1 and 2 (``--threads``): the Jacobian chunks of the run evaluated in
-  parallel, the result the same to the last bit (checked).  The time inside
-  the compiled kernel (Jacobian chunks and rollout chunks, :class:`KernelTimer`)
-  is reported against the whole fit.
+  parallel (on two threads a piece of consecutive chunks each, the second
+  started by a rollout: :mod:`pendid.identify.pieces`), the result the same
+  to the last bit (checked).  The time inside the compiled kernel (Jacobian
+  chunks and rollout chunks, :class:`KernelTimer`) is reported against the
+  whole fit.
 - **numba peer** (when numba is installed: ``pip install "pendid[bench]"``): the same
   ``least_squares`` over the baseline's RK4 compiled with numba ``@njit``,
   the strongest peer a user would write without automatic differentiation;
