@@ -253,8 +253,9 @@ def robust_covariance(
     cov = np.zeros((n, n))
     bandwidth: list[int] = []
     contrib = B * r[:, None]  # score contribution of each row
+    ordered = bool(np.all(row_runs[1:] >= row_runs[:-1]))  # run by run (Problem.row_samples): slices, no copies
     for k in np.unique(row_runs):
-        rows = row_runs == k
+        rows = slice(*np.searchsorted(row_runs, [k, k + 1])) if ordered else row_runs == k
         samples = row_samples[rows]
         h = np.zeros((int(samples.max()) + 1, n))
         m = samples.size // h.shape[0]
