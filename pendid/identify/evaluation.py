@@ -293,10 +293,16 @@ class ChunkChain:
 
         plan = plan_pieces([x is not None for x in starts], self.threads, costs.ratio("residual"),
                            costs.ratio("chain"))
+        pool = _pool(self.threads - 1) if len(plan) > 1 else None
+
+        def finishing() -> None:  # the pool threads idle from here: the QR blocks left go to them
+            if made[0].dense is not None:
+                made[0].dense.pool = pool
+
         differentiate_pieces(starts, plan,
                              timed(costs, "jacobian", lambda c, xl: (*self._chunk_jacobian((*jobs[c], xl)), c)),
-                             timed(costs, "residual", rollout), timed(costs, "chain", consume),
-                             _pool(self.threads - 1) if len(plan) > 1 else None, prepare)
+                             timed(costs, "residual", rollout), timed(costs, "chain", consume), pool, prepare,
+                             finishing)
         if not made:  # no chunks
             prepare()
         return made[0].out, made[0].dense, sims
@@ -381,7 +387,12 @@ class DenseRows:
     rows factored as :func:`~pendid.identify.steps._tall_qr_r` would factor it
     first: the step generator (:class:`~pendid.identify.steps._DenseSteps`)
     then has only the rest of the factorisation to do, and the same numbers.
+    With a ``pool`` set, the blocks are factored there (the last chunks'
+    blocks, on pool threads that have finished their pieces, while this
+    thread chains the rows of the next chunk).
     """
+
+    pool = None  # an executor for the blocks' QR, or None (here)
 
     def __init__(self, problem) -> None:
         from pendid.identify.steps import TSQR_BLOCK, _qr_r
@@ -404,7 +415,8 @@ class DenseRows:
         self.filled = b
         while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:
             i = len(self.first) * self.block
-            self.first.append(self.qr_r(self.A[i : i + self.block]))
+            rows = self.A[i : i + self.block]  # written no more: another thread may factor it
+            self.first.append(self.qr_r(rows) if self.pool is None else self.pool.submit(self.qr_r, rows))
 
     def blocks(self, r: int, rows: slice) -> tuple[np.ndarray, np.ndarray]:
         """Run ``r``'s rows of the scaled Jacobian as a :class:`Linearization` holds them: ``(Jq, Js)``.
@@ -424,4 +436,6 @@ class DenseRows:
         i = len(self.first) * self.block if self.first is not None else 0
         if self.first is not None and i < self.filled:
             self.first.append(self.qr_r(self.A[i:]))
+        if self.first is not None:
+            self.first = [f if isinstance(f, np.ndarray) else f.result() for f in self.first]
         return self.A[:, :-1], self.first

@@ -141,6 +141,7 @@ def differentiate_pieces(
     consume: Callable[[tuple], None],
     pool=None,
     started: Callable[[], None] | None = None,
+    finishing: Callable[[], None] | None = None,
 ) -> None:
     """Differentiate every chunk along ``plan`` (:func:`plan_pieces`) and ``consume`` the results in order.
 
@@ -165,6 +166,9 @@ def differentiate_pieces(
         Called once every piece that starts from a known state is with the
         pool (before ``consume`` is first): the caller's own preparations,
         while the pool threads already work.
+    finishing : callable, optional
+        Called when the calling thread has differentiated its own piece and
+        only chains the rest (the pool threads finish theirs, then are idle).
 
     An exception in any chunk is raised here, after every pool thread of
     this call has finished (none still reads the caller's data).
@@ -219,6 +223,8 @@ def differentiate_pieces(
             done[c].set_result(res)
             xl = res[0]
             drain(False)
+        if finishing is not None and tasks:
+            finishing()
         drain(True)
     finally:
         wait(tasks)  # a piece catches its exceptions: they reach the caller through ``done``
