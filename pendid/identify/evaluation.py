@@ -253,9 +253,10 @@ class ChunkChain:
         Each chunk is differentiated from its own start state (:meth:`_chunk_jacobian`),
         along the pieces of :func:`~pendid.identify.pieces.plan_pieces`: on one
         thread the chunks in order, each from the last one's end; on several,
-        pieces of consecutive chunks, started by this thread's rollout with the
-        (cheaper) residual chunks, or from the start states of a residual
-        evaluation at the same ``z`` (a trial's) when there was one.  Either
+        pieces of consecutive chunks, this thread's first, the pool threads'
+        started by their rollouts with the (cheaper) residual chunks, or from
+        the start states of a residual evaluation at the same ``z`` (a trial's)
+        when there was one.  Either
         way each chunk sees the same inputs, and the sensitivities are chained
         in order (:class:`_SegmentJoin`): the result does not depend on the threads.
         """
@@ -281,7 +282,7 @@ class ChunkChain:
             sims[r][pos : pos + take] = res[4]
             made[0].add(res[:4])
 
-        def prepare() -> None:  # while the pool thread starts on its piece
+        def prepare() -> None:  # while the pool threads start on their pieces
             made.append(_SegmentJoin(self, counts, DenseRows(self) if self.shooting == "single" else None))
 
         def rollout(c, xl):
@@ -293,16 +294,10 @@ class ChunkChain:
 
         plan = plan_pieces([x is not None for x in starts], self.threads, costs.ratio("residual"),
                            costs.ratio("chain"))
-        pool = _pool(self.threads - 1) if len(plan) > 1 else None
-
-        def finishing() -> None:  # the pool threads idle from here: the QR blocks left go to them
-            if made[0].dense is not None:
-                made[0].dense.pool = pool
-
         differentiate_pieces(starts, plan,
                              timed(costs, "jacobian", lambda c, xl: (*self._chunk_jacobian((*jobs[c], xl)), c)),
-                             timed(costs, "residual", rollout), timed(costs, "chain", consume), pool, prepare,
-                             finishing)
+                             timed(costs, "residual", rollout), timed(costs, "chain", consume),
+                             _pool(self.threads - 1) if len(plan) > 1 else None, prepare)
         if not made:  # no chunks
             prepare()
         return made[0].out, made[0].dense, sims
@@ -387,12 +382,7 @@ class DenseRows:
     rows factored as :func:`~pendid.identify.steps._tall_qr_r` would factor it
     first: the step generator (:class:`~pendid.identify.steps._DenseSteps`)
     then has only the rest of the factorisation to do, and the same numbers.
-    With a ``pool`` set, the blocks are factored there (the last chunks'
-    blocks, on pool threads that have finished their pieces, while this
-    thread chains the rows of the next chunk).
     """
-
-    pool = None  # an executor for the blocks' QR, or None (here)
 
     def __init__(self, problem) -> None:
         from pendid.identify.steps import TSQR_BLOCK, _qr_r
@@ -415,8 +405,7 @@ class DenseRows:
         self.filled = b
         while self.first is not None and (len(self.first) + 1) * self.block <= self.filled:
             i = len(self.first) * self.block
-            rows = self.A[i : i + self.block]  # written no more: another thread may factor it
-            self.first.append(self.qr_r(rows) if self.pool is None else self.pool.submit(self.qr_r, rows))
+            self.first.append(self.qr_r(self.A[i : i + self.block]))
 
     def blocks(self, r: int, rows: slice) -> tuple[np.ndarray, np.ndarray]:
         """Run ``r``'s rows of the scaled Jacobian as a :class:`Linearization` holds them: ``(Jq, Js)``.
@@ -436,6 +425,4 @@ class DenseRows:
         i = len(self.first) * self.block if self.first is not None else 0
         if self.first is not None and i < self.filled:
             self.first.append(self.qr_r(self.A[i:]))
-        if self.first is not None:
-            self.first = [f if isinstance(f, np.ndarray) else f.result() for f in self.first]
         return self.A[:, :-1], self.first

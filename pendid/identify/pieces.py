@@ -1,4 +1,4 @@
-"""A linearisation's Jacobian chunks on several threads: pieces of consecutive chunks, started by one rollout.
+"""A linearisation's Jacobian chunks on several threads: pieces of consecutive chunks, started by rollouts.
 
 Every Jacobian chunk is differentiated from its own start state
 (:meth:`~pendid.identify.evaluation.ChunkChain._chunk_jacobian`), so any
@@ -12,20 +12,22 @@ the same expression, so the same bits.
 
 :func:`plan_pieces` splits the chunks into one piece of consecutive chunks
 per thread.  A piece is differentiated in order by one thread, each chunk
-from the end of the one before, so it needs one start state: the first
-piece's is known; the calling thread rolls out to the start of each later
-piece in turn, hands it to a pool thread, and differentiates the last piece
-itself.  The split balances the threads' finishing times: on two threads and
-a 10-chunk run, 6 chunks on the pool thread against the rollout over those 6
-and the other 4 on the calling thread: 10 Jacobian and 6 residual chunks of
-work, against 10 and 9 when the calling thread rolls out to every chunk and
-two pool threads share them (three threads on two cores).  On one thread it
-is the one piece: every chunk in order, no rollout.
+from the end of the one before, so it needs one start state.  The calling
+thread takes the first piece, whose start is known, and chains every chunk
+in order (its own as it goes, the others' as they come); each pool thread
+rolls out from the start of the piece before its own (or from a later known
+start) to the start of its own, hands that start on to the next pool thread,
+and differentiates its piece.  The split balances the threads' finishing
+times: on two threads and a 10-chunk run, 5 chunks (and the chaining) on the
+calling thread against the rollout over those 5 and the other 5 on the pool
+thread: 10 Jacobian and 5 residual chunks of work, against 10 and 9 when one
+thread rolls out to every chunk and two pool threads share them (three
+threads on two cores).  On one thread it is the one piece: every chunk in
+order, no rollout.
 
 :func:`differentiate_pieces` runs a plan and hands the results to the
-caller in order, chaining them while the other threads are still working.
-Which thread differentiates a chunk, and whether its start state came from
-a rollout or a Jacobian chunk, changes nothing in the result.
+caller in order.  Which thread differentiates a chunk, and whether its start
+state came from a rollout or a Jacobian chunk, changes nothing in the result.
 """
 
 from __future__ import annotations
@@ -65,35 +67,33 @@ class ChunkCosts:
 def _pieces_within(T: float, last_known: Sequence[int], agents: int, roll: float, chain: float) -> list[int] | None:
     """Starts of pieces that all finish by ``T`` (in Jacobian chunks of time), or None.
 
-    Pieces before the last are the pool threads': each starts when the
-    calling thread's rollout reaches it and takes the chunks that fit before
-    ``T``, less the chaining of its last chunk and of every later one (which
-    waits for it).  The last is the calling thread's, after its rollout, with
-    the chaining of every chunk (``chain`` each: the others' between its own
-    chunks, its own after) on top.
+    The first piece is the calling thread's: its chunks, and the chaining of
+    every chunk (``chain`` each), by ``T``.  Each later piece is a pool
+    thread's: it starts once the rollouts reach it (the pool threads roll out
+    piece after piece) and takes the chunks that fit before ``T``, less the
+    chaining of its last chunk and of every later one (which waits for it).
     """
     n = len(last_known)
-    starts, t, cursor, g = [], 0.0, 0, 0
-    for p in range(agents):
-        if p:  # roll out from the last start state known to the calling thread
-            k = max(last_known[g], cursor)
-            t += roll * (g - k)
-            cursor = g
-        starts.append(g)
-        if p == agents - 1:
-            return starts if t + (n - g) + chain * n <= T + 1e-9 else None
+    take = min(n, math.floor(T - chain * n + 1e-9))
+    if take < 1:
+        return None
+    starts, t, cursor, g = [0], 0.0, 0, take
+    for _ in range(1, agents):
+        if g >= n:
+            return starts
+        t += roll * (g - max(last_known[g], cursor))  # from the last start state known to this pool thread
+        cursor = g
         # t + take + chain (n - (g + take) + 1) <= T
         take = math.floor((T - t - chain * (n - g + 1)) / (1.0 - chain) + 1e-9) if chain < 1 else 0
         if take < 1:
             return None
+        starts.append(g)
         g += take
-        if g >= n:
-            return starts
-    return None  # pragma: no cover - the loop returns on its last piece
+    return starts if g >= n else None
 
 
 def plan_pieces(known: Sequence[bool], agents: int, roll: float, chain: float = 0.0) -> list[int]:
-    """First chunk of each piece, in order (the first 0), for ``agents`` threads; the last piece is the caller's.
+    """First chunk of each piece, in order (the first 0), for ``agents`` threads; the first piece is the caller's.
 
     Parameters
     ----------
@@ -141,7 +141,6 @@ def differentiate_pieces(
     consume: Callable[[tuple], None],
     pool=None,
     started: Callable[[], None] | None = None,
-    finishing: Callable[[], None] | None = None,
 ) -> None:
     """Differentiate every chunk along ``plan`` (:func:`plan_pieces`) and ``consume`` the results in order.
 
@@ -152,23 +151,20 @@ def differentiate_pieces(
         chunk, or from an earlier rollout), else None (then it follows the
         chunk before it).
     plan : sequence of int
-        First chunk of each piece; all but the last go to ``pool``.
+        First chunk of each piece; the first piece is the calling thread's,
+        the others go to ``pool``.
     jacobian : callable
-        ``jacobian(c, xl) -> result``, ``result[0]`` the end state.
+        ``jacobian(c, xl) -> result``, ``result[0]`` the end state; thread-safe.
     rollout : callable
-        ``rollout(c, xl) -> end state`` (the residual chunk), on the calling thread.
+        ``rollout(c, xl) -> end state`` (the residual chunk), on the pool threads; thread-safe.
     consume : callable
-        Called on the calling thread with each result, in chunk order
-        (while the pool threads work: after each chunk of its own piece).
+        Called on the calling thread with each result, in chunk order (its
+        own chunks as they are done, then the others' as they come).
     pool : concurrent.futures.Executor, optional
         Needed when the plan has more than one piece.
     started : callable, optional
-        Called once every piece that starts from a known state is with the
-        pool (before ``consume`` is first): the caller's own preparations,
-        while the pool threads already work.
-    finishing : callable, optional
-        Called when the calling thread has differentiated its own piece and
-        only chains the rest (the pool threads finish theirs, then are idle).
+        Called once the pool threads have their pieces, before the calling
+        thread's first chunk: the caller's own preparations, while they work.
 
     An exception in any chunk is raised here, after every pool thread of
     this call has finished (none still reads the caller's data).
@@ -178,18 +174,29 @@ def differentiate_pieces(
         return
     bounds = list(plan) + [n]
     done: list[Future] = [Future() for _ in range(n)]
+    handed: list[Future] = [Future() for _ in plan]  # the start state of each piece, for the next one's rollout
 
-    def piece(a: int, b: int, xl) -> None:
-        c = a
+    def differentiate(a: int, b: int, xl) -> None:
+        for c in range(a, b):
+            if starts[c] is not None:
+                xl = starts[c]
+            res = jacobian(c, xl)
+            done[c].set_result(res)
+            xl = res[0]
+
+    def piece(p: int) -> None:
+        a, b = bounds[p], bounds[p + 1]
         try:
-            for c in range(a, b):
-                if starts[c] is not None:
-                    xl = starts[c]
-                res = jacobian(c, xl)
-                done[c].set_result(res)
-                xl = res[0]
-        except BaseException as exc:  # the rest of the piece fails with it
-            for f in done[c:b]:
+            k = max(c for c in range(bounds[p - 1], a + 1) if c == bounds[p - 1] or starts[c] is not None)
+            xl = starts[k] if starts[k] is not None else handed[p - 1].result()
+            for c in range(k, a):
+                xl = rollout(c, xl)
+            handed[p].set_result(xl)
+            differentiate(a, b, xl)
+        except BaseException as exc:  # the rest of the piece, and the pieces waiting for its start, fail with it
+            if not handed[p].done():
+                handed[p].set_exception(exc)
+            for f in done[a:b]:
                 if not f.done():
                     f.set_exception(exc)
 
@@ -201,30 +208,19 @@ def differentiate_pieces(
             consume(done[consumed].result())
             consumed += 1
 
-    tasks = []
+    handed[0].set_result(starts[0])
+    tasks = [pool.submit(piece, p) for p in range(1, len(plan))]
     try:
-        cursor, xl = 0, starts[0]  # the calling thread's rollout: the start state of chunk ``cursor``
-        for p, a in enumerate(plan):  # roll out to the start of each piece, from the last start state known
-            if started is not None and (p == len(plan) - 1 or starts[a] is None):
-                started()
-                started = None
-            k = max((c for c in range(cursor, a + 1) if starts[c] is not None), default=cursor)
-            xl = starts[k] if starts[k] is not None else xl
-            for c in range(k, a):
-                xl = rollout(c, xl)
-            cursor = a
-            if p < len(plan) - 1:
-                tasks.append(pool.submit(piece, a, bounds[p + 1], xl))
-        a, b = plan[-1], n
-        for c in range(a, b):
+        if started is not None:
+            started()
+        xl = starts[0]
+        for c in range(bounds[0], bounds[1]):
             if starts[c] is not None:
                 xl = starts[c]
             res = jacobian(c, xl)
             done[c].set_result(res)
             xl = res[0]
             drain(False)
-        if finishing is not None and tasks:
-            finishing()
         drain(True)
     finally:
         wait(tasks)  # a piece catches its exceptions: they reach the caller through ``done``
