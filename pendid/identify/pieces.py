@@ -44,8 +44,9 @@ class ChunkCosts:
     """CPU seconds per Jacobian chunk, residual chunk and chaining step, as measured (running means).
 
     The split of :func:`plan_pieces` follows their ratios; the results do not
-    depend on it.  Before any measurement: a residual chunk a quarter of a
-    Jacobian chunk, chaining a twentieth.
+    depend on it (nor on a measurement lost when two threads add at once: no
+    lock).  Before any measurement: a residual chunk a quarter of a Jacobian
+    chunk, chaining a twentieth.
     """
 
     def __init__(self) -> None:
