@@ -22,6 +22,7 @@ import pendid
 from pendid.config import IdentifyConfig, ParameterConfig
 from pendid.data import Run
 from pendid.identify import Identifier, Problem
+from pendid.identify.linearization import Evaluation
 from pendid.identify.chunks import ChunkFunctions
 from pendid.identify.evaluation import resolve_threads
 from pendid.simulate import simulate
@@ -110,8 +111,8 @@ def test_one_run_in_parallel_chunks_gives_the_same_fit_to_the_last_bit(furuta_ru
 def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_ones_built_after(
         furuta_runs, monkeypatch):
     """Two runs (2 100 residual rows: a first TSQR level of 5 blocks), Bp per run, both initial velocities
-    estimated: what :class:`~pendid.identify.evaluation.DenseRows` fills as the chunks come on 2 threads is
-    bit for bit ``dense_jacobian`` and ``_tall_qr_r([J r])`` of the whole evaluation (on 1 thread, built after)."""
+    estimated: what :class:`~pendid.identify.evaluation.DenseRows` fills as the chunks come on 1 and 2 threads is
+    bit for bit the same, and ``dense_jacobian`` and ``_tall_qr_r([J r])`` of the whole evaluation (built after)."""
     from pendid.identify.steps import _tall_qr_r
 
     model, runs = furuta_runs
@@ -123,27 +124,42 @@ def test_the_dense_jacobian_and_its_first_qr_level_built_chunk_by_chunk_are_the_
         opts = IdentifyConfig(threads=threads, max_iterations=1, estimate_initial_state=["theta_dot", "alpha_dot"])
         problem = Identifier(model, parameters=params, preset="srv02_seed003", options=opts, jit=False).fit(runs).problem_
         ev = problem.evaluate(problem.initial_z(), jacobian=True)
-        if threads == 1:
-            assert ev.dense is None
-            J1 = problem.dense_jacobian(ev)
-            continue
         J, first = ev.dense
-        assert np.array_equal(J, J1)  # and the same as one thread's
+        if threads == 1:
+            J1, first1 = J, first
+            continue
+        assert np.array_equal(J, J1) and all(map(np.array_equal, first, first1))  # and the same as one thread's
         assert problem.n_residuals == 2100 and len(first) == 5
         assert not np.array_equal(problem.q_columns[0], problem.q_columns[1])  # Bp: a column per run
-        assert np.array_equal(J, problem.dense_jacobian(ev))
+        # the chained rows of every segment, scaled and placed after (Problem._linearization, dense_jacobian)
+        z = problem.initial_z()
+        q, _, seg_states = problem.unpack(z)
+        segments, _, _ = problem._linearised_segments(z, [problem.run_q(q, r) for r in range(2)], seg_states,
+                                                   problem.params.p_fixed)
+        dirs = problem._directions()
+        after = Evaluation(r=ev.r, defects=ev.defects, lin=[
+            [problem._linearization(dirs, segments[r][0][3], None, lin.rows)] for r, (lin,) in enumerate(ev.lin)])
+        assert np.array_equal(J, problem.dense_jacobian(after))
         assert np.array_equal(_tall_qr_r(np.empty((0, J.shape[1] + 1)), first=first),
                               _tall_qr_r(np.column_stack([J, ev.r])))
 
 
 def test_runs_and_segments_in_parallel_give_the_same_multiple_shooting_fit(furuta_runs, chunk_threads, monkeypatch):
-    """Two runs in 0.4 s segments (multiple shooting, one chunk each): 1 and 2 threads."""
+    """Two runs in 0.4 s segments (multiple shooting, one chunk each): 1 and 2 threads.  The segment outputs a
+    Jacobian evaluation keeps (those of the result) are bit for bit those of a residual evaluation."""
     model, runs = furuta_runs
     one = _fit(model, runs, 1, monkeypatch, shooting="multiple", segment_length=0.4)
     chunk_threads.clear()
     par = _fit(model, runs, 2, monkeypatch, shooting="multiple", segment_length=0.4)
     assert len(chunk_threads) == 2
     _same(one, par)
+    for fa, fb in zip(one.result_.runs, par.result_.runs):
+        assert np.array_equal(fa.y_segments, fb.y_segments)
+    z = par.outcome_.z
+    with_jacobian = par.problem_.evaluate(z, jacobian=True)
+    residuals_only = par.problem_.evaluate(z, keep_outputs=True)
+    for a, b in zip(with_jacobian.simulated, residuals_only.simulated):
+        assert np.isfinite(a).all() and np.array_equal(a, b)
 
 
 def test_default_threads_follow_the_environment(monkeypatch):
