@@ -104,6 +104,8 @@ class ChunkFunctions:
     mode: bool | str = False  # jit: True, False or "auto"
     notes: list = field(default_factory=list)
     merged: Callable[[], ca.Function] | None = None  # builds ``jacobian`` with common subexpressions merged
+    state_columns: tuple[int, ...] | None = None  # the state directions propagated (chunk_functions), None: all
+    n_loop: int = 0  # loop states, the callers' state directions when ``state_columns`` is set
     _callers: dict = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _local: threading.local = field(default_factory=threading.local, repr=False)
@@ -127,7 +129,21 @@ class ChunkFunctions:
         return self._call("res", args)
 
     def call_jacobian(self, *args):
-        return self._call("jac", args)
+        """``(xl_end, S_end, R, Jv, U)``; with :attr:`state_columns` the other state directions come back zero
+        (what :func:`chain_chunk` from a start sensitivity with zero rows there multiplies them by)."""
+        if self.state_columns is None:
+            return self._call("jac", args)
+        xl, S0, *rest = args
+        nl = self.n_loop
+        S0 = np.asarray(S0, dtype=float).reshape(-1, nl)
+        nd = S0.shape[0]
+        keep = list(self.state_columns) + list(range(nl, nd))
+        xl_end, Se, R, Jv, U = self._call("jac", (xl, np.ascontiguousarray(S0[keep]), *rest))
+        Se_all = np.zeros((nd, nl))
+        Se_all[keep] = Se.reshape(len(keep), nl)
+        Jv_all = np.zeros((self.length, nd, Jv.size // (self.length * len(keep))))
+        Jv_all[:, keep] = Jv.reshape(self.length, len(keep), -1)
+        return [xl_end, Se_all.ravel(), R, Jv_all.ravel(), U]
 
     @property
     def compile_time(self) -> float:
@@ -154,10 +170,15 @@ def chunk_functions(
     notes: list[str],
     delay_column: int | None = None,
     window: int = 1,
+    state_columns: tuple[int, ...] | None = None,
 ) -> ChunkFunctions:
     """Chunk functions; ``delay_column`` (open loop) is the free-parameter column of an input delay.
 
     ``window`` is the closed loop's input-delay buffer (:func:`pendid.simulate.closed_loop_step`).
+
+    ``state_columns`` (of the ``n_state_dirs`` loop states): the only states
+    whose start the callers seed (every run one chunk, e.g. its estimated
+    initial states); only they are propagated (:meth:`ChunkFunctions.call_jacobian`).
 
     With a free input delay the Jacobian function takes one more input: the
     derivative ``dV`` of the (delayed) input with respect to the delay, and
@@ -176,15 +197,35 @@ def chunk_functions(
         int(window),
         None if controller is None else (id(controller), repr(controller.describe())),
         mode,
+        None if state_columns is None else tuple(int(j) for j in state_columns),
     )
-    return model.cached(
-        Derived.IDENTIFY_CHUNKS,
-        key,
-        lambda: _build_chunk_functions(
-            model, dt, length, meas, T, n_state_dirs, disc=disc, controller=controller, jit=mode, notes=notes,
-            delay_column=delay_column, window=window,
-        ),
-    )
+
+    def build() -> ChunkFunctions:
+        dirs = n_state_dirs if state_columns is None else len(state_columns)
+        funs = _build_chunk_functions(model, dt, length, meas, T, dirs, disc=disc, controller=controller, jit=mode,
+                                      notes=notes, delay_column=delay_column, window=window)
+        if state_columns is not None:
+            funs.state_columns, funs.n_loop = key[-1], int(n_state_dirs)
+        return funs
+
+    return model.cached(Derived.IDENTIFY_CHUNKS, key, build)
+
+
+def _seeded_derivatives(sym, inputs, xln, yhat, zs, seed):
+    """``(d xln / d zs) seed`` and ``(d yhat / d zs) seed``, by the AD mode with fewer instructions.
+
+    Reverse (one sweep per loop state and output, then the product with the
+    seed; what every step had before, to the bit) or forward (one sweep per
+    seed column, ``jtimes``; the same to rounding): the double pendulum's 8
+    RK4 sub-steps along 1 state and 3 parameters took 36 148 instructions
+    forward against 68 891, along all 7 states 78 256 against 69 467.
+    """
+    reverse = [ca.mtimes(ca.jacobian(xln, zs), seed), ca.mtimes(ca.jacobian(yhat, zs), seed)]
+    if sym is not ca.SX or seed.size2() >= xln.numel() + yhat.numel():
+        return reverse
+    forward = [ca.jtimes(xln, zs, seed), ca.jtimes(yhat, zs, seed)]
+    count = [ca.Function("d", inputs, outs).n_instructions() for outs in (reverse, forward)]
+    return forward if count[1] < count[0] else reverse
 
 
 def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np.ndarray, n_state_dirs: int, *,
@@ -218,8 +259,8 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     # (Furuta, 7 parameters: 8151 against 12990)
     zs = ca.vertcat(xls, q)
     seed = ca.vertcat(S, ca.horzcat(sym(nq, n_state_dirs), sym.eye(nq)))
-    Sn = ca.mtimes(ca.jacobian(xln, zs), seed)
-    Jr = -ca.repmat(wt, 1, nd) * ca.mtimes(ca.jacobian(yhat, zs), seed)
+    Sn, dyhat = _seeded_derivatives(sym, [xls, S, vs, pb, q], xln, yhat, zs, seed)
+    Jr = -ca.repmat(wt, 1, nd) * dyhat
     jac_in = [xls, ca.vec(S), vs, ym, wt, pb, q]
     if delay_column is not None:
         dv = sym.sym("dv", nv)
@@ -405,11 +446,16 @@ def run_sensitivities(
     # long delay buffer makes the loop state long (a closed-loop Furuta carrying an input delay of up to 0.2 s at
     # 2 ms: 112 states, a 158 000-instruction step), and then the seeds themselves are propagated (direct)
     direct = n_loop > DIRECT_FACTOR * nd
+    columns = None
+    if not direct and all(r.n_samples <= L for r in runs):  # each run one chunk: chained from S's nonzero rows only
+        seeded = set(np.flatnonzero(np.any(Do[:nx] != 0, axis=1)).tolist())
+        columns = tuple(sorted(seeded | (set(range(nx + nc, n_loop)) if window > 1 else set())))
     out = []
     for run in runs:
         meas = tuple(int(i) for i in np.flatnonzero(run.output_mask(model) & (w > 0)))
         funs = chunk_functions(model, run.dt, L, meas, T, n_state_dirs if direct else n_loop, disc=disc,
-                               controller=controller, jit=jit, notes=[], delay_column=delay_column, window=window)
+                               controller=controller, jit=jit, notes=[], delay_column=delay_column, window=window,
+                               state_columns=columns)
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
         V, dV, first = _run_signals(model, run, p, controller, window, delay_column)
         xl = np.zeros(n_loop)

@@ -238,11 +238,15 @@ class Problem(ChunkChain, ParameterEntries):
         disc, controller, notes, window = self.disc, self.controller, self.notes, self.window
         delay_column = self.delay_column
         # every loop state a direction: each chunk is differentiated from its own start state and the
-        # chunks chained after (ChunkChain._join_chunks), so that they can run in parallel
+        # chunks chained after (ChunkChain._join_chunks), so that they can run in parallel; when every run is
+        # one chunk, the chain starts each from ones at the estimated states only, and only those are propagated
         n_dirs = self.n_loop_states
+        columns = None
         if shooting == "single":
             length = min(int(chunk_samples), max(s.run.n_samples for s in setups))
             lengths = {length}
+            if max(s.run.n_samples for s in setups) <= length:
+                columns = tuple(self.x0_free)
         else:
             lengths = {_segment_chunk_length(s) for s in setups}
         # group runs by (dt, measured outputs): one function set each
@@ -254,6 +258,7 @@ class Problem(ChunkChain, ParameterEntries):
             self.functions[key] = chunk_functions(
                 model, s.run.dt, L, s.meas, params.T, n_dirs, disc=disc,
                 controller=controller, jit=jit, notes=notes, delay_column=delay_column, window=window,
+                state_columns=columns,
             )
 
     @property

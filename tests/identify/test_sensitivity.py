@@ -165,6 +165,70 @@ def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
             np.testing.assert_array_equal(np.array(got).ravel(), want.ravel())
 
 
+@pytest.mark.parametrize("free, columns, forward", [(("Jarm", "Bp"), (1,), True),
+                                                    (("Jarm", "Jp", "lp", "Br", "Bp", "Rm", "km"), (0, 1), False)])
+def test_a_chunk_seeded_at_some_states_gives_the_every_state_chain(free, columns, forward):
+    """Only the seeded states propagated (``state_columns``): the chained rows and end sensitivity of every state.
+
+    A chunk that starts its segment is chained from ones at the estimated
+    states (:func:`pendid.identify.chunks.chain_chunk`); propagating those
+    directions alone must give the same rows.  Furuta (4 states, 2 outputs:
+    6 reverse sweeps): along 1 state and 2 parameters the forward sweeps are
+    fewer (the same to rounding), along 2 states and 7 parameters reverse
+    stays (the same bits).
+    """
+    model = pendid.get_model("furuta")
+    T = np.zeros((model.np_, len(free)))
+    T[[model.parameter_index(n) for n in free], range(len(free))] = 1.0
+    L, nl, nd = 120, model.nx, model.nx + len(free)
+    disc = Discretization("rk4", 4)
+    every, some = (chunks.chunk_functions(model, DT, L, (0, 1), T, nl, disc=disc, controller=None, jit=False,
+                                          notes=[], state_columns=cols) for cols in (None, columns))
+    # fewer instructions either way (measured: 4 882 forward against 6 950; 8 506 reverse against 8 576)
+    assert some.instructions < (0.8 if forward else 1.0) * every.instructions
+    p = model.parameter_vector("srv02_seed002_nominal")
+    q = p[[model.parameter_index(n) for n in free]]
+    pb = p.copy()
+    pb[[model.parameter_index(n) for n in free]] = 0.0
+    rng = np.random.default_rng(5)
+    S0 = np.zeros((nd, nl))
+    S0[:nl] = np.eye(nl)
+    args = (np.array([0.1, 3.0, 0.0, 0.2]), S0, np.hstack([_pulses(L, 3), np.full((L, 1), DT)]),
+            rng.normal(size=(L, 2)), np.ones((L, 2)), pb, q)
+    S = np.zeros((nl, len(columns) + len(free)))
+    S[list(columns), range(len(columns))] = 1.0
+    got = []
+    for funs in (every, some):
+        xl, Se, R, Jv, _ = funs.call_jacobian(*args)
+        J, S_end = chunks.chain_chunk(S, len(columns), Se.reshape(nd, nl).T,
+                                      Jv.reshape(L, nd, 2).transpose(0, 2, 1).reshape(L * 2, nd))
+        got.append((xl, R, J, S_end))
+    for a, b in zip(*got):
+        if forward:
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+        else:
+            np.testing.assert_array_equal(b, a)
+
+
+def test_a_fit_of_one_chunk_runs_propagates_its_estimated_states_only():
+    """Every run one chunk: the fit's functions carry the estimated initial states' directions, not every state's."""
+    model = pendid.get_model("furuta")
+    n = 80
+    run = _run(model, [0.0, 3.0, 0.0, 0.0], _pulses(n, 4), np.zeros((n, model.ny)))
+    params = ParameterSet.build(model, free=["Br"], preset="srv02_seed002_nominal")
+    weights = np.ones(model.ny)
+    one = Problem.build(model, params, [run], weights=weights, method="rk4", substeps=4, jit=False,
+                        estimate_initial_state=["alpha"])
+    (funs,) = one.functions.values()
+    assert funs.state_columns == (model.state_index("alpha"),) and funs.n_state_dirs == 1
+    two = Problem.build(model, params, [run], weights=weights, method="rk4", substeps=4, jit=False,
+                        estimate_initial_state=["alpha"], chunk_samples=n // 2)
+    (funs,) = two.functions.values()
+    assert funs.state_columns is None and funs.n_state_dirs == model.nx  # chained: every state a direction
+    J1, J2 = (pr.dense_jacobian(pr.evaluate(pr.initial_z(), jacobian=True)) for pr in (one, two))
+    np.testing.assert_allclose(J1, J2, rtol=1e-10, atol=1e-10 * np.abs(J2).max())
+
+
 def test_a_delay_moved_along_two_directions_is_refused():
     """Open loop the delay's derivative is added in one column, by a unit step: anything else is an error."""
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
