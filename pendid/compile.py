@@ -45,7 +45,10 @@ function whose library the cache already holds (:func:`cached_machine_code`:
 an earlier process compiled it, or its better form, recorded under the
 function's own name by an alias file) costs nothing to compile, so it runs
 as machine code from its first call: a second ``pendid identify`` of the
-same model evaluates nothing in the VM.
+same model evaluates nothing in the VM.  One that another process compiles
+while this one still runs it in the VM (two workers of a test run, of a
+``pendid diagnose`` on several cores) is loaded at the next call (the
+library's name is kept, so the check is a ``stat``).
 
 Accumulate
 ----------
@@ -82,8 +85,8 @@ from pendid.errors import ConfigError
 
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "machine_code",
-    "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate", "ACCUMULATION_BLOCK",
-    "accumulate_to_end",
+    "cached_library", "load_cached", "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
+    "ACCUMULATION_BLOCK", "accumulate_to_end",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -156,34 +159,51 @@ def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> 
     return work / cname, (cache_dir() or work) / f"{fun.name()}-{key}.so", flag, cc
 
 
-def cached_machine_code(fun: ca.Function, *, jacobian: bool = False) -> ca.Function | None:
-    """``fun``'s machine code when the cache already holds it (loaded, nothing compiled), else None.
+def cached_library(fun: ca.Function, *, jacobian: bool = False) -> Path | None:
+    """Where the cache keeps ``fun``'s library (it may not be there yet); None without a cache folder.
 
-    What :func:`machine_code` would load without compiling: the C source is
-    generated to find the library's name (a few ms), and None is returned
-    when there is no cache folder, no such library, or it cannot be loaded.
+    The C source is generated to find the name (a few ms); :func:`load_cached`
+    then loads it whenever it is there, for the price of a ``stat``.
     """
     if cache_dir() is None:
         return None
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        _, target, _, _ = _library(fun, work, None, jacobian)
-        alias = target.with_suffix(ALIAS_SUFFIX)
-        if not target.exists() and alias.exists():  # its better form was compiled in its place
-            try:
-                target = target.parent / alias.read_text().strip()
-            except OSError:
-                return None
-        if not target.exists():
-            return None
-        try:
-            loaded = ca.external(fun.name(), str(target))
-        except RuntimeError:  # removed by a pruning meanwhile, or unreadable: compile as usual
-            return None
-        os.utime(target)  # recently used: kept by the pruning
-        return loaded
+        return _library(fun, work, None, jacobian)[1]
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def load_cached(fun: ca.Function, target: Path | None) -> ca.Function | None:
+    """The library at ``target`` (:func:`cached_library`), or the better form's its alias names, loaded; else None."""
+    if target is None:
+        return None
+    alias = target.with_suffix(ALIAS_SUFFIX)
+    if not target.exists() and alias.exists():  # its better form was compiled in its place
+        try:
+            target = target.parent / alias.read_text().strip()
+        except OSError:
+            return None
+    if not target.exists():
+        return None
+    try:
+        loaded = ca.external(fun.name(), str(target))
+    except RuntimeError:  # removed by a pruning meanwhile, or unreadable: compile as usual
+        return None
+    try:
+        os.utime(target)  # recently used: kept by the pruning
+    except OSError:
+        pass
+    return loaded
+
+
+def cached_machine_code(fun: ca.Function, *, jacobian: bool = False) -> ca.Function | None:
+    """``fun``'s machine code when the cache already holds it (loaded, nothing compiled), else None.
+
+    What :func:`machine_code` would load without compiling; None when there
+    is no cache folder, no such library, or it cannot be loaded.
+    """
+    return load_cached(fun, cached_library(fun, jacobian=jacobian))
 
 
 #: an alias file beside a library: ``<plain name>-<plain key>.alias`` holds the file name of the library of its
@@ -312,19 +332,25 @@ class OnDemand:
         self._compiling = mode == "auto" or mode is True
         self._pending = self._compiling or better is not None
         self._caller = ZeroCopy(fun)
+        self._library: Path | None = None  # where another process's compile of ``fun`` would be (mode "auto")
         if mode is True:
             self._buy()
         elif mode == "auto":  # compiled by an earlier process: its machine code now, for the price of a look-up
             t0 = time.perf_counter()
-            cached = cached_machine_code(fun)
+            self._library = cached_library(fun)
+            self._load_cached()
             self.compile_time = time.perf_counter() - t0
-            if cached is not None:
-                self._pending, self._better = False, None
-                self._caller, self.compiled = ZeroCopy(cached), True
+
+    def _load_cached(self) -> None:
+        """Run the library another process compiled for ``fun`` (or its better form), if it is there now."""
+        cached = load_cached(self.fun, self._library)
+        if cached is not None:
+            self._pending, self._better, self._library = False, None, None
+            self._caller, self.compiled = ZeroCopy(cached), True
 
     def _buy(self) -> None:
         """Build the better form (if any) and compile it (if asked): the rule's one purchase."""
-        self._pending = False
+        self._pending, self._library = False, None
         plain = self.fun
         if self._better is not None:
             self.fun, self._better = self._better(), None
@@ -343,6 +369,8 @@ class OnDemand:
         For callers with a :class:`ZeroCopy` of their own (one per thread:
         a buffer serves one call at a time); not thread-safe itself.
         """
+        if self._pending and self._library is not None:  # compiled meanwhile by another process (a worker)
+            self._load_cached()
         if self._pending and self.samples >= ON_DEMAND_SAMPLES:
             self._buy()
         self.samples += self.samples_per_call

@@ -185,6 +185,22 @@ def test_on_demand_runs_machine_code_at_once_when_an_earlier_process_compiled_it
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_on_demand_loads_what_another_process_compiles_meanwhile_at_its_next_call(cache):
+    """Two processes (test workers) run one function: the one still in the VM takes the other's library."""
+    f = _test_function()
+    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    auto = OnDemand(f, 1, "auto", [])
+    vm = auto(x, A)
+    assert not auto.compiled and not list(cache.glob("*.so"))  # one sample: far from paying for a compile
+    compile_.machine_code(f)  # the other process compiles it
+    got = auto(x, A)
+    assert auto.compiled and auto.samples == 2 < compile_.ON_DEMAND_SAMPLES  # loaded at once, not bought
+    for a, b in zip(got, vm):
+        np.testing.assert_array_equal(a, b)
+    assert len(list(cache.glob("f_test-*.so"))) == 1  # loaded, not compiled again
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
 def test_a_compiled_better_form_is_found_by_the_plain_functions_name_in_the_next_process(cache):
     """The Jacobian chunks compile their merged form (``better``); the next process looks up the plain one.
 
