@@ -38,8 +38,9 @@ def shipped_experiment():
 #: test packages whose every test is expensive (a diagnosis: a base fit and refits), run first
 EXPENSIVE_PACKAGES = ("tests/diagnose/",)
 #: of those, the longest start first: the real QUBE closed-loop diagnoses, the double pendulum's and the shipped
-#: Furuta dataset's (per-test CPU, 2026-12-18: 10-37 s each, against 0-12 s for the other diagnosis tests), so
-#: that no worker is left alone with one of them at the end
+#: Furuta dataset's (per-test CPU, 2026-12-18 at 8bee904: 12-23 s for the QUBE and Furuta ones, 4-24 s each for
+#: the double pendulum's, 185 s in all; the other diagnosis tests 0-14 s, the 19 s QUBE runs of
+#: test_diverging_base 29 s), so that no worker is left alone with one of them at the end
 LONGEST_FIRST = ("::test_qube_planted", "double_pendulum", "::test_shipped_furuta_srv02")
 
 
