@@ -129,7 +129,7 @@ class ChunkFunctions:
         return self._call("res", args)
 
     def call_jacobian(self, *args):
-        """``(xl_end, S_end, R, Jv, U)``; with :attr:`state_columns` the other state directions come back zero
+        """``(xl_end, S_end, R, Jv, U, Ysim)``; with :attr:`state_columns` the other state directions come back zero
         (what :func:`chain_chunk` from a start sensitivity with zero rows there multiplies them by)."""
         if self.state_columns is None:
             return self._call("jac", args)
@@ -138,12 +138,12 @@ class ChunkFunctions:
         S0 = np.asarray(S0, dtype=float).reshape(-1, nl)
         nd = S0.shape[0]
         keep = list(self.state_columns) + list(range(nl, nd))
-        xl_end, Se, R, Jv, U = self._call("jac", (xl, np.ascontiguousarray(S0[keep]), *rest))
+        xl_end, Se, R, Jv, *unseeded = self._call("jac", (xl, np.ascontiguousarray(S0[keep]), *rest))
         Se_all = np.zeros((nd, nl))
         Se_all[keep] = Se.reshape(len(keep), nl)
         Jv_all = np.zeros((self.length, nd, Jv.size // (self.length * len(keep))))
         Jv_all[:, keep] = Jv.reshape(self.length, len(keep), -1)
-        return [xl_end, Se_all.ravel(), R, Jv_all.ravel(), U]
+        return [xl_end, Se_all.ravel(), R, Jv_all.ravel(), *unseeded]
 
     @property
     def compile_time(self) -> float:

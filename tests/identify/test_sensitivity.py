@@ -199,7 +199,7 @@ def test_a_chunk_seeded_at_some_states_gives_the_every_state_chain(free, columns
     S[list(columns), range(len(columns))] = 1.0
     got = []
     for funs in (every, some):
-        xl, Se, R, Jv, _ = funs.call_jacobian(*args)
+        xl, Se, R, Jv, *_ = funs.call_jacobian(*args)
         J, S_end = chunks.chain_chunk(S, len(columns), Se.reshape(nd, nl).T,
                                       Jv.reshape(L, nd, 2).transpose(0, 2, 1).reshape(L * 2, nd))
         got.append((xl, R, J, S_end))
