@@ -55,6 +55,10 @@ STATUSES = ("converged", "iteration limit", "step too small", "simulation diverg
 
 #: defects below this (scaled state units) count as continuous
 FEASIBILITY_TOLERANCE = 1e-8
+#: above this damping an accepted step too short to decrease the cost is not taken for convergence: the undamped
+#: Gauss-Newton step at the new point decides (a fit stuck at a damping of 1.5e8 with steps of 7e-11, 27 000 % off
+#: the runs, had been reported "converged"); the damping is relative to Moré's scaling, so 1 is curvature's size
+STALL_DAMPING = 1e3
 #: costs above this multiple of the initial cost are treated like a diverged simulation
 HUGE_COST_FACTOR = 1e12
 
@@ -99,6 +103,7 @@ class _Iterate:
     diverged_since_accept: int = 0
     step: float = 0.0  # largest change of the last trial step
     history: list[float] = field(default_factory=list)
+    stalled_at: float = 0.0  # the damping of an accepted step too short to decrease the cost, above STALL_DAMPING
 
 
 @dataclass
@@ -130,6 +135,12 @@ def _linearise(problem: Problem, it: _Iterate, Steps, lb, ub, tolerance: float) 
     pred_gn = it.steps.decrease(d_gn)
     if dinf <= FEASIBILITY_TOLERANCE and pred_gn <= tolerance * max(0.5 * it.rr, 1e-300):
         return "converged", f"the Gauss-Newton step predicts a relative decrease of the cost below {tolerance:g}"
+    if it.stalled_at:
+        return "step too small", (
+            f"stalled, not at a minimum: the damping grew to {it.stalled_at:.1e} and the steps to {it.step:.1e} "
+            f"(largest change) without a relative decrease of the cost above {tolerance:g}, while the Gauss-Newton "
+            f"step still predicts one of {pred_gn / max(0.5 * it.rr, 1e-300):.2g}"
+        )
     return None
 
 
@@ -201,10 +212,13 @@ def _accept(problem: Problem, it: _Iterate, trial: _Trial, tolerance: float, max
     decrease = trial.phi - trial.phit
     dinf = float(np.max(np.abs(defects))) if defects.size else 0.0
     done = None
-    if decrease <= tolerance * trial.phi and trial.pred <= tolerance * trial.phi and dinf <= FEASIBILITY_TOLERANCE:
+    small = decrease <= tolerance * trial.phi and trial.pred <= tolerance * trial.phi and dinf <= FEASIBILITY_TOLERANCE
+    if small and it.lam <= STALL_DAMPING:
         done = "converged", f"relative decrease of the cost below {tolerance:g}"
     elif it.iterations >= max_iterations:
         done = "iteration limit", f"stopped after {max_iterations} iterations"
+    elif small:  # heavily damped: the undamped step at the new point tells a minimum from a stall (_linearise)
+        it.stalled_at = it.lam
     if ev is None and done is None:
         ev = problem.evaluate(it.z, jacobian=True)
         it.evaluations += 1
@@ -263,7 +277,10 @@ def gauss_newton(
     tolerance : float
         Convergence when the (undamped) Gauss-Newton step predicts a relative
         decrease of the cost below ``tolerance`` with the defects closed, or
-        an accepted step achieved and predicted one below it.
+        an accepted step achieved and predicted one below it with the damping
+        at most :data:`STALL_DAMPING`.  Above it the undamped step at the new
+        point decides, and a fit whose undamped step still predicts a larger
+        decrease stops as ``step too small`` (stalled, not at a minimum).
     initial_damping : float
         Initial ``lambda`` (dimensionless: the damping term is ``lambda ||D d||^2``).
     log : callable, optional
