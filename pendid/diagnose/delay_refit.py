@@ -6,7 +6,7 @@ the runs' initial states as the score tests see them.  :class:`_DelayProblem`
 offers the least-squares interface of
 :func:`pendid.identify.solvers.gauss_newton` and
 :func:`pendid.identify.uncertainty.covariance_factor` on the forward
-sensitivities of :func:`pendid.identify.chunks.run_sensitivities` (the
+sensitivities of :func:`pendid.identify.seeds.run_sensitivities` (the
 chunk functions of :class:`pendid.identify.Problem`), so the refit runs the
 one engine, the one fitter and the one covariance (Gauss-Newton and robust
 intervals) of identify, with the bounds of :class:`pendid.identify.parameters.ParameterSet`
@@ -47,7 +47,7 @@ class _DelayProblem:
     :func:`pendid.identify.uncertainty.covariance_factor` use (single
     shooting: ``n_z``, ``n_reduced``, ``bounds``, ``evaluate``,
     ``dense_jacobian``, ``row_groups``, ``group_names``), on the forward
-    sensitivities of :func:`pendid.identify.chunks.run_sensitivities`.
+    sensitivities of :func:`pendid.identify.seeds.run_sensitivities`.
     """
 
     shooting = "single"

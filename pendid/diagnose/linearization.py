@@ -4,7 +4,7 @@ The score tests of :mod:`pendid.diagnose.score` project a candidate's
 columns onto the complement of the base columns built here (free
 parameters, then the estimated initial states of each run).  The simulated
 outputs and their derivatives come from identify's sensitivity engine
-(:func:`pendid.identify.chunks.run_sensitivities`); :func:`weighted_rows`
+(:func:`pendid.identify.seeds.run_sensitivities`); :func:`weighted_rows`
 turns one run's into residual rows.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 from pendid.config import SimulationConfig
 from pendid.data import Run
 from pendid.discretization import Discretization
-from pendid.identify.chunks import RunSensitivity, run_sensitivities
+from pendid.identify.seeds import RunSensitivity, run_sensitivities
 from pendid.models.base import PlantModel
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -30,7 +30,7 @@ __all__ = ["BaseLinearization", "base_linearization", "sensitivities", "weighted
 def sensitivities(model: PlantModel, p, runs: Sequence[Run], directions: np.ndarray, *, weights: np.ndarray,
                   x0: dict | None = None, controller=None, simulation: SimulationConfig | None = None,
                   jit: bool | str = False) -> list[RunSensitivity]:
-    """:func:`pendid.identify.chunks.run_sensitivities` with a config's simulation section."""
+    """:func:`pendid.identify.seeds.run_sensitivities` with a config's simulation section."""
     sim = simulation or SimulationConfig()
     return run_sensitivities(model, p, runs, directions, weights=weights, x0=x0, controller=controller,
                              disc=Discretization(sim.integrator, sim.substeps), jit=jit)

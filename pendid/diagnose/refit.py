@@ -19,7 +19,7 @@ score test's linearised step for the new effect's parameters.  A model with
 an input delay is refitted by :func:`pendid.diagnose.delay_refit.least_squares_fit` instead: the same
 fitter (:func:`pendid.identify.solvers.gauss_newton`), covariance
 (:mod:`pendid.identify.uncertainty`), bounds (:class:`pendid.identify.parameters.ParameterSet`
-on :func:`_parameter_specs`) and sensitivity engine (:func:`pendid.identify.chunks.run_sensitivities`),
+on :func:`_parameter_specs`) and sensitivity engine (:func:`pendid.identify.seeds.run_sensitivities`),
 with a start delay searched over whole samples and the controller started as the score tests start it.
 """
 

@@ -5,7 +5,7 @@ parameters and estimated initial states) the extended model with the
 candidate's parameters ``beta`` at their neutral values *is* the base model,
 so its simulation is the base simulation.  With ``r`` the weighted residual
 rows of the training runs, ``J_theta`` and ``J_beta`` the Jacobians of the
-weighted simulated outputs (:func:`pendid.identify.chunks.run_sensitivities`,
+weighted simulated outputs (:func:`pendid.identify.seeds.run_sensitivities`,
 forward AD through the rollout), the candidate's evidence is the part of ``J_beta`` the
 base parameters cannot reproduce::
 

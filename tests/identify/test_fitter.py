@@ -2,7 +2,7 @@
 
 The diagnosis refits a model with an input delay with a start of its own
 (the best whole-sample delay), but on identify's sensitivity engine
-(:func:`pendid.identify.chunks.run_sensitivities`), identify's solver
+(:func:`pendid.identify.seeds.run_sensitivities`), identify's solver
 (:func:`pendid.identify.solvers.gauss_newton`) and identify's covariance
 (:mod:`pendid.identify.uncertainty`).  Both paths must then reach one
 optimum with one interval.  The robust (HAC sandwich)

@@ -1,6 +1,6 @@
 """One forward-sensitivity engine (issue 11): identify's chunk functions along any seed directions.
 
-:func:`pendid.identify.chunks.run_sensitivities` drives the chunk functions
+:func:`pendid.identify.seeds.run_sensitivities` drives the chunk functions
 of :class:`pendid.identify.Problem` for seed directions over ``[x0; p]``,
 fixed parameters included, and returns the simulated outputs, the input and
 their derivatives.  Checked here against CasADi's own forward AD of the
@@ -24,8 +24,8 @@ from pendid.controllers import FilteredPD
 from pendid.data import Run
 from pendid.discretization import Discretization
 from pendid.effects import apply_effects
-from pendid.identify import chunks
-from pendid.identify.chunks import run_sensitivities
+from pendid.identify import chunks, seeds
+from pendid.identify.seeds import run_sensitivities
 from pendid.identify.parameters import ParameterSet
 from pendid.identify.problem import Problem
 from pendid.models.base import Derived
@@ -61,7 +61,7 @@ def test_closed_loop_with_a_delay_matches_casadi_ad_of_the_whole_run(direct, mon
     agreement is to rounding (relative 1e-8 of each column's size).
     """
     monkeypatch.setattr(chunks, "CHUNK_SAMPLES", 128)
-    monkeypatch.setattr(chunks, "DIRECT_FACTOR", 0 if direct else 10**9)
+    monkeypatch.setattr(seeds, "DIRECT_FACTOR", 0 if direct else 10**9)
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
     p = model.parameter_vector("qube_servo2")
     p[model.parameter_index("tau_delay")] = 2.5 * DT
