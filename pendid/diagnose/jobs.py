@@ -76,7 +76,7 @@ def _best_start(ctx: "Context", current: "Fit", cand: "Candidate") -> dict:
 
 def refit_start(ctx: "Context", current: "Fit", cand: "Candidate", opts: "DiagnoseConfig") -> tuple[dict, bool]:
     """Start values of ``cand``'s refit and whether to refit from the config's start values."""
-    from pendid.diagnose.engine import SIGN_KINDS
+    from pendid.diagnose.keep import SIGN_KINDS
     from pendid.effects import effect_info
 
     info = effect_info(cand.name, current.model)

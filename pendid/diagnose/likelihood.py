@@ -166,7 +166,7 @@ def likelihood_contribution(ctx: "Context", fit: "Fit", effect: str) -> float:
 
     ``1 - SSE_v(fit) / SSE_v(fit with the effect's parameters at neutral)``,
     both filtered with ``fit``'s noise (the engine's
-    :func:`pendid.diagnose.engine.effect_contribution` by prediction error).
+    :func:`pendid.diagnose.keep.effect_contribution` by prediction error).
     """
     values = fit.values.copy()
     for q in effect_info(effect, fit.model).parameters:

@@ -67,7 +67,7 @@ def optimistic_drop(cand: "Candidate", current: "Fit", opts: "DiagnoseConfig") -
 
     Infinite (always refitted) for a sign, and when the score test has no finite, positive linearised gain.
     """
-    from pendid.diagnose.engine import SIGN_KINDS
+    from pendid.diagnose.keep import SIGN_KINDS
     from pendid.effects import effect_info
 
     lr = cand.score.lr_linear

@@ -21,7 +21,7 @@ One call, :func:`discover`, from a rung of the diagnosis ladder:
    error method with the base parameters (:func:`pendid.diagnose.refit.refit`)
    and kept by the library's rule (validation gain, criterion drop, not
    neutral, not stretched, its own contribution:
-   :func:`pendid.diagnose.engine._decide`); the kept are chosen among as the
+   :func:`pendid.diagnose.keep.decide`); the kept are chosen among as the
    library's are (:func:`pendid.diagnose.choice.choose`);
 5. when none is kept but a joint shows a missing force, the verdict says
    where (:mod:`pendid.discover.locate`): the joint, the region of its
@@ -411,7 +411,8 @@ def discover(ctx: "Context", current: "Fit", opts: "DiagnoseConfig", options: Di
     Discovery
     """
     from pendid.diagnose.choice import choose
-    from pendid.diagnose.engine import Candidate, _decide
+    from pendid.diagnose.engine import Candidate
+    from pendid.diagnose.keep import decide
     from pendid.diagnose.refit import refit
     from pendid.diagnose.score import ScoreTest
 
@@ -439,7 +440,7 @@ def discover(ctx: "Context", current: "Fit", opts: "DiagnoseConfig", options: Di
                 cand.reason = f"refit failed: {cand.refit_error}"
                 out.candidates.append(cand)
                 continue
-            _decide(ctx, cand, current, opts)
+            decide(ctx, cand, current, opts)
             _undetermined(cand)
             say(f"discover: refit {name}: {cand.reason}")
             out.candidates.append(cand)

@@ -19,7 +19,7 @@ import pytest
 
 import pendid
 from pendid.diagnose import DiagnoseConfig, diagnose
-from pendid.diagnose.engine import REVERSED_SIGN, _not_reversed
+from pendid.diagnose.keep import REVERSED_SIGN, not_reversed
 from pendid.diagnose.plausibility import FOLLOW_FIT, unfollowed
 from pendid.effects import apply_effects
 
@@ -38,14 +38,14 @@ def _fit(value=None, train=None, validation=None, objective="simulation_error", 
 def test_a_sign_refitted_near_zero_is_a_model_that_stops_predicting_not_a_reversal():
     model = apply_effects(pendid.get_model("furuta"), ["output_sign:alpha"])
     # the value the 19 s closed-loop diagnosis named "a reversed alpha sensor"
-    stops = _not_reversed(_fit(0.0008474, model=model), "output_sign:alpha")
+    stops = not_reversed(_fit(0.0008474, model=model), "output_sign:alpha")
     assert "not reversed" in stops and "stops predicting alpha" in stops and "not a reversed sensor" in stops
-    assert _not_reversed(_fit(-0.3, model=model), "output_sign:alpha").startswith("the sign is not reversed")
-    assert "a gain, not a sign" in _not_reversed(_fit(0.98, model=model), "output_sign:alpha")
-    assert _not_reversed(_fit(-0.999, model=model), "output_sign:alpha") == ""
-    assert _not_reversed(_fit(REVERSED_SIGN, model=model), "output_sign:alpha") == ""
+    assert not_reversed(_fit(-0.3, model=model), "output_sign:alpha").startswith("the sign is not reversed")
+    assert "a gain, not a sign" in not_reversed(_fit(0.98, model=model), "output_sign:alpha")
+    assert not_reversed(_fit(-0.999, model=model), "output_sign:alpha") == ""
+    assert not_reversed(_fit(REVERSED_SIGN, model=model), "output_sign:alpha") == ""
     inp = apply_effects(pendid.get_model("furuta"), ["input_sign"])
-    assert "stops driving the plant" in _not_reversed(_fit(0.01, model=inp), "input_sign")
+    assert "stops driving the plant" in not_reversed(_fit(0.01, model=inp), "input_sign")
 
 
 def test_unfollowed_names_each_role_and_output_at_or_below_the_mean():
