@@ -201,13 +201,28 @@ def _check_report_options(q: argparse.ArgumentParser) -> None:
     q.add_argument("--junit", metavar="FILE", help="write a JUnit XML report, one testcase per check")
 
 
+#: adds one subcommand: ``add(name, help_text)`` -> its parser (``-q``/``-v``, --help ending with its example)
+_AddCommand = Callable[[str, str], argparse.ArgumentParser]
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The ``pendid`` parser: ``--version`` and one subcommand per command, in the order --help lists them."""
     parser = Parser(
         prog="pendid",
         description="Turn recorded runs of pendulum rigs into validated physical models.",
     )
     parser.add_argument("--version", action="version", version=f"pendid {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    add = _subcommand_adder(parser.add_subparsers(dest="command", metavar="COMMAND"))
+    _add_model_commands(add)
+    _add_config_commands(add)
+    _add_result_commands(add)
+    _add_config_tools(add)
+    return parser
+
+
+def _subcommand_adder(sub: argparse._SubParsersAction) -> _AddCommand:
+    """``add(name, help_text)`` for ``sub``: every subcommand shares one ``-q``/``-v`` and ends its --help with
+    its example (:data:`EXAMPLES`)."""
     common = [_verbosity()]
 
     def add(name: str, help_text: str) -> argparse.ArgumentParser:
@@ -215,6 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help_text, parents=common, epilog=EXAMPLES[name],
                               formatter_class=argparse.RawDescriptionHelpFormatter)
 
+    return add
+
+
+def _add_model_commands(add: _AddCommand) -> None:
+    """``models`` and ``linearize``: the commands that take a rig, not a config."""
     p = add("models", "list the rigs, their presets, signals and parameters")
     p.add_argument("models", nargs="*", metavar="MODEL",
                    help="rig names, Python files or module:function to describe (default: every built-in and "
@@ -240,26 +260,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_lazy("pendid.commands.linearize", "run"))
 
-    def with_config(name: str, help_text: str, func) -> argparse.ArgumentParser:
-        q = add(name, help_text)
-        q.add_argument("config", help="YAML experiment config")
-        q.add_argument("--out", required=True, help="output directory (must not exist unless --overwrite)")
-        q.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
-        if name != "identify":
-            q.add_argument("--params", metavar="RESULT_JSON",
-                           help=PARAMS_HELP + " (replaces the config's parameters_from)")
-        if name != "record":
-            q.add_argument("--no-figures", action="store_true",
-                           help="draw no figures (the results and reports are written all the same and say so)")
-        if name == "swingup":
-            q.add_argument("--no-animation", action="store_true", help="draw no GIF animations (the other figures are)")
-        q.set_defaults(func=func, announce=True)
-        return q
 
-    with_config("simulate", "simulate every run of a config and plot measured against simulated",
-                _lazy("pendid.commands.simulate", "run"))
-    q = with_config("identify", "fit the free parameters by the simulation error method",
-                    _lazy("pendid.commands.identify", "run"))
+def _add_config_command(add: _AddCommand, name: str, help_text: str, func) -> argparse.ArgumentParser:
+    """A command that runs a YAML config into a result directory: ``config``, ``--out``, ``--overwrite``,
+    ``--params`` (not ``identify``), ``--no-figures`` (not ``record``), ``--no-animation`` (``swingup``)."""
+    q = add(name, help_text)
+    q.add_argument("config", help="YAML experiment config")
+    q.add_argument("--out", required=True, help="output directory (must not exist unless --overwrite)")
+    q.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
+    if name != "identify":
+        q.add_argument("--params", metavar="RESULT_JSON",
+                       help=PARAMS_HELP + " (replaces the config's parameters_from)")
+    if name != "record":
+        q.add_argument("--no-figures", action="store_true",
+                       help="draw no figures (the results and reports are written all the same and say so)")
+    if name == "swingup":
+        q.add_argument("--no-animation", action="store_true", help="draw no GIF animations (the other figures are)")
+    q.set_defaults(func=func, announce=True)
+    return q
+
+
+def _add_config_commands(add: _AddCommand) -> None:
+    """``simulate``, ``identify``, ``record``, ``diagnose``, ``estimate``, ``swingup``, with their own options."""
+    _add_config_command(add, "simulate", "simulate every run of a config and plot measured against simulated",
+                        _lazy("pendid.commands.simulate", "run"))
+    q = _add_config_command(add, "identify", "fit the free parameters by the simulation error method",
+                            _lazy("pendid.commands.identify", "run"))
     q.add_argument("--workers", type=int, metavar="N",
                    help="worker processes for identify.starts, identify.bootstrap and the refits of identify.fleet "
                         "(default: identify.executor.workers, 1)")
@@ -269,19 +295,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit 1 when the fit of an output on a validation run is below PERCENT "
                         "(replaces the config's checks.min_fit)")
     _check_report_options(q)
-    with_config("record", "record virtual-lab runs from a rig's true plant",
-                _lazy("pendid.commands.record", "run"))
-    q = with_config("diagnose", "name what the model gets wrong, extend it, measure the gain",
-                    _lazy("pendid.commands.diagnose", "run"))
+    _add_config_command(add, "record", "record virtual-lab runs from a rig's true plant",
+                        _lazy("pendid.commands.record", "run"))
+    q = _add_config_command(add, "diagnose", "name what the model gets wrong, extend it, measure the gain",
+                            _lazy("pendid.commands.diagnose", "run"))
     q.add_argument("--workers", type=int, metavar="N",
                    help="worker processes for the candidate refits (default: identify.executor.workers, 1)")
     q.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the candidate refits on a Dask scheduler (tcp://host:8786, or 'local'); needs pendid[dask]")
-    with_config("estimate", "extended Kalman filter over recorded runs",
-                _lazy("pendid.commands.estimate", "run"))
-    with_config("swingup", "NMPC swing-up in closed loop on the virtual lab's plant",
-                _lazy("pendid.commands.swingup", "run"))
+    _add_config_command(add, "estimate", "extended Kalman filter over recorded runs",
+                        _lazy("pendid.commands.estimate", "run"))
+    _add_config_command(add, "swingup", "NMPC swing-up in closed loop on the virtual lab's plant",
+                        _lazy("pendid.commands.swingup", "run"))
 
+
+def _add_result_commands(add: _AddCommand) -> None:
+    """``report`` and ``compare``: the commands that read result directories."""
     p = add("report", "re-render report.md/html of a result directory from its result.json")
     p.add_argument("dir", help="result directory written by `pendid identify`")
     p.set_defaults(func=_lazy("pendid.commands.identify", "rerender"))
@@ -300,6 +329,9 @@ def build_parser() -> argparse.ArgumentParser:
     _check_report_options(p)
     p.set_defaults(func=_lazy("pendid.commands.compare", "run"))
 
+
+def _add_config_tools(add: _AddCommand) -> None:
+    """``check`` and ``schema``: the commands about config files that run nothing."""
     p = add("check", "validate configs and their run files without running anything")
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="YAML experiment config(s), of any command")
     p.set_defaults(func=_lazy("pendid.commands.check", "run"))
@@ -309,7 +341,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="config (the whole file, default) or a section: " + ", ".join(CONFIG_SECTIONS))
     p.add_argument("--all", action="store_true", help="every schema in one JSON object, kind -> schema")
     p.set_defaults(func=_lazy("pendid.commands.schema", "run"))
-    return parser
 
 
 def _attach_negative_lists(argv: Sequence[str]) -> list[str]:
