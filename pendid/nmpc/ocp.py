@@ -214,23 +214,8 @@ class NMPC:
         self.dt = float(dt)
         self.N = int(horizon)
         self.dyn = ReducedDynamics(model, fast_states)
-        names = self.dyn.names
-        nx, nu = self.dyn.nx, model.nu
-        self.nx, self.nu = nx, nu
-        for key in weights:
-            if key not in names and key not in model.input_names:
-                raise ConfigError(
-                    f"nmpc.weights.{key}: not a state the NMPC plans over or an input (have: {', '.join(names + model.input_names)})"
-                )
-        x_ref = np.asarray(x_ref, dtype=float)
-        self.x_ref_full = x_ref
-        self.x_ref = x_ref[self.dyn.slow]
-        self.u_ref = np.asarray(u_ref, dtype=float).reshape(nu)
-        self.u_limits = np.asarray(u_limits, dtype=float).reshape(nu)
-        self.is_angle = np.array([n in angles for n in names])
-        q = np.array([float(weights.get(n, 0.0)) for n in names])
-        r = np.array([float(weights.get(n, 0.0)) for n in model.input_names])
-        self.q, self.r = q, r
+        self.nx, self.nu = self.dyn.nx, model.nu
+        self._set_targets_and_weights(weights, x_ref, u_ref, angles, u_limits)
         self.substeps = int(substeps)
         self.F = self.dyn.step(self.dt, substeps)
         self.hessian = hessian
@@ -238,30 +223,10 @@ class NMPC:
         self.guess = guess
         self.guess_amplitude = float(guess_amplitude)
         self.guess_frequency = float(guess_frequency)
-
-        # bounds on states (nodes 1..N) and inputs
-        lo = np.full(nx, -np.inf)
-        hi = np.full(nx, np.inf)
-        for name, (a, b) in (state_bounds or {}).items():
-            if name in names:
-                i = names.index(name)
-                lo[i], hi[i] = a + constraint_margin, b - constraint_margin
-        self.x_lo, self.x_hi = lo, hi
-
+        self.x_lo, self.x_hi = _state_bounds(self.dyn.names, state_bounds, constraint_margin)
         self.terminal = terminal
-        nlp, R, self.P_terminal = transcribe(self, energy_weight, terminal, terminal_scale, terminal_weights,
-                                             sym=ca.MX if structured else ca.SX)
-        params = nlp["p"]
-        self._nw = nlp["x"].shape[0]
-        self._ng = nlp["g"].shape[0]
-        self._residual = ca.Function("residuals", [nlp["x"], params], [R])
-        self._gn_hessian = gauss_newton_hessians(nlp, R) if hessian == "gauss-newton" else None
-        if hessian not in ("exact", "limited-memory", "gauss-newton"):
-            raise ConfigError(f"nmpc.solver.hessian: expected exact, limited-memory or gauss-newton, found {hessian!r}")
-        if solver not in ("ipopt", "sqp", "rti"):
-            raise ConfigError(f"nmpc.solver.type: expected ipopt, sqp or rti, found {solver!r}")
-        if solver == "rti" and self._gn_hessian is None:
-            raise ConfigError("nmpc.solver: type rti needs hessian gauss-newton")
+        nlp = self._build_nlp(energy_weight, terminal, terminal_scale, terminal_weights, structured)
+        _check_solver_choice(hessian, solver, self._gn_hessian is not None)
         # solvers are built when first needed: a tracking SQP/RTI may never solve cold, a plan never warm
         self._solvers: dict = {}
         self._solver_args = {"cold": ("ipopt", qp_solver, first_max_iter, tol, False),
@@ -269,8 +234,40 @@ class NMPC:
         self._expand = not structured
         self._converge = bool(converge)
         self._nlp = nlp
-        self._g_fun = ca.Function("g", [nlp["x"], params], [nlp["g"]])
+        self._g_fun = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
         self.reset()
+
+    def _set_targets_and_weights(self, weights: Mapping[str, float], x_ref: Sequence[float],
+                                 u_ref: Sequence[float], angles: Sequence[str], u_limits: Sequence[float]) -> None:
+        """The target (``x_ref_full``, and ``x_ref`` of the planned states), the input limits, which
+        states are angles, and the stage weights ``q`` (states) and ``r`` (inputs); a weight on a name
+        that is neither a planned state nor an input is a ConfigError."""
+        names = self.dyn.names
+        for key in weights:
+            if key not in names and key not in self.model.input_names:
+                raise ConfigError(
+                    f"nmpc.weights.{key}: not a state the NMPC plans over or an input (have: {', '.join(names + self.model.input_names)})"
+                )
+        x_ref = np.asarray(x_ref, dtype=float)
+        self.x_ref_full = x_ref
+        self.x_ref = x_ref[self.dyn.slow]
+        self.u_ref = np.asarray(u_ref, dtype=float).reshape(self.nu)
+        self.u_limits = np.asarray(u_limits, dtype=float).reshape(self.nu)
+        self.is_angle = np.array([n in angles for n in names])
+        self.q = np.array([float(weights.get(n, 0.0)) for n in names])
+        self.r = np.array([float(weights.get(n, 0.0)) for n in self.model.input_names])
+
+    def _build_nlp(self, energy_weight: float, terminal: str, terminal_scale: float,
+                   terminal_weights: Mapping[str, float] | None, structured: bool) -> dict:
+        """The NLP (:func:`transcribe`, in MX when ``structured``, else SX), its sizes, its residual
+        function and, for ``hessian="gauss-newton"``, the Gauss-Newton Hessians; sets ``P_terminal``."""
+        nlp, R, self.P_terminal = transcribe(self, energy_weight, terminal, terminal_scale, terminal_weights,
+                                             sym=ca.MX if structured else ca.SX)
+        self._nw = nlp["x"].shape[0]
+        self._ng = nlp["g"].shape[0]
+        self._residual = ca.Function("residuals", [nlp["x"], nlp["p"]], [R])
+        self._gn_hessian = gauss_newton_hessians(nlp, R) if self.hessian == "gauss-newton" else None
+        return nlp
 
     def _solver(self, which: str):
         if which not in self._solvers:
@@ -496,3 +493,25 @@ class NMPC:
         self._w = self._shifted(X, U, m)
         self._lam_x, self._lam_g = self._lam_shifted
         self._shift_multipliers(m)
+
+def _state_bounds(names: Sequence[str], state_bounds: Mapping[str, tuple[float, float]] | None,
+                  margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bound of each planned state on nodes ``1..N`` (``-inf``/``inf`` when not bounded), in the
+    state's unit, tightened by ``margin`` (same unit); a bound on a state not planned over is ignored."""
+    lo = np.full(len(names), -np.inf)
+    hi = np.full(len(names), np.inf)
+    for name, (a, b) in (state_bounds or {}).items():
+        if name in names:
+            i = names.index(name)
+            lo[i], hi[i] = a + margin, b - margin
+    return lo, hi
+
+
+def _check_solver_choice(hessian: str, solver: str, gauss_newton: bool) -> None:
+    """ConfigError for an unknown Hessian or solver, or ``rti`` without the Gauss-Newton Hessians."""
+    if hessian not in ("exact", "limited-memory", "gauss-newton"):
+        raise ConfigError(f"nmpc.solver.hessian: expected exact, limited-memory or gauss-newton, found {hessian!r}")
+    if solver not in ("ipopt", "sqp", "rti"):
+        raise ConfigError(f"nmpc.solver.type: expected ipopt, sqp or rti, found {solver!r}")
+    if solver == "rti" and not gauss_newton:
+        raise ConfigError("nmpc.solver: type rti needs hessian gauss-newton")
