@@ -134,6 +134,86 @@ def plan_pieces(known: Sequence[bool], agents: int, roll: float, chain: float = 
     return best
 
 
+def _differentiate_chunks(
+    a: int,
+    b: int,
+    xl,
+    starts: Sequence,
+    jacobian: Callable[[int, object], tuple],
+    done: list[Future],
+    after: Callable[[], None] | None = None,
+) -> None:
+    """Differentiate chunks ``a .. b-1`` in order, each from the end state of the one before, into ``done``.
+
+    Parameters
+    ----------
+    a, b : int
+        First chunk and one past the last.
+    xl : object
+        Start state of chunk ``a`` (replaced by ``starts[c]`` wherever that is known).
+    starts, jacobian
+        As in :func:`differentiate_pieces`.
+    done : list of Future
+        Per chunk: its result, set here as each chunk is done.
+    after : callable, optional
+        Called after each chunk's result is set (the calling thread: consume what is ready).
+    """
+    for c in range(a, b):
+        if starts[c] is not None:
+            xl = starts[c]
+        res = jacobian(c, xl)
+        done[c].set_result(res)
+        xl = res[0]
+        if after is not None:
+            after()
+
+
+def _pool_piece(
+    p: int,
+    bounds: Sequence[int],
+    starts: Sequence,
+    jacobian: Callable[[int, object], tuple],
+    rollout: Callable[[int, object], object],
+    done: list[Future],
+    handed: list[Future],
+) -> None:
+    """A pool thread's piece ``p``: roll out to its start, hand that start on, differentiate its chunks.
+
+    The rollout starts from the last start state known in the piece before
+    (up to this piece's first chunk), else from the start handed on by the
+    piece before.  An exception fails this piece's remaining chunks and the
+    start it hands on (so the pieces waiting for it fail with it); it is
+    not raised here.
+
+    Parameters
+    ----------
+    p : int
+        The piece (>= 1; piece 0 is the calling thread's).
+    bounds : sequence of int
+        First chunk of each piece, then the number of chunks.
+    starts, jacobian, rollout
+        As in :func:`differentiate_pieces`.
+    done : list of Future
+        Per chunk: its result.
+    handed : list of Future
+        Per piece: its start state, for the next piece's rollout.
+    """
+    a, b = bounds[p], bounds[p + 1]
+    try:
+        k = max(c for c in range(bounds[p - 1], a + 1) if c == bounds[p - 1] or starts[c] is not None)
+        xl = starts[k] if starts[k] is not None else handed[p - 1].result()
+        for c in range(k, a):
+            xl = rollout(c, xl)
+        handed[p].set_result(xl)
+        _differentiate_chunks(a, b, xl, starts, jacobian, done)
+    except BaseException as exc:  # the rest of the piece, and the pieces waiting for its start, fail with it
+        if not handed[p].done():
+            handed[p].set_exception(exc)
+        for f in done[a:b]:
+            if not f.done():
+                f.set_exception(exc)
+
+
 def differentiate_pieces(
     starts: Sequence,
     plan: Sequence[int],
@@ -176,31 +256,6 @@ def differentiate_pieces(
     bounds = list(plan) + [n]
     done: list[Future] = [Future() for _ in range(n)]
     handed: list[Future] = [Future() for _ in plan]  # the start state of each piece, for the next one's rollout
-
-    def differentiate(a: int, b: int, xl) -> None:
-        for c in range(a, b):
-            if starts[c] is not None:
-                xl = starts[c]
-            res = jacobian(c, xl)
-            done[c].set_result(res)
-            xl = res[0]
-
-    def piece(p: int) -> None:
-        a, b = bounds[p], bounds[p + 1]
-        try:
-            k = max(c for c in range(bounds[p - 1], a + 1) if c == bounds[p - 1] or starts[c] is not None)
-            xl = starts[k] if starts[k] is not None else handed[p - 1].result()
-            for c in range(k, a):
-                xl = rollout(c, xl)
-            handed[p].set_result(xl)
-            differentiate(a, b, xl)
-        except BaseException as exc:  # the rest of the piece, and the pieces waiting for its start, fail with it
-            if not handed[p].done():
-                handed[p].set_exception(exc)
-            for f in done[a:b]:
-                if not f.done():
-                    f.set_exception(exc)
-
     consumed = 0
 
     def drain(block: bool) -> None:
@@ -210,18 +265,11 @@ def differentiate_pieces(
             consumed += 1
 
     handed[0].set_result(starts[0])
-    tasks = [pool.submit(piece, p) for p in range(1, len(plan))]
+    tasks = [pool.submit(_pool_piece, p, bounds, starts, jacobian, rollout, done, handed) for p in range(1, len(plan))]
     try:
         if started is not None:
             started()
-        xl = starts[0]
-        for c in range(bounds[0], bounds[1]):
-            if starts[c] is not None:
-                xl = starts[c]
-            res = jacobian(c, xl)
-            done[c].set_result(res)
-            xl = res[0]
-            drain(False)
+        _differentiate_chunks(bounds[0], bounds[1], starts[0], starts, jacobian, done, after=lambda: drain(False))
         drain(True)
     finally:
         wait(tasks)  # a piece catches its exceptions: they reach the caller through ``done``
