@@ -13,6 +13,7 @@ length) reuse that fit's compiled functions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -89,6 +90,113 @@ def _run_signals(model: PlantModel, run: Run, p: np.ndarray, controller, window:
     return np.hstack([R, Uff, h]), None, (R[0], Uff[0])
 
 
+class _SeedLayout(NamedTuple):
+    """The seed directions as the chunk functions take them, and the loop state they move.
+
+    Attributes
+    ----------
+    order : ndarray of int, shape (nd,)
+        Column of ``directions`` for each seed in chunk order: state-only directions first.
+    seeds : ndarray, shape (nx + np, nd)
+        ``directions[:, order]``.
+    n_state_dirs : int
+        Seeds without a parameter part (the first ``n_state_dirs`` of ``seeds``).
+    T : ndarray, shape (np, nd - n_state_dirs)
+        Parameter parts of the others: ``p = pb + T q``.
+    window : int
+        Delay buffer window in samples (1 in open loop).
+    nc : int
+        Controller states (0 in open loop).
+    n_loop : int
+        Loop state length: plant, controller, then delay buffers.
+    delay_column : int or None
+        Open loop: the column of ``T`` that moves the input delay (by a unit step), if any.
+    """
+
+    order: np.ndarray
+    seeds: np.ndarray
+    n_state_dirs: int
+    T: np.ndarray
+    window: int
+    nc: int
+    n_loop: int
+    delay_column: int | None
+
+
+def _seed_layout(model: PlantModel, directions: np.ndarray, runs, controller) -> _SeedLayout:
+    """Order ``directions`` state-only first and size the loop state (:class:`_SeedLayout`).
+
+    Raises
+    ------
+    ValueError
+        Open loop: the input delay moves along more than one direction, or not by a unit step.
+    """
+    D = np.asarray(directions, dtype=float).reshape(model.nx + model.np_, -1)
+    nx, nu = model.nx, model.nu
+    has_p = np.any(D[nx:] != 0, axis=0)
+    order = np.concatenate([np.flatnonzero(~has_p), np.flatnonzero(has_p)])  # state directions first
+    Do = D[:, order]
+    n_state_dirs = int(np.count_nonzero(~has_p))
+    T = Do[nx:, n_state_dirs:]
+    window = 1 if controller is None else _window_size(model, min(float(np.min(r.intervals)) for r in runs))
+    nc = 0 if controller is None else controller.n_states
+    n_loop = nx + nc + (window - 1) * (nu + 1)
+    delay_column = None
+    if model.input_delay is not None and controller is None:
+        row = T[model.parameter_index(model.input_delay)]
+        cols = np.flatnonzero(row)
+        if cols.size > 1 or (cols.size and row[cols[0]] != 1.0):
+            raise ValueError("run_sensitivities: the input delay must move along one direction, by a unit step")
+        delay_column = int(cols[0]) if cols.size else None
+    return _SeedLayout(order, Do, n_state_dirs, T, window, nc, n_loop, delay_column)
+
+
+def _loop_start(model: PlantModel, run: Run, p: np.ndarray, start: np.ndarray, lay: _SeedLayout, controller,
+                first) -> tuple[np.ndarray, np.ndarray]:
+    """The loop state ``(n_loop,)`` at the run's start and its sensitivity ``(n_loop, nd)`` along the seeds.
+
+    The plant starts at ``start`` along the seeds' state parts; in closed
+    loop the controller at ``controller.initial_state`` (not differentiated)
+    and the delay buffers at its first command (``first = (r0, uff0)``),
+    whose derivative along the seeds starts theirs.
+    """
+    nx, nu, nc, window = model.nx, model.nu, lay.nc, lay.window
+    xl = np.zeros(lay.n_loop)
+    xl[:nx] = start
+    S = np.zeros((lay.n_loop, lay.seeds.shape[1]))
+    S[:nx] = lay.seeds[:nx]
+    if controller is not None:
+        xl[nx : nx + nc] = controller.initial_state(model, p, start, first[0])
+        if window > 1:
+            u0, Ju = (np.array(a) for a in _initial_input_jacobian(model, controller, run.dt)(
+                xl[nx : nx + nc], start, p, first[0], first[1]))
+            xl[nx + nc :] = closed_loop_initial_buffer(model, window, u0.ravel(), run.intervals[0])
+            S[nx + nc : nx + nc + nu * (window - 1)] = np.tile(Ju @ lay.seeds, (window - 1, 1))
+    return xl, S
+
+
+def _chained_columns(model: PlantModel, lay: _SeedLayout) -> tuple[int, ...]:
+    """Loop-state columns a one-chunk run's sensitivity may be nonzero in: plant states the seeds move, the buffers."""
+    seeded = set(np.flatnonzero(np.any(lay.seeds[: model.nx] != 0, axis=1)).tolist())
+    return tuple(sorted(seeded | (set(range(model.nx + lay.nc, lay.n_loop)) if lay.window > 1 else set())))
+
+
+def _all_outputs(model: PlantModel, run: Run, meas: tuple, y: np.ndarray, dy, order: np.ndarray):
+    """``(Y, dY)`` over all ``ny`` outputs and in the order of ``directions``: NaN for an output not simulated.
+
+    ``y`` ``(N, nm)`` and ``dy`` ``(N, nm, nd)`` (or None: no seeds) hold the simulated outputs ``meas``,
+    their derivatives with the seeds in chunk order ``order``.
+    """
+    Y = np.full((run.n_samples, model.ny), np.nan)
+    Y[:, list(meas)] = y
+    dY = np.full((run.n_samples, model.ny, order.size), np.nan)
+    if dy is not None:
+        seeded = np.empty_like(dy)
+        seeded[:, :, order] = dy  # back to the order of ``directions``
+        dY[:, list(meas), :] = seeded
+    return Y, dY
+
+
 def run_sensitivities(
     model: PlantModel,
     p,
@@ -135,61 +243,27 @@ def run_sensitivities(
     """
     disc = disc or Discretization()
     p = np.asarray(p, dtype=float)
-    D = np.asarray(directions, dtype=float).reshape(model.nx + model.np_, -1)
-    nx, nu, nd = model.nx, model.nu, D.shape[1]
-    has_p = np.any(D[nx:] != 0, axis=0)
-    order = np.concatenate([np.flatnonzero(~has_p), np.flatnonzero(has_p)])  # state directions first
-    Do = D[:, order]
-    n_state_dirs = int(np.count_nonzero(~has_p))
-    T = Do[nx:, n_state_dirs:]
-    window = 1 if controller is None else _window_size(model, min(float(np.min(r.intervals)) for r in runs))
-    nc = 0 if controller is None else controller.n_states
-    n_loop = nx + nc + (window - 1) * (nu + 1)
-    delay_column = None
-    if model.input_delay is not None and controller is None:
-        row = T[model.parameter_index(model.input_delay)]
-        cols = np.flatnonzero(row)
-        if cols.size > 1 or (cols.size and row[cols[0]] != 1.0):
-            raise ValueError("run_sensitivities: the input delay must move along one direction, by a unit step")
-        delay_column = int(cols[0]) if cols.size else None
+    lay = _seed_layout(model, directions, runs, controller)
+    nd = lay.seeds.shape[1]
     L = min(CHUNK_SAMPLES, max(r.n_samples for r in runs)) if runs else 1
     w = np.asarray(weights, dtype=float)
-    # every loop state a direction, as a fit's functions (chained by chain_chunk): a fit's are reused; but a
-    # long delay buffer makes the loop state long (a closed-loop Furuta carrying an input delay of up to 0.2 s at
-    # 2 ms: 112 states, a 158 000-instruction step), and then the seeds themselves are propagated (direct)
-    direct = n_loop > DIRECT_FACTOR * nd
-    columns = None
-    if not direct and all(r.n_samples <= L for r in runs):  # each run one chunk: chained from S's nonzero rows only
-        seeded = set(np.flatnonzero(np.any(Do[:nx] != 0, axis=1)).tolist())
-        columns = tuple(sorted(seeded | (set(range(nx + nc, n_loop)) if window > 1 else set())))
+    # every loop state a direction, as a fit's (chained by chain_chunk): a fit's functions are reused; but a long delay
+    # buffer (closed-loop Furuta, delay up to 0.2 s at 2 ms: 112 states, 158 000-instruction step): the seeds (direct)
+    direct = lay.n_loop > DIRECT_FACTOR * nd
+    one_chunk = all(r.n_samples <= L for r in runs)  # each run one chunk: chained from S's nonzero rows only
+    columns = _chained_columns(model, lay) if not direct and one_chunk else None
     out = []
     for run in runs:
         meas = tuple(int(i) for i in np.flatnonzero(run.output_mask(model) & (w > 0)))
-        funs = chunk_functions(model, run.dt, L, meas, T, n_state_dirs if direct else n_loop, disc=disc,
-                               controller=controller, jit=jit, notes=[], delay_column=delay_column, window=window,
-                               state_columns=columns)
+        funs = chunk_functions(model, run.dt, L, meas, lay.T, lay.n_state_dirs if direct else lay.n_loop, disc=disc,
+                               controller=controller, jit=jit, notes=[], delay_column=lay.delay_column,
+                               window=lay.window, state_columns=columns)
         start = np.asarray((x0 or {}).get(run.name, run.x0), dtype=float)
-        V, dV, first = _run_signals(model, run, p, controller, window, delay_column)
-        xl = np.zeros(n_loop)
-        xl[:nx] = start
-        S = np.zeros((n_loop, nd))
-        S[:nx] = Do[:nx]
-        if controller is not None:
-            xl[nx : nx + nc] = controller.initial_state(model, p, start, first[0])
-            if window > 1:
-                u0, Ju = (np.array(a) for a in _initial_input_jacobian(model, controller, run.dt)(
-                    xl[nx : nx + nc], start, p, first[0], first[1]))
-                xl[nx + nc :] = closed_loop_initial_buffer(model, window, u0.ravel(), run.intervals[0])
-                S[nx + nc : nx + nc + nu * (window - 1)] = np.tile(Ju @ Do, (window - 1, 1))
-        y, u, dy = _simulate_chunks(funs, V, dV, xl, S if nd else None, n_state_dirs, p, T.shape[1], len(meas),
-                                    L, nu, direct=direct)
-        Y = np.full((run.n_samples, model.ny), np.nan)
-        Y[:, list(meas)] = y
-        dY = np.full((run.n_samples, model.ny, nd), np.nan)
-        if dy is not None:
-            seeded = np.empty_like(dy)
-            seeded[:, :, order] = dy  # back to the order of ``directions``
-            dY[:, list(meas), :] = seeded
+        V, dV, first = _run_signals(model, run, p, controller, lay.window, lay.delay_column)
+        xl, S = _loop_start(model, run, p, start, lay, controller, first)
+        y, u, dy = _simulate_chunks(funs, V, dV, xl, S if nd else None, lay.n_state_dirs, p, lay.T.shape[1],
+                                    len(meas), L, model.nu, direct=direct)
+        Y, dY = _all_outputs(model, run, meas, y, dy, lay.order)
         out.append(RunSensitivity(run=run, x0=start, y=Y, u=np.asarray(run.u, dtype=float) if controller is None else u,
                                   dy=dY))
     return out
