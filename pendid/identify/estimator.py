@@ -191,8 +191,8 @@ class Identifier:
 
     # -------------------------------------------------------------- results
     def _result(self, problem: Problem, params: ParameterSet, runs, weights, outcome, initial_cost, build_time):
+        """The result of a solved fit: intervals at the estimate, every run's fits, the warnings of both."""
         model = self.model
-        opts = self.options
         warnings = list(params.warnings) + list(problem.notes)
         z = outcome.z
         q, x0s, _ = problem.unpack(z)
@@ -208,7 +208,7 @@ class Identifier:
         else:
             compiled = _in_background(lambda: _compiled_simulations(problem, z, finite),
                                       getattr(problem, "threads", 1))
-        likelihood = opts.objective == "prediction_error"
+        likelihood = self.options.objective == "prediction_error"
         if likelihood:
             from pendid.identify.likelihood_intervals import likelihood_intervals, prediction_fits
 
@@ -216,8 +216,6 @@ class Identifier:
                                        and np.all(np.isfinite(ev.r)))
         else:
             unc = _uncertainty(model, problem, params, q, ev if finite else None, units, warnings)
-        std, ci95, at_bound, cov, corr = unc["std"], unc["ci95"], unc["at_bound"], unc["cov"], unc["corr"]
-        s2, dof, group_var, intervals = unc["s2"], unc["dof"], unc["group_var"], unc["intervals"]
         per_run = unc["per_run"]
         if outcome.status != "converged":
             warnings.append(f"the solver did not converge: {outcome.status} ({outcome.message})")
@@ -233,7 +231,17 @@ class Identifier:
         for name, target in params.tied.items():  # a parameter tied to a per-run one follows it run by run
             if target in per_run:
                 per_run[name] = per_run[target]
-        cost = ev.cost if ev is not None else float("nan")
+        return self._assemble_result(problem, params, p, units, unc, weights, outcome, initial_cost, fits, warnings)
+
+    def _assemble_result(self, problem: Problem, params: ParameterSet, p, units, unc: dict, weights, outcome,
+                         initial_cost, fits: list, warnings: list[str]) -> IdentificationResult:
+        """The :class:`IdentificationResult` of the parts :meth:`_result` computed.
+
+        ``p`` the estimate (model units), ``unc`` the entries of :func:`_uncertainty` (or of ``likelihood_intervals``),
+        ``fits`` every run's :class:`RunFit`."""
+        model = self.model
+        opts = self.options
+        cost = outcome.evaluation.cost if outcome.evaluation is not None else float("nan")
         return IdentificationResult(
             model=model.name,
             parameter_names=model.parameter_names,
@@ -245,13 +253,13 @@ class Identifier:
             upper=params.upper.copy(),
             free=params.free_mask,
             tied=dict(params.tied),
-            std=std,
-            ci95=ci95,
-            at_bound=at_bound,
+            std=unc["std"],
+            ci95=unc["ci95"],
+            at_bound=unc["at_bound"],
             free_names=list(params.free),
             covariance_names=list(problem.q_names),
-            covariance=cov,
-            correlation=corr,
+            covariance=unc["cov"],
+            correlation=unc["corr"],
             cost=cost,
             initial_cost=initial_cost,
             iterations=outcome.iterations,
@@ -264,9 +272,9 @@ class Identifier:
             runs=fits,
             warnings=warnings,
             n_residuals=problem.n_residuals,
-            dof=dof,
-            residual_variance=s2,
-            group_variance={f"{k[0]}:{k[1]}": v for k, v in group_var.items()},
+            dof=unc["dof"],
+            residual_variance=unc["s2"],
+            group_variance={f"{k[0]}:{k[1]}": v for k, v in unc["group_var"].items()},
             estimated_initial_states=list(opts.estimate_initial_state),
             evaluations=outcome.evaluations,
             diverged_trials=outcome.diverged_trials,
@@ -274,12 +282,12 @@ class Identifier:
             solve_time=outcome.solve_time,
             jit=problem.jit,
             cost_history=list(outcome.history),
-            per_run=per_run,
+            per_run=unc["per_run"],
             simulation=self.simulation,
             controller=self.controller,
             objective=opts.objective,
             noise=unc.get("noise"),
-            **intervals,
+            **unc["intervals"],
         )
 
     def _run_fits(self, problem: Problem, params: ParameterSet, p, runs, weights, z, x0s, finite, warnings,
