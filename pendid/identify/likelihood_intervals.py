@@ -67,6 +67,55 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
     # a parameter within 1e-6 of its range, a log-variance within NOISE_AT_BOUND of its bound
     tol = np.concatenate([1e-6 * (ub - lb)[:nq], np.full(n - nq, NOISE_AT_BOUND)])
     at_bound = (np.abs(z - lb) <= tol) | (np.abs(ub - z) <= tol)
+    cov, cov_r, blind, warnings = _information_covariances(problem, z, at_bound)
+    dof = max(problem.n_residuals - n, 1)
+    tq = float(stats.t.ppf(0.975, dof))
+    sd_scaled = np.where(blind, np.inf, np.sqrt(np.clip(np.nan_to_num(np.diag(cov)), 0.0, None)))
+    scale = problem.q_scale
+    Cq = cov[:nq, :nq] * np.outer(scale, scale)
+    std = sd_scaled[:nq] * scale
+    values = np.asarray(values, dtype=float)
+    ci = np.column_stack([values - tq * std, values + tq * std])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = Cq / np.outer(std, std)
+    corr[~np.isfinite(corr)] = np.nan
+    np.fill_diagonal(corr, 1.0)
+    free_idx = problem.params.free_index
+    q_units = [units[free_idx[j]] for j in problem.q_free]
+    flags, more = _bound_and_correlation_warnings(values, problem.q_lower, problem.q_upper, corr,
+                                                  list(problem.q_names), q_units)
+    std_r = np.where(blind[:nq], np.inf, np.sqrt(np.clip(np.nan_to_num(np.diag(cov_r)[:nq]), 0.0, None))) * scale
+    unc = Uncertainty(covariance=Cq, std=std, ci95=ci, correlation=corr, at_bound=flags,
+                      residual_variance=float("nan"), group_variance={}, dof=dof, t_quantile=tq,
+                      warnings=warnings + more, lead="likelihood", std_robust=std_r,
+                      ci95_robust=np.column_stack([values - tq * std_r, values + tq * std_r]),
+                      covariance_robust=cov_r[:nq, :nq] * np.outer(scale, scale))
+    return unc, _noise_entries(problem, z, sd_scaled, tq, at_bound, blind)
+
+
+def _information_covariances(problem: LikelihoodProblem, z: np.ndarray,
+                             at_bound: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """The inverse Fisher information and the sandwich covariance of the entries at ``z``, scaled.
+
+    Parameters
+    ----------
+    problem : LikelihoodProblem
+    z : ndarray, shape (n_z,)
+        The estimate, scaled.
+    at_bound : ndarray of bool, shape (n_z,)
+        Entries at a bound: held fixed, their rows and columns 0.
+
+    Returns
+    -------
+    cov : ndarray, shape (n_z, n_z)
+        The pseudo-inverse of the Fisher information ``H`` over the entries not at a bound (scaled ``z`` units).
+    cov_robust : ndarray, shape (n_z, n_z)
+        The sandwich ``H^-1 J H^-1``, ``J`` the outer products of the per-sample scores.
+    blind : ndarray of bool, shape (n_z,)
+        Entries in a direction the innovations do not determine: their rows and columns NaN.
+    warnings : list of str
+    """
+    n = problem.n_z
     grads, H = problem.score_parts(z)
     keep = np.flatnonzero(~at_bound)
     cov = np.full((n, n), np.nan)
@@ -91,34 +140,23 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
         c[:, at_bound] = 0.0
         c[blind, :] = np.nan
         c[:, blind] = np.nan
-    for j in np.flatnonzero(blind[:nq]):
+    for j in np.flatnonzero(blind[:problem.n_q]):
         warnings.append(f"{problem.q_names[j]} is not determined by the innovations of these runs (no information "
                         f"in its direction): its interval is unbounded")
-    dof = max(problem.n_residuals - n, 1)
-    tq = float(stats.t.ppf(0.975, dof))
-    sd_scaled = np.where(blind, np.inf, np.sqrt(np.clip(np.nan_to_num(np.diag(cov)), 0.0, None)))
-    scale = problem.q_scale
-    Cq = cov[:nq, :nq] * np.outer(scale, scale)
-    std = sd_scaled[:nq] * scale
-    values = np.asarray(values, dtype=float)
-    ci = np.column_stack([values - tq * std, values + tq * std])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = Cq / np.outer(std, std)
-    corr[~np.isfinite(corr)] = np.nan
-    np.fill_diagonal(corr, 1.0)
-    free_idx = problem.params.free_index
-    q_units = [units[free_idx[j]] for j in problem.q_free]
-    flags, more = _bound_and_correlation_warnings(values, problem.q_lower, problem.q_upper, corr,
-                                                  list(problem.q_names), q_units)
-    std_r = np.where(blind[:nq], np.inf, np.sqrt(np.clip(np.nan_to_num(np.diag(cov_r)[:nq]), 0.0, None))) * scale
-    unc = Uncertainty(covariance=Cq, std=std, ci95=ci, correlation=corr, at_bound=flags,
-                      residual_variance=float("nan"), group_variance={}, dof=dof, t_quantile=tq,
-                      warnings=warnings + more, lead="likelihood", std_robust=std_r,
-                      ci95_robust=np.column_stack([values - tq * std_r, values + tq * std_r]),
-                      covariance_robust=cov_r[:nq, :nq] * np.outer(scale, scale))
+    return cov, cov_r, blind, warnings
+
+
+def _noise_entries(problem: LikelihoodProblem, z: np.ndarray, sd_scaled: np.ndarray, tq: float,
+                   at_bound: np.ndarray, blind: np.ndarray) -> dict:
+    """Every noise standard deviation at ``z`` with its 95 % interval: ``name -> {value, ci95, unit, free, at_bound}``.
+
+    ``sd_scaled`` is the standard deviation of every entry of ``z`` (a noise's: of its
+    log-variance), ``tq`` the t quantile of the intervals; a free noise also says
+    whether it is ``determined`` (not ``blind``).
+    """
     noise = {}
     log_noise = problem.noise(z)
-    k = nq
+    k = problem.n_q
     for j, name in enumerate(problem.noise_names):
         entry = {"value": float(np.exp(0.5 * log_noise[j])), "unit": problem.noise_units[j],
                  "free": bool(problem.noise_free[j]), "at_bound": False, "ci95": None}
@@ -130,7 +168,7 @@ def likelihood_uncertainty(problem: LikelihoodProblem, z: np.ndarray, values: np
             entry["determined"] = not bool(blind[k])
             k += 1
         noise[name] = entry
-    return unc, noise
+    return noise
 
 
 def prediction_fits(problem: LikelihoodProblem, z: np.ndarray, runs: Sequence[Run]) -> dict[str, dict[str, float]]:
