@@ -483,6 +483,10 @@ def _nlp_options(w, hess_f, g, f_ref: float, solver: str, max_iterations: int, t
             "ipopt.max_iter": int(max_iterations),
             "ipopt.tol": max(tolerance, 1e-14),
             "ipopt.acceptable_iter": 0,
+            # the monotone (Fiacco-McCormick) barrier update took 95 iterations on the QUBE prediction-error fit,
+            # most of them at a fixed mu with halved steps; the adaptive update (Nocedal, Waechter & Waltz 2009)
+            # took 20 to the same optimum (parameters within 2e-10 relative)
+            "ipopt.mu_strategy": "adaptive",
             **extra,
         }
     raise ValueError(solver)  # pragma: no cover - checked by the caller
