@@ -23,7 +23,7 @@ controller keeps the preset's values.  Per run: success, swing-up time, peak mot
 Usage::
 
     python scripts/bench_swingup.py [--out results/bench_swingup] [--quick] [--parts rigs robustness double]
-        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...]
+        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...] [--oracle]
 
 Writes ``bench_swingup.json`` and ``bench_swingup.md`` into ``--out`` and prints the tables.
 Timings depend on the machine and its load; the 2-core CI machine is the reference.
@@ -235,15 +235,20 @@ def double_cases(quick: bool, only: list[str] | None = None) -> list[dict]:
     return [c for c in cases if case_label(c) in only] if only else cases
 
 
-def run_double(config: str, quick: bool, only: list[str] | None = None) -> dict:
-    """Part 3 for one config: every case of :func:`double_cases`, rows and rates."""
+def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: bool = False) -> dict:
+    """Part 3 for one config: every case of :func:`double_cases`, rows and rates.
+
+    ``oracle``: the controller's model gets the true plant's factors of each case (the
+    controller rebuilt per case; the plan stays the config's): is the plan trackable with the
+    right model in the tracker?
+    """
     cfg = load_config(ROOT / "configs" / config)
     sw = parse_swingup_config(cfg)
     rows = []
     controller = None  # built once: only the plant changes from case to case (each run starts it afresh)
     for case in double_cases(quick, only):
-        s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
-        controller = controller or build_controller(s, "nmpc")
+        s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"], scale=case["plant_scale"] if oracle else None)
+        controller = build_controller(s, "nmpc") if oracle or controller is None else controller
         row = {**case, "controller": "nmpc", **_double_row(s, "nmpc", controller)}
         rows.append(row)
         print(f"{config} {case['case']} {case['plant_scale'] if case['case'] != 'all_at_once' else case['draw']}: "
@@ -266,7 +271,7 @@ def run_double(config: str, quick: bool, only: list[str] | None = None) -> dict:
             "solve_p95_max": max(r["solve_p95"] or 0.0 for r in sel),
             "solve_max": max(r["solve_max"] or 0.0 for r in sel),
         }
-    return {"rows": rows, "rates": rates, "perturbed": DOUBLE_PERTURBED, "seed": DOUBLE_SEED}
+    return {"rows": rows, "rates": rates, "perturbed": DOUBLE_PERTURBED, "seed": DOUBLE_SEED, "oracle": oracle}
 
 
 def _double_table(results: dict) -> str:
@@ -290,6 +295,8 @@ def main(argv=None) -> int:
                         help="Furuta configs for the robustness grids")
     parser.add_argument("--double", nargs="+", default=DOUBLE, help="double-pendulum configs for part 3")
     parser.add_argument("--cases", nargs="+", help="part 3: only these cases (nominal, m1=0.9, draw=4, ...)")
+    parser.add_argument("--oracle", action="store_true",
+                        help="part 3: the controller's model gets each case's true factors (the plan stays nominal)")
     args = parser.parse_args(argv)
     unknown = set(args.cases or ()) - {case_label(c) for c in double_cases(args.quick)}
     if unknown:
@@ -314,7 +321,7 @@ def main(argv=None) -> int:
             print(table)
             md += [f"## Robustness: configs/{config}", "", table, ""]
     if "double" in args.parts:
-        doc["double"] = {config: run_double(config, args.quick, args.cases) for config in args.double}
+        doc["double"] = {config: run_double(config, args.quick, args.cases, args.oracle) for config in args.double}
         table = _double_table(doc["double"])
         print(table)
         md += ["## Double pendulum on a cart: true plant off by +-10 %", "", table, ""]
