@@ -45,6 +45,7 @@ from pydantic import Field, ValidationError, model_validator
 from pendid.limits import Substeps
 from pendid.config import StrictModel, format_validation_error
 from pendid.errors import ConfigError
+from pendid.estimate.config import AugmentedParameterConfig
 from pendid.lab.schema import IntegrationConfig, SensorConfig
 
 __all__ = [
@@ -123,6 +124,10 @@ class EKFConfig(StrictModel):
         "rk4 with enough substeps where Radau's Newton fails at a clamp)"
     )
     jit: bool = Field(False, description="compile the filter step with the C compiler")
+    augment_parameters: dict[str, AugmentedParameterConfig] = Field(
+        default_factory=dict, description="parameter -> estimated as a random-walk state ({std, initial, "
+        "random_walk}, parameter unit), as in the estimate section; the NMPC's adapt uses the estimates"
+    )
 
 
 class ObserverConfig(StrictModel):
@@ -278,6 +283,11 @@ class NMPCConfig(StrictModel):
     constraint_margin: float = Field(0.0, ge=0, description="state bounds tightened by this inside the NMPC")
     energy_weight: float = Field(0.0, ge=0, description="weight of ((E - E_target) / E_target)^2 in the stage cost")
     plan: PlanConfig | None = Field(None, description="tracking mode: plan the swing-up once, then track it")
+    adapt: bool = Field(
+        False, description="certainty-equivalence adaptive NMPC: every solve predicts with the EKF's current "
+        "estimates of observer.ekf.augment_parameters, held over the horizon (the plan and the catch keep the "
+        "controller model's values)"
+    )
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
 
     @model_validator(mode="after")
@@ -448,6 +458,9 @@ def _check_model_names(cfg, sw: SwingupConfig, model, fail) -> None:
     for name in sw.controller_model.scale:
         if name not in model.parameter_names:
             fail(f"controller_model.scale.{name}", f"model {model.name} has no parameter {name!r}")
+    for name in sw.observer.ekf.augment_parameters:
+        if name not in model.parameter_names:
+            fail(f"observer.ekf.augment_parameters.{name}", f"model {model.name} has no parameter {name!r}")
     if sw.controller_model.result is not None and not cfg.resolve(sw.controller_model.result).is_file():
         fail("controller_model.result", f"file not found: {sw.controller_model.result}")
 
@@ -490,6 +503,10 @@ def _check_controllers(cfg, sw: SwingupConfig, model, fail, where: str) -> None:
         if bal.lqr_q is not None and len(bal.lqr_q) != model.nx:
             fail(f"controllers.{name}.balance.lqr_q", f"expected {model.nx} weights, found {len(bal.lqr_q)}")
         if name == "nmpc":
+            if section.adapt and (sw.observer.type != "ekf" or not sw.observer.ekf.augment_parameters):
+                fail("controllers.nmpc.adapt", "expected observer.type ekf with observer.ekf.augment_parameters "
+                     f"(the estimates the NMPC predicts with), found observer.type {sw.observer.type} with "
+                     f"{len(sw.observer.ekf.augment_parameters)} augmented parameters")
             known = states + model.input_names
             for w in section.weights:
                 if w not in known:

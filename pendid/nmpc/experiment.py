@@ -389,7 +389,9 @@ def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
     if tvlqr_tracker:
         return TVLQRPolicy(fine, nmpc.dyn.slow, nmpc.is_angle, s.u_limits, sw.dt), fine, nmpc
     coarse = plan_feedback(nmpc, *reference) if nc.terminal.type == "riccati" else None
-    return NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference, feedback=coarse), fine, nmpc
+    policy = NMPCPolicy(nmpc, sw.dt, planner, replan, plan_guess, reference=reference, feedback=coarse,
+                        adaptive=nc.adapt)
+    return policy, fine, nmpc
 
 
 def build_controller(s: SwingupSetup, name: str) -> SwingupController:
@@ -437,6 +439,8 @@ def run_controller(s: SwingupSetup, name: str, *, controller: SwingupController 
     sw = s.sw
     controller = controller or build_controller(s, name)
     observer = make_observer(sw, s.model, s.p)
+    if hasattr(controller.swing, "attach"):  # an adaptive NMPC predicts with the observer's estimates
+        controller.swing.attach(observer)
     res = closed_loop(s.plant, observer, controller, s.x0, sw.duration, seed=sw.seed)
     period = getattr(getattr(controller.swing, "nmpc", None), "dt", None)
     metrics = swingup_metrics(

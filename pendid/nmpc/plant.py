@@ -163,20 +163,27 @@ class EKFObserver:
         Compile the filter step.
     method : {"rk4", "collocation", "cvodes"}, optional
         Integrator of the prediction (default: the filter's, implicit for a stiff model).
+    parameters : sequence of pendid.estimate.AugmentedParameter
+        Model parameters filtered as random-walk states (:meth:`parameter_estimate`
+        hands their posterior to an adaptive NMPC).
     """
 
     name = "ekf"
 
     def __init__(self, model, p, dt, measurement_variance, *, input_variance=None, process_variance=None,
-                 substeps=2, jit=False, method=None):
+                 substeps=2, jit=False, method=None, parameters=()):
         from pendid.estimate import ExtendedKalmanFilter
 
         self.model = model
         self.p = np.asarray(p, dtype=float)
         self.kf = ExtendedKalmanFilter(
             model, self.p, dt, measurement_variance=measurement_variance, input_variance=input_variance,
-            process_variance=process_variance, substeps=substeps, jit=jit, method=method,
+            process_variance=process_variance, substeps=substeps, jit=jit, method=method, parameters=parameters,
         )
+        self._estimated = [model.parameter_index(ap.name) for ap in self.kf.parameters]
+        bounds = [model.parameter(ap.name) for ap in self.kf.parameters]
+        self._bounds = (np.array([b.lower for b in bounds], dtype=float), np.array([b.upper for b in bounds], dtype=float))
+        self.z_post = None
         self.step = self.kf.compiled_step
         self.rows = list(self.kf.output_rows)
         self.nz = self.kf.nz
@@ -195,7 +202,20 @@ class EKFObserver:
 
         self._y = measured_rows(np.asarray(y, dtype=float)[self.rows][None, :])[:, 0]  # values over their mask
         _, out = self.step(self.acc, self._y, u_prev, self.p)
-        return np.array(out, dtype=float).ravel()[: self.model.nx]
+        self.z_post = np.array(out, dtype=float).ravel()[: self.nz]
+        return self.z_post[: self.model.nx].copy()
+
+    def parameter_estimate(self) -> np.ndarray:
+        """The model's parameter values with the filtered ones at their latest posterior ``z[k|k]``.
+
+        Each estimate is kept inside its parameter's bounds (the model's), so a filter
+        still converging never hands the NMPC a non-physical model.
+        """
+        p = self.p.copy()
+        if self._estimated and self.z_post is not None:
+            lo, hi = self._bounds
+            p[self._estimated] = np.clip(self.z_post[self.model.nx:self.model.nx + len(self._estimated)], lo, hi)
+        return p
 
     def predict(self, u: np.ndarray) -> None:
         """Advance the filter with the input applied over the sample."""
@@ -226,6 +246,8 @@ def make_observer(sw, model: PlantModel, p: Sequence[float]):
         return TrueStateObserver()
     if obs.type == "encoder":
         return EncoderObserver(model, p, sw.dt, obs.cutoff)
+    from pendid.estimate import AugmentedParameter
+
     ekf = obs.ekf
     for name in ekf.input_std:
         model.input_index(name)
@@ -236,4 +258,6 @@ def make_observer(sw, model: PlantModel, p: Sequence[float]):
         input_variance={k: v**2 for k, v in ekf.input_std.items()},
         process_variance=dict(ekf.process_variance),
         substeps=ekf.substeps, jit=ekf.jit, method=ekf.method,
+        parameters=[AugmentedParameter(name, std=a.std, initial=a.initial, random_walk=a.random_walk)
+                    for name, a in ekf.augment_parameters.items()],
     )

@@ -98,6 +98,12 @@ class NMPCPolicy:
     feedback : pendid.nmpc.tvlqr.PlanFeedback, optional
         The reference's time-varying LQR: at step ``j`` the NMPC's terminal
         weight is its cost-to-go ``P_{j+N}`` (terminal ``riccati``).
+    adaptive : bool
+        Certainty-equivalence adaptive NMPC: before every solve the NMPC's parameter
+        values become the observer's latest estimates (:meth:`attach`; the EKF's
+        augmented parameters, held constant over the horizon), so its prediction
+        follows a plant that is not the model.  Without an attached observer, the
+        controller model's values.
     """
 
     name = "nmpc"
@@ -111,10 +117,15 @@ class NMPCPolicy:
         plan_guess: tuple[np.ndarray, np.ndarray] | None = None,
         reference: tuple[np.ndarray, np.ndarray] | None = None,
         feedback=None,
+        adaptive: bool = False,
     ):
         if planner is not None and reference is not None:
             raise ValueError("NMPCPolicy: a planner or an offline reference, not both")
         self.nmpc = nmpc
+        self.adaptive = bool(adaptive)
+        self.p_model = np.asarray(nmpc.p, dtype=float).copy()
+        self.estimates = None
+        self.adapted: list = []  # (t, parameter values) of every solve that predicted with estimates
         self.feedback = feedback
         self.reference = reference
         self.planner = planner
@@ -126,8 +137,14 @@ class NMPCPolicy:
         self.plans: list[SolveRecord] = []
         self.reset()
 
+    def attach(self, observer) -> None:
+        """Predict with ``observer.parameter_estimate()`` at every solve (``adaptive`` only)."""
+        self.estimates = observer.parameter_estimate if self.adaptive else None
+
     def reset(self) -> None:
-        """Start afresh (a new plan and a cold solve at the next call)."""
+        """Start afresh (a new plan and a cold solve at the next call, the controller model's values)."""
+        self.nmpc.p = self.p_model.copy()
+        self.adapted = []
         self.nmpc.reset()
         self._k0: int | None = None
         self._u = np.zeros(self.nmpc.nu)
@@ -174,6 +191,9 @@ class NMPCPolicy:
             Xr, Ur = self._references(j)
             guess = (Xr, Ur) if (cold and Xr is not None) else None
             P_end = None if self.feedback is None else self.feedback.cost_to_go(j + self.nmpc.N)
+            if self.estimates is not None:
+                self.nmpc.p = np.asarray(self.estimates(), dtype=float)
+                self.adapted.append((t, self.nmpc.p.copy()))
             step = self.nmpc.solve(x, Xr, Ur, guess=guess, P_end=P_end)
             self.solves.append(
                 SolveRecord(t, step.solve_time, step.iterations, step.success, step.status, step.used_fallback, cold)
