@@ -17,7 +17,8 @@ the success rate of each.
 Part 3 (``double``, seed 001's double pendulum on a cart, issue #18): each ``--double`` config's
 NMPC on a true plant whose m1, m2, I1, I2, l1cm, l2cm, Kdm, Kref are off by -10 % and +10 %, one
 at a time, and all at once in 20 seeded random draws (each factor uniform in [0.9, 1.1]); the
-controller keeps the preset's values.  Per run: success, swing-up time, peak motor current, peak
+controller keeps the preset's values (``--oracle``: the controller and its observer get each case's
+true factors, the plan stays the config's).  Per run: success, swing-up time, peak motor current, peak
 |x| (track use), the solve times per step against the 50 ms period.
 
 Usage::
@@ -61,9 +62,10 @@ PERTURBED = ["mp", "lp", "r", "Jp", "Jarm", "Br", "Bp", "Rm", "kt", "km", "eta_m
 # Double pendulum on a cart (issue #18): the true plant's parameters off by +-10 %.
 DOUBLE = ["swingup_double_pendulum_cart.yaml", "swingup_double_pendulum_cart_robust.yaml",
           "swingup_double_pendulum_cart_margin.yaml",
-          "swingup_double_pendulum_cart_margin_funnel.yaml"]  # the TVLQR funnel catch, the most successes so far
+          "swingup_double_pendulum_cart_margin_funnel.yaml",  # the TVLQR funnel catch, the most with the true state
+          "swingup_double_pendulum_cart_adaptive.yaml"]  # the funnel through the EKF estimating the parameters: the most
 # with --double: _margin_catch, _margin_riccati, _margin_tvlqr (the pure TVLQR check), and the EKF's
-# _margin_ekf, _margin_catch_ekf, _margin_funnel_ekf (1.5-5 times slower a run)
+# _margin_ekf, _margin_catch_ekf, _margin_funnel_ekf (1.5-5 times slower a run; _adaptive twice as slow)
 DOUBLE_PERTURBED = ["m1", "m2", "I1", "I2", "l1cm", "l2cm", "Kdm", "Kref"]
 DOUBLE_SEED = 18
 

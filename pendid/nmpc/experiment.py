@@ -464,6 +464,13 @@ def run_controller(s: SwingupSetup, name: str, *, controller: SwingupController 
         catch_angle=sw.catch_angle,
         plans=res.plans,
     )
+    filtered = getattr(getattr(observer, "kf", None), "parameters", ())
+    if filtered:  # the EKF's parameter estimates at the run's end: the values to re-plan with
+        p_hat = observer.parameter_estimate()
+        metrics["parameter_estimates"] = {
+            ap.name: {"estimate": float(p_hat[i]), "model": float(s.p[i]), "factor": float(p_hat[i] / s.p[i])}
+            for ap, i in ((ap, s.model.parameter_index(ap.name)) for ap in filtered)
+        }
     reference = getattr(controller.swing, "reference", None)
     if reference is not None:
         nc = sw.controllers.nmpc

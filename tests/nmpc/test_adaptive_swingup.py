@@ -145,3 +145,40 @@ def test_bad_adaptive_keys_are_one_config_error(tmp_path, change, match):
     with pytest.raises(ConfigError, match=match) as info:
         parse_swingup_config(load_config(path))
     assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_run_controller_hands_the_ekfs_estimates_to_the_adaptive_nmpc(tmp_path):
+    """The shipped simple-pendulum config with its viscous friction Fv filtered and adapt on, 0.2 s.
+
+    Every solve predicts with the EKF's estimate at its instant: only the Fv entry moves, from the
+    model's 0.04707 N m s (preset dfki) towards the plant's 0.0518; the others stay the model's.
+    """
+    from pendid.nmpc import run_controller, setup_swingup
+    from pendid.nmpc.experiment import build_controller
+
+    raw = yaml.safe_load((CONFIGS / "swingup_simple_pendulum.yaml").read_text())
+    sw = raw["swingup"]
+    sw.update(duration=0.2, animation=False)
+    sw["observer"] = {"type": "ekf", "ekf": {"method": "rk4", "substeps": 4, "input_std": {"tau": 0.01},
+                                             "augment_parameters": {"Fv": {"std": 0.005}}}}
+    nc = sw["controllers"]["nmpc"]
+    nc.update(adapt=True, horizon=10)
+    nc.pop("plan")
+    path = tmp_path / "adaptive.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    cfg = load_config(path)
+    s = setup_swingup(cfg, parse_swingup_config(cfg))
+    controller = build_controller(s, "nmpc")
+    res, metrics = run_controller(s, "nmpc", controller=controller)
+    adapted = controller.swing.adapted
+    assert [t for t, _ in adapted] == [r.t for r in res.solves] and len(adapted) == 6  # t = 0, 0.04, ..., 0.2 s
+    i = s.model.parameter_index("Fv")
+    assert s.p[i] == pytest.approx(0.04707)
+    last = adapted[-1][1]
+    assert s.p[i] < last[i] < 0.0518 * 1.2  # towards the plant's (0.0493 measured)
+    np.testing.assert_array_equal(np.delete(last, i), np.delete(s.p, i))
+    # the run's metrics end with the filter's estimate at the last sample (the values to re-plan with)
+    est = metrics["parameter_estimates"]
+    assert list(est) == ["Fv"] and est["Fv"]["model"] == s.p[i]
+    assert est["Fv"]["estimate"] == last[i]  # the last solve (t = 0.2 s) used the last sample's posterior
+    assert est["Fv"]["factor"] == est["Fv"]["estimate"] / s.p[i]
