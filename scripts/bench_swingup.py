@@ -24,7 +24,7 @@ true factors, the plan stays the config's).  Per run: success, swing-up time, pe
 Usage::
 
     python scripts/bench_swingup.py [--out results/bench_swingup] [--quick] [--parts rigs robustness double]
-        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...] [--oracle]
+        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...] [--oracle] [--replan-after S]
 
 Writes ``bench_swingup.json`` and ``bench_swingup.md`` into ``--out`` and prints the tables.
 Timings depend on the machine and its load; the 2-core CI machine is the reference.
@@ -201,17 +201,59 @@ def _robust_table(rates: dict) -> str:
     return "\n".join(lines)
 
 
-def _double_row(s, name: str, controller=None) -> dict:
-    """One double-pendulum run: the summary plus peak current and track use."""
+def _double_row(s, name: str, controller=None, until: float | None = None) -> dict:
+    """One double-pendulum run: the summary plus peak current and track use (``until``: also up to that time, s)."""
     if controller is not None:  # a controller reused: its solve records are per run
         controller.swing.solves.clear()
         controller.swing.plans.clear()
+        getattr(controller.swing, "adapted", []).clear()
     t0 = time.perf_counter()
     res, m = run_controller(s, name, controller=controller)
     i = res.x[:, s.model.state_index("i")]
     x = res.x[:, s.model.state_index("x")]
-    return {**_summary(m), "wall": time.perf_counter() - t0, "peak_current": float(np.max(np.abs(i))),
-            "track_use": float(np.max(np.abs(x)))}
+    row = {**_summary(m), "wall": time.perf_counter() - t0, "peak_current": float(np.max(np.abs(i))),
+           "track_use": float(np.max(np.abs(x))), "parameter_estimates": m.get("parameter_estimates")}
+    if until is not None:
+        row["track_use_until"] = float(np.nanmax(np.abs(x[res.t <= until + 1e-9])))
+    return row
+
+
+# the re-plan of a failed run (--replan-after): Gauss-Newton iterations from the config's plan (the README's
+# re-plans for another model: 150 iterations, about a minute, gaps below 1e-6)
+REPLAN_ITERATIONS = 150
+
+
+def replan_row(cfg, sw, case: dict, controller, after: float, out_dir: Path) -> dict:
+    """A failed adaptive run again, re-planned for the model its EKF had estimated ``after`` s into it.
+
+    The estimates are the adaptive NMPC's values at its last solve by ``after`` s (the cart still on the
+    track, ``track_use_until`` of the first run says so): they become the controller model
+    (``controller_model.scale``), the plan is re-made for it by Gauss-Newton from the config's plan
+    (``plan.reference``) and written to ``out_dir``, and the second run tracks it, adapting again.
+    """
+    from pendid.nmpc.experiment import build_planner, read_plan_reference, reference_gap, write_plan
+
+    names = list(sw.observer.ekf.augment_parameters)
+    nominal = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
+    p_hat = [p for t, p in controller.swing.adapted if t <= after + 1e-9][-1]
+    factors = {n: float(p_hat[nominal.model.parameter_index(n)] / nominal.p[nominal.model.parameter_index(n)])
+               for n in names}
+    nc = sw.controllers.nmpc
+    s = setup_swingup(cfg, sw, scale=factors, plant_scale=case["plant_scale"])
+    planner = build_planner(s, nc.model_copy(update={"plan": nc.plan.model_copy(update={"max_iter": REPLAN_ITERATIONS})}))
+    t0 = time.perf_counter()
+    step = planner.solve(s.x0, guess=read_plan_reference(s, nc))
+    plan_time = time.perf_counter() - t0
+    gap = reference_gap(planner, step.X, step.U)
+    csv = out_dir / f"replan_{case_label(case).replace('=', '_')}.csv"
+    write_plan(csv, s, step.X, step.U, [f"re-planned for the model estimated by {after:g} s: {factors}",
+                                         f"{step.status} after {step.iterations} iterations, largest gap {gap:.1e}"])
+    plan = nc.plan.model_copy(update={"reference": str(csv.resolve())})
+    sw2 = sw.model_copy(update={"controllers": sw.controllers.model_copy(
+        update={"nmpc": nc.model_copy(update={"plan": plan})})})
+    row = _double_row(setup_swingup(cfg, sw2, scale=factors, plant_scale=case["plant_scale"]), "nmpc")
+    return {**row, "replan_factors": factors, "replan_time": plan_time, "replan_gap": gap,
+            "replan_iterations": step.iterations}
 
 
 def case_label(case: dict) -> str:
@@ -237,28 +279,39 @@ def double_cases(quick: bool, only: list[str] | None = None) -> list[dict]:
     return [c for c in cases if case_label(c) in only] if only else cases
 
 
-def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: bool = False) -> dict:
+def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: bool = False,
+               replan_after: float | None = None, out_dir: Path | None = None) -> dict:
     """Part 3 for one config: every case of :func:`double_cases`, rows and rates.
 
     ``oracle``: the controller's model gets the true plant's factors of each case (the
     controller rebuilt per case; the plan stays the config's): is the plan trackable with the
-    right model in the tracker?
+    right model in the tracker?  ``replan_after`` (an adaptive config): each failed case once
+    more, re-planned for its first run's estimates at that time (:func:`replan_row`; rows
+    ``<part>_replanned``, a success of the first run counted as it is).
     """
     cfg = load_config(ROOT / "configs" / config)
     sw = parse_swingup_config(cfg)
+    if replan_after is not None and not sw.controllers.nmpc.adapt:
+        print(f"--replan-after: expected an adaptive config (controllers.nmpc.adapt: true), found {config} "
+              "without it", file=sys.stderr)
+        raise SystemExit(2)
     rows = []
     controller = None  # built once: only the plant changes from case to case (each run starts it afresh)
     for case in double_cases(quick, only):
         s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"], scale=case["plant_scale"] if oracle else None)
         controller = build_controller(s, "nmpc") if oracle or controller is None else controller
-        row = {**case, "controller": "nmpc", **_double_row(s, "nmpc", controller)}
+        row = {**case, "controller": "nmpc", **_double_row(s, "nmpc", controller, until=replan_after)}
         rows.append(row)
-        print(f"{config} {case['case']} {case['plant_scale'] if case['case'] != 'all_at_once' else case['draw']}: "
-              f"{'ok' if row['success'] else 'FAIL'} t={_s(row['swingup_time'])} |i| {row['peak_current']:.2f} A "
-              f"|x| {row['track_use']:.3f} m solve {_ms(row['solve_median'])}/{_ms(row['solve_p95'])}/"
-              f"{_ms(row['solve_max'])} ms ({row['wall']:.0f} s)", flush=True)
+        _double_line(config, row)
+        if replan_after is not None:
+            again = row if row["success"] else {**case, "controller": "nmpc", "first_run": row,
+                                                **replan_row(cfg, sw, case, controller, replan_after, out_dir)}
+            rows.append({**again, "case": f"{case['case']}_replanned"})
+            if again is not row:
+                _double_line(config, rows[-1])
     rates = {}
-    for part in ("nominal", "one_at_a_time", "all_at_once"):
+    parts = ("nominal", "one_at_a_time", "all_at_once")
+    for part in parts + tuple(f"{p}_replanned" for p in parts):
         sel = [r for r in rows if r["case"] == part]
         if not sel:  # --cases left the part out
             continue
@@ -274,6 +327,17 @@ def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: 
             "solve_max": max(r["solve_max"] or 0.0 for r in sel),
         }
     return {"rows": rows, "rates": rates, "perturbed": DOUBLE_PERTURBED, "seed": DOUBLE_SEED, "oracle": oracle}
+
+
+def _double_line(config: str, row: dict) -> None:
+    case = row["draw"] if "draw" in row else row["plant_scale"]
+    extra = ""
+    if "replan_time" in row:
+        extra = (f" [re-planned: {row['replan_iterations']} iterations, {row['replan_time']:.0f} s, gap "
+                 f"{row['replan_gap']:.1e}; first run |x| {row['first_run']['track_use_until']:.2f} m until then]")
+    print(f"{config} {row['case']} {case}: {'ok' if row['success'] else 'FAIL'} t={_s(row['swingup_time'])} "
+          f"|i| {row['peak_current']:.2f} A |x| {row['track_use']:.3f} m solve {_ms(row['solve_median'])}/"
+          f"{_ms(row['solve_p95'])}/{_ms(row['solve_max'])} ms ({row['wall']:.0f} s){extra}", flush=True)
 
 
 def _double_table(results: dict) -> str:
@@ -299,6 +363,9 @@ def main(argv=None) -> int:
     parser.add_argument("--cases", nargs="+", help="part 3: only these cases (nominal, m1=0.9, draw=4, ...)")
     parser.add_argument("--oracle", action="store_true",
                         help="part 3: the controller's model gets each case's true factors (the plan stays nominal)")
+    parser.add_argument("--replan-after", type=float, metavar="S",
+                        help="part 3, adaptive configs: run each failed case again, re-planned for the model its "
+                        "EKF had estimated S s into the first run")
     args = parser.parse_args(argv)
     unknown = set(args.cases or ()) - {case_label(c) for c in double_cases(args.quick)}
     if unknown:
@@ -323,7 +390,8 @@ def main(argv=None) -> int:
             print(table)
             md += [f"## Robustness: configs/{config}", "", table, ""]
     if "double" in args.parts:
-        doc["double"] = {config: run_double(config, args.quick, args.cases, args.oracle) for config in args.double}
+        doc["double"] = {config: run_double(config, args.quick, args.cases, args.oracle, args.replan_after, out_dir)
+                         for config in args.double}
         table = _double_table(doc["double"])
         print(table)
         md += ["## Double pendulum on a cart: true plant off by +-10 %", "", table, ""]

@@ -125,7 +125,7 @@ class NMPCPolicy:
         self.adaptive = bool(adaptive)
         self.p_model = np.asarray(nmpc.p, dtype=float).copy()
         self.estimates = None
-        self.adapted: list = []  # (t, parameter values) of every solve that predicted with estimates
+        self.adapted: list = []  # (t, parameter values) of every solve that predicted with estimates (as solves: kept)
         self.feedback = feedback
         self.reference = reference
         self.planner = planner
@@ -144,7 +144,6 @@ class NMPCPolicy:
     def reset(self) -> None:
         """Start afresh (a new plan and a cold solve at the next call, the controller model's values)."""
         self.nmpc.p = self.p_model.copy()
-        self.adapted = []
         self.nmpc.reset()
         self._k0: int | None = None
         self._u = np.zeros(self.nmpc.nu)

@@ -115,9 +115,8 @@ def test_adaptive_policy_solves_as_an_nmpc_built_with_the_estimates_and_resets_t
     assert np.max(np.abs(fixed.plan.X - built.X)) > 1e-2
     np.testing.assert_array_equal(adaptive.nmpc.p, est)
     assert [t for t, _ in adaptive.adapted] == [0.0] and fixed.adapted == []
-    adaptive.reset()
+    adaptive.reset()  # a restart (the catch released, a new run) starts from the model's values
     np.testing.assert_array_equal(adaptive.nmpc.p, p)
-    assert adaptive.adapted == []
 
 
 def _double(tmp_path, change):
