@@ -6,7 +6,7 @@
 # The plan and the funnel keep the preset's values; swingup.json ends with the estimates
 # (metrics.parameter_estimates).
 #
-#   python scripts/bench_swingup.py --parts double --double swingup_double_pendulum_cart_adaptive.yaml
+#   python scripts/bench_swingup.py --parts double --double swingup_double_pendulum_cart_adaptive.yaml [--replan-after 2]
 #   pendid swingup configs/swingup_double_pendulum_cart_adaptive.yaml --out results/swingup_double_adaptive
 #
 # Why: the EKF's joint state and parameter estimate used as if it were true (certainty equivalence, the simplest
@@ -27,10 +27,12 @@
 # states takes 1.97 ms median per 2 ms sample (update and predict; 1.02 ms with 7 states), 1.11 ms with
 # observer.ekf.jit: true (7 s to compile; the grid ran without it).
 #
-# What is left is the plan's: the two one-at-a-time failures swing up when re-planned for the model this run
-# estimated (its final estimates as controller_model.scale, plan_swingup.py from the shipped plan: 150 Gauss-Newton
-# iterations, 58-61 s, 177 MB, gaps below 1e-6; tracked adaptively on the same plant: I2 +10 % in 5.06 s, l2cm -10 %
-# in 5.02 s, |x| 0.44 and 0.43 m): a failed run can be the identification run of the next (shown for these two).
+# What is left is the plan's: re-planned for the model the EKF had estimated 2 s into the failed run (the cart still
+# within 0.43 m; the estimates as controller_model.scale, up to 150 Gauss-Newton iterations from the shipped plan,
+# 13-62 s; 177 MB in plan_swingup.py) and run again, adaptively, on the same plant (--replan-after 2), both one-at-
+# a-time failures and 7 of the 9 lost draws swing up (4.98-5.16 s, |x| 0.36-0.44 m, 8.00 A; draw 12's re-plan
+# stopped with gaps of 0.82 after 34 iterations and was tracked anyway; draw 1's stopped at 0.52 after 100 and draw
+# 0's converged, both lost): 16/16 and 18/20 in two runs.
 name: swingup_double_pendulum_cart_adaptive
 model: double_pendulum_cart
 preset: seed001

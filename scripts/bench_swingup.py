@@ -291,10 +291,6 @@ def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: 
     """
     cfg = load_config(ROOT / "configs" / config)
     sw = parse_swingup_config(cfg)
-    if replan_after is not None and not sw.controllers.nmpc.adapt:
-        print(f"--replan-after: expected an adaptive config (controllers.nmpc.adapt: true), found {config} "
-              "without it", file=sys.stderr)
-        raise SystemExit(2)
     rows = []
     controller = None  # built once: only the plant changes from case to case (each run starts it afresh)
     for case in double_cases(quick, only):
@@ -372,6 +368,13 @@ def main(argv=None) -> int:
         print(f"--cases: expected case names such as nominal, m1=0.9, draw=4, found {', '.join(sorted(unknown))}",
               file=sys.stderr)
         return 2
+    if args.replan_after is not None and "double" in args.parts:
+        for config in args.double:
+            nc = parse_swingup_config(load_config(ROOT / "configs" / config)).controllers.nmpc
+            if nc is None or not nc.adapt:
+                print(f"--replan-after: expected adaptive configs (controllers.nmpc.adapt: true), found {config} "
+                      "without it", file=sys.stderr)
+                return 2
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     doc: dict = {"machine_note": "timings on the machine that ran this script"}

@@ -181,3 +181,21 @@ def test_run_controller_hands_the_ekfs_estimates_to_the_adaptive_nmpc(tmp_path):
     assert list(est) == ["Fv"] and est["Fv"]["model"] == s.p[i]
     assert est["Fv"]["estimate"] == last[i]  # the last solve (t = 0.2 s) used the last sample's posterior
     assert est["Fv"]["factor"] == est["Fv"]["estimate"] / s.p[i]
+
+
+def test_bench_replan_refuses_a_config_that_does_not_adapt(tmp_path, capsys):
+    """bench_swingup.py --replan-after needs the EKF's estimates: a non-adaptive config is one line, exit 2, no output."""
+    import importlib.util
+
+    from tests.paths import SCRIPTS
+
+    spec = importlib.util.spec_from_file_location("bench_swingup", SCRIPTS / "bench_swingup.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "out"
+    code = bench.main(["--parts", "double", "--double", "swingup_double_pendulum_cart_margin_funnel_ekf.yaml",
+                       "--replan-after", "2", "--cases", "nominal", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "--replan-after" in err and "swingup_double_pendulum_cart_margin_funnel_ekf.yaml" in err
+    assert not out.exists()
