@@ -25,9 +25,10 @@ validated here with unknown keys refused, says everything else::
         integration: {method: rk4, substeps: 4}
         sensors: {theta: {counts_per_rev: 4096}, alpha: {counts_per_rev: 4096}}
       controller_model: {result: ../results/id/result.json, scale: {Jp: 1.2}}
-      observer: {type: encoder, cutoff: 125.0}
+      observer: {type: encoder, cutoff: 125.0}   # or {type: ekf, ekf: {augment_parameters: {Jp: {std: 1e-5}}}}
       controllers:
         nmpc: {dt: 0.03, horizon: 30, weights: {...}, solver: {type: ipopt}, balance: {type: none}}
+        # adapt: true  (with the ekf's augment_parameters: every solve predicts with their latest estimates)
         energy: {balance: {type: lqr, K: [-20.66, 66.53, -7.84, 9.77]}}
 
 Every problem is one :class:`~pendid.errors.ConfigError` line naming the
