@@ -14,9 +14,9 @@
 # (bench_swingup.py --oracle: the controller and its EKF given each case's true factors, the same nominal plan)
 # swings up 13/16 one at a time and 13/20 all at once with the true state, 13/16 and 12/20 through the EKF, against
 # the funnel's 7/16 and 2/20 (5/16 and 0/20 through the EKF): the plan is trackable for most of these plants, the
-# tracker's model is what was missing. The estimates settle within about 1 s of the run (draw 12 at 5 s: m2 1.5 %
+# tracker's model is what was missing. The estimates settle within 1-2 s of the run (draw 12 at 5 s: m2 1.5 %
 # low, l2cm 1.7 % high, I2 0.6 % low; m2 and l2cm trade against each other, their product, which the upper link's
-# swing sees, within 0.1 %).
+# swing sees, within 0.2 %).
 #
 # Measured (the first command, 2026-12-18, load 2, through the EKF): the nominal plant swings up in 4.99 s; 14/16
 # one at a time (all but I2 +10 % and l2cm -10 %; m2 -10 % succeeds, which the oracle does not) and 11/20 all at
