@@ -38,6 +38,12 @@ it once the samples it has evaluated would have paid for a compile
 better of the two choices made in hindsight).  The rule counts samples, not
 seconds, so when a function is compiled does not depend on the machine's
 load, and (the results being bit-for-bit equal) neither do the numbers.
+The rent is the machine's, not one process's: with a cache folder, the
+samples each process evaluates in the VM are recorded beside the library's
+name (a ``.rent`` file, one line appended per call), and the function is
+compiled once all processes together have paid for it.  A diagnosis refits
+the same candidate models run after run (and test after test); each refit
+alone evaluates too few samples to pay, but together they do.
 A function may come with a costlier-to-build form of itself that evaluates
 faster (``better``: the chunk functions' common subexpressions merged,
 :mod:`pendid.identify.chunks`): that is built at the same point, and is what
@@ -87,7 +93,7 @@ from pendid.errors import ConfigError
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "target_flags", "machine_code",
     "cached_library", "load_cached", "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
-    "ACCUMULATION_BLOCK", "accumulate_to_end",
+    "ACCUMULATION_BLOCK", "accumulate_to_end", "RENT_SUFFIX", "RENT_MAX_AGE", "rent_paid", "pay_rent",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -100,6 +106,8 @@ O1_MAX_LINES = 40_000
 ON_DEMAND_SAMPLES = 20_000
 #: the cache keeps at most this many bytes of libraries (the least recently used go first)
 CACHE_MAX_BYTES = 1 << 30
+#: a rent file (:data:`RENT_SUFFIX`) no process has added to for this long (s) is deleted by the pruning
+RENT_MAX_AGE = 30 * 24 * 3600.0
 #: samples per block of :func:`accumulate_to_end`
 ACCUMULATION_BLOCK = 32
 
@@ -164,6 +172,10 @@ def _prune(folder: Path) -> None:
             f = files.pop(0)
             total -= f.stat().st_size
             f.unlink(missing_ok=True)
+        stale = time.time() - RENT_MAX_AGE
+        for f in folder.glob(f"*{RENT_SUFFIX}"):  # rent towards functions no process has run for a month
+            if f.stat().st_mtime < stale:
+                f.unlink(missing_ok=True)
     except OSError:  # another process pruned at the same time
         pass
 
@@ -239,6 +251,27 @@ def cached_machine_code(fun: ca.Function, *, jacobian: bool = False) -> ca.Funct
 #: an alias file beside a library: ``<plain name>-<plain key>.alias`` holds the file name of the library of its
 #: better form (:class:`OnDemand`'s ``better``), which gives the same outputs bit for bit
 ALIAS_SUFFIX = ".alias"
+#: a rent file beside a library's name: one line per VM call of the function, the samples it evaluated
+#: (:class:`OnDemand` compiles once their sum over every process reaches :data:`ON_DEMAND_SAMPLES`)
+RENT_SUFFIX = ".rent"
+
+
+def rent_paid(target: Path) -> int:
+    """Samples that processes have evaluated in the VM for the library at ``target`` (its ``.rent`` file); 0 if none."""
+    try:
+        return sum(int(line) for line in target.with_suffix(RENT_SUFFIX).read_text().split())
+    except (OSError, ValueError):  # none yet, or a line being written: count what can be read
+        return 0
+
+
+def pay_rent(target: Path, samples: int) -> None:
+    """Record ``samples`` evaluated in the VM for ``target``'s function: one line appended (atomic for a short
+    write in append mode, so concurrent processes do not mix their lines)."""
+    try:
+        with open(target.with_suffix(RENT_SUFFIX), "a") as f:
+            f.write(f"{int(samples)}\n")
+    except OSError:  # a read-only or vanished cache: this process counts on alone
+        pass
 
 
 def record_alias(plain: ca.Function, better: ca.Function) -> None:
@@ -380,6 +413,8 @@ class OnDemand:
 
     def _buy(self) -> None:
         """Build the better form (if any) and compile it (if asked): the rule's one purchase."""
+        if self._library is not None:  # paid for: the library (or its alias) is there from now on
+            self._library.with_suffix(RENT_SUFFIX).unlink(missing_ok=True)
         self._pending, self._library = False, None
         plain = self.fun
         if self._better is not None:
@@ -401,10 +436,16 @@ class OnDemand:
         """
         if self._pending and self._library is not None:  # compiled meanwhile by another process (a worker)
             self._load_cached()
-        if self._pending and self.samples >= ON_DEMAND_SAMPLES:
+        if self._pending and self._paid() >= ON_DEMAND_SAMPLES:
             self._buy()
+        if self._pending and self._library is not None:
+            pay_rent(self._library, self.samples_per_call)
         self.samples += self.samples_per_call
         return self._caller.fun
+
+    def _paid(self) -> int:
+        """Samples evaluated in the VM so far: by every process (the cache's rent file), else by this one."""
+        return self.samples if self._library is None else max(self.samples, rent_paid(self._library))
 
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         self.function()

@@ -132,6 +132,29 @@ def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
     assert compile_.OnDemand(f, 1, True, []).compiled
 
 
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_on_demand_counts_the_rent_every_process_paid_towards_the_same_function(cache):
+    """Each refit of a diagnosis (or each test) evaluates too few samples to pay for a compile; together they do."""
+    f = _test_function()
+    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    per_call = compile_.ON_DEMAND_SAMPLES // 4 + 1  # five calls in all pay: 4 x per_call > the threshold
+    first = compile_.OnDemand(f, per_call, "auto", [])
+    vm = [first(x, A) for _ in range(3)]  # an earlier process: three calls in the VM, then it ends
+    assert not first.compiled and not list(cache.glob("*.so"))
+    rent = list(cache.glob(f"*{compile_.RENT_SUFFIX}"))
+    assert len(rent) == 1 and compile_.rent_paid(rent[0].with_suffix(".so")) == 3 * per_call
+    second = compile_.OnDemand(f, per_call, "auto", [])  # the next process: its own count starts at 0
+    second(x, A)
+    assert not second.compiled  # 3 calls paid before this one
+    got = second(x, A)  # 4 x per_call paid by the two together: bought now, though this process paid 2 calls
+    assert second.compiled and second.samples == 2 * per_call < compile_.ON_DEMAND_SAMPLES
+    assert len(list(cache.glob("f_test-*.so"))) == 1 and not list(cache.glob(f"*{compile_.RENT_SUFFIX}"))
+    for a, b in zip(got, vm[0]):
+        np.testing.assert_array_equal(a, b)
+    # without a cache folder each process counts alone (nothing recorded)
+    assert compile_.rent_paid(cache / "missing.so") == 0
+
+
 def _merged_form(built: list[int]):
     """A ``better`` builder for :func:`_test_function`: its outputs through ``ca.cse`` (as a chunk's Jacobian
     gets its merged form); each build appends to ``built``."""
