@@ -57,12 +57,6 @@ while this one still runs it in the VM (two workers of a test run, of a
 ``pendid diagnose`` on several cores) is loaded at the next call (the
 library's name is kept, so the check is a ``stat``).
 
-Accumulate
-----------
-:func:`accumulate_to_end` steps a sample function over a chunk of samples
-(``mapaccum``) in blocks, keeping only the accumulators' last values: what
-identify's Jacobian chunks are built from (:mod:`pendid.identify.chunks`).
-
 Call
 ----
 :class:`ZeroCopy` evaluates a dense function on numpy arrays through
@@ -93,7 +87,7 @@ from pendid.errors import ConfigError
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "target_flags", "machine_code",
     "cached_library", "load_cached", "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
-    "ACCUMULATION_BLOCK", "accumulate_to_end", "RENT_SUFFIX", "RENT_MAX_AGE", "rent_paid", "pay_rent",
+    "RENT_SUFFIX", "RENT_MAX_AGE", "rent_paid", "pay_rent",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -108,8 +102,6 @@ ON_DEMAND_SAMPLES = 20_000
 CACHE_MAX_BYTES = 1 << 30
 #: a rent file (:data:`RENT_SUFFIX`) no process has added to for this long (s) is deleted by the pruning
 RENT_MAX_AGE = 30 * 24 * 3600.0
-#: samples per block of :func:`accumulate_to_end`
-ACCUMULATION_BLOCK = 32
 
 
 def c_compiler() -> str:
@@ -492,66 +484,3 @@ def evaluate(fun: ca.Function, args: Sequence[np.ndarray]) -> list[np.ndarray]:
     ins = [np.asarray(a, dtype=float).reshape(fun.size_in(i), order="F").T for i, a in enumerate(args)]
     flat = ZeroCopy(fun)(*ins)
     return [o.reshape(fun.size2_out(i), fun.size1_out(i)).T for i, o in enumerate(flat)]
-
-
-def _accumulated(F: ca.Function, n: int, name: str, n_acc: int) -> ca.Function:
-    """``F`` over ``n`` samples (``mapaccum``), its accumulator outputs the last sample's only."""
-    if n == 1:
-        return F
-    M = F.mapaccum(name, n, n_acc)
-    args = M.mx_in()
-    res = M(*args)
-    return ca.Function(f"{name}_end", args, [r[:, -1] if i < n_acc else r for i, r in enumerate(res)])
-
-
-def accumulate_to_end(G: ca.Function, name: str, args: list, n_acc: int, length: int,
-                      block: int = ACCUMULATION_BLOCK) -> list:
-    """``G`` stepped over ``length`` samples on MX ``args``: the accumulators' final values, other outputs per sample.
-
-    ``G``'s first ``n_acc`` inputs are accumulators fed by its first
-    ``n_acc`` outputs; the other inputs in ``args`` have ``length`` columns,
-    one per sample, and so have the other outputs.  The samples run in
-    blocks of ``block`` (``mapaccum`` of ``G``, then ``mapaccum`` of the
-    blocks, then the remainder), so the accumulators are written once per
-    block, not per sample: the same operations in the same order as one
-    ``mapaccum`` over ``length`` samples, so the same bits, without the
-    per-sample history of the accumulators, which ``mapaccum`` builds and
-    writes (measured on the QUBE closed loop with an input-delay window: 112
-    loop states, 14 448 sensitivities, 1024 samples: one ``mapaccum`` took
-    24.6 s and 5.9 GB to build and 4.76 s per call; in blocks of 32, 0.31 s
-    and 1.07 s per call, bit-for-bit the same outputs).
-
-    Parameters
-    ----------
-    G : casadi.Function
-        One sample's step.
-    name : str
-        Prefix of the functions built.
-    args : list of casadi.MX
-        ``G``'s inputs: the ``n_acc`` accumulators' starts, then the others
-        with ``length`` columns.
-    n_acc : int
-        Accumulated inputs and outputs (the first ones).
-    length : int
-        Samples.
-    block : int
-        Samples per block.
-
-    Returns
-    -------
-    list of casadi.MX
-        The accumulators after the last sample, then the other outputs with
-        ``length`` columns.
-    """
-    nb, rest = divmod(int(length), int(block))
-    state, pieces, start = list(args[:n_acc]), [], 0
-    for count, size in ((nb, block), (1 if rest else 0, rest)):
-        if not count:
-            continue
-        F = _accumulated(G, size, f"{name}_{size}", n_acc)
-        F = _accumulated(F, count, f"{name}_{count}x{size}", n_acc)
-        stop = start + count * size
-        out = F(*state, *[a[:, start:stop] for a in args[n_acc:]])
-        state, start = list(out[:n_acc]), stop
-        pieces.append(out[n_acc:])
-    return state + [ca.horzcat(*parts) for parts in zip(*pieces)]

@@ -31,7 +31,8 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from pendid.compile import OnDemand, ZeroCopy, accumulate_to_end
+from pendid.accumulate import accumulate_to_end
+from pendid.compile import OnDemand, ZeroCopy
 from pendid.discretization import Discretization, step_function
 from pendid.models.base import Derived, PlantModel
 from pendid.simulate import closed_loop_step

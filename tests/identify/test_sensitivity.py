@@ -140,7 +140,7 @@ def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
     """The chunk's Jacobian function (blocks of ACCUMULATION_BLOCK samples, common subexpressions merged or not)
     against one ``mapaccum`` of the unmerged sample step over the chunk: bit for bit, at a chunk length that
     is not a multiple of the block; the merged step has fewer instructions (Furuta with a free delay)."""
-    from pendid.compile import ACCUMULATION_BLOCK
+    from pendid.accumulate import ACCUMULATION_BLOCK
     from pendid.identify import chunks
 
     model = apply_effects(pendid.get_model("furuta"), ["input_delay"])
