@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import resource
 import sys
 import time
 from pathlib import Path
@@ -212,7 +213,9 @@ def _double_row(s, name: str, controller=None, until: float | None = None) -> di
     i = res.x[:, s.model.state_index("i")]
     x = res.x[:, s.model.state_index("x")]
     row = {**_summary(m), "wall": time.perf_counter() - t0, "peak_current": float(np.max(np.abs(i))),
-           "track_use": float(np.max(np.abs(x))), "parameter_estimates": m.get("parameter_estimates")}
+           "track_use": float(np.max(np.abs(x))), "parameter_estimates": m.get("parameter_estimates"),
+           "identify_then_swing": m.get("identify_then_swing"),
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
     if until is not None:
         row["track_use_until"] = float(np.nanmax(np.abs(x[res.t <= until + 1e-9])))
     return row
@@ -227,33 +230,29 @@ def replan_row(cfg, sw, case: dict, controller, after: float, out_dir: Path) -> 
     """A failed adaptive run again, re-planned for the model its EKF had estimated ``after`` s into it.
 
     The estimates are the adaptive NMPC's values at its last solve by ``after`` s (the cart still on the
-    track, ``track_use_until`` of the first run says so): they become the controller model
-    (``controller_model.scale``), the plan is re-made for it by Gauss-Newton from the config's plan
-    (``plan.reference``) and written to ``out_dir``, and the second run tracks it, adapting again.
+    track, ``track_use_until`` of the first run says so): they become the controller model, the plan is
+    re-made for it by Gauss-Newton from the config's plan (:func:`pendid.nmpc.dual.replan_for`, the same
+    re-plan as ``controllers.nmpc.identify``'s) and written to ``out_dir``, and the second run tracks it,
+    adapting again.
     """
-    from pendid.nmpc.experiment import build_planner, read_plan_reference, reference_gap, write_plan
+    import dataclasses
+
+    from pendid.nmpc.dual import replan_for
+    from pendid.nmpc.experiment import write_plan
 
     names = list(sw.observer.ekf.augment_parameters)
     nominal = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
     p_hat = [p for t, p in controller.swing.adapted if t <= after + 1e-9][-1]
     factors = {n: float(p_hat[nominal.model.parameter_index(n)] / nominal.p[nominal.model.parameter_index(n)])
                for n in names}
-    nc = sw.controllers.nmpc
-    s = setup_swingup(cfg, sw, scale=factors, plant_scale=case["plant_scale"])
-    planner = build_planner(s, nc.model_copy(update={"plan": nc.plan.model_copy(update={"max_iter": REPLAN_ITERATIONS})}))
-    t0 = time.perf_counter()
-    step = planner.solve(s.x0, guess=read_plan_reference(s, nc))
-    plan_time = time.perf_counter() - t0
-    gap = reference_gap(planner, step.X, step.U)
+    s = dataclasses.replace(nominal, p=np.asarray(p_hat, dtype=float).copy())
+    second, info, (X, U) = replan_for(s, p_hat, REPLAN_ITERATIONS)
     csv = out_dir / f"replan_{case_label(case).replace('=', '_')}.csv"
-    write_plan(csv, s, step.X, step.U, [f"re-planned for the model estimated by {after:g} s: {factors}",
-                                         f"{step.status} after {step.iterations} iterations, largest gap {gap:.1e}"])
-    plan = nc.plan.model_copy(update={"reference": str(csv.resolve())})
-    sw2 = sw.model_copy(update={"controllers": sw.controllers.model_copy(
-        update={"nmpc": nc.model_copy(update={"plan": plan})})})
-    row = _double_row(setup_swingup(cfg, sw2, scale=factors, plant_scale=case["plant_scale"]), "nmpc")
-    return {**row, "replan_factors": factors, "replan_time": plan_time, "replan_gap": gap,
-            "replan_iterations": step.iterations}
+    write_plan(csv, s, X, U, [f"re-planned for the model estimated by {after:g} s: {factors}",
+                              f"{info['status']} after {info['iterations']} iterations, largest gap {info['gap']:.1e}"])
+    row = _double_row(s, "nmpc", second)
+    return {**row, "replan_factors": factors, "replan_time": info["plan_time"], "replan_gap": info["gap"],
+            "replan_iterations": info["iterations"]}
 
 
 def case_label(case: dict) -> str:
@@ -328,6 +327,11 @@ def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: 
 def _double_line(config: str, row: dict) -> None:
     case = row["draw"] if "draw" in row else row["plant_scale"]
     extra = ""
+    ident = row.get("identify_then_swing")
+    if ident and ident.get("swing_start") is not None:
+        extra = (f" [swing from {ident['swing_start']:.2f} s (at rest: {ident['at_rest']}), swing-up "
+                 f"{_s(ident['swingup_time_from_swing_start'])} s after it; re-plan {ident['iterations']} iterations, "
+                 f"{ident['replan_wall_time']:.0f} s, gap {ident['gap']:.1e}]")
     if "replan_time" in row:
         extra = (f" [re-planned: {row['replan_iterations']} iterations, {row['replan_time']:.0f} s, gap "
                  f"{row['replan_gap']:.1e}; first run |x| {row['first_run']['track_use_until']:.2f} m until then]")

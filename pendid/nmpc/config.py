@@ -56,6 +56,7 @@ __all__ = [
     "ObserverConfig",
     "EKFConfig",
     "BalanceConfig",
+    "IdentifyConfig",
     "SolverConfig",
     "TerminalConfig",
     "InitialGuessConfig",
@@ -268,6 +269,30 @@ class PlanConfig(StrictModel):
         return self
 
 
+class IdentifyConfig(StrictModel):
+    """Identify, then swing up (pendid.nmpc.dual): excite, back to rest, re-plan for the EKF's estimates, swing."""
+
+    excite: float = Field(gt=0, description="s of excitation while the EKF estimates")
+    signal: Literal["plan", "chirp"] = Field(
+        "plan", description="plan: the config's controller on its plan; chirp: a linear chirp of the input from f0 "
+        "to f1 (amplitude V) added to the LQR at the start (rest_q, for the controller model)")
+    amplitude: float = Field(2.0, gt=0, description="chirp: amplitude of the input, its unit")
+    f0: float = Field(0.3, gt=0, description="chirp: start frequency, Hz")
+    f1: float = Field(2.0, gt=0, description="chirp: end frequency, Hz")
+    rest: Literal["lqr", "nmpc"] = Field(
+        "lqr", description="back to rest by: an LQR at the start for the estimates (rest_q, rest_r), or the "
+        "config's adaptive NMPC tracking the start held")
+    rest_q: list[float] = Field(description="weights of the LQR at the start that brings the rig back to rest "
+                                "(model state order)")
+    rest_r: float = Field(1.0, gt=0, description="its input weight")
+    excite_q: list[float] | None = Field(None, description="chirp: weights of the LQR the chirp is added to "
+                                         "(default rest_q; the input weight is rest_r)")
+    rest_tolerance: float = Field(0.02, gt=0, description="at rest: every slow state of the estimate this close "
+                                  "to the start (m, rad, m/s, rad/s)")
+    max_rest: float = Field(5.0, gt=0, description="re-plan at the latest this many s after the excitation")
+    max_iter: int | None = Field(None, ge=1, description="Gauss-Newton iterations of the re-plan (default plan.max_iter)")
+
+
 class NMPCConfig(StrictModel):
     """Nonlinear MPC: multiple shooting over a horizon of RK4 intervals."""
 
@@ -290,10 +315,17 @@ class NMPCConfig(StrictModel):
         "controller model's values)"
     )
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
+    identify: IdentifyConfig | None = Field(
+        None, description="one run that identifies, then swings up: the plan re-made for the EKF's estimates "
+        "after an excitation and a return to rest (pendid.nmpc.dual)"
+    )
 
     @model_validator(mode="after")
     def _plan_feedback(self):
         offline = self.plan is not None and self.plan.reference is not None
+        if self.identify is not None and not (offline and self.plan.solver == "gauss-newton"):
+            raise ValueError("identify re-plans by Gauss-Newton from the offline plan: needs plan.reference and "
+                             "plan.solver gauss-newton")
         if self.terminal.type == "riccati" and not offline:
             raise ValueError("terminal type riccati needs a plan planned offline (plan.reference)")
         if self.balance.type == "tvlqr" and not offline:
@@ -508,6 +540,15 @@ def _check_controllers(cfg, sw: SwingupConfig, model, fail, where: str) -> None:
                 fail("controllers.nmpc.adapt", "expected observer.type ekf with observer.ekf.augment_parameters "
                      f"(the estimates the NMPC predicts with), found observer.type {sw.observer.type} with "
                      f"{len(sw.observer.ekf.augment_parameters)} augmented parameters")
+            ident = section.identify
+            if ident is not None and (sw.observer.type != "ekf" or not sw.observer.ekf.augment_parameters):
+                fail("controllers.nmpc.identify", "expected observer.type ekf with observer.ekf.augment_parameters "
+                     f"(the estimates to re-plan for), found observer.type {sw.observer.type} with "
+                     f"{len(sw.observer.ekf.augment_parameters)} augmented parameters")
+            for key in ("rest_q", "excite_q"):
+                q = getattr(ident, key, None) if ident is not None else None
+                if q is not None and len(q) != model.nx:
+                    fail(f"controllers.nmpc.identify.{key}", f"expected {model.nx} weights, found {len(q)}")
             known = states + model.input_names
             for w in section.weights:
                 if w not in known:

@@ -346,11 +346,12 @@ def delay_trajectory(X: np.ndarray, U: np.ndarray, intervals: int, u_rest: Seque
     return Xd, Ud
 
 
-def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
+def _nmpc_swing(s: SwingupSetup, nc, reference=None) -> tuple:
     """The swing policy of ``controllers.nmpc``, the plan's TVLQR at the plant's sample, the NMPC.
 
     The policy is the NMPC's, or the plan's TVLQR (``plan.tracker: tvlqr``); the TVLQR at the
     plant's sample is ``None`` unless a policy acts with it (that tracker, ``balance: tvlqr``).
+    ``reference``: a plan ``(X, U)`` at the NMPC's nodes tracked instead of ``plan.reference``'s.
     """
     sw = s.sw
     nmpc = NMPC(
@@ -365,12 +366,11 @@ def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
         **_nmpc_settings(s, nc),
     )
     planner = None
-    reference = None
     plan_guess = None
     replan = None
-    if nc.plan is not None and nc.plan.reference is not None:
+    if reference is None and nc.plan is not None and nc.plan.reference is not None:
         reference = read_plan_reference(s, nc)
-    elif nc.plan is not None:
+    elif reference is None and nc.plan is not None:
         planner = build_planner(s, nc)
         if nc.plan.guess is not None:
             plan_guess = read_trajectory_guess(s.cfg.resolve(nc.plan.guess), planner)
@@ -394,8 +394,29 @@ def _nmpc_swing(s: SwingupSetup, nc) -> tuple:
     return policy, fine, nmpc
 
 
-def build_controller(s: SwingupSetup, name: str) -> SwingupController:
-    """The controller ``name`` (``nmpc`` or ``energy``) of the config, with its catch."""
+def build_controller(s: SwingupSetup, name: str):
+    """The controller ``name`` (``nmpc`` or ``energy``) of the config, with its catch.
+
+    With ``controllers.nmpc.identify``: that controller run first as the excitation of
+    :class:`pendid.nmpc.dual.IdentifyThenSwing`, which re-plans for the EKF's estimates.
+    """
+    controller = _build_controller(s, name)
+    ident = getattr(getattr(s.sw.controllers, name), "identify", None)
+    if ident is None:
+        return controller
+    from pendid.nmpc.dual import IdentifyThenSwing, replan_for
+
+    def rebuild(p_hat):
+        ctrl, info, _ = replan_for(s, p_hat, ident.max_iter)
+        return ctrl, info
+
+    return IdentifyThenSwing(s, controller, rebuild, excite=ident.excite, rest_q=ident.rest_q, rest_r=ident.rest_r,
+                             rest_tolerance=ident.rest_tolerance, max_rest=ident.max_rest,
+                             rest=ident.rest, excite_q=ident.excite_q, chirp=(ident.amplitude, ident.f0, ident.f1) if ident.signal == "chirp" else None)
+
+
+def _build_controller(s: SwingupSetup, name: str, reference=None) -> SwingupController:
+    """:func:`build_controller` without ``identify``; ``reference``: the NMPC's plan ``(X, U)`` (see :func:`_nmpc_swing`)."""
     sw = s.sw
     section = getattr(sw.controllers, name)
     if section is None:
@@ -403,7 +424,7 @@ def build_controller(s: SwingupSetup, name: str) -> SwingupController:
     fast = sw.controller_model.fast_states
     fine = nmpc = None
     if name == "nmpc":
-        swing, fine, nmpc = _nmpc_swing(s, section)
+        swing, fine, nmpc = _nmpc_swing(s, section, reference)
     else:
         swing = EnergySwingup(
             s.model,
@@ -471,6 +492,8 @@ def run_controller(s: SwingupSetup, name: str, *, controller: SwingupController 
             ap.name: {"estimate": float(p_hat[i]), "model": float(s.p[i]), "factor": float(p_hat[i] / s.p[i])}
             for ap, i in ((ap, s.model.parameter_index(ap.name)) for ap in filtered)
         }
+    if hasattr(controller, "report"):  # identify, then swing: the phases and the re-plan
+        metrics["identify_then_swing"] = controller.report(metrics["swingup_time"])
     reference = getattr(controller.swing, "reference", None)
     if reference is not None:
         nc = sw.controllers.nmpc
