@@ -279,9 +279,6 @@ class IdentifyConfig(StrictModel):
     amplitude: float = Field(2.0, gt=0, description="chirp: amplitude of the input, its unit")
     f0: float = Field(0.3, gt=0, description="chirp: start frequency, Hz")
     f1: float = Field(2.0, gt=0, description="chirp: end frequency, Hz")
-    rest: Literal["lqr", "nmpc"] = Field(
-        "lqr", description="back to rest by: an LQR at the start for the estimates (rest_q, rest_r), or the "
-        "config's adaptive NMPC tracking the start held")
     rest_q: list[float] = Field(description="weights of the LQR at the start that brings the rig back to rest "
                                 "(model state order)")
     rest_r: float = Field(1.0, gt=0, description="its input weight")

@@ -34,7 +34,7 @@ import numpy as np
 from pendid.nmpc.ocp import wrap_angle
 from pendid.nmpc.policies import SolveRecord, design_catch
 
-__all__ = ["IdentifyThenSwing"]
+__all__ = ["IdentifyThenSwing", "identify_then_swing", "replan_for"]
 
 
 class IdentifyThenSwing:
@@ -67,8 +67,7 @@ class IdentifyThenSwing:
     name = "nmpc"
 
     def __init__(self, setup, first, rebuild, *, excite: float, rest_q, rest_r: float, rest_tolerance: float,
-                 max_rest: float, chirp: tuple | None = None, rest: str = "lqr",
-                 excite_q=None):
+                 max_rest: float, chirp: tuple | None = None, excite_q=None):
         self.s = setup
         self.first = first
         self.rebuild = rebuild
@@ -83,7 +82,6 @@ class IdentifyThenSwing:
         self._slow = [i for i, n in enumerate(setup.model.state_names) if n not in fast]
         self._angle = np.array([n in setup.sw.angles for n in setup.model.state_names])
         self.chirp = chirp
-        self.rest = rest
         self.excite_law = self._rest_law(setup.p, excite_q) if chirp else None
         self.observer = None
         self.reset()
@@ -101,8 +99,7 @@ class IdentifyThenSwing:
 
     @property
     def solves(self) -> list:
-        rest = list(self._rest_policy.solves) if getattr(self, "_rest_policy", None) is not None else []
-        return list(self.first.swing.solves) + rest + (list(self.second.swing.solves) if self.second else [])
+        return list(self.first.swing.solves) + (list(self.second.swing.solves) if self.second else [])
 
     @property
     def plans(self) -> list:
@@ -134,7 +131,7 @@ class IdentifyThenSwing:
         self.first.swing.plans.clear()
         getattr(self.first.swing, "adapted", []).clear()
         self.second = None
-        self.rest_law = self._rest_policy = None
+        self.rest_law = None
         self.t_rest = self.t_swing = None
         self.k_swing = None
         self.info: dict = {}
@@ -170,22 +167,7 @@ class IdentifyThenSwing:
         return np.clip(u, -np.asarray(self.s.u_limits), np.asarray(self.s.u_limits))
 
     def _start_rest(self, t: float) -> None:
-        if self.rest == "nmpc":  # the config's NMPC (its estimates) tracking the start held, from a cold solve
-            from pendid.nmpc.policies import NMPCPolicy
-
-            nmpc = self.first.swing.nmpc
-            n = int(np.ceil((self.max_rest + 1.0) / nmpc.dt)) + nmpc.N
-            slow = self.x_start[self._slow]
-            hold = (np.repeat(slow[None, :], n + 1, axis=0), np.repeat(self.u_start[None, :], n, axis=0))
-            nmpc.p = self._estimates()
-            policy = NMPCPolicy(nmpc, self.s.sw.dt, reference=hold, adaptive=True)
-            if self.observer is not None:
-                policy.attach(self.observer)
-            self.rest_law = None
-            self._rest_policy = policy
-        else:
-            self.rest_law = self._rest_law(self._estimates())
-            self._rest_policy = None
+        self.rest_law = self._rest_law(self._estimates())
         self.t_rest = t
         self.phase = "rest"
         self.excite_factors = self._factors(self._estimates())
@@ -213,8 +195,6 @@ class IdentifyThenSwing:
             waited = t - self.t_rest
             if (waited > 0 and self._at_rest(x)) or waited >= self.max_rest - 1e-9:
                 self._replan(k, t, x)
-            elif self._rest_policy is not None:
-                return self._rest_policy.step(k, t, y, x)
             else:
                 return self.rest_law(x)
         return self.second.step(k - self.k_swing, t - self.t_swing, y, x)
@@ -230,6 +210,19 @@ class IdentifyThenSwing:
                 None if swingup_time is None or self.t_swing is None else swingup_time - self.t_swing),
             **self.info,
         }
+
+
+def identify_then_swing(s, controller, ident) -> IdentifyThenSwing:
+    """The config's ``controller`` as the excitation of an :class:`IdentifyThenSwing` (``ident``: its identify section)."""
+
+    def rebuild(p_hat):
+        ctrl, info, _ = replan_for(s, p_hat, ident.max_iter)
+        return ctrl, info
+
+    chirp = (ident.amplitude, ident.f0, ident.f1) if ident.signal == "chirp" else None
+    return IdentifyThenSwing(s, controller, rebuild, excite=ident.excite, rest_q=ident.rest_q, rest_r=ident.rest_r,
+                             rest_tolerance=ident.rest_tolerance, max_rest=ident.max_rest, chirp=chirp,
+                             excite_q=ident.excite_q)
 
 
 def replan_for(s, p_hat, max_iter: int | None = None) -> tuple:

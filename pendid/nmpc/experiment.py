@@ -404,15 +404,9 @@ def build_controller(s: SwingupSetup, name: str):
     ident = getattr(getattr(s.sw.controllers, name), "identify", None)
     if ident is None:
         return controller
-    from pendid.nmpc.dual import IdentifyThenSwing, replan_for
+    from pendid.nmpc.dual import identify_then_swing
 
-    def rebuild(p_hat):
-        ctrl, info, _ = replan_for(s, p_hat, ident.max_iter)
-        return ctrl, info
-
-    return IdentifyThenSwing(s, controller, rebuild, excite=ident.excite, rest_q=ident.rest_q, rest_r=ident.rest_r,
-                             rest_tolerance=ident.rest_tolerance, max_rest=ident.max_rest,
-                             rest=ident.rest, excite_q=ident.excite_q, chirp=(ident.amplitude, ident.f0, ident.f1) if ident.signal == "chirp" else None)
+    return identify_then_swing(s, controller, ident)
 
 
 def _build_controller(s: SwingupSetup, name: str, reference=None) -> SwingupController:
