@@ -238,7 +238,7 @@ def replan_row(cfg, sw, case: dict, controller, after: float, out_dir: Path) -> 
     import dataclasses
 
     from pendid.nmpc.dual import replan_for
-    from pendid.nmpc.experiment import write_plan
+    from pendid.nmpc.plans import write_plan
 
     names = list(sw.observer.ekf.augment_parameters)
     nominal = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])

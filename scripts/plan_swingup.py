@@ -9,7 +9,7 @@ from the config's initial state, starting from ``plan.guess`` (or ``--guess``), 
 states and inputs at the plan's nodes with the solver's status in ``#`` lines.
 
 ``plan.solver: gauss-newton`` solves it by Gauss-Newton SQP on the structured problem
-(:func:`pendid.nmpc.experiment.build_planner`): the double pendulum's 80 intervals of 40 RK4
+(:func:`pendid.nmpc.plans.build_planner`): the double pendulum's 80 intervals of 40 RK4
 steps in about 130 MB (IPOPT on the inlined problem: 12 GB with the exact Hessian, 2.3 GB
 with Gauss-Newton's).  It converges from a nearby plan, e.g. the earlier plan of a rig
 re-identified since (``swingup.controller_model.result``; ``--guess`` the old reference), not
@@ -27,7 +27,7 @@ current limit 1.5 A lower than the one of the plan it starts from is too far for
 
 ``--delay S`` starts the guess S s late, the initial state held at rest before it: a longer plan
 (``plan.duration``) from a shorter one, e.g. a 5 s plan inside 6 A from the 4 s plan inside 8 A
-(:func:`pendid.nmpc.experiment.delay_trajectory`).
+(:func:`pendid.nmpc.plans.delay_trajectory`).
 
 Without ``--out`` the file is the config's ``plan.reference``.  Exits 1 (writing nothing) when
 the solver does not converge, unless ``--keep-unconverged``.
@@ -46,7 +46,7 @@ import numpy as np
 from pendid.config import load_config
 from pendid.errors import ConfigError
 from pendid.nmpc import parse_swingup_config, setup_swingup
-from pendid.nmpc.experiment import build_planner, delay_trajectory, read_trajectory_guess, reference_gap, write_plan
+from pendid.nmpc.plans import build_planner, delay_trajectory, read_trajectory_guess, reference_gap, write_plan
 
 
 def _continue(planner, setup, guess, spec: str):

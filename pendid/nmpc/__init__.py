@@ -5,6 +5,10 @@
   swing-up, the LQR catch and the switching between them.
 * :mod:`pendid.nmpc.plant`: the true plant and the observers.
 * :mod:`pendid.nmpc.harness`: the closed loop and the swing-up metrics.
+* :mod:`pendid.nmpc.plans`: the long-horizon plan a tracking NMPC follows: built,
+  read, written, its continuity gap.
+* :mod:`pendid.nmpc.dual`: identify, then swing up in one run (excite, back to rest,
+  re-plan for the EKF's estimates, swing).
 * :mod:`pendid.nmpc.experiment`: all of it from a config's ``swingup:`` section
   (:mod:`pendid.nmpc.config`).
 * :mod:`pendid.nmpc.results`: every controller of a config run, and the

@@ -14,7 +14,7 @@ first and plan for what it found; :class:`IdentifyThenSwing` does that in one cl
    back to rest; the EKF keeps estimating;
 3. **re-plan**, once the estimated state is within ``identify.rest_tolerance`` of the start (or
    ``identify.max_rest`` s into the rest): the plan is re-made for the estimates by the config's
-   planner (:func:`pendid.nmpc.experiment.replan_for`, Gauss-Newton from the config's plan) while
+   planner (:func:`replan_for`, Gauss-Newton from the config's plan) while
    the rig hangs at rest (the closed loop waits for it: its wall time is reported, not simulated);
 4. **swing**: the controller of the config built for the estimates and the new plan (the
    adaptive RTI and its TVLQR funnel), on a clock that starts at the swing's first sample.
@@ -48,7 +48,7 @@ class IdentifyThenSwing:
         The config's controller, run during the excitation.
     rebuild : callable
         ``rebuild(p_hat) -> (controller, info)``: the re-plan for the parameter values
-        ``p_hat`` and the controller that tracks it (:func:`pendid.nmpc.experiment.replan_for`).
+        ``p_hat`` and the controller that tracks it (:func:`replan_for`).
     excite : float
         Length of the excitation, s.
     rest_q, rest_r : array, float
@@ -228,7 +228,7 @@ def identify_then_swing(s, controller, ident) -> IdentifyThenSwing:
 def replan_for(s, p_hat, max_iter: int | None = None) -> tuple:
     """The config's plan re-made for the parameter values ``p_hat``, and the controller that tracks it.
 
-    The config's planner (``plan.solver: gauss-newton``, :func:`pendid.nmpc.experiment.build_planner`)
+    The config's planner (``plan.solver: gauss-newton``, :func:`pendid.nmpc.plans.build_planner`)
     with the controller model's values replaced by ``p_hat`` (the plan's own ``plan.parameters``
     kept), ``max_iter`` Gauss-Newton iterations (default ``plan.max_iter``) from the config's plan
     (``plan.reference``), from the config's start; then the config's controller for ``p_hat``
@@ -252,7 +252,8 @@ def replan_for(s, p_hat, max_iter: int | None = None) -> tuple:
     """
     import dataclasses
 
-    from pendid.nmpc.experiment import build_planner, read_plan_reference, reference_gap, _build_controller
+    from pendid.nmpc.experiment import _build_controller
+    from pendid.nmpc.plans import build_planner, read_plan_reference, reference_gap
 
     nc = s.sw.controllers.nmpc
     s2 = dataclasses.replace(s, p=np.asarray(p_hat, dtype=float).copy())

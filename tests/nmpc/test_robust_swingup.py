@@ -77,7 +77,7 @@ def test_plan_parameters_change_the_plan_model_only(double_config, tmp_path):
     import yaml
 
     from pendid.errors import ConfigError
-    from pendid.nmpc.experiment import build_planner
+    from pendid.nmpc.plans import build_planner
 
     raw = yaml.safe_load((CONFIGS / "swingup_double_pendulum_cart_robust.yaml").read_text())
     cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_robust.yaml")
@@ -161,7 +161,7 @@ def test_plan_script_refuses_to_overwrite_and_bad_continuation(tmp_path):
 def test_delay_trajectory_holds_the_start_at_rest_then_follows_the_plan():
     """delay_trajectory (plan_swingup.py --delay): n nodes of the start at rest, then the plan, same length."""
     from pendid.errors import ConfigError
-    from pendid.nmpc.experiment import delay_trajectory
+    from pendid.nmpc.plans import delay_trajectory
 
     X = np.arange(6 * 2, dtype=float).reshape(6, 2)  # 5 intervals, 2 states
     U = 10.0 + np.arange(5, dtype=float)[:, None]
@@ -184,7 +184,7 @@ def test_margin_plan_is_the_configs_5_s_plan_inside_6_a():
     the cart elsewhere (gaps above 1e-2), so the plan does lean on the lower limit.  It starts
     hanging, stays inside the planner's |x| <= 0.40 m, and ends within 0.1 rad of upright.
     """
-    from pendid.nmpc.experiment import build_planner, read_plan_reference, reference_gap
+    from pendid.nmpc.plans import build_planner, read_plan_reference, reference_gap
     from pendid.nmpc.ocp import wrap_angle
 
     cfg = load_config(CONFIGS / "swingup_double_pendulum_cart_margin.yaml")

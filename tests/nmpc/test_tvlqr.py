@@ -187,7 +187,7 @@ def test_funnel_catch_refines_the_plan_to_the_plant_sample(funnel_controller):
     """
     import scipy.linalg
 
-    from pendid.nmpc.experiment import _plan_values, read_plan_reference
+    from pendid.nmpc.plans import plan_values, read_plan_reference
 
     s, controller = funnel_controller
     sw = s.sw
@@ -199,7 +199,7 @@ def test_funnel_catch_refines_the_plan_to_the_plant_sample(funnel_controller):
     np.testing.assert_array_equal(fb.U[25 * 7: 25 * 8], np.repeat(U[7:8], 25, axis=0))
     nmpc = controller.swing.nmpc
     fine = nmpc.dyn.step(0.002, 2)
-    p_plan = _plan_values(s, sw.controllers.nmpc)
+    p_plan = plan_values(s, sw.controllers.nmpc)
     ends = np.array([np.array(fine(fb.X[25 * k + 24], fb.U[25 * k + 24], p_plan)).ravel() for k in range(100)])
     assert np.max(np.abs(ends - X[1:])) < 1e-3
     # past the plan: the discrete LQR of the 2 ms step at upright with the tracker's weights x 2 ms
