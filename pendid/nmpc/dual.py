@@ -98,6 +98,11 @@ class IdentifyThenSwing:
         return self.phase
 
     @property
+    def nmpc(self):
+        """The NMPC acting now, the re-plan's once the swing has started (its ``dt`` is the solve period)."""
+        return (self.second or self.first).swing.nmpc
+
+    @property
     def solves(self) -> list:
         return list(self.first.swing.solves) + (list(self.second.swing.solves) if self.second else [])
 

@@ -41,6 +41,7 @@ class _Recorder:
         self.release_times = []
         self.swing = self
         self.solves, self.plans, self.adapted = [], [], []
+        self.nmpc = object()  # the NMPC whose period the solve statistics are judged against
 
     def reset(self):
         self.calls.clear()
@@ -90,13 +91,13 @@ def test_phases_excite_rest_replan_once_then_the_new_controller_on_its_own_clock
     u = [pol.step(k, k * dt, None, x0)[0] for k in range(5)]
     t = np.arange(5) * dt
     np.testing.assert_allclose(u, 0.1 * np.sin(2 * np.pi * (t + t * t / 0.01)), atol=1e-12)
-    assert first.calls == [] and pol.mode == "excite"
+    assert first.calls == [] and pol.mode == "excite" and pol.nmpc is first.nmpc
     for k in range(5, 11):
         pol.step(k, k * dt, None, away)
         assert pol.mode == "rest" and rebuilt == []
     assert pol.step(11, 11 * dt, None, x0)[0] == 0.25  # at rest: re-planned, and the new controller acts
     pol.step(12, 12 * dt, None, x0)
-    assert len(rebuilt) == 1
+    assert len(rebuilt) == 1 and pol.nmpc is second.nmpc
     np.testing.assert_array_equal(rebuilt[0], est)
     assert second.calls == [(0, 0.0), (1, pytest.approx(dt))]
     rep = pol.report(swingup_time=0.5)
