@@ -24,7 +24,7 @@ true factors, the plan stays the config's).  Per run: success, swing-up time, pe
 Usage::
 
     python scripts/bench_swingup.py [--out results/bench_swingup] [--quick] [--parts rigs robustness double]
-        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...] [--oracle] [--replan-after S]
+        [--double CONFIG ...] [--cases nominal m1=0.9 draw=4 ...] [--oracle] [--replan-after S] [--draw-seed N]
 
 Writes ``bench_swingup.json`` and ``bench_swingup.md`` into ``--out`` and prints the tables.
 Timings depend on the machine and its load; the 2-core CI machine is the reference.
@@ -262,8 +262,8 @@ def case_label(case: dict) -> str:
     return ",".join(f"{k}={v:g}" for k, v in case["plant_scale"].items()) or "nominal"
 
 
-def double_cases(quick: bool, only: list[str] | None = None) -> list[dict]:
-    """The plant factors of part 3: nominal, one at a time +-10 %, and the seeded random draws.
+def double_cases(quick: bool, only: list[str] | None = None, seed: int = DOUBLE_SEED) -> list[dict]:
+    """The plant factors of part 3: nominal, one at a time +-10 %, and the random draws of ``seed``.
 
     ``only``: keep the cases of these :func:`case_label` names (the draws keep their seeded factors).
     """
@@ -271,7 +271,7 @@ def double_cases(quick: bool, only: list[str] | None = None) -> list[dict]:
     for pname in (DOUBLE_PERTURBED[:2] if quick else DOUBLE_PERTURBED):
         for factor in (0.9, 1.1):
             cases.append({"case": "one_at_a_time", "plant_scale": {pname: factor}})
-    rng = np.random.default_rng(DOUBLE_SEED)
+    rng = np.random.default_rng(seed)
     for k in range(2 if quick else 20):
         cases.append({"case": "all_at_once", "draw": k,
                       "plant_scale": {p: float(rng.uniform(0.9, 1.1)) for p in DOUBLE_PERTURBED}})
@@ -279,20 +279,21 @@ def double_cases(quick: bool, only: list[str] | None = None) -> list[dict]:
 
 
 def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: bool = False,
-               replan_after: float | None = None, out_dir: Path | None = None) -> dict:
+               replan_after: float | None = None, out_dir: Path | None = None, seed: int = DOUBLE_SEED) -> dict:
     """Part 3 for one config: every case of :func:`double_cases`, rows and rates.
 
     ``oracle``: the controller's model gets the true plant's factors of each case (the
     controller rebuilt per case; the plan stays the config's): is the plan trackable with the
     right model in the tracker?  ``replan_after`` (an adaptive config): each failed case once
     more, re-planned for its first run's estimates at that time (:func:`replan_row`; rows
-    ``<part>_replanned``, a success of the first run counted as it is).
+    ``<part>_replanned``, a success of the first run counted as it is).  ``seed``: the draws' (a
+    seed other than :data:`DOUBLE_SEED` gives draws no config was chosen on).
     """
     cfg = load_config(ROOT / "configs" / config)
     sw = parse_swingup_config(cfg)
     rows = []
     controller = None  # built once: only the plant changes from case to case (each run starts it afresh)
-    for case in double_cases(quick, only):
+    for case in double_cases(quick, only, seed):
         s = setup_swingup(cfg, sw, plant_scale=case["plant_scale"], scale=case["plant_scale"] if oracle else None)
         controller = build_controller(s, "nmpc") if oracle or controller is None else controller
         row = {**case, "controller": "nmpc", **_double_row(s, "nmpc", controller, until=replan_after)}
@@ -321,7 +322,7 @@ def run_double(config: str, quick: bool, only: list[str] | None = None, oracle: 
             "solve_p95_max": max(r["solve_p95"] or 0.0 for r in sel),
             "solve_max": max(r["solve_max"] or 0.0 for r in sel),
         }
-    return {"rows": rows, "rates": rates, "perturbed": DOUBLE_PERTURBED, "seed": DOUBLE_SEED, "oracle": oracle}
+    return {"rows": rows, "rates": rates, "perturbed": DOUBLE_PERTURBED, "seed": seed, "oracle": oracle}
 
 
 def _double_line(config: str, row: dict) -> None:
@@ -366,8 +367,10 @@ def main(argv=None) -> int:
     parser.add_argument("--replan-after", type=float, metavar="S",
                         help="part 3, adaptive configs: run each failed case again, re-planned for the model its "
                         "EKF had estimated S s into the first run")
+    parser.add_argument("--draw-seed", type=int, default=DOUBLE_SEED,
+                        help=f"part 3: the random draws' seed (default {DOUBLE_SEED}; another gives held-out draws)")
     args = parser.parse_args(argv)
-    unknown = set(args.cases or ()) - {case_label(c) for c in double_cases(args.quick)}
+    unknown = set(args.cases or ()) - {case_label(c) for c in double_cases(args.quick, seed=args.draw_seed)}
     if unknown:
         print(f"--cases: expected case names such as nominal, m1=0.9, draw=4, found {', '.join(sorted(unknown))}",
               file=sys.stderr)
@@ -397,7 +400,8 @@ def main(argv=None) -> int:
             print(table)
             md += [f"## Robustness: configs/{config}", "", table, ""]
     if "double" in args.parts:
-        doc["double"] = {config: run_double(config, args.quick, args.cases, args.oracle, args.replan_after, out_dir)
+        doc["double"] = {config: run_double(config, args.quick, args.cases, args.oracle, args.replan_after, out_dir,
+                                             args.draw_seed)
                          for config in args.double}
         table = _double_table(doc["double"])
         print(table)
