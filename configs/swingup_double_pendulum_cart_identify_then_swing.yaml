@@ -21,6 +21,9 @@
 #   most (50 ms period); the re-plan 20-93 s (48-150 iterations, gaps 4e-11 to 7e-6); the estimates at the re-plan
 #   within 1.1-10.1 % of the truth (worst parameter per case), Kref within 0.1 %; the links never within 0.03 rad/s of
 #   rest by 8 s (every re-plan at max_rest).
+#   On 20 held-out draws (bench_swingup.py --draw-seed 19): 18/20 (draws 1, 2 lost). A 6 s chirp (excite: 6.0,
+#   duration: 17.0) swings up 16/16 and 20/20 on the grid above, but it was chosen after seeing draws 0, 3, 11 lost,
+#   and on the held-out draws it also swings up 18/20 (draws 13, 15 lost): it is not shown better, so 4 s stays.
 #
 name: swingup_double_pendulum_cart_identify_then_swing
 model: double_pendulum_cart
