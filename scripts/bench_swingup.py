@@ -237,14 +237,12 @@ def replan_row(cfg, sw, case: dict, controller, after: float, out_dir: Path) -> 
     """
     import dataclasses
 
-    from pendid.nmpc.dual import replan_for
+    from pendid.nmpc.dual import estimate_factors, replan_for
     from pendid.nmpc.plans import write_plan
 
-    names = list(sw.observer.ekf.augment_parameters)
     nominal = setup_swingup(cfg, sw, plant_scale=case["plant_scale"])
     p_hat = [p for t, p in controller.swing.adapted if t <= after + 1e-9][-1]
-    factors = {n: float(p_hat[nominal.model.parameter_index(n)] / nominal.p[nominal.model.parameter_index(n)])
-               for n in names}
+    factors = estimate_factors(nominal, p_hat)
     s = dataclasses.replace(nominal, p=np.asarray(p_hat, dtype=float).copy())
     second, info, (X, U) = replan_for(s, p_hat, REPLAN_ITERATIONS)
     csv = out_dir / f"replan_{case_label(case).replace('=', '_')}.csv"

@@ -34,7 +34,7 @@ import numpy as np
 from pendid.nmpc.ocp import wrap_angle
 from pendid.nmpc.policies import SolveRecord, design_catch
 
-__all__ = ["IdentifyThenSwing", "identify_then_swing", "replan_for"]
+__all__ = ["IdentifyThenSwing", "identify_then_swing", "replan_for", "estimate_factors"]
 
 
 class IdentifyThenSwing:
@@ -146,11 +146,6 @@ class IdentifyThenSwing:
     def _estimates(self) -> np.ndarray:
         return np.asarray(self.observer.parameter_estimate(), dtype=float) if self.observer else self.s.p.copy()
 
-    def _factors(self, p_hat: np.ndarray) -> dict:
-        """The estimates of the augmented parameters over the controller model's values."""
-        names = list(self.s.sw.observer.ekf.augment_parameters)
-        return {n: float(p_hat[i] / self.s.p[i]) for n, i in ((n, self.s.model.parameter_index(n)) for n in names)}
-
     def _at_rest(self, x: np.ndarray) -> bool:
         e = np.asarray(x, dtype=float) - self.x_start
         e[self._angle] = wrap_angle(e[self._angle])
@@ -172,10 +167,11 @@ class IdentifyThenSwing:
         return np.clip(u, -np.asarray(self.s.u_limits), np.asarray(self.s.u_limits))
 
     def _start_rest(self, t: float) -> None:
-        self.rest_law = self._rest_law(self._estimates())
+        p_hat = self._estimates()
+        self.rest_law = self._rest_law(p_hat)
         self.t_rest = t
         self.phase = "rest"
-        self.excite_factors = self._factors(self._estimates())
+        self.excite_factors = estimate_factors(self.s, p_hat)
 
     def _replan(self, k: int, t: float, x: np.ndarray) -> None:
         p_hat = self._estimates()
@@ -186,7 +182,7 @@ class IdentifyThenSwing:
             self.second.swing.attach(self.observer)
         self.second.reset()
         self._plans.append(SolveRecord(t, wall, info["iterations"], info["success"], info["status"], False, True))
-        self.info = {**info, "replan_wall_time": wall, "at_rest": self._at_rest(x), "factors": self._factors(p_hat)}
+        self.info = {**info, "replan_wall_time": wall, "at_rest": self._at_rest(x), "factors": estimate_factors(self.s, p_hat)}
         self.t_swing, self.k_swing = t, k
         self.phase = "swing"
 
@@ -215,6 +211,12 @@ class IdentifyThenSwing:
                 None if swingup_time is None or self.t_swing is None else swingup_time - self.t_swing),
             **self.info,
         }
+
+
+def estimate_factors(s, p_hat) -> dict:
+    """``{name: p_hat / model value}`` of the parameters the setup's EKF estimates (``augment_parameters``)."""
+    names = list(s.sw.observer.ekf.augment_parameters)
+    return {n: float(p_hat[i] / s.p[i]) for n, i in ((n, s.model.parameter_index(n)) for n in names)}
 
 
 def identify_then_swing(s, controller, ident) -> IdentifyThenSwing:

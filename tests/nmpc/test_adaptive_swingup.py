@@ -12,7 +12,6 @@ import pytest
 import yaml
 
 from pendid.config import load_config
-from pendid.errors import ConfigError
 from pendid.estimate import AugmentedParameter
 from pendid.models import get_model
 from pendid.nmpc import parse_swingup_config
@@ -119,14 +118,6 @@ def test_adaptive_policy_solves_as_an_nmpc_built_with_the_estimates_and_resets_t
     np.testing.assert_array_equal(adaptive.nmpc.p, p)
 
 
-def _double(tmp_path, change):
-    raw = yaml.safe_load((CONFIGS / "swingup_double_pendulum_cart_adaptive.yaml").read_text())
-    change(raw["swingup"])
-    path = tmp_path / "bad.yaml"
-    path.write_text(yaml.safe_dump(raw, sort_keys=False))
-    return path
-
-
 @pytest.mark.parametrize(
     "change, match",
     [
@@ -139,11 +130,8 @@ def _double(tmp_path, change):
          r"swingup\.observer\.ekf\.augment_parameters\.m2\.std"),
     ],
 )
-def test_bad_adaptive_keys_are_one_config_error(tmp_path, change, match):
-    path = _double(tmp_path, change)
-    with pytest.raises(ConfigError, match=match) as info:
-        parse_swingup_config(load_config(path))
-    assert str(path) in str(info.value) and "\n" not in str(info.value)
+def test_bad_adaptive_keys_are_one_config_error(refuses_swingup_change, change, match):
+    refuses_swingup_change("swingup_double_pendulum_cart_adaptive.yaml", change, match)
 
 
 def test_run_controller_hands_the_ekfs_estimates_to_the_adaptive_nmpc(tmp_path):

@@ -12,7 +12,6 @@ import pytest
 import yaml
 
 from pendid.config import load_config
-from pendid.errors import ConfigError
 from pendid.nmpc import parse_swingup_config, setup_swingup
 from pendid.nmpc.dual import IdentifyThenSwing
 
@@ -128,13 +127,14 @@ def test_replans_after_max_rest_when_the_rig_does_not_come_to_rest(pendulum_setu
     assert pol.report(None)["at_rest"] is False
 
 
-def _adaptive(tmp_path, change):
-    raw = yaml.safe_load((CONFIGS / "swingup_double_pendulum_cart_adaptive.yaml").read_text())
-    raw["swingup"]["controllers"]["nmpc"]["identify"] = {"excite": 2.0, "rest_q": [1.0] * 7}
-    change(raw["swingup"])
-    path = tmp_path / "bad.yaml"
-    path.write_text(yaml.safe_dump(raw, sort_keys=False))
-    return path
+def _with_identify(change):
+    """``change`` applied to the adaptive config's section with an identify section added."""
+
+    def apply(sw):
+        sw["controllers"]["nmpc"]["identify"] = {"excite": 2.0, "rest_q": [1.0] * 7}
+        change(sw)
+
+    return apply
 
 
 @pytest.mark.parametrize(
@@ -150,8 +150,5 @@ def _adaptive(tmp_path, change):
          r"swingup\.controllers\.nmpc\.identify\.signal"),
     ],
 )
-def test_bad_identify_keys_are_one_config_error(tmp_path, change, match):
-    path = _adaptive(tmp_path, change)
-    with pytest.raises(ConfigError, match=match) as info:
-        parse_swingup_config(load_config(path))
-    assert str(path) in str(info.value) and "\n" not in str(info.value)
+def test_bad_identify_keys_are_one_config_error(refuses_swingup_change, change, match):
+    refuses_swingup_change("swingup_double_pendulum_cart_adaptive.yaml", _with_identify(change), match)
