@@ -33,11 +33,16 @@ fails (no compiler) the caller chooses: a note and CasADi's virtual machine
 Compile when it pays
 --------------------
 :class:`OnDemand` calls a function in CasADi's virtual machine and compiles
-it once the samples it has evaluated would have paid for a compile
-(:data:`ON_DEMAND_SAMPLES`, a rent-or-buy rule: never worse than twice the
-better of the two choices made in hindsight).  The rule counts samples, not
-seconds, so when a function is compiled does not depend on the machine's
+it once the samples it has evaluated would have paid for a compile (a
+rent-or-buy rule: never worse than twice the better of the two choices made
+in hindsight).  The price is :func:`price_samples`: the compile's estimated
+time from the C file's lines (:func:`compile_seconds`) over a sample's VM
+time from its SX instructions, at most :data:`ON_DEMAND_SAMPLES` (the price
+when either is unknown).  The rule counts lines, instructions and samples,
+not seconds, so when a function is compiled does not depend on the machine's
 load, and (the results being bit-for-bit equal) neither do the numbers.
+A long step made short to compile (:mod:`pendid.identify.chunks` calls one
+seeded RK4 sub-step per sub-step) is so bought after a few calls.
 The rent is the machine's, not one process's: with a cache folder, the
 samples each process evaluates in the VM are recorded beside the library's
 name (a ``.rent`` file, one line appended per call), and the function is
@@ -87,7 +92,7 @@ from pendid.errors import ConfigError
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "target_flags", "machine_code",
     "cached_library", "load_cached", "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
-    "RENT_SUFFIX", "RENT_MAX_AGE", "rent_paid", "pay_rent",
+    "RENT_SUFFIX", "RENT_MAX_AGE", "rent_paid", "pay_rent", "compile_seconds", "price_samples", "library_and_lines",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -98,6 +103,11 @@ O1_MAX_LINES = 40_000
 #: compile costs about as much as 8 000 (double pendulum, -O0) to 35 000 (QUBE closed loop, -O1)
 #: sample evaluations in the VM (measured with the functions named in the module docstring)
 ON_DEMAND_SAMPLES = 20_000
+#: seconds of CasADi's virtual machine per SX instruction of a sample (2-core AMD EPYC: 6.5-7.3 ns on the double
+#: pendulum's and Furuta's Jacobian chunks)
+VM_SECONDS_PER_INSTRUCTION = 7e-9
+#: the fewest samples a compile costs (:func:`price_samples`; at most :data:`ON_DEMAND_SAMPLES`)
+MIN_PRICE_SAMPLES = 1_000
 #: the cache keeps at most this many bytes of libraries (the least recently used go first)
 CACHE_MAX_BYTES = 1 << 30
 #: a rent file (:data:`RENT_SUFFIX`) no process has added to for this long (s) is deleted by the pruning
@@ -155,6 +165,37 @@ def target_flags() -> list[str]:
     return list(_TARGET[0])
 
 
+def compile_seconds(lines: int) -> float:
+    """Estimated wall time (s) to compile a C file of ``lines`` lines at :func:`optimisation_flag`'s level.
+
+    ``-O1``: ``1.3e-6 lines^1.5`` (the compiler's register allocation grows
+    faster than the function: measured on a 2-core AMD EPYC, 5 800 lines in
+    0.6-0.7 s, 10 400 in 1.2 s, 14 300 in 1.7-1.9 s, 35 000 in 8.8 s);
+    ``-O0``: ``5e-5 lines`` (55 000 lines in 2.4-2.7 s).
+    """
+    return 1.3e-6 * lines ** 1.5 if optimisation_flag(lines) == "-O1" else 5e-5 * lines
+
+
+def price_samples(lines: int | None, work: int | None) -> int:
+    """Samples whose evaluation in the VM costs what compiling the function does: :class:`OnDemand`'s price.
+
+    ``lines``: its C file's; ``work``: the SX instructions one sample
+    evaluates.  Both are counted, not timed, so the price, and when a
+    function is compiled, do not depend on the machine's load.  At most
+    :data:`ON_DEMAND_SAMPLES` (a sample's VM time is more than its
+    instructions' on small steps, where the call's overhead counts: 20-50 ns
+    an instruction measured below 1 500), which it is when either is unknown
+    (None), and for a file compiled at ``-O0``, whose code runs only 3-4 times
+    faster than the VM (the double pendulum's inlined 44 000-line chunks
+    bought at this price made the diagnosis tests take 4 min 59 s against
+    4 min 6 s at :data:`ON_DEMAND_SAMPLES`).
+    """
+    if not lines or not work or optimisation_flag(lines) != "-O1":
+        return ON_DEMAND_SAMPLES
+    price = compile_seconds(lines) / (VM_SECONDS_PER_INSTRUCTION * work)
+    return int(min(ON_DEMAND_SAMPLES, max(MIN_PRICE_SAMPLES, price)))
+
+
 def _prune(folder: Path) -> None:
     """Delete the least recently used libraries while the folder holds more than :data:`CACHE_MAX_BYTES`."""
     try:
@@ -172,8 +213,9 @@ def _prune(folder: Path) -> None:
         pass
 
 
-def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> tuple[Path, Path, str, str]:
-    """C source of ``fun`` written into ``work``, and where its library goes: ``(source, library, flag, compiler)``.
+def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> tuple[Path, Path, str, str, int]:
+    """C source of ``fun`` written into ``work``, where its library goes, and its lines:
+    ``(source, library, flag, compiler, lines)``.
 
     The library's name is keyed by the SHA-256 of the source, the flag, the
     compiler and the CasADi version, in the cache folder (:func:`cache_dir`; ``work`` without one).
@@ -185,12 +227,13 @@ def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> 
         gen.add(fun.jacobian())
     gen.generate(str(work) + os.sep)
     source = (work / cname).read_bytes()
-    flag = flag or optimisation_flag(source.count(b"\n"))
+    lines = source.count(b"\n")
+    flag = flag or optimisation_flag(lines)
     cc = c_compiler()
     flag = " ".join([flag, *target_flags()])
     ident = b"|".join([source, flag.encode(), cc.encode(), ca.__version__.encode()])
     key = hashlib.sha256(ident).hexdigest()[:24]
-    return work / cname, (cache_dir() or work) / f"{fun.name()}-{key}.so", flag, cc
+    return work / cname, (cache_dir() or work) / f"{fun.name()}-{key}.so", flag, cc, lines
 
 
 def cached_library(fun: ca.Function, *, jacobian: bool = False) -> Path | None:
@@ -199,11 +242,16 @@ def cached_library(fun: ca.Function, *, jacobian: bool = False) -> Path | None:
     The C source is generated to find the name (a few ms); :func:`load_cached`
     then loads it whenever it is there, for the price of a ``stat``.
     """
+    return library_and_lines(fun, jacobian=jacobian)[0]
+
+
+def library_and_lines(fun: ca.Function, *, jacobian: bool = False) -> tuple[Path | None, int | None]:
+    """:func:`cached_library` and the line count of ``fun``'s C source; ``(None, None)`` without a cache folder."""
     if cache_dir() is None:
-        return None
+        return None, None
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        return _library(fun, work, None, jacobian)[1]
+        return tuple(_library(fun, work, None, jacobian)[i] for i in (1, 4))
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -276,8 +324,8 @@ def record_alias(plain: ca.Function, better: ca.Function) -> None:
         return
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        _, target, _, _ = _library(plain, work, None, False)
-        _, library, _, _ = _library(better, work, None, False)
+        target = _library(plain, work, None, False)[1]
+        library = _library(better, work, None, False)[1]
         if not library.exists():
             return
         alias = target.with_suffix(ALIAS_SUFFIX)
@@ -306,7 +354,7 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
     """
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        source, target, flag, cc = _library(fun, work, flag, jacobian)
+        source, target, flag, cc, _ = _library(fun, work, flag, jacobian)
         folder = target.parent
         if target.exists():
             os.utime(target)  # recently used: kept by the pruning
@@ -375,11 +423,18 @@ class OnDemand:
         costlier to build and cheaper to evaluate; built when the function
         is compiled (at once with ``mode=True``) or, with ``mode=False``,
         after :data:`ON_DEMAND_SAMPLES` samples, and used from then on.
+    work : int, optional
+        SX instructions one sample evaluates in the VM.  With it (and a
+        cache folder, where the C source is generated anyway to find the
+        library's name) the compile is bought at :func:`price_samples` of
+        the function's C lines and ``work``, rather than
+        :data:`ON_DEMAND_SAMPLES`.
     """
 
     def __init__(self, fun: ca.Function, samples_per_call: int, mode: bool | str, notes: list[str],
-                 better: Callable[[], ca.Function] | None = None):
+                 better: Callable[[], ca.Function] | None = None, work: int | None = None):
         self.fun, self.samples_per_call, self.notes = fun, int(samples_per_call), notes
+        self.price = ON_DEMAND_SAMPLES  # samples in the VM that buy the compile (the better form without one)
         self.samples = 0
         self.compile_time = 0.0
         self.compiled = False
@@ -392,7 +447,8 @@ class OnDemand:
             self._buy()
         elif mode == "auto":  # compiled by an earlier process: its machine code now, for the price of a look-up
             t0 = time.perf_counter()
-            self._library = cached_library(fun)
+            self._library, lines = library_and_lines(fun)
+            self.price = price_samples(lines, work)
             self._load_cached()
             self.compile_time = time.perf_counter() - t0
 
@@ -428,7 +484,7 @@ class OnDemand:
         """
         if self._pending and self._library is not None:  # compiled meanwhile by another process (a worker)
             self._load_cached()
-        if self._pending and self._paid() >= ON_DEMAND_SAMPLES:
+        if self._pending and self._paid() >= self.price:
             self._buy()
         if self._pending and self._library is not None:
             pay_rent(self._library, self.samples_per_call)

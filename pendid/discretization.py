@@ -48,6 +48,7 @@ __all__ = [
     "step_function",
     "fixed_step",
     "ode_step",
+    "rk4_substep",
 ]
 
 INTEGRATORS = ("rk4", "collocation", "cvodes")
@@ -119,15 +120,21 @@ class Discretization:
         return {"integrator": self.method, "substeps": self.substeps}
 
 
+def rk4_substep(f: Callable, x, u, p, hs):
+    """One classical Runge-Kutta step of ``hs`` s from ``x`` under the held input ``u``: what :func:`ode_step`'s
+    ``rk4`` repeats ``substeps`` times with ``hs = h / substeps`` (the same operations, so the same bits)."""
+    k1 = f(x, u, p)
+    k2 = f(x + hs / 2 * k1, u, p)
+    k3 = f(x + hs / 2 * k2, u, p)
+    k4 = f(x + hs * k3, u, p)
+    return x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def _rk4(f: Callable, x, u, p, h, substeps: int):
     hs = h / substeps
     xk = x
     for _ in range(substeps):
-        k1 = f(xk, u, p)
-        k2 = f(xk + hs / 2 * k1, u, p)
-        k3 = f(xk + hs / 2 * k2, u, p)
-        k4 = f(xk + hs * k3, u, p)
-        xk = xk + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = rk4_substep(f, xk, u, p, hs)
     return xk
 
 

@@ -132,6 +132,36 @@ def test_on_demand_compiles_once_its_samples_would_pay_for_it(cache):
     assert compile_.OnDemand(f, 1, True, []).compiled
 
 
+def test_the_price_of_a_compile_weighs_its_c_lines_against_the_vm_work_of_a_sample():
+    """price_samples: the samples whose VM time (VM_SECONDS_PER_INSTRUCTION a sample's instruction) pays for
+    compile_seconds of the C file, between MIN_PRICE_SAMPLES and ON_DEMAND_SAMPLES (also when either is unknown)."""
+    price = compile_.price_samples
+    assert price(None, 5000) == price(5000, None) == compile_.ON_DEMAND_SAMPLES
+    # the double pendulum's seeded sub-step chunk: 14 300 lines at -O1, 72 400 instructions a sample (measured)
+    expected = compile_.compile_seconds(14_300) / (compile_.VM_SECONDS_PER_INSTRUCTION * 72_400)
+    assert price(14_300, 72_400) == int(expected) and 1_000 < expected < 20_000
+    assert price(14_300, 2 * 72_400) < price(14_300, 72_400) < price(20_000, 72_400)  # more work pays sooner
+    assert price(100, 10**9) == compile_.MIN_PRICE_SAMPLES and price(39_000, 100) == compile_.ON_DEMAND_SAMPLES
+    # -O0 code runs only 3-4 times faster than the VM: such a file is bought at the fixed price
+    assert compile_.optimisation_flag(45_000) == "-O0" and price(45_000, 10**9) == compile_.ON_DEMAND_SAMPLES
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
+def test_on_demand_buys_at_the_price_of_the_functions_lines_and_work(cache):
+    """A small C file against a large VM work per sample: bought at MIN_PRICE_SAMPLES, not ON_DEMAND_SAMPLES."""
+    f = _test_function()
+    per_call = compile_.MIN_PRICE_SAMPLES // 2 + 1  # the third call finds 2 x per_call > the price
+    auto = compile_.OnDemand(f, per_call, "auto", [], work=10**9)
+    assert auto.price == compile_.MIN_PRICE_SAMPLES
+    x, A = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    compiled = []
+    for _ in range(3):
+        auto(x, A)
+        compiled.append(auto.compiled)
+    assert compiled == [False, False, True]
+    assert compile_.OnDemand(_test_function(), 1, "auto", []).price == compile_.ON_DEMAND_SAMPLES  # no work given
+
+
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
 def test_on_demand_counts_the_rent_every_process_paid_towards_the_same_function(cache):
     """Each refit of a diagnosis (or each test) evaluates too few samples to pay for a compile; together they do."""

@@ -10,7 +10,10 @@ functions are called through :class:`pendid.compile.OnDemand`: compiled to
 machine code at once (``jit=True``), never (``False``), or once they have
 evaluated enough samples to pay for it (``"auto"``), falling back to
 CasADi's virtual machine when compiling fails.  The functions are kept on
-the model (:meth:`~pendid.models.base.PlantModel.cached`).
+the model (:meth:`~pendid.models.base.PlantModel.cached`).  An open-loop
+RK4 step with sub-steps calls one seeded sub-step function per sub-step
+(:func:`_seeded_substep`) rather than inlining them, once it is long enough
+(:data:`OUTLINE_INSTRUCTIONS`) for its C file's compile time to matter.
 
 They are pendid's one forward-sensitivity engine: :class:`pendid.identify.Problem`
 drives them for the fit, and :func:`pendid.identify.seeds.run_sensitivities` for any seed
@@ -33,7 +36,7 @@ import numpy as np
 
 from pendid.accumulate import accumulate_to_end
 from pendid.compile import OnDemand, ZeroCopy
-from pendid.discretization import Discretization, step_function
+from pendid.discretization import Discretization, rk4_substep, step_function
 from pendid.models.base import Derived, PlantModel
 from pendid.simulate import closed_loop_step
 
@@ -41,6 +44,12 @@ __all__ = ["CHUNK_SAMPLES", "ChunkFunctions", "chunk_functions", "chain_chunk"]
 
 #: samples per chunk function call in single shooting
 CHUNK_SAMPLES = 1024
+#: an open-loop RK4 sample step of more instructions than this (with its sensitivities) calls one seeded sub-step
+#: per sub-step instead (:func:`_seeded_substep`), whose C file compiles in a fraction of the time, so that
+#: :class:`~pendid.compile.OnDemand` buys it sooner (:func:`pendid.compile.price_samples`).  The diagnosis tests on
+#: two workers from an empty JIT cache (2-core AMD EPYC): 4 min 6 s inlined at a fixed price of 20 000 samples (4 min
+#: 59 s inlined at the price of its lines), 3 min 35 s outlined above 8 000, 3 min 16-21 s above 3 000, 3 min 27 s always
+OUTLINE_INSTRUCTIONS = 3_000
 
 
 def _step_expressions(model: PlantModel, dt: float, disc: Discretization, controller, window: int):
@@ -99,14 +108,16 @@ class ChunkFunctions:
     merged: Callable[[], ca.Function] | None = None  # builds ``jacobian`` with common subexpressions merged
     state_columns: tuple[int, ...] | None = None  # the state directions propagated (chunk_functions), None: all
     n_loop: int = 0  # loop states, the callers' state directions when ``state_columns`` is set
+    res_instructions: int = 0  # the residual step's (SX; 0: not counted)
     _callers: dict = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _local: threading.local = field(default_factory=threading.local, repr=False)
 
     def _caller(self, which: str) -> OnDemand:
         if which not in self._callers:
-            fun, better = (self.residual, None) if which == "res" else (self.jacobian, self.merged)
-            self._callers[which] = OnDemand(fun, self.length, self.mode, self.notes, better)
+            fun, better, work = ((self.residual, None, self.res_instructions) if which == "res"
+                                 else (self.jacobian, self.merged, self.instructions))
+            self._callers[which] = OnDemand(fun, self.length, self.mode, self.notes, better, work or None)
         return self._callers[which]
 
     def _call(self, which: str, args) -> list[np.ndarray]:
@@ -223,13 +234,16 @@ def _seeded_derivatives(sym, inputs, xln, yhat, zs, seed):
 
 def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np.ndarray, n_state_dirs: int, *,
                       disc: Discretization, controller, delay_column: int | None, window: int):
-    """One sample's residual step and residual+sensitivity step, and the symbol class.
+    """One sample's residual and residual+sensitivity steps: ``(sym, res_step, jac_step, merged, work)``.
 
     ``res_step(xl, v, ym, wt, pb, q) -> (xl_next, r, yhat, u)`` and
     ``jac_step(xl, vec(S), v, ym, wt, pb, q[, dv]) -> (xl_next, vec(S_next), r, vec(Jr), u, yhat)``
     with ``p = pb + T q`` and ``S`` the sensitivity of the loop state to the
     ``n_state_dirs`` state directions and the ``T.shape[1]`` parameter
     directions (any ``T``: the free parameters of a fit, or seed directions).
+    ``sym`` is the symbol class, ``merged`` builds ``jac_step`` with its
+    common subexpressions merged (None: nothing to merge), ``work`` counts
+    the SX instructions one sample of ``jac_step`` evaluates (0: MX).
     """
     sym, xl, v, p, xl_next, y, u = _step_expressions(model, dt, disc, controller, window)
     nl, nv, nq, nm = xl.numel(), v.numel(), T.shape[1], len(meas)
@@ -252,21 +266,71 @@ def _sample_functions(model: PlantModel, dt: float, meas: tuple[int, ...], T: np
     # (Furuta, 7 parameters: 8151 against 12990)
     zs = ca.vertcat(xls, q)
     seed = ca.vertcat(S, ca.horzcat(sym(nq, n_state_dirs), sym.eye(nq)))
-    Sn, dyhat = _seeded_derivatives(sym, [xls, S, vs, pb, q], xln, yhat, zs, seed)
-    Jr = -ca.repmat(wt, 1, nd) * dyhat
     jac_in = [xls, ca.vec(S), vs, ym, wt, pb, q]
-    if delay_column is not None:
-        dv = sym.sym("dv", nv)
+    Sn, dyhat = _seeded_derivatives(sym, [xls, S, vs, pb, q], xln, yhat, zs, seed)
+    dv = sym.sym("dv", nv) if delay_column is not None else None
+    if dv is not None:
         col = n_state_dirs + delay_column
         Sn = Sn + ca.horzcat(sym.zeros(nl, col), ca.mtimes(ca.jacobian(xln, vs), dv), sym.zeros(nl, nd - col - 1))
         jac_in.append(dv)
+    Jr = -ca.repmat(wt, 1, nd) * dyhat
     outs = [xln, ca.vec(Sn), r, ca.vec(Jr), us, yhat]  # yhat: a Jacobian evaluation simulates the outputs too
     G_jac = ca.Function("jac_step", jac_in, outs)
+    sub = None
+    if controller is None and sym is ca.SX and G_jac.n_instructions() > OUTLINE_INSTRUCTIONS:
+        sub = _seeded_substep(model, disc, T, n_state_dirs, delay_column)
+    if sub is not None:  # the RK4 sub-steps as calls of one seeded sub-step, the same state bit for bit
+        xln, Sn = xls, ca.vec(S)
+        for _ in range(disc.resolved(model).substeps):
+            xln, Sn = sub(xln, Sn, vs, pb, q, *([] if dv is None else [dv]))
+        outs[:2] = [xln, Sn]
+        G_jac = ca.Function("jac_step", jac_in, outs)
+        return sym, G_res, G_jac, None, G_jac.n_instructions() + disc.resolved(model).substeps * sub.n_instructions()
     # common subexpressions merged (the same bits): built only when the chunk has evaluated enough samples
     # to pay for it (pendid.compile.OnDemand's ``better``): on the double pendulum with a Coulomb friction
     # ca.cse took 0.83 s and cut 80 800 instructions to 68 138, 0.047 s per 1024-sample call in the VM
     merged = (lambda: ca.Function("jac_step", jac_in, ca.cse(outs))) if sym is ca.SX else None
-    return sym, G_res, G_jac, merged
+    return sym, G_res, G_jac, merged, G_jac.n_instructions() if sym is ca.SX else 0
+
+
+def _seeded_substep(model: PlantModel, disc: Discretization, T: np.ndarray, n_state_dirs: int,
+                    delay_column: int | None) -> ca.Function | None:
+    """One RK4 sub-step of the open-loop sample and its seeded sensitivity, a function never inlined.
+
+    ``jac_substep(x, vec(S), v, pb, q[, dv]) -> (x_next, vec(S_next))`` over
+    ``h / substeps`` (``v = [u; h]``), with ``S`` the sensitivity to the
+    state directions and the parameter directions ``T`` (and, with a free
+    input delay, ``dv`` the input's derivative in the delay's column).  The
+    sample's step calls it ``substeps`` times: the same state, bit for bit,
+    as the inlined step (:func:`pendid.discretization.rk4_substep`), the
+    sensitivities the same to rounding (each sub-step's AD mode chosen on
+    its own), and a C file ``substeps`` times shorter, which the compiler
+    takes a fraction of the time over: the double pendulum's 8 sub-steps
+    along 11 directions, 14 100 lines compiled at ``-O1`` in 1.6 s and
+    24 us a sample, against 90 000 lines in 37 s and 26 us; in the VM
+    15-35 % slower (each sub-step's seed product).  None where the step is
+    not RK4 with sub-steps.
+    """
+    d = disc.resolved(model)
+    if d.method != "rk4" or d.substeps < 2:
+        return None
+    nx, nu, nq = model.nx, model.nu, T.shape[1]
+    nd = n_state_dirs + nq
+    x, S, v = ca.SX.sym("x", nx, 1), ca.SX.sym("S", nx, nd), ca.SX.sym("v", nu + 1)
+    pb, q = ca.SX.sym("pb", model.np_), ca.SX.sym("q", nq)
+    p = pb + ca.mtimes(ca.DM(T), q) if nq else pb
+    x_next = rk4_substep(model.f, x, v[:nu], p, v[nu] / d.substeps)
+    zs = ca.vertcat(x, q)
+    seed = ca.vertcat(S, ca.horzcat(ca.SX(nq, n_state_dirs), ca.SX.eye(nq)))
+    ins = [x, ca.vec(S), v, pb, q]
+    if delay_column is not None:  # the input's derivative in the delay's column, through every sub-step
+        dv = ca.SX.sym("dv", nu + 1)
+        col = n_state_dirs + delay_column
+        zs = ca.vertcat(zs, v)
+        seed = ca.vertcat(seed, ca.horzcat(ca.SX(nu + 1, col), dv, ca.SX(nu + 1, nd - col - 1)))
+        ins.append(dv)
+    S_next = _seeded_derivatives(ca.SX, ins, x_next, ca.SX(0, 1), zs, seed)[0]
+    return ca.Function("jac_substep", ins, ca.cse([x_next, ca.vec(S_next)]), {"never_inline": True})
 
 
 def _build_chunk_functions(
@@ -274,10 +338,9 @@ def _build_chunk_functions(
     disc: Discretization, controller, jit: bool | str, notes: list[str], delay_column: int | None, window: int,
 ) -> ChunkFunctions:
     """The sample steps of :func:`_sample_functions` mapped over ``length`` samples and compiled."""
-    sym, G_res, G_jac, merged = _sample_functions(
+    sym, G_res, G_jac, merged, instructions = _sample_functions(
         model, dt, meas, T, n_state_dirs, disc=disc, controller=controller, delay_column=delay_column, window=window
     )
-    instructions = G_jac.n_instructions() if sym is ca.SX else 0
     nl, nv, nq, nm = G_res.size1_in(0), G_res.size1_in(1), T.shape[1], len(meas)
     nd = n_state_dirs + nq
 
@@ -307,6 +370,7 @@ def _build_chunk_functions(
 
     funs = ChunkFunctions(residual=res_fun, jacobian=jacobian_chunk(G_jac), length=L, n_state_dirs=n_state_dirs,
                           instructions=instructions, mode=jit, notes=notes,
+                          res_instructions=G_res.n_instructions() if sym is ca.SX else 0,
                           merged=None if merged is None else (lambda: jacobian_chunk(merged())))
     if jit is True:  # compiled now, as asked
         funs._caller("res"), funs._caller("jac")

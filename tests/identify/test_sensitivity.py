@@ -136,10 +136,12 @@ def test_open_loop_seeds_of_a_fit_reuse_its_functions_and_give_its_jacobian():
     assert any(k == Derived.IDENTIFY_CHUNKS for k, _ in model._cache)
 
 
-def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits(substeps):
     """The chunk's Jacobian function (blocks of ACCUMULATION_BLOCK samples, common subexpressions merged or not)
     against one ``mapaccum`` of the unmerged sample step over the chunk: bit for bit, at a chunk length that
-    is not a multiple of the block; the merged step has fewer instructions (Furuta with a free delay)."""
+    is not a multiple of the block; the merged step has fewer instructions (Furuta with a free delay).  With 4
+    RK4 sub-steps the step calls one seeded sub-step (chunks.OUTLINE_INSTRUCTIONS), merged when it is built."""
     from pendid.accumulate import ACCUMULATION_BLOCK
     from pendid.identify import chunks
 
@@ -147,11 +149,14 @@ def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
     T = np.zeros((model.np_, 3))
     T[[model.parameter_index("Jarm"), model.parameter_index("Bp"), model.parameter_index("tau_delay")], [0, 1, 2]] = 1
     L = 3 * ACCUMULATION_BLOCK + 5
-    funs = chunks.chunk_functions(model, DT, L, (0, 1), T, model.nx, disc=Discretization("rk4", 4), controller=None,
+    disc = Discretization("rk4", substeps)
+    funs = chunks.chunk_functions(model, DT, L, (0, 1), T, model.nx, disc=disc, controller=None,
                                   jit=False, notes=[], delay_column=2)
-    _, _, step, merged = chunks._sample_functions(model, DT, (0, 1), T, model.nx, disc=Discretization("rk4", 4),
-                                                  controller=None, delay_column=2, window=1)
-    assert merged().n_instructions() < step.n_instructions()
+    _, _, step, merged, _ = chunks._sample_functions(model, DT, (0, 1), T, model.nx, disc=disc,
+                                                     controller=None, delay_column=2, window=1)
+    assert (merged is None) == (substeps > 1) and (funs.merged is None) == (substeps > 1)
+    if merged is not None:
+        assert merged().n_instructions() < step.n_instructions()
     rng = np.random.default_rng(7)
     p = model.parameter_vector("srv02_seed002_nominal")
     p[model.parameter_index("tau_delay")] = 2.5 * DT
@@ -160,7 +165,7 @@ def test_the_jacobian_chunk_in_blocks_and_merged_gives_one_mapaccums_bits():
             p, np.zeros(3), rng.normal(size=(2, L))]
     one = step.mapaccum("acc", L, [0, 1], [0, 1])(*args[:5], np.tile(p[:, None], (1, L)), np.zeros((3, L)), args[7])
     expected = [np.array(one[0])[:, -1], np.array(one[1])[:, -1]] + [np.array(o) for o in one[2:]]
-    for fun in (funs.jacobian, funs.merged()):
+    for fun in (funs.jacobian,) if funs.merged is None else (funs.jacobian, funs.merged()):
         for got, want in zip(fun(*args), expected):
             np.testing.assert_array_equal(np.array(got).ravel(), want.ravel())
 
@@ -208,6 +213,48 @@ def test_a_chunk_seeded_at_some_states_gives_the_every_state_chain(free, columns
             np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
         else:
             np.testing.assert_array_equal(b, a)
+
+
+@pytest.mark.parametrize("delay", [False, True])
+def test_a_long_rk4_step_calls_one_seeded_substep_with_the_inlined_steps_state_and_shorter_c(delay, tmp_path):
+    """The double pendulum's 8 RK4 sub-steps with sensitivities (over chunks.OUTLINE_INSTRUCTIONS): one seeded sub-step
+    called 8 times gives the inlined step's state bit for bit and its sensitivities to rounding (each sub-step's AD
+    mode is chosen on its own), from a C file under a third as long (measured: 5 779 lines against 44 287, with a
+    free delay 6 747 against 66 321)."""
+    model = pendid.get_model("double_pendulum_cart")
+    if delay:
+        model = apply_effects(model, ["input_delay"])
+    names = ["m1", "I1", "Kdm", "Kref"] + (["tau_delay"] if delay else [])
+    T = np.zeros((model.np_, len(names)))
+    T[[model.parameter_index(n) for n in names], range(len(names))] = 1.0
+    disc = Discretization("rk4", 8)
+    kw = dict(disc=disc, controller=None, delay_column=len(names) - 1 if delay else None, window=1)
+    outlined = chunks._sample_functions(model, DT, (0, 1, 2), T, 1, **kw)
+    assert outlined[3] is None and outlined[2].n_instructions() < 1000  # the sub-steps are calls
+    inline_sub, chunks._seeded_substep = chunks._seeded_substep, lambda *a, **k: None
+    try:
+        inline = chunks._sample_functions(model, DT, (0, 1, 2), T, 1, **kw)
+    finally:
+        chunks._seeded_substep = inline_sub
+    assert inline[2].n_instructions() > chunks.OUTLINE_INSTRUCTIONS
+    rng = np.random.default_rng(3)
+    p = model.nominal.copy()
+    if delay:
+        p[model.parameter_index("tau_delay")] = 2.5 * DT
+    x = np.array([0.1, np.pi + 0.2, np.pi - 0.1, 0.3, -1.0, 0.5, 2.0])
+    args = [x, rng.normal(size=outlined[2].size1_in(1)), np.array([0.8, DT]), rng.normal(size=3), np.ones(3), p,
+            np.zeros(len(names))] + ([rng.normal(size=2)] if delay else [])
+    got, want = ([np.array(o).ravel() for o in fs[2](*args)] for fs in (outlined, inline))
+    np.testing.assert_array_equal(got[0], want[0])  # the state
+    for g, w in zip(got[1:], want[1:]):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(w).max()))
+    lines = []
+    for k, fs in enumerate((outlined, inline)):
+        gen = ca.CodeGenerator(f"step{k}.c", {"with_header": False})
+        gen.add(fs[2])
+        gen.generate(str(tmp_path) + "/")
+        lines.append((tmp_path / f"step{k}.c").read_text().count("\n"))
+    assert 3 * lines[0] < lines[1], lines
 
 
 def test_a_fit_of_one_chunk_runs_propagates_its_estimated_states_only():
