@@ -48,7 +48,10 @@ CHUNK_SAMPLES = 1024
 #: per sub-step instead (:func:`_seeded_substep`), whose C file compiles in a fraction of the time, so that
 #: :class:`~pendid.compile.OnDemand` buys it sooner (:func:`pendid.compile.price_samples`).  The diagnosis tests on
 #: two workers from an empty JIT cache (2-core AMD EPYC): 4 min 6 s inlined at a fixed price of 20 000 samples (4 min
-#: 59 s inlined at the price of its lines), 3 min 35 s outlined above 8 000, 3 min 16-21 s above 3 000, 3 min 27 s always
+#: 59 s inlined at the price of its lines), 3 min 35 s outlined above 8 000, 3 min 16-21 s above 3 000, 3 min 27 s always.
+#: Closed-loop steps stay inlined: a seeded sub-step fed the controller's input derivative (tried) made the 17 QUBE and
+#: shipped-Furuta diagnosis tests take 93 s against 80 s (each sub-step's product with the loop's seed costs more in the
+#: VM than the shorter compile saves)
 OUTLINE_INSTRUCTIONS = 3_000
 
 
