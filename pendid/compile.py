@@ -251,7 +251,8 @@ def library_and_lines(fun: ca.Function, *, jacobian: bool = False) -> tuple[Path
         return None, None
     work = Path(tempfile.mkdtemp(prefix="pendid_jit_"))
     try:
-        return tuple(_library(fun, work, None, jacobian)[i] for i in (1, 4))
+        _, target, _, _, lines = _library(fun, work, None, jacobian)
+        return target, lines
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
