@@ -15,11 +15,15 @@ Backends
 - ``workers: 1`` (the default): the jobs run one after the other in this
   process.
 - ``workers: N``: a :class:`concurrent.futures.ProcessPoolExecutor` of ``N``
-  processes started with ``spawn`` (no forked copy of a CasADi or BLAS
-  state), each with one BLAS thread (``OPENBLAS_NUM_THREADS`` and friends
-  set to 1 in the environment the workers start with and again in their
-  initializer: numpy reads them when it is imported, which for a worker is
-  before its initializer runs).
+  processes (:func:`worker_context`): forks of one ``forkserver`` process
+  that imported pendid once (no copy of the calling process's CasADi or
+  BLAS state; ``spawn`` where there is no forkserver), each with the calling
+  process's environment and one BLAS thread (``OPENBLAS_NUM_THREADS`` and
+  friends set to 1 in the environment the server starts with, which is
+  when numpy reads them, and again in the worker's initializer).  A worker
+  forked from the server starts in milliseconds: a spawned one imported
+  scipy, pandas, CasADi and pendid itself, 2 s of CPU (the suite's tests
+  with pools: 65 s of CPU with spawn, 32 s with the forkserver).
 - ``scheduler: ADDRESS``: a Dask cluster (``dask.distributed``, the optional
   dependency ``pip install "pendid[dask]"``); ``scheduler: local`` starts a
   ``LocalCluster`` of ``workers`` single-threaded processes on this machine.
@@ -88,8 +92,43 @@ class WorkerLost(PendidError, RuntimeError):
     """A job's worker process died on every attempt."""
 
 
-def _init_worker() -> None:
-    """A pool worker's initializer: one BLAS / OpenMP thread (for the libraries it loads from now on)."""
+#: what the server process that forks the pool's workers imports once (``forkserver``), so that a worker
+#: starts with them: a ``spawn`` worker imported them itself, 2 s of CPU each (scipy, pandas, CasADi, pendid)
+WORKER_PRELOAD = ("pendid.identify", "pendid.diagnose")
+
+
+def worker_context(preload: Sequence[str] = WORKER_PRELOAD):
+    """How pendid starts worker processes: ``forkserver`` where the platform has it, else ``spawn``.
+
+    The forkserver is one process per calling process, started here (once)
+    from a clean interpreter with one BLAS thread, importing ``preload``;
+    each worker is a fork of it, so no CasADi or BLAS state of the calling
+    process is copied.  Its first starter's ``preload`` is the one it has
+    (the figure pool's or the executor's): a worker imports what it lacks.
+    A worker takes its environment from the calling process at its start
+    (:func:`_init_worker`), as a spawned one does.
+    """
+    import multiprocessing
+    import multiprocessing.forkserver
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    with _one_blas_thread():
+        context.set_forkserver_preload(list(preload))
+        multiprocessing.forkserver.ensure_running()
+    return context
+
+
+def _init_worker(environment: dict[str, str] | None = None) -> None:
+    """A pool worker's initializer: the calling process's ``environment``, with one BLAS / OpenMP thread.
+
+    A forked worker would otherwise keep its server's environment, from
+    when that started; one BLAS thread for the libraries it loads from now on.
+    """
+    if environment is not None:
+        os.environ.clear()
+        os.environ.update(environment)
     for name in BLAS_THREAD_VARIABLES:
         os.environ[name] = "1"
 
@@ -180,17 +219,17 @@ class Executor:
 
 def _pool_map(fn, jobs: list, workers: int, retries: int) -> list:
     """The process-pool backend: a fresh pool for each round, the jobs a dead worker lost in the next round."""
-    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     results: list = [None] * len(jobs)
     pending = list(range(len(jobs)))
-    context = multiprocessing.get_context("spawn")
+    context = worker_context()
     for attempt in range(retries + 1):
         lost: list[int] = []
         with _one_blas_thread(), ProcessPoolExecutor(
-            max_workers=min(workers, len(pending)), mp_context=context, initializer=_init_worker
+            max_workers=min(workers, len(pending)), mp_context=context, initializer=_init_worker,
+            initargs=(dict(os.environ),),
         ) as pool:
             futures = [(i, pool.submit(fn, jobs[i])) for i in pending]
             try:

@@ -1,6 +1,6 @@
 """pendid.executor: the jobs' results in job order on every backend, lost workers retried once.
 
-The job functions live at module level so spawned workers (and Dask
+The job functions live at module level so pool workers (and Dask
 workers) import them by name.  No test here measures time.
 """
 
@@ -24,6 +24,11 @@ def square(job: int) -> int:
 def worker_facts(job: int) -> tuple[int, int, dict]:
     """The job, the worker's process id and its BLAS thread variables."""
     return job, os.getpid(), {name: os.environ.get(name) for name in BLAS_THREAD_VARIABLES}
+
+
+def worker_start(name: str) -> tuple[str | None, bool]:
+    """The variable ``name`` in the worker's environment, and whether pendid.identify was imported before the job."""
+    return os.environ.get(name), "pendid.identify" in sys.modules
 
 
 def die_once(job: dict) -> int:
@@ -63,6 +68,20 @@ def test_the_parent_keeps_its_own_blas_setting(monkeypatch):
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
     Executor(workers=2).map(square, [1, 2])
     assert os.environ["OMP_NUM_THREADS"] == "7" and "MKL_NUM_THREADS" not in os.environ
+
+
+def test_workers_have_the_environment_of_their_start_and_pendid_imported(monkeypatch):
+    """Workers are forked from a server that imported pendid once (where the platform has a forkserver); each
+    takes the calling process's environment as it is when the pool starts, not the server's."""
+    import multiprocessing
+
+    Executor(workers=2).map(square, [1, 2])  # the server is running from here on
+    monkeypatch.setenv("PENDID_EXECUTOR_MARK", "after the server started")
+    facts = Executor(workers=2).map(worker_start, ["PENDID_EXECUTOR_MARK"] * 2)
+    assert [f[0] for f in facts] == ["after the server started"] * 2
+    forked = "forkserver" in multiprocessing.get_all_start_methods()
+    # a spawned worker imports only what unpickling the job needs (this test module, not pendid.identify)
+    assert all(f[1] == forked for f in facts)
 
 
 def test_a_worker_that_dies_is_retried_and_the_job_completes(tmp_path):

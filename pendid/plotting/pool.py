@@ -27,7 +27,6 @@ files and their order are the same either way.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 from typing import Callable, Sequence
 
@@ -89,11 +88,11 @@ class FigurePool:
         if self.workers:
             from concurrent.futures import ProcessPoolExecutor
 
-            method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-            context = multiprocessing.get_context(method)
-            if method == "forkserver":
-                context.set_forkserver_preload(_PRELOAD)
+            from pendid.executor import worker_context
+
             try:
+                context = worker_context(_PRELOAD)
+                method = context.get_start_method()
                 self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
                 for _ in range(self.workers):  # start every worker now, importing while the caller computes
                     self._executor.submit(_warm)
