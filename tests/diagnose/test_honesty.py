@@ -45,7 +45,9 @@ def qube(tmp_path, plant=lambda f: None, edit=None, *, config=CLOSED, window=(2.
 
 
 def options(*candidates, **kw):
-    return DiagnoseConfig(jit=False, max_effects=1, candidates=list(candidates), **kw)
+    """One step over ``candidates``, the functions compiled as a user's run does (``jit: auto``, the default:
+    this file took 41 s with the VM only, 35 s so)."""
+    return DiagnoseConfig(max_effects=1, candidates=list(candidates), **kw)
 
 
 def candidate(dg, name):
