@@ -11,17 +11,39 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["ACCUMULATION_BLOCK", "accumulate_to_end"]
+__all__ = ["ACCUMULATION_BLOCK", "accumulate_to_end", "mapaccum"]
 
 #: samples per block of :func:`accumulate_to_end`
 ACCUMULATION_BLOCK = 32
+
+
+def mapaccum(F: ca.Function, name: str, n: int, n_acc: int = 1) -> ca.Function:
+    """``F.mapaccum(name, n, n_acc)`` (its first ``n_acc`` inputs fed by its first ``n_acc`` outputs), built
+    without ``F``'s empty inputs.
+
+    CasADi builds the ``mapaccum`` of a function with an empty input (a 0 x 1
+    ``q`` where a refit has no free parameter) far slower: a 3 600-instruction
+    step over 32 then 16 steps in 40 ms against 2 ms; the double pendulum's
+    initial-state refit chunks, 501 samples, in 0.30 s against 0.08 s with
+    one parameter.  So the steps are mapped without those inputs, and the
+    result takes them back (0 rows, ignored): the same evaluations, the same bits.
+    """
+    empty = [i for i in range(n_acc, F.n_in()) if F.numel_in(i) == 0]
+    if not empty:
+        return F.mapaccum(name, n, n_acc)
+    full = F.sx_in() if F.is_a("SXFunction") else F.mx_in()
+    kept = [a for i, a in enumerate(full) if i not in empty]
+    inner = ca.Function(F.name(), kept, F.call(full))
+    M = inner.mapaccum(name, n, n_acc)
+    args = [ca.MX.sym(F.name_in(i), F.size1_in(i), F.size2_in(i) * (1 if i < n_acc else n)) for i in range(F.n_in())]
+    return ca.Function(name, args, M.call([a for i, a in enumerate(args) if i not in empty]))
 
 
 def _accumulated(F: ca.Function, n: int, name: str, n_acc: int) -> ca.Function:
     """``F`` over ``n`` samples (``mapaccum``), its accumulator outputs the last sample's only."""
     if n == 1:
         return F
-    M = F.mapaccum(name, n, n_acc)
+    M = mapaccum(F, name, n, n_acc)
     args = M.mx_in()
     res = M(*args)
     return ca.Function(f"{name}_end", args, [r[:, -1] if i < n_acc else r for i, r in enumerate(res)])

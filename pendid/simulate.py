@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Sequence
 import casadi as ca
 import numpy as np
 
+from pendid.accumulate import mapaccum
 from pendid.delay import buffered_delayed_input, delay_window, delayed_inputs, sample_intervals
 from pendid.discretization import INTEGRATORS, Discretization, fixed_step, step_function
 from pendid.errors import ConfigError
@@ -135,12 +136,12 @@ def _accumulate(F: ca.Function, name: str, m: int, x0, columns, constants=()) ->
         Every output of ``F`` over the ``m`` steps, one column per step.
     """
     block = min(m, ACCUMULATE_BLOCK)
-    full = F.mapaccum(name, block, [0], [0])
+    full = mapaccum(F, name, block)
     pieces: list[list] = []
     x = x0
     for a in range(0, m, block):
         k = min(block, m - a)
-        acc = full if k == block else F.mapaccum(name, k, [0], [0])
+        acc = full if k == block else mapaccum(F, name, k)
         outs = acc(x, *[c[:, a : a + k] for c in columns], *[ca.repmat(c, 1, k) for c in constants])
         outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
         pieces.append(outs)

@@ -34,7 +34,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from pendid.accumulate import accumulate_to_end
+from pendid.accumulate import accumulate_to_end, mapaccum
 from pendid.compile import OnDemand, ZeroCopy
 from pendid.discretization import Discretization, rk4_substep, step_function
 from pendid.models.base import Derived, PlantModel
@@ -355,7 +355,7 @@ def _build_chunk_functions(
     Wt = ca.MX.sym("Wt", nm, L)
     Pb = ca.MX.sym("pb", model.np_)
     Q = ca.MX.sym("q", nq)
-    acc_r = G_res.mapaccum("res_acc", L, [0], [0])
+    acc_r = mapaccum(G_res, "res_acc", L)
     XLh, R, Ys, Us = acc_r(XL0, V, Ym, Wt, ca.repmat(Pb, 1, L), ca.repmat(Q, 1, L))
     res_fun = ca.Function(
         f"pendid_res_{L}", [XL0, V, Ym, Wt, Pb, Q], [ca.densify(XLh), ca.densify(R), ca.densify(Ys), ca.densify(Us)]
