@@ -103,8 +103,11 @@ def worker_context(preload: Sequence[str] = WORKER_PRELOAD):
     The forkserver is one process per calling process, started here (once)
     from a clean interpreter with one BLAS thread, importing ``preload``;
     each worker is a fork of it, so no CasADi or BLAS state of the calling
-    process is copied.  Its first starter's ``preload`` is the one it has
-    (the figure pool's or the executor's): a worker imports what it lacks.
+    process is copied.  Its first starter's ``preload`` is the one it has:
+    when a figure pool (:mod:`pendid.plotting.pool`, which preloads only the
+    figure modules so as not to hold up the command that opens it) started
+    it, an executor's worker imports pendid's fitting modules itself, as a
+    spawned one did.
     A worker takes its environment from the calling process at its start
     (:func:`_init_worker`), as a spawned one does.
     """

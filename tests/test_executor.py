@@ -26,9 +26,9 @@ def worker_facts(job: int) -> tuple[int, int, dict]:
     return job, os.getpid(), {name: os.environ.get(name) for name in BLAS_THREAD_VARIABLES}
 
 
-def worker_start(name: str) -> tuple[str | None, bool]:
-    """The variable ``name`` in the worker's environment, and whether pendid.identify was imported before the job."""
-    return os.environ.get(name), "pendid.identify" in sys.modules
+def worker_start(name: str) -> tuple[str | None, int]:
+    """The variable ``name`` in the worker's environment, and the worker's parent process."""
+    return os.environ.get(name), os.getppid()
 
 
 def die_once(job: dict) -> int:
@@ -70,9 +70,9 @@ def test_the_parent_keeps_its_own_blas_setting(monkeypatch):
     assert os.environ["OMP_NUM_THREADS"] == "7" and "MKL_NUM_THREADS" not in os.environ
 
 
-def test_workers_have_the_environment_of_their_start_and_pendid_imported(monkeypatch):
-    """Workers are forked from a server that imported pendid once (where the platform has a forkserver); each
-    takes the calling process's environment as it is when the pool starts, not the server's."""
+def test_workers_are_forked_from_one_server_with_the_environment_of_their_start(monkeypatch):
+    """Where the platform has a forkserver, workers are its forks (their parent is the server, not this
+    process); each takes the calling process's environment as it is when the pool starts, not the server's."""
     import multiprocessing
 
     Executor(workers=2).map(square, [1, 2])  # the server is running from here on
@@ -80,8 +80,7 @@ def test_workers_have_the_environment_of_their_start_and_pendid_imported(monkeyp
     facts = Executor(workers=2).map(worker_start, ["PENDID_EXECUTOR_MARK"] * 2)
     assert [f[0] for f in facts] == ["after the server started"] * 2
     forked = "forkserver" in multiprocessing.get_all_start_methods()
-    # a spawned worker imports only what unpickling the job needs (this test module, not pendid.identify)
-    assert all(f[1] == forked for f in facts)
+    assert all((parent != os.getpid()) == forked for _, parent in facts)
 
 
 def test_a_worker_that_dies_is_retried_and_the_job_completes(tmp_path):
