@@ -24,7 +24,10 @@ Compiled libraries are kept in a cache folder (:func:`cache_dir`), keyed by
 the SHA-256 of the C source, the flags, the compiler and the CasADi
 version: a second process that builds the same function loads it instead
 of compiling (safe under concurrent runs: each library is written to a
-temporary name and renamed into place).  ``PENDID_JIT_CACHE`` sets the
+temporary name and renamed into place), and one that asks for it while
+another compiles it waits for that compile rather than running its own
+(:func:`pendid.jit_cache.compile_claim`; the cache folder's files are
+:mod:`pendid.jit_cache`'s).  ``PENDID_JIT_CACHE`` sets the
 folder, ``PENDID_JIT_CACHE=off`` turns the cache off.  When compilation
 fails (no compiler) the caller chooses: a note and CasADi's virtual machine
 (identify: JIT is an optimisation), or a :class:`~pendid.errors.ConfigError`
@@ -88,11 +91,14 @@ import numpy as np
 
 from pendid import progress
 from pendid.errors import ConfigError
+from pendid.jit_cache import (ALIAS_SUFFIX, CACHE_MAX_BYTES, RENT_MAX_AGE, RENT_SUFFIX, cache_dir, compile_claim,
+                              pay_rent, prune, rent_paid)
 
 __all__ = [
     "O1_MAX_LINES", "ON_DEMAND_SAMPLES", "c_compiler", "cache_dir", "optimisation_flag", "target_flags", "machine_code",
     "cached_library", "load_cached", "cached_machine_code", "compile_copy", "OnDemand", "ZeroCopy", "evaluate",
     "RENT_SUFFIX", "RENT_MAX_AGE", "rent_paid", "pay_rent", "compile_seconds", "price_samples", "library_and_lines",
+    "ALIAS_SUFFIX", "CACHE_MAX_BYTES", "compile_claim",
 ]
 
 log = logging.getLogger(__name__)  # phases for `pendid -v`
@@ -108,28 +114,11 @@ ON_DEMAND_SAMPLES = 20_000
 VM_SECONDS_PER_INSTRUCTION = 7e-9
 #: the fewest samples a compile costs (:func:`price_samples`; at most :data:`ON_DEMAND_SAMPLES`)
 MIN_PRICE_SAMPLES = 1_000
-#: the cache keeps at most this many bytes of libraries (the least recently used go first)
-CACHE_MAX_BYTES = 1 << 30
-#: a rent file (:data:`RENT_SUFFIX`) no process has added to for this long (s) is deleted by the pruning
-RENT_MAX_AGE = 30 * 24 * 3600.0
 
 
 def c_compiler() -> str:
     """The C compiler: ``$CC``, else ``gcc``, else ``cc`` on the PATH."""
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or "gcc"
-
-
-def cache_dir() -> Path | None:
-    """Folder of compiled libraries: ``$PENDID_JIT_CACHE`` (``off``: none), else ``~/.cache/pendid/jit``."""
-    env = os.environ.get("PENDID_JIT_CACHE")
-    if env is not None and env.strip().lower() in ("", "0", "off", "no", "false"):
-        return None
-    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pendid" / "jit"
-    try:
-        base.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return None
-    return base if os.access(base, os.W_OK) else None
 
 
 def optimisation_flag(lines: int) -> str:
@@ -194,23 +183,6 @@ def price_samples(lines: int | None, work: int | None) -> int:
         return ON_DEMAND_SAMPLES
     price = compile_seconds(lines) / (VM_SECONDS_PER_INSTRUCTION * work)
     return int(min(ON_DEMAND_SAMPLES, max(MIN_PRICE_SAMPLES, price)))
-
-
-def _prune(folder: Path) -> None:
-    """Delete the least recently used libraries while the folder holds more than :data:`CACHE_MAX_BYTES`."""
-    try:
-        files = sorted(folder.glob("*.so"), key=lambda f: f.stat().st_mtime)
-        total = sum(f.stat().st_size for f in files)
-        while files and total > CACHE_MAX_BYTES:
-            f = files.pop(0)
-            total -= f.stat().st_size
-            f.unlink(missing_ok=True)
-        stale = time.time() - RENT_MAX_AGE
-        for f in folder.glob(f"*{RENT_SUFFIX}"):  # rent towards functions no process has run for a month
-            if f.stat().st_mtime < stale:
-                f.unlink(missing_ok=True)
-    except OSError:  # another process pruned at the same time
-        pass
 
 
 def _library(fun: ca.Function, work: Path, flag: str | None, jacobian: bool) -> tuple[Path, Path, str, str, int]:
@@ -289,32 +261,6 @@ def cached_machine_code(fun: ca.Function, *, jacobian: bool = False) -> ca.Funct
     return load_cached(fun, cached_library(fun, jacobian=jacobian))
 
 
-#: an alias file beside a library: ``<plain name>-<plain key>.alias`` holds the file name of the library of its
-#: better form (:class:`OnDemand`'s ``better``), which gives the same outputs bit for bit
-ALIAS_SUFFIX = ".alias"
-#: a rent file beside a library's name: one line per VM call of the function, the samples it evaluated
-#: (:class:`OnDemand` compiles once their sum over every process reaches :data:`ON_DEMAND_SAMPLES`)
-RENT_SUFFIX = ".rent"
-
-
-def rent_paid(target: Path) -> int:
-    """Samples that processes have evaluated in the VM for the library at ``target`` (its ``.rent`` file); 0 if none."""
-    try:
-        return sum(int(line) for line in target.with_suffix(RENT_SUFFIX).read_text().split())
-    except (OSError, ValueError):  # none yet, or a line being written: count what can be read
-        return 0
-
-
-def pay_rent(target: Path, samples: int) -> None:
-    """Record ``samples`` evaluated in the VM for ``target``'s function: one line appended (atomic for a short
-    write in append mode, so concurrent processes do not mix their lines)."""
-    try:
-        with open(target.with_suffix(RENT_SUFFIX), "a") as f:
-            f.write(f"{int(samples)}\n")
-    except OSError:  # a read-only or vanished cache: this process counts on alone
-        pass
-
-
 def record_alias(plain: ca.Function, better: ca.Function) -> None:
     """Record in the cache that ``plain``'s machine code is ``better``'s library (same outputs, bit for bit).
 
@@ -360,22 +306,29 @@ def machine_code(fun: ca.Function, *, flag: str | None = None, jacobian: bool = 
         if target.exists():
             os.utime(target)  # recently used: kept by the pruning
         else:
-            partial = folder / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
-            cmd = [cc, *flag.split(), "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
-            try:
-                done = subprocess.run(cmd, capture_output=True, text=True)
-            except OSError as exc:
-                raise RuntimeError(f"{cc}: {exc.strerror or exc}") from None
-            if done.returncode != 0:
-                partial.unlink(missing_ok=True)
-                lines = (done.stderr or done.stdout).strip().splitlines()
-                raise RuntimeError(lines[-1][:160] if lines else f"{cc} exited with {done.returncode}")
-            os.replace(partial, target)
-            if folder != work:
-                _prune(folder)
+            with compile_claim(target if folder != work else None):  # one compile per library on the machine
+                if not target.exists():  # else: the process that held the claim compiled it meanwhile
+                    _compile(cc, flag, source, target)
+                    if folder != work:
+                        prune(folder)
         return ca.external(fun.name(), str(target))
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _compile(cc: str, flag: str, source: Path, target: Path) -> None:
+    """``source`` compiled into the library ``target`` (a temporary name, then renamed into place)."""
+    partial = target.parent / f".{target.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
+    cmd = [cc, *flag.split(), "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise RuntimeError(f"{cc}: {exc.strerror or exc}") from None
+    if done.returncode != 0:
+        partial.unlink(missing_ok=True)
+        lines = (done.stderr or done.stdout).strip().splitlines()
+        raise RuntimeError(lines[-1][:160] if lines else f"{cc} exited with {done.returncode}")
+    os.replace(partial, target)
 
 
 def _compiled(vm: ca.Function, notes: list[str] | None, jacobian: bool = False) -> tuple[ca.Function | None, float]:

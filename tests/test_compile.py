@@ -1,6 +1,7 @@
 """pendid.compile: one JIT helper (with its two failure policies, its cache and on-demand compiling) and
 zero-copy calls; PlantModel.cached."""
 
+import os
 import shutil
 import subprocess
 import sys
@@ -98,19 +99,32 @@ def test_a_compiled_function_is_kept_in_the_cache_and_loaded_without_compiling(c
     assert len(list(cache.glob("*.so"))) == 2
 
 
-@pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
-def test_two_processes_compiling_the_same_function_at_once_both_get_it(cache):
+@pytest.mark.skipif(not HAVE_CC or sys.platform == "win32", reason="no C compiler on PATH for jit, or no flock")
+def test_two_processes_compiling_the_same_function_at_once_compile_it_once_and_both_get_it(cache, tmp_path):
+    """The second process waits for the first's claim (pendid.jit_cache.compile_claim) and loads its library.
+
+    The compiler is a wrapper that logs each call and takes 2 s before it
+    compiles, so the two processes (started together) overlap: without the
+    claim both called it (measured: 2 lines in the log).
+    """
+    log = tmp_path / "compiles.log"
+    cc = tmp_path / "slow_cc"
+    cc.write_text(f'#!/bin/sh\necho "$$" >> "{log}"\nsleep 2\nexec {compile_.c_compiler()} "$@"\n')
+    cc.chmod(0o755)
     code = (
         "import casadi as ca, numpy as np, pendid.compile as c\n"
         "x = ca.SX.sym('x', 4)\n"
         "g = c.machine_code(ca.Function('f_race', [x], [ca.cos(x) * x]))\n"
         "print(float(np.sum(np.array(g([1, 2, 3, 4])))))\n"
     )
-    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    env = {**os.environ, "CC": str(cc)}
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
+             for _ in range(2)]
     outs = [p.communicate(timeout=300)[0].strip() for p in procs]
     expected = float(np.sum(np.cos([1, 2, 3, 4]) * np.array([1, 2, 3, 4])))
     assert [p.returncode for p in procs] == [0, 0] and [float(o) for o in outs] == [expected, expected]
     assert len(list(cache.glob("f_race-*.so"))) == 1 and not list(cache.glob(".*.tmp"))
+    assert len(log.read_text().split()) == 1
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler on PATH for jit")
