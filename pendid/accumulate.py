@@ -24,19 +24,22 @@ def mapaccum(F: ca.Function, name: str, n: int, n_acc: int = 1) -> ca.Function:
     CasADi builds the ``mapaccum`` of a function with an empty input (a 0 x 1
     ``q`` where a refit has no free parameter) far slower: a 3 600-instruction
     step over 32 then 16 steps in 40 ms against 2 ms; the double pendulum's
-    initial-state refit chunks, 501 samples, in 0.30 s against 0.08 s with
+    initial-state refit chunks, 501 samples, in 0.30 s against 0.10 s with
     one parameter.  So the steps are mapped without those inputs, and the
-    result takes them back (0 rows, ignored): the same evaluations, the same bits.
+    result takes them back (0 rows, ignored), with the names and sparsity
+    CasADi's would have: the same evaluations, so the same outputs bit for
+    bit (its derivatives the same to rounding).
     """
     empty = [i for i in range(n_acc, F.n_in()) if F.numel_in(i) == 0]
     if not empty:
         return F.mapaccum(name, n, n_acc)
     full = F.sx_in() if F.is_a("SXFunction") else F.mx_in()
-    kept = [a for i, a in enumerate(full) if i not in empty]
-    inner = ca.Function(F.name(), kept, F.call(full))
+    keep = [i for i in range(F.n_in()) if i not in empty]
+    inner = ca.Function(F.name(), [full[i] for i in keep], F.call(full), [F.name_in(i) for i in keep], F.name_out())
     M = inner.mapaccum(name, n, n_acc)
-    args = [ca.MX.sym(F.name_in(i), F.size1_in(i), F.size2_in(i) * (1 if i < n_acc else n)) for i in range(F.n_in())]
-    return ca.Function(name, args, M.call([a for i, a in enumerate(args) if i not in empty]))
+    args = [ca.MX.sym(F.name_in(i), F.sparsity_in(i) if i < n_acc else ca.repmat(F.sparsity_in(i), 1, n))
+            for i in range(F.n_in())]
+    return ca.Function(name, args, M.call([args[i] for i in keep]), F.name_in(), M.name_out())
 
 
 def _accumulated(F: ca.Function, n: int, name: str, n_acc: int) -> ca.Function:

@@ -73,7 +73,8 @@ def idle_cores() -> float | None:
 RETRIES = 1
 #: environment variables that set the number of BLAS / OpenMP threads, and of the threads one fit
 #: evaluates its chunks with (``identify.threads``); each worker gets 1
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "PENDID_THREADS")
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+                         "PENDID_THREADS")
 DASK_HINT = 'pip install "pendid[dask]"'
 
 
@@ -98,29 +99,43 @@ WORKER_PRELOAD = ("pendid.identify", "pendid.diagnose")
 
 
 def worker_context(preload: Sequence[str] = WORKER_PRELOAD):
-    """How pendid starts worker processes: ``forkserver`` where the platform has it, else ``spawn``.
+    """How pendid starts worker processes: ``forkserver`` on Linux, else ``spawn``.
 
     The forkserver is one process per calling process, started here (once)
-    from a clean interpreter with one BLAS thread, importing ``preload``;
+    from a clean interpreter with one BLAS thread and the calling process's
+    ``sys.path`` (so it imports the same pendid), importing ``preload``;
     each worker is a fork of it, so no CasADi or BLAS state of the calling
     process is copied.  Its first starter's ``preload`` is the one it has:
     when a figure pool (:mod:`pendid.plotting.pool`, which preloads only the
     figure modules so as not to hold up the command that opens it) started
     it, an executor's worker imports pendid's fitting modules itself, as a
-    spawned one did.
-    A worker takes its environment from the calling process at its start
-    (:func:`_init_worker`), as a spawned one does.
+    spawned one did.  When something else started this process's forkserver
+    (its BLAS threads unknown), and off Linux (macOS forks badly after its
+    BLAS is loaded), workers are spawned.  A worker takes its environment
+    from the calling process at its start (:func:`_init_worker`), as a
+    spawned one does.
     """
     import multiprocessing
     import multiprocessing.forkserver
+    import sys
 
-    if "forkserver" not in multiprocessing.get_all_start_methods():
+    if not sys.platform.startswith("linux") or "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
-    context = multiprocessing.get_context("forkserver")
-    with _one_blas_thread():
-        context.set_forkserver_preload(list(preload))
-        multiprocessing.forkserver.ensure_running()
-    return context
+    if not _SERVER:
+        server = getattr(multiprocessing.forkserver, "_forkserver", None)
+        if getattr(server, "_forkserver_pid", None) is not None:  # started by someone else, not with one BLAS thread
+            _SERVER.append(False)
+        else:
+            path = os.pathsep.join(p for p in sys.path if p)
+            with _one_blas_thread(), _environment(PYTHONPATH=path):
+                multiprocessing.set_forkserver_preload(list(preload))
+                multiprocessing.forkserver.ensure_running()
+            _SERVER.append(True)
+    return multiprocessing.get_context("forkserver" if _SERVER[0] else "spawn")
+
+
+#: whether this process's forkserver is the one :func:`worker_context` started (empty: not asked yet)
+_SERVER: list[bool] = []
 
 
 def _init_worker(environment: dict[str, str] | None = None) -> None:
@@ -137,10 +152,10 @@ def _init_worker(environment: dict[str, str] | None = None) -> None:
 
 
 @contextlib.contextmanager
-def _one_blas_thread() -> Iterator[None]:
-    """While the block runs, processes started from here inherit one BLAS thread (this process keeps its own)."""
-    saved = {name: os.environ.get(name) for name in BLAS_THREAD_VARIABLES}
-    os.environ.update({name: "1" for name in BLAS_THREAD_VARIABLES})
+def _environment(**values: str) -> Iterator[None]:
+    """While the block runs, the environment has ``values`` (processes started from here inherit them)."""
+    saved = {name: os.environ.get(name) for name in values}
+    os.environ.update(values)
     try:
         yield
     finally:
@@ -149,6 +164,11 @@ def _one_blas_thread() -> Iterator[None]:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+
+
+def _one_blas_thread():
+    """While the block runs, processes started from here inherit one BLAS thread (this process keeps its own)."""
+    return _environment(**{name: "1" for name in BLAS_THREAD_VARIABLES})
 
 
 class Executor:

@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["CACHE_MAX_BYTES", "RENT_MAX_AGE", "ALIAS_SUFFIX", "RENT_SUFFIX", "CLAIM_SUFFIX", "cache_dir", "prune",
-           "rent_paid", "pay_rent", "compile_claim"]
+__all__ = ["CACHE_MAX_BYTES", "RENT_MAX_AGE", "ALIAS_SUFFIX", "RENT_SUFFIX", "CLAIM_SUFFIX", "CLAIM_WAIT", "cache_dir",
+           "prune", "rent_paid", "pay_rent", "compile_claim"]
 
 #: the cache keeps at most this many bytes of libraries (the least recently used go first)
 CACHE_MAX_BYTES = 1 << 30
@@ -85,33 +85,56 @@ def pay_rent(target: Path, samples: int) -> None:
         pass
 
 
+#: longest wait (s) for another process's compile of the same library; then this process compiles it too
+CLAIM_WAIT = 600.0
+
+
 @contextlib.contextmanager
-def compile_claim(target: Path | None) -> Iterator[None]:
+def compile_claim(target: Path | None, wait: float = CLAIM_WAIT) -> Iterator[None]:
     """Hold the machine's one claim to compile the library ``target`` while the block runs.
 
     A process that finds another compiling the same library waits for it
-    (an exclusive ``flock`` on ``target``'s ``.claim`` file) and then, the
-    library being there, loads it instead of compiling it again: two test
-    workers or two ``--workers`` processes that reach a function's price
-    together compiled it twice before.  The lock is the kernel's, so a
-    process that dies (killed mid-compile) releases it.  None (no cache
-    folder), a read-only folder or a system without ``flock``: no claim.
+    (an exclusive ``flock`` on ``target``'s ``.claim`` file, polled) and
+    then, the library being there, loads it instead of compiling it again:
+    two test workers or two ``--workers`` processes that reach a function's
+    price together compiled it twice before.  The lock is the kernel's, so
+    a process that dies (killed mid-compile) releases it; one that holds it
+    longer than ``wait`` s (a hung compiler, a stopped process) is not
+    waited for further.  None (no cache folder), a folder whose claim file
+    cannot be opened, or a system without ``flock``: no claim.
     """
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: each process compiles on its own, as before
-        fcntl = None
-    fd = None
-    if target is not None and fcntl is not None:
-        try:
-            fd = os.open(target.with_suffix(CLAIM_SUFFIX), os.O_CREAT | os.O_RDWR, 0o644)
-            fcntl.flock(fd, fcntl.LOCK_EX)
-        except OSError:
-            if fd is not None:
-                os.close(fd)
-            fd = None
+    fd = _claim(target, wait) if target is not None else None
     try:
         yield
     finally:
         if fd is not None:
             os.close(fd)  # releases the lock
+
+
+def _claim(target: Path, wait: float) -> int | None:
+    """The locked claim file's descriptor, or None (no ``flock``, no file, or ``wait`` s passed)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: each process compiles on its own
+        return None
+    try:
+        fd = os.open(target.with_suffix(CLAIM_SUFFIX), os.O_CREAT | os.O_RDWR, 0o666)
+    except OSError:
+        return None
+    deadline = time.monotonic() + wait
+    try:
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:  # another process compiles it
+                if time.monotonic() > deadline:
+                    os.close(fd)
+                    return None
+                time.sleep(0.05)
+        with contextlib.suppress(OSError):
+            os.utime(fd)  # in use: kept by the pruning
+    except BaseException:  # an error, or Ctrl-C while waiting: the descriptor is not kept
+        os.close(fd)
+        raise
+    return fd

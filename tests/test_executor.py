@@ -83,6 +83,19 @@ def test_workers_are_forked_from_one_server_with_the_environment_of_their_start(
     assert all((parent != os.getpid()) == forked for _, parent in facts)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="pendid forks its workers on Linux only")
+def test_a_forkserver_started_by_someone_else_is_not_used():
+    """Its BLAS threads are unknown (numpy may have been loaded without the one-thread setting): spawn instead."""
+    import subprocess
+
+    code = ("import multiprocessing as mp, multiprocessing.forkserver as fs\n"
+            "mp.set_forkserver_preload(['numpy']); fs.ensure_running()\n"
+            "from pendid.executor import worker_context\n"
+            "print(worker_context().get_start_method())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.split() == ["spawn"], done.stderr
+
+
 def test_a_worker_that_dies_is_retried_and_the_job_completes(tmp_path):
     jobs = [{"marker": str(tmp_path / f"died{k}"), "die": k == 1, "value": 10 + k} for k in range(4)]
     assert Executor(workers=2).map(die_once, jobs) == [10, 11, 12, 13]
